@@ -1,0 +1,30 @@
+# aodjax: every target runs inside .venv, which `make setup` builds from nothing (a fresh machine has only Python).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+export JAX_PLATFORMS ?= cpu
+
+.PHONY: setup precompute train-all test bench report clean-results
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e '.[dev]'
+	touch $@
+
+precompute: setup
+	$(PY) -m aodjax.cli precompute
+
+train-all: setup
+	$(PY) -m aodjax.cli train-all
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) -m aodjax.cli bench
+
+report: setup
+	$(PY) -m aodjax.cli report

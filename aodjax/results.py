@@ -1,0 +1,89 @@
+"""Results files (../docs: results/<experiment>.json, results/bench.json) and seed statistics."""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from aodjax.graph import write_json_atomic
+
+RESULTS_DIR = Path(os.environ.get("AODJAX_RESULTS", "results"))
+
+
+def mean_ci95(per_seed) -> tuple[float, float]:
+    """Mean and half-width of the 95% Student-t interval over seeds (NaNs, e.g. AS with no success, dropped)."""
+    x = np.asarray(per_seed, np.float64).ravel()
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan")
+    if x.size == 1:
+        return float(x[0]), float("nan")
+    half = stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size)
+    return float(x.mean()), float(half)
+
+
+def row(method: str, metric: str, per_seed, **where) -> dict:
+    """One results row: where = scan="Home_001_2" | arm="left", optionally step=k."""
+    mean, ci = mean_ci95(per_seed)
+    values = [float(v) for v in np.asarray(per_seed, np.float64).ravel()]
+    return {"method": method, **where, "metric": metric, "mean": mean, "ci95": ci,
+            "n": int(np.isfinite(values).sum()), "per_seed": values}
+
+
+def versions() -> dict:
+    import flax
+    import jax
+    import optax
+
+    import aodjax
+    return {"aodjax": aodjax.__version__, "jax": jax.__version__, "flax": flax.__version__,
+            "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
+
+
+def write_experiment(name: str, payload: dict, results_dir: str | os.PathLike | None = None) -> Path:
+    """results/<name>.json, atomically; payload holds paper, reproduces, dataset, backbone, seeds, rows, published."""
+    out = Path(results_dir or RESULTS_DIR) / f"{name}.json"
+    doc = {"experiment": name, **payload}
+    doc.setdefault("versions", versions())
+    write_json_atomic(out, doc)
+    return out
+
+
+def machine() -> dict:
+    import jax
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "devices": jax.device_count(),
+            "platform": jax.default_backend()}
+
+
+def record_bench(name: str, ours: float, reference: float | None, unit: str, reference_is: str,
+                 target: float | None, results_dir: str | os.PathLike | None = None, **extra) -> dict:
+    """Merge one entry into results/bench.json (replacing an entry of the same name), atomically.
+
+    ratio = ours / reference, both measured in the same run; for times pass rates (1 / time) so that
+    higher stays better."""
+    import json
+    path = Path(results_dir or RESULTS_DIR) / "bench.json"
+    doc = {"machine": machine(), "entries": []}
+    if path.is_file():
+        try:
+            doc["entries"] = json.loads(path.read_text())["entries"]
+        except (ValueError, KeyError):
+            pass
+    ratio = float(ours) / float(reference) if reference else None
+    entry = {"name": name, "ours": float(ours), "reference": None if reference is None else float(reference),
+             "unit": unit, "reference_is": reference_is, "ratio": ratio, "target": target, **extra}
+    doc["entries"] = [e for e in doc["entries"] if e.get("name") != name] + [entry]
+    write_json_atomic(path, doc)
+    return entry
