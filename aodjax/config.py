@@ -1,0 +1,107 @@
+"""Experiment configs: plain TOML files in experiments/configs/, checked key by key.
+
+A config names its experiment and paper in an `[experiment]` table; every other table belongs to the
+experiment's runner, which turns it into its agent's frozen `Config` / `HParams` with
+`dataclass_from_table`, so an unknown key or a value of the wrong kind is an error that names the file,
+the table and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from pathlib import Path
+
+PAPERS = ("TAM", "history", "GERMS")
+EXPERIMENT_KEYS = {"name", "paper", "reproduces", "runner", "description"}
+RUN_KEYS = {"seeds", "base_seed", "checkpoint_every"}
+
+
+class ConfigError(ValueError):
+    """A config file that cannot be run; the message is one line naming file, table and key."""
+
+
+def load_config(path: str | Path) -> dict:
+    """Read and check the common part of an experiment config; returns the whole table tree.
+
+    The dict gains `"_path"` (the file), so runners can name it in their own errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        cfg = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+    experiment = cfg.get("experiment")
+    if not isinstance(experiment, dict):
+        raise ConfigError(f"{path}: missing [experiment] table (name, paper, runner)")
+    check_keys(experiment, EXPERIMENT_KEYS, f"{path}: [experiment]")
+    for key in ("name", "paper", "runner"):
+        if not isinstance(experiment.get(key), str) or not experiment[key]:
+            raise ConfigError(f"{path}: [experiment] {key} must be a non-empty string")
+    if experiment["paper"] not in PAPERS:
+        raise ConfigError(f"{path}: [experiment] paper = {experiment['paper']!r}, expected one of {PAPERS}")
+    run = cfg.setdefault("run", {})
+    check_keys(run, RUN_KEYS, f"{path}: [run]")
+    seeds = run.setdefault("seeds", 10)
+    if not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"{path}: [run] seeds = {seeds!r}, expected a positive integer")
+    cfg["_path"] = str(path)
+    return cfg
+
+
+def check_keys(table: dict, allowed: set[str] | typing.Iterable[str], where: str) -> None:
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key '{unknown[0]}' (known: {', '.join(sorted(allowed))})")
+
+
+def dataclass_from_table(cls, table: dict | None, where: str):
+    """Build a (frozen) dataclass from a TOML table: unknown keys and wrongly typed values are errors.
+
+    Dataclass defaults fill what the table leaves out; the dataclass's own __post_init__ checks the
+    values that are impossible (and its ValueError becomes a ConfigError naming `where`)."""
+    table = dict(table or {})
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    check_keys(table, fields, where)
+    hints = typing.get_type_hints(cls)
+    for key, value in table.items():
+        expected = hints.get(key)
+        if not _matches(value, expected):
+            raise ConfigError(f"{where}: {key} = {value!r} is not a {_type_name(expected)}")
+        if isinstance(value, list):
+            table[key] = tuple(value)
+    try:
+        return cls(**table)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def _matches(value, expected) -> bool:
+    if expected is None or expected is typing.Any:
+        return True
+    origin = typing.get_origin(expected)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        return any(_matches(value, arg) for arg in typing.get_args(expected))
+    if origin is typing.Literal:
+        return value in typing.get_args(expected)
+    if origin in (tuple, list):
+        args = [a for a in typing.get_args(expected) if a is not Ellipsis]
+        return isinstance(value, (list, tuple)) and all(_matches(v, args[0]) for v in value) if args else \
+            isinstance(value, (list, tuple))
+    if expected is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if expected is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if expected is type(None):
+        return value is None
+    if isinstance(expected, type):
+        return isinstance(value, expected)
+    return True
+
+
+def _type_name(expected) -> str:
+    if typing.get_origin(expected) is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(expected))
+    return getattr(expected, "__name__", str(expected))

@@ -1,0 +1,208 @@
+"""Seeds x hyperparameters under one `jit(vmap(...))`, sharded over every XLA device, checkpointed.
+
+A sweep is a flat list of runs, one (hyperparameter setting, seed) pair each. Every run's key is
+`fold_in(key(base_seed), seed)`, so a run computes the same thing whether it trains alone, beside
+others, on one device or on many, or in a seed slice (`--slice i/n`) of a job spread over machines.
+
+The host loop calls `Trainer.chunk` (a compiled `lax.scan` over agent steps) once per chunk and
+keeps the reduced metrics of each chunk; between chunks it can checkpoint with orbax and, with
+`resume=True`, continue a killed run from the last checkpoint with identical results.
+
+Multi-host: start every process with `jax.distributed.initialize()` (coordinator address, process
+count and id from the cluster environment), then the same command on each; `jax.devices()` then
+spans all hosts and the mesh below shards the runs over all of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import AxisType, NamedSharding, PartitionSpec
+
+RUN_AXIS = "runs"
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN; the message names the run (seed, hyperparameters) and the step."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    setting: int  # index into the list of hyperparameter settings
+    seed: int
+
+
+def parse_slice(text: str | None) -> tuple[int, int] | None:
+    """'i/n' -> (i, n), 0 <= i < n: this job's share of the seeds."""
+    if text is None:
+        return None
+    match = re.fullmatch(r"(\d+)/(\d+)", text.strip())
+    if not match or not 0 <= int(match[1]) < int(match[2]):
+        raise ValueError(f"--slice {text!r}: expected i/n with 0 <= i < n, e.g. 0/4")
+    return int(match[1]), int(match[2])
+
+
+def seeds_of_slice(num_seeds: int, slice_: tuple[int, int] | None) -> list[int]:
+    """Contiguous blocks of seeds, so that merged slices list seeds in order."""
+    seeds = np.arange(num_seeds)
+    if slice_ is not None:
+        seeds = np.array_split(seeds, slice_[1])[slice_[0]]
+    return [int(s) for s in seeds]
+
+
+def plan_runs(num_settings: int, seeds: list[int]) -> list[Run]:
+    return [Run(setting, seed) for setting in range(num_settings) for seed in seeds]
+
+
+def run_keys(base_seed: int, runs: list[Run]) -> jax.Array:
+    base = jax.random.key(base_seed)
+    return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.asarray([r.seed for r in runs]))
+
+
+def stack_settings(settings: list[Any], runs: list[Run]):
+    """Per-run hyperparameters: the leaves of settings[run.setting], stacked along a leading run axis."""
+    return jax.tree.map(lambda *leaves: jnp.stack([jnp.asarray(leaves[r.setting]) for r in runs]), *settings)
+
+
+def run_mesh(devices=None) -> jax.sharding.Mesh:
+    devices = list(devices if devices is not None else jax.devices())
+    return jax.make_mesh((len(devices),), (RUN_AXIS,), axis_types=(AxisType.Auto,), devices=devices)
+
+
+@dataclasses.dataclass
+class SweepResult:
+    runs: list[Run]
+    state: Any              # final TrainState, leaves [R, ...]
+    metrics: Any            # per-chunk metrics, leaves [R, num_chunks, ...]
+    evaluations: Any        # Trainer.evaluate after every `evaluate_every` chunks, leaves [R, E, ...]
+    evaluation_chunks: list[int]  # chunk count after which each evaluation was taken
+
+
+def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed: int = 0,
+              devices=None, checkpoint_dir: str | Path | None = None, resume: bool = False,
+              checkpoint_every: int = 1, evaluate_every: int | None = None,
+              on_chunk: Callable[[int, int], None] | None = None,
+              loss_keys: tuple[str, ...] = ("loss",)) -> SweepResult:
+    """Train every (setting, seed) run of the sweep together; see the module docstring.
+
+    evaluate_every=None evaluates once at the end; k evaluates after every k chunks (and at the end).
+    on_chunk(done, total) is called after each chunk (progress display)."""
+    runs = plan_runs(len(settings), seeds)
+    mesh = run_mesh(devices)
+    num_devices = mesh.devices.size
+    padded = math.ceil(len(runs) / num_devices) * num_devices
+    # Pad with copies of the last run so every device gets the same number; dropped at the end.
+    padded_runs = runs + [runs[-1]] * (padded - len(runs))
+    per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    keys = jax.device_put(run_keys(base_seed, padded_runs), per_run)
+    hparams = jax.device_put(stack_settings(settings, padded_runs), per_run)
+    data = jax.device_put(data, replicated)
+
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
+    evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
+
+    state = init(keys, hparams, data)
+    num_chunks = trainer.num_chunks
+    eval_points = _evaluation_points(num_chunks, evaluate_every)
+    metric_shapes = jax.eval_shape(chunk, state, hparams, data)[1]
+    eval_shapes = jax.eval_shape(evaluate, state, hparams, data)
+    # Preallocated on the host: a checkpoint holds a fixed structure whatever the progress.
+    metrics = jax.tree.map(lambda s: np.zeros((s.shape[0], num_chunks) + s.shape[1:], s.dtype), metric_shapes)
+    evaluations = jax.tree.map(lambda s: np.zeros((s.shape[0], len(eval_points)) + s.shape[1:], s.dtype),
+                               eval_shapes)
+    done = 0
+
+    manager = _checkpoint_manager(checkpoint_dir) if checkpoint_dir is not None else None
+    if manager is not None and resume and manager.latest_step() is not None:
+        done, state, metrics, evaluations = _restore(manager, state, metrics, evaluations)
+    if on_chunk is not None:
+        on_chunk(done, num_chunks)
+
+    while done < num_chunks:
+        state, chunk_metrics = chunk(state, hparams, data)
+        chunk_metrics = jax.device_get(chunk_metrics)
+        jax.tree.map(lambda buf, m: buf.__setitem__((slice(None), done), m), metrics, chunk_metrics)
+        _check_finite(chunk_metrics, padded_runs, done, loss_keys)
+        done += 1
+        if done in eval_points:
+            jax.tree.map(lambda buf, e: buf.__setitem__((slice(None), eval_points.index(done)), e),
+                         evaluations, jax.device_get(evaluate(state, hparams, data)))
+        if manager is not None and (done % checkpoint_every == 0 or done == num_chunks):
+            _save(manager, done, state, metrics, evaluations)
+        if on_chunk is not None:
+            on_chunk(done, num_chunks)
+    if manager is not None:
+        manager.wait_until_finished()
+        manager.close()
+
+    keep = slice(0, len(runs))
+    trim = lambda tree: jax.tree.map(lambda x: x[keep], tree)  # noqa: E731
+    return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points)
+
+
+def _evaluation_points(num_chunks: int, every: int | None) -> list[int]:
+    points = list(range(every, num_chunks + 1, every)) if every else []
+    return points if points and points[-1] == num_chunks else points + [num_chunks]
+
+
+def _check_finite(chunk_metrics, runs: list[Run], chunk_index: int, loss_keys) -> None:
+    if not isinstance(chunk_metrics, dict):
+        return
+    for name in loss_keys:
+        if name not in chunk_metrics:
+            continue
+        loss = np.asarray(chunk_metrics[name]).reshape(len(runs), -1)
+        bad = ~np.isfinite(loss)
+        if bad.any():
+            run_index, step = map(int, np.argwhere(bad)[0])
+            run = runs[run_index]
+            raise TrainingDiverged(
+                f"NaN {name} in run {run_index} (seed {run.seed}, setting {run.setting}) at chunk "
+                f"{chunk_index}, step {step} of the chunk")
+
+
+# ---------------------------------------------------------------------------------- checkpoints
+def _checkpoint_manager(directory):
+    import orbax.checkpoint as ocp
+    options = ocp.CheckpointManagerOptions(
+        preservation_policy=ocp.checkpoint_managers.LatestN(2),
+        enable_async_checkpointing=False)
+    return ocp.CheckpointManager(Path(directory).absolute(), options=options)
+
+
+def _to_storable(tree):
+    # Typed PRNG keys are stored as their raw uint32 data.
+    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+
+
+def _is_key(x) -> bool:
+    return isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _save(manager, done, state, metrics, evaluations) -> None:
+    import orbax.checkpoint as ocp
+    item = {"state": _to_storable(state), "metrics": metrics, "evaluations": evaluations}
+    manager.save(done, args=ocp.args.StandardSave(item))
+
+
+def _restore(manager, state, metrics, evaluations):
+    import orbax.checkpoint as ocp
+    step = manager.latest_step()
+    template = {"state": _to_storable(state), "metrics": metrics, "evaluations": evaluations}
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    # Re-wrap raw key data as typed keys where the live state has keys.
+    new_state = jax.tree.map(
+        lambda live, stored: jax.random.wrap_key_data(stored, impl=jax.random.key_impl(live))
+        if _is_key(live) else stored, state, restored["state"])
+    as_host = lambda tree: jax.tree.map(np.asarray, tree)  # noqa: E731
+    return step, new_state, as_host(restored["metrics"]), as_host(restored["evaluations"])

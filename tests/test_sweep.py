@@ -1,0 +1,107 @@
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aodjax import sweep
+from toy_trainer import make_toy_trainer, toy_data
+
+SETTINGS = [{"lr": jnp.float32(0.05), "scale": jnp.float32(1.0)},
+            {"lr": jnp.float32(0.2), "scale": jnp.float32(1.0)}]
+
+
+def single_run(trainer, setting, seed, base_seed=0):
+    key = jax.random.fold_in(jax.random.key(base_seed), seed)
+    return trainer.train(key, setting, toy_data())
+
+
+def test_vmapped_sweep_equals_single_runs():
+    trainer = make_toy_trainer()
+    result = sweep.run_sweep(trainer, toy_data(), SETTINGS, seeds=[0, 1, 2])
+    assert len(result.runs) == 6
+    for r, run in enumerate(result.runs):
+        state, metrics = single_run(trainer, SETTINGS[run.setting], run.seed)
+        np.testing.assert_allclose(result.state["w"][r], state["w"], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(result.metrics["loss"][r], metrics["loss"], rtol=1e-5, atol=1e-6)
+    # Different seeds start from different parameters and end apart.
+    assert not np.allclose(result.state["w"][0], result.state["w"][1])
+
+
+def test_one_device_and_two_devices_agree():
+    assert jax.device_count() >= 2, "tests run with JAX_NUM_CPU_DEVICES=2 (conftest)"
+    trainer = make_toy_trainer()
+    one = sweep.run_sweep(trainer, toy_data(), SETTINGS, seeds=[0, 1, 2], devices=jax.devices()[:1])
+    two = sweep.run_sweep(trainer, toy_data(), SETTINGS, seeds=[0, 1, 2], devices=jax.devices()[:2])
+    np.testing.assert_allclose(one.state["w"], two.state["w"], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(one.evaluations["error"], two.evaluations["error"], rtol=1e-6, atol=1e-7)
+
+
+def test_seed_slices_cover_the_seeds_and_reproduce_the_full_sweep():
+    assert sweep.seeds_of_slice(10, None) == list(range(10))
+    slices = [sweep.seeds_of_slice(10, (i, 3)) for i in range(3)]
+    assert sum(slices, []) == list(range(10))
+    trainer = make_toy_trainer()
+    full = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds=list(range(4)))
+    part = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds=sweep.seeds_of_slice(4, (1, 2)))
+    np.testing.assert_allclose(part.state["w"], full.state["w"][2:], rtol=1e-6)
+    with pytest.raises(ValueError, match="--slice"):
+        sweep.parse_slice("3/3")
+
+
+def test_periodic_evaluation():
+    trainer = make_toy_trainer(num_chunks=4)
+    result = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds=[0], evaluate_every=2)
+    assert result.evaluation_chunks == [2, 4]
+    assert result.evaluations["error"].shape == (1, 2)
+    assert result.evaluations["error"][0, 1] < result.evaluations["error"][0, 0]
+
+
+def test_nan_loss_names_seed_and_step():
+    trainer = make_toy_trainer()
+    bad = [{"lr": jnp.float32(0.05), "scale": jnp.float32(np.nan)}]
+    with pytest.raises(sweep.TrainingDiverged, match=r"seed 0.*chunk 0, step 0"):
+        sweep.run_sweep(trainer, toy_data(), bad, seeds=[0])
+
+
+RESUMABLE_SCRIPT = """
+import json, os, signal, sys
+sys.path.insert(0, {tests!r})
+import jax, numpy as np, jax.numpy as jnp
+from aodjax import sweep
+from toy_trainer import make_toy_trainer, toy_data
+kill_after = int(sys.argv[1])
+def on_chunk(done, total):
+    if done == kill_after:
+        os.kill(os.getpid(), signal.SIGKILL)
+settings = [{{"lr": jnp.float32(0.05), "scale": jnp.float32(1.0)}}]
+result = sweep.run_sweep(make_toy_trainer(num_chunks=6), toy_data(), settings, seeds=[0, 1, 2],
+                         checkpoint_dir=sys.argv[2], resume=True, evaluate_every=2, on_chunk=on_chunk)
+json.dump({{"w": np.asarray(result.state["w"]).tolist(), "loss": np.asarray(result.metrics["loss"]).tolist(),
+           "error": np.asarray(result.evaluations["error"]).tolist()}}, open(sys.argv[3], "w"))
+"""
+
+
+def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
+    script = tmp_path / "resumable.py"
+    script.write_text(RESUMABLE_SCRIPT.format(tests=str(Path(__file__).parent)))
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "2"}
+    run = lambda kill, ckpt, out: subprocess.run(  # noqa: E731
+        [sys.executable, str(script), str(kill), str(tmp_path / ckpt), str(tmp_path / out)],
+        env=env, capture_output=True, text=True, timeout=300)
+    killed = run(3, "ckpt", "never.json")
+    assert killed.returncode == -9, killed.stderr
+    assert not (tmp_path / "never.json").exists()
+    resumed = run(-1, "ckpt", "resumed.json")
+    assert resumed.returncode == 0, resumed.stderr
+    clean = run(-1, "ckpt_clean", "clean.json")
+    assert clean.returncode == 0, clean.stderr
+    a = json.loads((tmp_path / "resumed.json").read_text())
+    b = json.loads((tmp_path / "clean.json").read_text())
+    for name in ("w", "loss", "error"):
+        np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]))
