@@ -1,0 +1,1 @@
+"""Precompute: the AVD reader/writer, synthetic data, features and bundles for aodjax."""
