@@ -123,6 +123,9 @@ def read_avd(root: str | os.PathLike, scans: list[str] | None = None) -> ViewGra
         scans = sorted(p.name for p in root.iterdir() if p.is_dir() and SCAN_NAME.match(p.name))
         if not scans:
             raise _error(str(root), "no scan folders (<Home|Office>_NNN_N) in the AVD root")
+    duplicates = sorted({scan for scan in scans if scans.count(scan) > 1})
+    if duplicates:
+        raise _error(duplicates[0], "scan listed twice")
     parsed = [_read_scan(root, scan, instance_ids) for scan in scans]
 
     sizes = {scan.image_size for scan in parsed}
@@ -228,7 +231,9 @@ def _read_moves(scan: str, annotations: dict, image_names: list[str]) -> np.ndar
     next_table = np.full((len(image_names), NUM_MOVES), -1, np.int32)
     for i, name in enumerate(image_names):
         for move_index, move in enumerate(MOVES):
-            target = annotations[name].get(move)
+            if move not in annotations[name]:
+                raise _error(where, "move missing (\"\" marks an impossible move)", image=name, field=move)
+            target = annotations[name][move]
             if not isinstance(target, str):
                 raise _error(where, f"expected an image name or \"\", got {target!r}", image=name, field=move)
             if target == "":  # impossible move
@@ -368,6 +373,7 @@ def write_instance_map(root: str | os.PathLike, names_by_id: dict[int, str]) -> 
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; the dataset is for everyone
         os.replace(tmp, root / INSTANCE_MAP_FILE)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -385,6 +391,7 @@ def write_avd_scan(root: str | os.PathLike, scan: ScanRecord) -> None:
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{scan.name}.", suffix=".tmp"))
     try:
+        os.chmod(tmp, 0o755)  # mkdtemp makes it private; the scan folder is for everyone
         _write_images(tmp, scan)
         (tmp / ANNOTATIONS_FILE).write_text(json.dumps(_annotations(scan), indent=1) + "\n")
         scipy.io.savemat(str(tmp / IMAGE_STRUCTS_FILE),

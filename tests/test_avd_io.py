@@ -255,6 +255,16 @@ def test_missing_scan_folder(root):
         read_avd(root, ["Home_001_1", "Home_009_1"])
 
 
+def test_scan_listed_twice(root):
+    with pytest.raises(AVDFormatError, match="Home_001_1: scan listed twice"):
+        read_avd(root, ["Home_001_1", "Home_001_1"])
+
+
+def test_missing_move_key(root, tmp_path):
+    edit_annotations(root, lambda a: a["000110000020101.jpg"].pop("rotate_cw"))
+    assert_read_fails(root, "image 000110000020101.jpg: rotate_cw: move missing", tmp_path)
+
+
 def test_missing_root(tmp_path):
     with pytest.raises(AVDFormatError, match="AVD root folder not found"):
         read_avd(tmp_path / "nowhere")
