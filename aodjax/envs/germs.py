@@ -1,0 +1,200 @@
+"""GERMS active recognition environment (Malmir et al. 2015, Sec. 3; germs-format.md): pure, jit/vmap.
+
+A TrackSet holds the tracks of one arm and split as padded arrays: per track the frames sorted by wrist
+pose, each frame's belief over the objects, the track's label and arm. The state is the naive-Bayes fused
+belief of the frames seen so far (Eq. 1), kept in log space; an action rotates the wrist by one of ten
+offsets and the next frame is the frame of the same track whose pose is nearest to the new wrist pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+# Wrist encoder: 4096 ticks a turn (12-bit Dynamixel encoder, Sec. 2.5), so pi = 2048 ticks.
+TICKS_PER_TURN = 4096
+# The ten rotations of Sec. 3.2 in the public code's index order: 0..4 = -pi/64 .. -pi/4, 5..9 = +pi/64 .. +pi/4.
+ACTION_TICKS = np.array([-32, -64, -128, -256, -512, 32, 64, 128, 256, 512], np.int32)
+NUM_ACTIONS = len(ACTION_TICKS)
+ARMS = ("left", "right")
+# Pose of padding frames: farther from any wrist target (-4096 .. 8192) than every real pose (0 .. 4095).
+PAD_POSE = 1 << 20
+LOG_FLOOR = np.log(1e-30)   # log of a zero belief entry, so that one frame cannot veto a class for ever
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackSet:
+    """Tracks of one split as numpy arrays; frames of each track sorted by wrist pose, padded to F."""
+    beliefs: np.ndarray       # float32 [T, F, C]: per-frame belief (rows sum to 1; padding rows 0)
+    poses: np.ndarray         # int32 [T, F]: wrist pose in ticks, ascending; padding = PAD_POSE
+    lengths: np.ndarray       # int32 [T]: number of real frames of each track
+    labels: np.ndarray        # int32 [T]: object label (index into class_names)
+    arms: np.ndarray          # int8 [T]: index into ARMS
+    track_ids: np.ndarray     # int64 [T]: the file's track id t
+    rows: np.ndarray          # int64 [T, F]: row of each frame in the source arrays, -1 = padding
+    class_names: tuple[str, ...]  # [C]: object name of each label
+
+    @property
+    def num_tracks(self) -> int:
+        return int(self.lengths.shape[0])
+
+    @property
+    def num_classes(self) -> int:
+        return int(self.beliefs.shape[2])
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.lengths.sum())
+
+    def frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """(track, frame) index of every real frame, track-major."""
+        track = np.repeat(np.arange(self.num_tracks, dtype=np.int32), self.lengths)
+        frame = np.concatenate([np.arange(n, dtype=np.int32) for n in self.lengths])
+        return track, frame
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    range_rule: str = "clamp"   # "clamp" (the paper's wrist range) | "wrap" (the public code's DataLoader rule)
+    reward: str = "paper"       # "paper": +-10 on the fused prediction | "margin": +10 x (top1 - top2) if right
+    max_steps: int = 30
+
+
+@struct.dataclass
+class EnvParams:
+    log_beliefs: jax.Array    # float32 [T, F, C]: log of each frame's belief (floored at LOG_FLOOR)
+    poses: jax.Array          # int32 [T, F]
+    pose_min: jax.Array       # int32 [T]: lowest and highest pose of each track (the range ends)
+    pose_max: jax.Array       # int32 [T]
+    labels: jax.Array         # int32 [T]
+    start_track: jax.Array    # int32 [M]: every real frame is a start state
+    start_frame: jax.Array    # int32 [M]
+
+
+@struct.dataclass
+class EnvState:
+    track: jax.Array          # int32
+    frame: jax.Array          # int32: index into the track's frames
+    log_belief: jax.Array     # float32 [C]: log P(O | I_1..I_n), normalised
+    steps: jax.Array          # int32: moves taken
+
+
+def make_env_params(tracks: TrackSet) -> EnvParams:
+    last = tracks.lengths - 1
+    start_track, start_frame = tracks.frames()
+    log_beliefs = np.maximum(np.log(np.maximum(tracks.beliefs, 1e-38)), LOG_FLOOR).astype(np.float32)
+    return EnvParams(
+        log_beliefs=jnp.asarray(log_beliefs), poses=jnp.asarray(tracks.poses, jnp.int32),
+        pose_min=jnp.asarray(tracks.poses[:, 0], jnp.int32),
+        pose_max=jnp.asarray(tracks.poses[np.arange(tracks.num_tracks), last], jnp.int32),
+        labels=jnp.asarray(tracks.labels, jnp.int32),
+        start_track=jnp.asarray(start_track), start_frame=jnp.asarray(start_frame))
+
+
+# ------------------------------------------------------------------------------------------ belief
+def normalise_log(log_belief: jax.Array) -> jax.Array:
+    return log_belief - jax.nn.logsumexp(log_belief, axis=-1, keepdims=True)
+
+
+def fuse(log_belief: jax.Array, log_frame_belief: jax.Array) -> jax.Array:
+    """Eq. 1, naive Bayes: P(O | I_1..I_n) proportional to prod_i P(O | I_i), in log space."""
+    return normalise_log(log_belief + log_frame_belief)
+
+
+def observe(state: EnvState) -> jax.Array:
+    """The network's input: the accumulated belief B_t (probabilities)."""
+    return jnp.exp(state.log_belief)
+
+
+# ------------------------------------------------------------------------------------------ wrist
+def target_pose(pose, offset, pose_min, pose_max, rule: str):
+    """Wrist pose after a rotation by `offset` ticks, with the range ends handled by `rule`."""
+    p = pose + offset
+    if rule == "clamp":
+        return jnp.clip(p, pose_min, pose_max)
+    if rule == "wrap":
+        # DataLoader.get_data_for_pose of the public code, its three cases as written (germs-format.md).
+        return jnp.where(p > pose_max, p - pose_max,
+               jnp.where((p > 0) & (p < pose_min), pose_max - p,
+               jnp.where(p < 0, pose_max - (pose_min - p), p)))
+    raise ValueError(f"range_rule must be 'clamp' or 'wrap', not {rule!r}")
+
+
+def nearest_frame(poses: jax.Array, target) -> jax.Array:
+    """Frame of the track whose pose is nearest to target (first of ties); padding poses never win."""
+    return jnp.argmin(jnp.abs(poses - target)).astype(jnp.int32)
+
+
+def correct_and_margin(log_belief: jax.Array, label) -> tuple[jax.Array, jax.Array]:
+    belief = jnp.exp(log_belief)
+    top2 = jax.lax.top_k(belief, 2)[0]
+    return jnp.argmax(log_belief) == label, top2[0] - top2[1]
+
+
+def reward_of(log_belief: jax.Array, label, kind: str) -> jax.Array:
+    """Sec. 3.2: +-10 on whether argmax of the fused belief is the label; 'margin': the public code's +10 x margin."""
+    correct, margin = correct_and_margin(log_belief, label)
+    if kind == "paper":
+        return jnp.where(correct, 10.0, -10.0)
+    if kind == "margin":
+        return jnp.where(correct, 10.0 * margin, -10.0)
+    raise ValueError(f"reward must be 'paper' or 'margin', not {kind!r}")
+
+
+# ------------------------------------------------------------------------------------------ gymnax API
+def reset_to(params: EnvParams, config: EnvConfig, track, frame) -> tuple[jax.Array, EnvState]:
+    """Start from a given frame: the state is that frame's belief alone (Alg. 1 lines 6-9)."""
+    state = EnvState(track=jnp.asarray(track, jnp.int32), frame=jnp.asarray(frame, jnp.int32),
+                     log_belief=normalise_log(params.log_beliefs[track, frame]), steps=jnp.int32(0))
+    return observe(state), state
+
+
+def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, EnvState]:
+    """A start frame drawn uniformly from all frames of the set (Alg. 1 line 4)."""
+    i = jax.random.randint(key, (), 0, params.start_track.shape[0])
+    return reset_to(params, config, params.start_track[i], params.start_frame[i])
+
+
+def step(key: jax.Array, state: EnvState, action, params: EnvParams, config: EnvConfig):
+    """Rotate the wrist by ACTION_TICKS[action], look at the nearest frame, fuse its belief (Alg. 1 lines 12-14)."""
+    del key  # the transition is deterministic
+    t = state.track
+    pose = target_pose(params.poses[t, state.frame], jnp.asarray(ACTION_TICKS)[action],
+                       params.pose_min[t], params.pose_max[t], config.range_rule)
+    frame = nearest_frame(params.poses[t], pose)
+    log_belief = fuse(state.log_belief, params.log_beliefs[t, frame])
+    new_state = EnvState(track=t, frame=frame, log_belief=log_belief, steps=state.steps + 1)
+    reward = reward_of(log_belief, params.labels[t], config.reward)
+    correct, _ = correct_and_margin(log_belief, params.labels[t])
+    truncated = new_state.steps >= config.max_steps
+    return observe(new_state), new_state, reward, jnp.bool_(False), truncated, {"correct": correct}
+
+
+# ------------------------------------------------------------------------------------------ evaluation
+def accuracy_curve(key: jax.Array, params: EnvParams, config: EnvConfig, steps: int,
+                   select_action: Callable[[jax.Array, jax.Array], jax.Array]) -> jax.Array:
+    """Sec. 4: accuracy of argmax of the fused belief after 0..steps moves, every frame a start state.
+
+    select_action(key, belief [C]) -> action. Returns float32 [steps + 1] (entry 0: the first frame alone)."""
+
+    def rollout(key, track, frame):
+        _, state = reset_to(params, config, track, frame)
+
+        def move(state, key):
+            k_act, k_step = jax.random.split(key)
+            action = select_action(k_act, observe(state))
+            _, state, _, _, _, info = step(k_step, state, action, params, config)
+            return state, info["correct"]
+
+        first = jnp.argmax(state.log_belief) == params.labels[track]
+        _, correct = jax.lax.scan(move, state, jax.random.split(key, steps))
+        return jnp.concatenate([first[None], correct])
+
+    keys = jax.random.split(key, params.start_track.shape[0])
+    correct = jax.vmap(rollout)(keys, params.start_track, params.start_frame)
+    return correct.mean(axis=0, dtype=jnp.float32)

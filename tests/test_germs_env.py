@@ -1,0 +1,83 @@
+"""The GERMS environment against plain Python: naive-Bayes fusion, nearest pose, both range rules."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aodjax.envs import germs
+
+
+def python_wrap(p, lo, hi):
+    """DataLoader.get_data_for_pose of the public code, transcribed."""
+    if p > hi:
+        p = p - hi
+    elif 0 < p < lo:
+        p = hi - p
+    elif p < 0:
+        p = hi - (lo - p)
+    return p
+
+
+def python_nearest(poses, target):
+    best = 0
+    for i, pose in enumerate(poses):
+        if abs(pose - target) < abs(poses[best] - target):
+            best = i
+    return best
+
+
+def test_fusion_equals_direct_product():
+    rng = np.random.default_rng(0)
+    frames = rng.dirichlet(np.ones(7) * 0.5, 6).astype(np.float32)
+    log_b = germs.normalise_log(jnp.log(frames[0]))
+    for x in frames[1:]:
+        log_b = germs.fuse(log_b, jnp.log(x))
+    product = np.prod(frames.astype(np.float64), axis=0)
+    np.testing.assert_allclose(np.exp(log_b), product / product.sum(), rtol=1e-5)
+
+
+def test_public_code_wrap_cases():
+    for p, expected in [(90, 1910), (-30, 1870), (2050, 50)]:
+        assert python_wrap(p, 100, 2000) == expected
+        assert int(germs.target_pose(p, 0, 100, 2000, "wrap")) == expected
+    assert int(germs.target_pose(90, 0, 100, 2000, "clamp")) == 100
+    assert int(germs.target_pose(2050, 0, 100, 2000, "clamp")) == 2000
+
+
+def test_range_rules_and_nearest_pose_against_python():
+    rng = np.random.default_rng(1)
+    poses = np.sort(rng.choice(np.arange(200, 2300), 40, replace=False)).astype(np.int32)
+    padded = np.concatenate([poses, np.full(5, germs.PAD_POSE, np.int32)])
+    lo, hi = int(poses[0]), int(poses[-1])
+    starts = rng.integers(-700, 3100, 300)
+    offsets = rng.choice(germs.ACTION_TICKS, 300)
+    for rule in ("clamp", "wrap"):
+        got_pose = np.asarray(jax.vmap(lambda p, o: germs.target_pose(p, o, lo, hi, rule))(starts, offsets))
+        got_frame = np.asarray(jax.vmap(lambda t: germs.nearest_frame(jnp.asarray(padded), t))(got_pose))
+        for s, o, gp, gf in zip(starts, offsets, got_pose, got_frame):
+            want = min(max(s + o, lo), hi) if rule == "clamp" else python_wrap(s + o, lo, hi)
+            assert gp == want
+            assert gf == python_nearest(list(poses), want)
+
+
+def test_step_follows_track_and_rewards():
+    # one track of 3 classes, poses 0, 100, ..., 900; frame k believes class k % 3 most
+    poses = np.arange(10, dtype=np.int32)[None] * 100
+    beliefs = np.full((1, 10, 3), 0.1, np.float32)
+    beliefs[0, np.arange(10), np.arange(10) % 3] = 0.8
+    tracks = germs.TrackSet(beliefs=beliefs, poses=poses, lengths=np.array([10], np.int32),
+                            labels=np.array([1], np.int32), arms=np.zeros(1, np.int8),
+                            track_ids=np.zeros(1, np.int64), rows=np.arange(10)[None],
+                            class_names=("a", "b", "c"))
+    params = germs.make_env_params(tracks)
+    for reward_kind in ("paper", "margin"):
+        config = germs.EnvConfig(reward=reward_kind)
+        _, state = germs.reset_to(params, config, 0, 1)       # frame 1 (pose 100) says class 1
+        _, state, reward, term, trunc, info = germs.step(jax.random.key(0), state, 7, params, config)  # +128
+        assert int(state.frame) == 2 and int(state.steps) == 1 and not bool(term)
+        fused = np.array([0.1 * 0.1, 0.8 * 0.1, 0.1 * 0.8])   # tie between classes 1 and 2: argmax picks 1
+        np.testing.assert_allclose(np.exp(state.log_belief), fused / fused.sum(), rtol=1e-5)
+        assert bool(info["correct"]) and float(reward) == (10.0 if reward_kind == "paper" else pytest.approx(0.0))
+        _, state, reward, *_ = germs.step(jax.random.key(0), state, 0, params, config)  # -32 from 200 -> frame 2
+        assert int(state.frame) == 2 and float(reward) == -10.0

@@ -1,0 +1,89 @@
+"""The GERMS belief-file reader on small pickles written here, and its one-line errors."""
+
+import pickle
+import re
+
+import numpy as np
+import pytest
+
+from aodjax.envs.germs import PAD_POSE
+from precompute.germs_io import GermsFormatError, read_germs, read_germs_pickle, write_germs_pickle
+
+
+def small_split(rng, num_classes=4, tracks=((0, 5), (1, 3), (2, 4))):
+    """(x, p, y, t) with tracks of the given (label, length), frames shuffled."""
+    x, p, y, t = [], [], [], []
+    for track_id, (label, length) in enumerate(tracks):
+        x.append(rng.dirichlet(np.ones(num_classes), length))
+        p.append(rng.choice(np.arange(100, 2100), length, replace=False))
+        y += [label] * length
+        t += [10 + track_id] * length
+    x, p, y, t = np.concatenate(x), np.concatenate(p), np.array(y), np.array(t)
+    shuffle = rng.permutation(len(y))
+    return x[shuffle], p[shuffle], y[shuffle], t[shuffle]
+
+
+def test_roundtrip_sorted_by_pose(tmp_path):
+    rng = np.random.default_rng(0)
+    x, p, y, t = small_split(rng)
+    names = {"amoeba": 0, "bacterium": 1, "cancer": 2, "dust": 3}
+    path = write_germs_pickle(tmp_path / "train-left.pickle", x, p, y, t, names)
+    ts = read_germs_pickle(path)
+    assert ts.num_tracks == 3 and ts.num_frames == len(y) and ts.num_classes == 4
+    assert list(ts.lengths) == [5, 3, 4] and list(ts.labels) == [0, 1, 2] and set(ts.arms) == {0}
+    assert ts.class_names == ("amoeba", "bacterium", "cancer", "dust")
+    for k in range(3):
+        n = ts.lengths[k]
+        assert np.all(np.diff(ts.poses[k, :n]) >= 0) and np.all(ts.poses[k, n:] == PAD_POSE)
+        np.testing.assert_array_equal(ts.poses[k, :n], p[ts.rows[k, :n]])
+        np.testing.assert_allclose(ts.beliefs[k, :n], x[ts.rows[k, :n]], rtol=1e-6)
+
+
+def test_python2_bytes_keys_and_label_remapping(tmp_path):
+    rng = np.random.default_rng(1)
+    x, p, y, t = small_split(rng)
+    train = {b"amoeba": 0, b"bacterium": 1, b"cancer": 2, b"dust": 3}
+    with open(tmp_path / "train-right.pickle", "wb") as f:
+        pickle.dump((x, p, y, t, train), f, protocol=2)
+    # the test file numbers the same objects differently; labels 0, 1, 2 there = cancer, dust, amoeba
+    test = {b"cancer": 0, b"dust": 1, b"amoeba": 2, b"bacterium": 3}
+    with open(tmp_path / "test-right.pickle", "wb") as f:
+        pickle.dump((x, p.astype(np.float64), y, t, test), f, protocol=2)
+    sets = read_germs(tmp_path, "right", splits=("train", "test"))
+    assert list(sets["train"].labels) == [0, 1, 2] and set(sets["train"].arms) == {1}
+    assert list(sets["test"].labels) == [2, 3, 0]
+    assert sets["test"].class_names == sets["train"].class_names
+
+
+@pytest.mark.parametrize("corrupt, message", [
+    (lambda d: d[:4], "5-tuple"),
+    (lambda d: (d[0], d[1][:-1], *d[2:]), "p: length"),
+    (lambda d: (d[0], np.where(np.arange(len(d[1])) == 2, 5000, d[1]), *d[2:]), "p[2]: pose 5000"),
+    (lambda d: (d[0] * 2, *d[1:]), "x[0]: not a belief"),
+    (lambda d: (d[0], d[1], np.where(np.arange(len(d[2])) == 1, 7, d[2]), *d[3:]), "y[1]: label 7"),
+    (lambda d: (*d[:4], {"amoeba": 0, "bacterium": 0}), "two names share a label"),
+    (lambda d: (d[0], d[1], np.where(np.arange(len(d[2])) == 0, 3, d[2]), d[3], d[4]), "holds two labels"),
+])
+def test_malformed_files_name_file_and_entry(tmp_path, corrupt, message):
+    rng = np.random.default_rng(2)
+    x, p, y, t = small_split(rng, tracks=((0, 4),))
+    data = corrupt((x, p, y, t, {"amoeba": 0, "bacterium": 1, "cancer": 2, "dust": 3}))
+    path = tmp_path / "val-left.pickle"
+    with open(path, "wb") as f:
+        pickle.dump(data, f, protocol=2)
+    with pytest.raises(GermsFormatError, match=re.escape(message)) as err:
+        read_germs_pickle(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_unknown_object_and_missing_file(tmp_path):
+    rng = np.random.default_rng(3)
+    x, p, y, t = small_split(rng, tracks=((0, 3),))
+    path = write_germs_pickle(tmp_path / "test-left.pickle", x, p, y, t, {"zebra": 0, "b": 1, "c": 2, "d": 3})
+    with pytest.raises(GermsFormatError, match="'zebra' is not in the train split"):
+        read_germs_pickle(path, obj2label={"a": 0, "b": 1, "c": 2, "d": 3})
+    with pytest.raises(GermsFormatError, match="file not found"):
+        read_germs_pickle(tmp_path / "train-left.pickle")
+    (tmp_path / "bad-left.pickle").write_bytes(b"not a pickle")
+    with pytest.raises(GermsFormatError, match="not a readable pickle"):
+        read_germs_pickle(tmp_path / "bad-left.pickle")
