@@ -121,8 +121,8 @@ def read_avd(root: str | os.PathLike, scans: list[str] | None = None) -> ViewGra
     instance_ids = read_instance_map(root)
     if scans is None:
         scans = sorted(p.name for p in root.iterdir() if p.is_dir() and SCAN_NAME.match(p.name))
-        if not scans:
-            raise _error(str(root), "no scan folders (<Home|Office>_NNN_N) in the AVD root")
+    if not scans:
+        raise _error(str(root), "no scans given, or no scan folders (<Home|Office>_NNN_N) in the AVD root")
     duplicates = sorted({scan for scan in scans if scans.count(scan) > 1})
     if duplicates:
         raise _error(duplicates[0], "scan listed twice")

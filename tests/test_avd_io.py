@@ -274,6 +274,8 @@ def test_root_without_scans(tmp_path):
     write_instance_map(tmp_path, INSTANCES)
     with pytest.raises(AVDFormatError, match="no scan folders"):
         read_avd(tmp_path)
+    with pytest.raises(AVDFormatError, match="no scans given"):
+        read_avd(tmp_path, [])
 
 
 # ====================================================================== ViewGraph bundle
