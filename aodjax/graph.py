@@ -121,16 +121,19 @@ class ViewGraph:
         return graph
 
 
-def write_json_atomic(path: str | os.PathLike, obj) -> None:
-    """JSON to a temporary file in the same folder, then rename: readers never see half a file."""
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Text to a temporary file in the same folder, then rename: readers never see half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-            f.write("\n")
+            f.write(text)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_json_atomic(path: str | os.PathLike, obj) -> None:
+    write_text_atomic(path, json.dumps(obj, indent=2) + "\n")

@@ -1,0 +1,237 @@
+"""The `aodjax` command: precompute, train, sweep, merge, eval, report, bench, train-all.
+
+Every subcommand prints one clear line and exits with status 2 on bad input (a wrong path, a config
+with an unknown key, a bundle from another version) instead of a traceback; AODJAX_DEBUG=1 shows it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import pkgutil
+import sys
+import time
+from pathlib import Path
+
+DATA = Path(os.environ.get("AODJAX_DATA", "data"))
+SYNTHETIC_AVD = DATA / "synthetic-avd"
+SYNTHETIC_AVD_OBJECTS = DATA / "synthetic-avd-objects"
+AVD_BUNDLE = DATA / "bundles" / "synthetic-avd"
+SYNTHETIC_GERMS = DATA / "synthetic-germs"
+GERMS_BELIEFS = DATA / "germs-beliefs" / "synthetic-germs"
+
+
+class Stages:
+    """Prints each stage as it starts and its time when it ends; a summary at the end."""
+
+    def __init__(self):
+        self.times: list[tuple[str, float]] = []
+
+    @contextlib.contextmanager
+    def stage(self, name: str):
+        print(f"\n=== {name}", flush=True)
+        start = time.perf_counter()
+        yield
+        elapsed = time.perf_counter() - start
+        self.times.append((name, elapsed))
+        print(f"=== {name}: {elapsed:.1f} s", flush=True)
+
+    def summary(self) -> str:
+        total = sum(t for _, t in self.times)
+        width = max((len(n) for n, _ in self.times), default=5)
+        rows = [f"  {n:<{width}}  {t:8.1f} s" for n, t in self.times]
+        return "\n".join(["Stage times:", *rows, f"  {'total':<{width}}  {total:8.1f} s"])
+
+
+# ------------------------------------------------------------------------------------ precompute
+def precompute(args, stages: Stages | None = None) -> None:
+    stages = stages or Stages()
+    from precompute.pipeline import precompute_avd
+
+    if args.avd_root is None:
+        from precompute.synth.avd_render import render_synthetic_avd
+        with stages.stage("render synthetic AVD homes"):
+            render_synthetic_avd(root=SYNTHETIC_AVD, objects_root=SYNTHETIC_AVD_OBJECTS, workers=args.workers)
+        avd_root, objects_root, bundle = SYNTHETIC_AVD, SYNTHETIC_AVD_OBJECTS, AVD_BUNDLE
+    else:
+        avd_root, objects_root = Path(args.avd_root), args.objects_root
+        bundle = Path(args.bundle or DATA / "bundles" / Path(args.avd_root).name)
+    with stages.stage(f"precompute AVD bundle -> {bundle}"):
+        precompute_avd(avd_root, bundle, objects_root=objects_root, backbone=args.backbone, weights=args.weights)
+    if not args.skip_germs:
+        from precompute.synth import germs_render
+        if args.germs_beliefs is None:
+            with stages.stage("render synthetic GERMS and its beliefs"):
+                germs_render.render_and_precompute(frames_root=SYNTHETIC_GERMS, beliefs_root=GERMS_BELIEFS,
+                                                   workers=args.workers)
+        else:
+            from precompute.germs_io import read_belief_files
+            with stages.stage(f"check GERMS belief files in {args.germs_beliefs}"):
+                read_belief_files(args.germs_beliefs)
+
+
+# ---------------------------------------------------------------------------------------- train
+def train(args) -> None:
+    from aodjax.sweep import parse_slice
+    from experiments.run import run_config
+    for config in args.configs:
+        run_config(config, args.out, seeds=args.seeds, slice_=parse_slice(getattr(args, "slice", None)),
+                   resume=args.resume, checkpoint_root=args.checkpoints)
+
+
+def evaluate(args) -> None:
+    from experiments.run import run_config
+    from aodjax.config import load_config
+    for config in args.configs:
+        name = load_config(config)["experiment"]["name"]
+        if not (Path(args.checkpoints) / name).is_dir():
+            raise FileNotFoundError(f"{config}: no checkpoints in {Path(args.checkpoints) / name}; run `aodjax train` first")
+        run_config(config, args.out, seeds=args.seeds, resume=True, checkpoint_root=args.checkpoints)
+
+
+def merge(args) -> None:
+    from experiments.run import merge_slices
+    print(merge_slices(args.slices, args.output))
+
+
+def report(args) -> None:
+    from experiments.report import write_report
+    print(write_report(args.out, data_metas()))
+
+
+def data_metas() -> dict[str, dict]:
+    import json
+    metas = {}
+    for name, path in (("synthetic-avd", AVD_BUNDLE / "meta.json"), ("synthetic-germs", GERMS_BELIEFS / "meta.json")):
+        if path.is_file():
+            metas[name] = json.loads(path.read_text())
+    return metas
+
+
+# ---------------------------------------------------------------------------------------- bench
+def bench(args) -> None:
+    import json
+
+    import experiments.bench as bench_pkg
+    from experiments.report import bench_table
+    names = [m.name for m in pkgutil.iter_modules(bench_pkg.__path__)]
+    for name in args.only or names:
+        print(f"\n=== bench {name}", flush=True)
+        importlib.import_module(f"experiments.bench.{name}").main(quick=args.quick)
+    path = Path(os.environ.get("AODJAX_RESULTS", "results")) / "bench.json"
+    if path.is_file():
+        print("\n" + bench_table(json.loads(path.read_text())))
+
+
+# ------------------------------------------------------------------------------------ train-all
+def train_all(args) -> None:
+    from experiments.report import write_report
+    from experiments.run import experiment_configs, run_config
+    stages = Stages()
+    args.avd_root = args.objects_root = args.bundle = args.germs_beliefs = args.weights = None
+    args.skip_germs = False
+    precompute(args, stages)
+    configs = experiment_configs()
+    for i, config in enumerate(configs, 1):
+        with stages.stage(f"[{i}/{len(configs)}] experiment {config.stem}"):
+            run_config(config, args.out, seeds=args.seeds, resume=args.resume, checkpoint_root=args.checkpoints)
+    with stages.stage("report"):
+        print(write_report(args.out, data_metas()))
+    print("\n" + stages.summary())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="aodjax", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+
+    def data_options(p):
+        p.add_argument("--workers", type=int, default=2, help="parallel processes for rendering")
+        p.add_argument("--backbone", default=None,
+                       help="backbone of the AVD view features (default: the synthetic default in precompute.pipeline)")
+
+    p = sub.add_parser("precompute", formatter_class=fmt,
+                       help="render the synthetic data (when no path is given) and build the array bundles")
+    p.add_argument("--avd-root", help="a real AVD root (scan folders + instance_id_map.txt) instead of the synthetic homes")
+    p.add_argument("--objects-root", help="folder of instance images (annotations.json) to train the detector on")
+    p.add_argument("--bundle", help="where the AVD bundle goes (default data/bundles/<root name>)")
+    p.add_argument("--weights", help="backbone weights file in torchvision's layout (safetensors/npz); "
+                                     "default: seeded initialisation")
+    p.add_argument("--germs-beliefs", help="folder of the public GERMS belief pickles instead of synthetic GERMS")
+    p.add_argument("--skip-germs", action="store_true", help="only the AVD bundle")
+    data_options(p)
+    p.set_defaults(func=precompute)
+
+    def run_options(p, many=True):
+        p.add_argument("configs", nargs="+" if many else 1, metavar="CONFIG",
+                       help="experiment config(s), e.g. experiments/configs/tam_table3.toml")
+        p.add_argument("--seeds", type=int, help="number of seeds (overrides [run] seeds of the config)")
+        p.add_argument("--out", default="results", help="results folder")
+        p.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (orbax)")
+
+    p = sub.add_parser("train", formatter_class=fmt, help="run experiment configs (all seeds vmapped, sharded over devices)")
+    run_options(p)
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint of a killed run")
+    p.set_defaults(func=train)
+
+    p = sub.add_parser("sweep", formatter_class=fmt,
+                       help="one config over a slice of its seeds, for spreading a sweep over independent jobs")
+    run_options(p)
+    p.add_argument("--slice", help="i/n: run the i-th of n contiguous seed blocks (then `aodjax merge`)")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.set_defaults(func=train)
+
+    p = sub.add_parser("merge", formatter_class=fmt, help="combine the results files of seed slices")
+    p.add_argument("slices", nargs="+", help="results/<name>.slice-i-of-n.json files")
+    p.add_argument("--output", required=True, help="merged results file, e.g. results/tam_table3.json")
+    p.set_defaults(func=merge)
+
+    p = sub.add_parser("eval", formatter_class=fmt,
+                       help="rebuild the results of configs from their finished checkpoints, without training")
+    run_options(p)
+    p.set_defaults(func=evaluate)
+
+    p = sub.add_parser("report", formatter_class=fmt, help="write results/report.md from the results files")
+    p.add_argument("--out", default="results", help="results folder")
+    p.set_defaults(func=report)
+
+    p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")
+    p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
+    p.add_argument("--only", nargs="*", help="benchmark modules to run (experiments/bench/<name>.py)")
+    p.set_defaults(func=bench)
+
+    p = sub.add_parser("train-all", formatter_class=fmt,
+                       help="render, precompute, run every experiment config and write the report")
+    data_options(p)
+    p.add_argument("--seeds", type=int, help="override the seeds of every config")
+    p.add_argument("--out", default="results", help="results folder")
+    p.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (orbax)")
+    p.add_argument("--resume", action="store_true", help="continue killed experiments from their checkpoints")
+    p.set_defaults(func=train_all)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from aodjax.config import ConfigError
+    from aodjax.graph import BundleError
+    from aodjax.sweep import TrainingDiverged
+    expected = (ConfigError, BundleError, TrainingDiverged, FileNotFoundError, PermissionError, ValueError)
+    try:
+        args.func(args)
+    except expected as e:
+        if os.environ.get("AODJAX_DEBUG"):
+            raise
+        print(f"aodjax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # e.g. a full disk or an unwritable results folder
+        print(f"aodjax {args.command}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

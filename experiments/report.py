@@ -1,0 +1,95 @@
+"""results/report.md: a header saying what produced the numbers, then one section per paper."""
+
+from __future__ import annotations
+
+import datetime
+import importlib
+import json
+from pathlib import Path
+
+from aodjax.graph import write_text_atomic
+from aodjax.results import machine, versions
+from experiments.run import RUNNER_MODULES
+
+PAPER_TITLES = {
+    "TAM": "TAM: DQN active object detection with a training algorithm based on memory (Liu et al. 2023)",
+    "history": "History-based active object detection network (Ye et al.)",
+    "GERMS": "Deep Q-learning for active object recognition on GERMS (Malmir et al. 2015)",
+}
+
+
+def _results(results_dir: Path) -> list[dict]:
+    docs = []
+    for path in sorted(results_dir.glob("*.json")):
+        if path.name == "bench.json" or ".slice-" in path.name:
+            continue
+        try:
+            docs.append(json.loads(path.read_text()))
+        except ValueError:
+            continue
+    return docs
+
+
+def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
+    docs = _results(results_dir)
+    lines = [
+        "# aodjax results",
+        "",
+        f"Generated {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M UTC}. Every number is a mean "
+        "over independently trained seeds with the half-width of its 95% Student-t interval; published "
+        "numbers are quoted from the papers for reference only (they come from the real datasets).",
+        "",
+        "| item | value |",
+        "|---|---|",
+    ]
+    for name, meta in data_metas.items():
+        synthetic = "synthetic, rendered by this project" if meta.get("synthetic", True) else "real dataset"
+        backbone = meta.get("backbone", {})
+        if isinstance(backbone, dict):
+            backbone = ", ".join(f"{k} {v}" for k, v in backbone.items())
+        lines.append(f"| data `{name}` | {synthetic}; {meta.get('summary', '')} |")
+        if backbone:
+            lines.append(f"| backbone (`{name}`) | {backbone} |")
+    seeds = sorted({int(d.get("seeds", 0)) for d in docs if d.get("seeds")})
+    if seeds:
+        lines.append(f"| seeds per experiment | {', '.join(map(str, seeds))} |")
+    lines.append(f"| versions | {', '.join(f'{k} {v}' for k, v in versions().items())} |")
+    m = machine()
+    lines.append(f"| machine | {m['cpu']}, {m['cores']} cores, {m['devices']} XLA device(s) ({m['platform']}) |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict] | None = None) -> Path:
+    results_dir = Path(results_dir)
+    parts = [header(results_dir, data_metas or {})]
+    for paper, module_name in RUNNER_MODULES.items():
+        parts.append(f"## {PAPER_TITLES[paper]}\n")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as e:
+            parts.append(f"_Not available: {e}._\n")
+            continue
+        parts.append(module.report_section(results_dir).rstrip() + "\n")
+    bench = results_dir / "bench.json"
+    if bench.is_file():
+        parts.append("## Benchmarks\n\n" + bench_table(json.loads(bench.read_text())) + "\n")
+    out = results_dir / "report.md"
+    write_text_atomic(out, "\n".join(parts))
+    return out
+
+
+def bench_table(doc: dict) -> str:
+    m = doc.get("machine", {})
+    lines = [f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, {m.get('devices', '?')} XLA device(s). "
+             "Ratios are ours / reference measured side by side in the same run (higher is better).", "",
+             "| benchmark | ours | reference | unit | reference is | ratio | target |",
+             "|---|---|---|---|---|---|---|"]
+    for e in doc.get("entries", []):
+        fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
+        target = e.get("target")
+        ratio = e.get("ratio")
+        met = "" if ratio is None or target is None else (" (met)" if ratio >= target else " (not met)")
+        lines.append(f"| {e['name']} | {fmt(e.get('ours'))} | {fmt(e.get('reference'))} | {e.get('unit', '')} | "
+                     f"{e.get('reference_is', '')} | {fmt(ratio)}{met} | {fmt(target)} |")
+    return "\n".join(lines)
