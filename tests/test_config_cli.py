@@ -1,0 +1,116 @@
+"""The config loader, the slice merge, the report writer and the command's one-line errors."""
+
+import dataclasses
+import json
+import os
+from typing import Literal
+
+import pytest
+
+from aodjax import cli
+from aodjax.config import ConfigError, dataclass_from_table, load_config
+from aodjax.results import mean_ci95, row, write_experiment
+from experiments.run import merge_slices
+
+
+@dataclasses.dataclass(frozen=True)
+class ToyConfig:
+    hidden: int = 64
+    lr: float = 1e-3
+    reading: Literal["literal", "per_state"] = "per_state"
+    scans: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        if self.hidden <= 0:
+            raise ValueError(f"hidden = {self.hidden} must be positive")
+
+
+def write(tmp_path, text, name="exp.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+GOOD = '[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "table3"\n[run]\nseeds = 3\n[agent]\nhidden = 8\n'
+
+
+def test_good_config_and_dataclass_tables(tmp_path):
+    cfg = load_config(write(tmp_path, GOOD))
+    assert cfg["run"]["seeds"] == 3
+    agent = dataclass_from_table(ToyConfig, {**cfg["agent"], "scans": ["a", "b"]}, "exp.toml: [agent]")
+    assert agent == ToyConfig(hidden=8, scans=("a", "b"))
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\ncolour = 1\n', r"\[experiment\]: unknown key 'colour'"),
+    ('[experiment]\nname = "toy"\npaper = "DQN"\nrunner = "x"\n', r"paper = 'DQN'"),
+    ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\n[run]\nseeds = 0\n', r"\[run\] seeds = 0"),
+    ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\n[run]\nsed = 1\n', r"unknown key 'sed'"),
+    ('[experiment\nname = "toy"', r"not valid TOML"),
+    ('name = "toy"\n', r"missing \[experiment\]"),
+])
+def test_bad_configs_give_one_line_errors(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message) as err:
+        load_config(write(tmp_path, text))
+    assert "\n" not in str(err.value) and "exp.toml" in str(err.value)
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"hiden": 8}, r"unknown key 'hiden'"),
+    ({"hidden": "big"}, r"hidden = 'big' is not a int"),
+    ({"hidden": -1}, r"hidden = -1 must be positive"),
+    ({"reading": "both"}, r"reading = 'both' is not a one of"),
+    ({"lr": True}, r"lr = True is not a float"),
+])
+def test_bad_agent_tables(table, message):
+    with pytest.raises(ConfigError, match=message):
+        dataclass_from_table(ToyConfig, table, "exp.toml: [agent]")
+
+
+def test_mean_ci95_matches_student_t():
+    mean, half = mean_ci95([1.0, 2.0, 3.0, 4.0])
+    assert mean == 2.5
+    assert half == pytest.approx(3.182446 * 1.290994 / 2, rel=1e-5)
+    assert mean_ci95([float("nan"), 1.0, 3.0])[0] == 2.0
+
+
+def test_merge_of_seed_slices_recomputes_intervals(tmp_path):
+    base = {"paper": "TAM", "reproduces": "Table 3", "seeds": 2}
+    a = write_experiment("toy.slice-0-of-2", {**base, "rows": [row("TAM", "SR", [0.5, 0.6], scan="average")]}, tmp_path)
+    b = write_experiment("toy.slice-1-of-2", {**base, "rows": [row("TAM", "SR", [0.7, 0.8], scan="average")]}, tmp_path)
+    merged = json.loads(merge_slices([a, b], tmp_path / "toy.json").read_text())
+    assert merged["experiment"] == "toy" and merged["seeds"] == 4
+    (r,) = merged["rows"]
+    assert r["per_seed"] == [0.5, 0.6, 0.7, 0.8] and r["n"] == 4
+    assert r["mean"] == pytest.approx(0.65) and r["ci95"] == pytest.approx(mean_ci95([0.5, 0.6, 0.7, 0.8])[1])
+
+
+def test_cli_wrong_config_path_is_one_line(capsys):
+    assert cli.main(["train", "no/such/config.toml"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "aodjax train: error: no/such/config.toml: no such config file"
+
+
+def test_unwritable_results_folder_is_one_line_error(tmp_path, capsys):
+    """The results folder cannot be created (a file is in the way; chmod does not stop root)."""
+    blocker = tmp_path / "results"
+    blocker.write_text("not a folder")
+    assert cli.main(["report", "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("aodjax report: error:") and "\n" not in err
+    assert blocker.read_text() == "not a folder"
+
+
+def test_failed_write_leaves_earlier_results_intact(tmp_path, monkeypatch):
+    """A full disk, simulated: the write fails midway; the old file survives and no temporary is left."""
+    first = write_experiment("toy", {"rows": []}, tmp_path)
+    before = first.read_text()
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(os, "replace", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        write_experiment("toy", {"rows": [1]}, tmp_path)
+    monkeypatch.undo()
+    assert first.read_text() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["toy.json"]
