@@ -1,0 +1,1 @@
+"""Pure environments: aod (active object detection over an AVD view graph), germs (wrist rotations)."""

@@ -1,0 +1,220 @@
+"""Active object detection environment over an AVD view graph: gymnax style, pure, jit/vmap.
+
+A task is (start view, target instance). The tables of the graph are leaves of EnvParams, passed as an
+argument (never closed over); the settings that fix shapes or the program are in the static EnvConfig.
+
+Observation (Obs): the view index (agents gather `features[obs.view]` themselves), the observed target
+box (cx/W, cy/H, w/W, h/H; zeros when the target is not visible in the view), the 6-bit mask of possible
+moves (aodjax.actions order), and the history_len previous views and moves in time order: entry H-1 is
+the view one step ago and the move taken from it (the move executed, after any replacement), entry 0 the
+oldest; -1 where the episode is shorter than H.
+
+Detector accuracy (ODA, TAM paper Table 5): each observation, independently with probability 1 - oda,
+the observed box is wrong: a box of the same width and height placed uniformly at random where it fits
+inside the image (cx ~ U(w/2, 1 - w/2), cy ~ U(h/2, 1 - h/2)). A target that is not visible stays zeros.
+
+Rewards (EnvConfig.reward):
+- "tam", TAM paper Eq. 8-10 and Algorithm 1 lines 19-29: an impossible move stays in place with r = -1;
+  a move that reaches the task's end state (GMES, params.end_view) gives r = +1 and terminates; any
+  other move gives r = +1 if it is a_max (Eq. 9) of the current view for the target, else -1.
+- "history", the history AOD paper (training section): with s = params.score[view after the move,
+  target], s > success_score (0.8) terminates with r = s; when the episode ends otherwise (max_steps
+  reached, or a revisit with end_on_revisit), r = s if s beats the score of the start view, else 0; every
+  other step r = 0. The return of an episode is therefore its one non-zero reward (REINFORCE uses it).
+  A move that is impossible (without replace_impossible) stays in place.
+Options of the history paper's training strategy (apply to both rewards):
+- replace_impossible: an impossible move is replaced by the first possible move in REPLACEMENT_ORDER =
+  forward, left, right, backward, rotate_cw, rotate_ccw (the paper's list; "forward is always the default
+  selection"); with no possible move at all the agent stays.
+- end_on_revisit: reaching a view already visited in the episode (the start view included; staying in
+  place counts) terminates it. Visits are remembered in a ring of the last max_visited views.
+terminated (the task ended) and truncated (step count reached max_steps without termination) are apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
+from aodjax.gmes import MAX_MOVES, graph_gmes, task_pairs
+from aodjax.graph import ViewGraph
+from aodjax.views import best_moves, graph_view_scores
+
+REPLACEMENT_ORDER = np.array([FORWARD, LEFT, RIGHT, BACKWARD, ROTATE_CW, ROTATE_CCW], np.int32)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    reward: Literal["tam", "history"] = "tam"
+    history_len: int = 3             # H, past views and moves in the observation
+    max_visited: int = 32            # ring of visited views for end_on_revisit
+    replace_impossible: bool = False
+    end_on_revisit: bool = False
+
+
+@struct.dataclass
+class EnvParams:
+    next: jax.Array           # int32 [N, 6]: view reached by each move, -1 impossible
+    box: jax.Array            # float32 [N, K, 4]: (cx/W, cy/H, w/W, h/H), zeros where not visible
+    visible: jax.Array        # bool [N, K]
+    score: jax.Array          # float32 [N, K]: detector score of the target in the view
+    a_max: jax.Array          # int32 [N, K]: Eq. 9, -1 where no move has a finite score
+    end_view: jax.Array       # int32 [N, K]: GMES end state, -1 none
+    task_view: jax.Array      # int32 [M]: start view of each task
+    task_target: jax.Array    # int32 [M]: target instance of each task
+    max_steps: jax.Array      # int32 []: truncation
+    oda: jax.Array            # float32 []: probability that the observed box is right
+    success_score: jax.Array  # float32 []: "history" success threshold
+
+
+@struct.dataclass
+class Obs:
+    view: jax.Array        # int32 []
+    box: jax.Array         # float32 [4], after ODA noise
+    mask: jax.Array        # bool [6], possible moves
+    past_views: jax.Array  # int32 [H], time order (H-1 = one step ago), -1 missing
+    past_moves: jax.Array  # int32 [H], move executed from past_views[i], -1 missing
+
+
+@struct.dataclass
+class EnvState:
+    view: jax.Array           # int32 []: current view
+    target: jax.Array         # int32 []: target instance
+    end_view: jax.Array       # int32 []: the task's end state ("tam"), -1 none
+    initial_score: jax.Array  # float32 []: detector score in the start view ("history")
+    steps: jax.Array          # int32 []: moves taken
+    past_views: jax.Array     # int32 [H]
+    past_moves: jax.Array     # int32 [H]
+    visited: jax.Array        # int32 [max_visited]: ring of visited views (slot steps % max_visited), -1 empty
+
+
+def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
+                    tasks: Literal["gmes", "labelled"] | tuple[np.ndarray, np.ndarray] = "gmes",
+                    max_steps: int = MAX_MOVES, oda: float = 1.0, success_score: float = 0.8,
+                    max_difficulty: int = 4) -> EnvParams:
+    """Tables of `graph` as EnvParams; a_max (Eq. 9) and the GMES end states computed here.
+
+    scores: float [N, K] detector scores (the bundle's scores.npy); None gives zeros (then the "history"
+    reward is always 0). tasks: "gmes" = the labelled pairs with a GMES end state other than the start
+    (TAM), "labelled" = every labelled (view, target) pair, difficulty <= max_difficulty (history paper),
+    or explicit (views [M], targets [M])."""
+    scores_all = graph_view_scores(graph)
+    result = graph_gmes(graph, max_difficulty)
+    if isinstance(tasks, str):
+        if tasks == "gmes":
+            tasks = task_pairs(result)
+        elif tasks == "labelled":
+            tasks = np.nonzero(graph.labelled(max_difficulty))
+        else:
+            raise ValueError(f"tasks must be 'gmes', 'labelled' or (views, targets), not {tasks!r}")
+    task_view, task_target = (np.asarray(t, np.int32) for t in tasks)
+    if task_view.size == 0:
+        raise ValueError("make_env_params: no tasks (no labelled target with an end state in this graph)")
+    if scores is None:
+        scores = np.zeros(graph.visible.shape, np.float32)
+    return EnvParams(
+        next=jnp.asarray(graph.next, jnp.int32), box=jnp.asarray(graph.normalised_boxes()),
+        visible=jnp.asarray(graph.visible), score=jnp.asarray(scores, jnp.float32),
+        a_max=best_moves(scores_all), end_view=result.end_view,
+        task_view=jnp.asarray(task_view), task_target=jnp.asarray(task_target),
+        max_steps=jnp.asarray(max_steps, jnp.int32), oda=jnp.asarray(oda, jnp.float32),
+        success_score=jnp.asarray(success_score, jnp.float32))
+
+
+def observed_box(key: jax.Array, params: EnvParams, view: jax.Array, target: jax.Array) -> jax.Array:
+    """The target box seen by a detector of accuracy params.oda (module docstring)."""
+    box = params.box[view, target]
+    wrong_key, place_key = jax.random.split(key)
+    wrong = jax.random.uniform(wrong_key) >= params.oda          # probability 1 - oda
+    size = box[2:]
+    centre = size / 2 + jax.random.uniform(place_key, (2,)) * (1 - size)
+    wrong_box = jnp.concatenate([centre, size])
+    return jnp.where(wrong & params.visible[view, target], wrong_box, box)
+
+
+def _observe(key: jax.Array, state: EnvState, params: EnvParams) -> Obs:
+    return Obs(view=state.view, box=observed_box(key, params, state.view, state.target),
+               mask=params.next[state.view] >= 0, past_views=state.past_views, past_moves=state.past_moves)
+
+
+def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.Array,
+             key: jax.Array) -> tuple[Obs, EnvState]:
+    """Start the task (view, target); key draws the ODA noise of the first observation."""
+    view = jnp.asarray(view, jnp.int32)
+    target = jnp.asarray(target, jnp.int32)
+    state = EnvState(view=view, target=target, end_view=params.end_view[view, target],
+                     initial_score=params.score[view, target], steps=jnp.zeros((), jnp.int32),
+                     past_views=jnp.full((config.history_len,), -1, jnp.int32),
+                     past_moves=jnp.full((config.history_len,), -1, jnp.int32),
+                     visited=jnp.full((config.max_visited,), -1, jnp.int32).at[0].set(view))
+    return _observe(key, state, params), state
+
+
+def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
+    """Start a task drawn uniformly from params.task_view / task_target."""
+    task_key, obs_key = jax.random.split(key)
+    task = jax.random.randint(task_key, (), 0, params.task_view.shape[0])
+    return reset_to(params, config, params.task_view[task], params.task_target[task], obs_key)
+
+
+def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
+         ) -> tuple[Obs, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+    """One move. Returns (obs, state, reward, terminated, truncated, info); info: success (end state
+    reached / score above success_score), moved (the view changed or a possible move was taken),
+    executed_action (after replacement), revisit (the new view was visited before), score (detector
+    score of the target in the new view)."""
+    action = jnp.asarray(action, jnp.int32)
+    possible = params.next[state.view] >= 0
+    if config.replace_impossible:
+        order = jnp.asarray(REPLACEMENT_ORDER)
+        first_possible = order[jnp.argmax(possible[order])]
+        action = jnp.where(possible[action] | ~possible.any(), action, first_possible)
+    moved = possible[action]
+    view = jnp.where(moved, params.next[state.view, action], state.view)   # impossible: stay (Alg. 1 l. 22)
+    steps = state.steps + 1
+    revisit = (state.visited == view).any()
+    score = params.score[view, state.target]
+
+    if config.reward == "tam":
+        success = moved & (view == state.end_view)                            # Alg. 1 line 24
+        on_a_max = action == params.a_max[state.view, state.target]          # Eq. 8 with Eq. 9
+        reward = jnp.where(~moved, -1.0, jnp.where(success | on_a_max, 1.0, -1.0))
+        terminated = success
+    elif config.reward == "history":
+        success = score > params.success_score
+        terminated = success | (config.end_on_revisit & revisit)
+        ending = terminated | (steps >= params.max_steps)
+        reward = jnp.where(success | (ending & (score > state.initial_score)), score, 0.0)
+    else:
+        raise ValueError(f"EnvConfig.reward must be 'tam' or 'history', not {config.reward!r}")
+    if config.end_on_revisit:
+        terminated = terminated | revisit
+    truncated = (steps >= params.max_steps) & ~terminated
+
+    state = state.replace(
+        view=view, steps=steps,
+        past_views=jnp.concatenate([state.past_views, state.view[None]])[1:],
+        past_moves=jnp.concatenate([state.past_moves, action[None]])[1:],
+        visited=state.visited.at[steps % config.max_visited].set(view))
+    info = {"success": success, "moved": moved, "executed_action": action, "revisit": revisit, "score": score}
+    return _observe(key, state, params), state, reward.astype(jnp.float32), terminated, truncated, info
+
+
+def auto_reset(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
+               ) -> tuple[Obs, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+    """step, then (as gymnax) a fresh task from reset where the episode ended; the observation before
+    the reset is info["final_obs"] (for bootstrapping a truncated episode)."""
+    step_key, reset_key = jax.random.split(key)
+    obs, next_state, reward, terminated, truncated, info = step(step_key, state, action, params, config)
+    reset_obs, reset_state = reset(reset_key, params, config)
+    done = terminated | truncated
+    pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
+    info = {**info, "final_obs": obs}
+    return (jax.tree.map(pick, reset_obs, obs), jax.tree.map(pick, reset_state, next_state),
+            reward, terminated, truncated, info)

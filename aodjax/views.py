@@ -1,0 +1,65 @@
+"""View scores of the TAM paper (Liu et al. 2023, Eq. 9-10) for every (view, target, move) at once.
+
+Eq. 10, the score of moving from view s by move a to s' = T(s, a), for a target with box area Sb and
+distance D from the box centre to the image centre (both in pixels of the stored images):
+
+    S(a) = (Sb(s') - Sb(s)) / Sb(s) + (D(s) - D(s')) / D(s)
+
+Eq. 9: a_max = argmax_a S(a) over the six moves (ties: the lowest move index, aodjax.actions order).
+
+Decisions (../shared/docs/papers.md):
+- a move that is impossible (next = -1), or after which the target is not visible, scores -inf and is
+  never a_max; a_max = -1 where no move has a finite score (also where the target is not visible in s);
+- the denominators are guarded by clamping them below at EPS_PIXELS: Sb(s) >= 1 square pixel and
+  D(s) >= 1 pixel (a box centred exactly on the image centre has D(s) = 0; a degenerate box Sb(s) = 0).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from aodjax.graph import ViewGraph
+
+EPS_PIXELS = 1.0  # lower bound of Sb(s) (square pixels) and D(s) (pixels) in the Eq. 10 denominators
+
+
+def box_area_and_centre_distance(boxes: jax.Array, image_size: tuple[int, int]) -> tuple[jax.Array, jax.Array]:
+    """Sb and D of Eq. 10 from pixel boxes [..., 4] (xmin, ymin, xmax, ymax)."""
+    width, height = image_size
+    x0, y0, x1, y1 = jnp.moveaxis(boxes, -1, 0)
+    area = (x1 - x0) * (y1 - y0)
+    distance = jnp.hypot((x0 + x1) / 2 - width / 2, (y0 + y1) / 2 - height / 2)
+    return area, distance
+
+
+def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
+                image_size: tuple[int, int]) -> jax.Array:
+    """Eq. 10 for all views, targets and moves: float32 [N, K, 6], -inf where the move is impossible or
+    the target is not visible in s or in s'.
+
+    next_view: int32 [N, 6] (-1 impossible); boxes: [N, K, 4] pixels; visible: bool [N, K]."""
+    boxes = jnp.asarray(boxes, jnp.float32)
+    area, distance = box_area_and_centre_distance(boxes, image_size)           # [N, K]
+    possible = next_view >= 0                                                   # [N, 6]
+    after = jnp.where(possible, next_view, 0)                                   # s' = T(s, a), [N, 6]
+    area_after = area[after].transpose(0, 2, 1)                                 # Sb(s'), [N, K, 6]
+    distance_after = distance[after].transpose(0, 2, 1)                         # D(s'),  [N, K, 6]
+    visible_after = visible[after].transpose(0, 2, 1)
+    area_now = jnp.maximum(area, EPS_PIXELS)[..., None]                         # guarded Sb(s)
+    distance_now = jnp.maximum(distance, EPS_PIXELS)[..., None]                 # guarded D(s)
+    score = ((area_after - area[..., None]) / area_now                          # Eq. 10, first term
+             + (distance[..., None] - distance_after) / distance_now)           # Eq. 10, second term
+    finite = possible[:, None, :] & visible[..., None] & visible_after
+    return jnp.where(finite, score, -jnp.inf)
+
+
+def best_moves(scores: jax.Array) -> jax.Array:
+    """Eq. 9: a_max [N, K] int32, -1 where no move has a finite score."""
+    return jnp.where(jnp.isfinite(scores).any(-1), jnp.argmax(scores, -1), -1).astype(jnp.int32)
+
+
+def graph_view_scores(graph: ViewGraph) -> jax.Array:
+    """view_scores of a ViewGraph (all its boxes, visible or not, with its visibility mask)."""
+    return jax.jit(view_scores, static_argnums=3)(
+        jnp.asarray(graph.next), jnp.asarray(graph.boxes), jnp.asarray(graph.visible), tuple(graph.image_size))
