@@ -16,11 +16,12 @@ already visited, or that would need a move beyond the cap, has no end state; an 
 target ("all the generated end states will be checked"). Starts are the labelled (view, target) pairs
 (difficulty <= 4). A start whose end state is itself is excluded from the tasks (nothing to do).
 
-All pairs walk in lock-step in one lax.while_loop that stops when every walk has stopped.
+All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -58,19 +59,17 @@ class _Walk(NamedTuple):
     path: jax.Array        # [P, max_moves + 1] views visited, -1 = unused
 
 
-def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: jax.Array,
-         max_moves: int = MAX_MOVES) -> GMESResult:
-    """Algorithm 2 from every (view, target) pair where start[view, target] holds.
+@functools.partial(jax.jit, static_argnames="max_moves")
+def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view: jax.Array,
+         target: jax.Array, max_moves: int = MAX_MOVES) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Algorithm 2 from the P starts (start_view[p], target[p]) in lock-step.
 
-    next_view: int32 [N, 6]; scores: float32 [N, K, 6] from aodjax.views.view_scores; visible, start:
-    bool [N, K]. Jit with max_moves static."""
-    num_views, num_targets = visible.shape
-    target = jnp.tile(jnp.arange(num_targets), num_views)                # pair p = view * K + target
-    first = jnp.repeat(jnp.arange(num_views), num_targets)
-    running = start.reshape(-1)
-    walk = _Walk(view=first, last_move=jnp.full_like(first, -1), moves=jnp.zeros_like(first),
-                 running=running, status=jnp.where(running, OK, NOT_LABELLED),
-                 path=jnp.full((first.size, max_moves + 1), -1).at[:, 0].set(first))
+    next_view: int32 [N, 6]; scores: float32 [N, K, 6] (aodjax.views.view_scores); visible: bool [N, K].
+    Returns end view [P] (-1 none), moves taken [P] (up to the end state or the failure), status [P]."""
+    num_pairs = start_view.shape[0]
+    walk = _Walk(view=start_view, last_move=jnp.full_like(start_view, -1), moves=jnp.zeros_like(start_view),
+                 running=jnp.ones(num_pairs, bool), status=jnp.full_like(start_view, OK),
+                 path=jnp.full((num_pairs, max_moves + 1), -1).at[:, 0].set(start_view))
     inverse = jnp.asarray(INVERSE)
 
     def decide(walk: _Walk) -> _Walk:
@@ -87,7 +86,7 @@ def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: jax
         revisit = moving & (walk.path == after[:, None]).any(-1)
         moves = walk.moves + moving
         status = jnp.where(walk.running & capped, CAP, jnp.where(revisit, REVISIT, walk.status))
-        path = walk.path.at[jnp.arange(first.size), jnp.where(moving, moves, max_moves + 1)].set(
+        path = walk.path.at[jnp.arange(num_pairs), jnp.where(moving, moves, max_moves + 1)].set(
             after, mode="drop")
         return _Walk(view=jnp.where(moving, after, walk.view), last_move=jnp.where(moving, move, walk.last_move),
                      moves=moves, running=moving & ~revisit, status=status, path=path)
@@ -95,19 +94,26 @@ def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: jax
     walk = jax.lax.while_loop(lambda w: w.running.any(), decide, walk)
     end = walk.view
     status = jnp.where((walk.status == OK) & ~visible[end, target], END_NOT_VISIBLE, walk.status)
-    status = jnp.where((status == OK) & (end == first), START_IS_END, status)
+    status = jnp.where((status == OK) & (end == start_view), START_IS_END, status)
     has_end = (status == OK) | (status == START_IS_END)
-    shape = (num_views, num_targets)
-    return GMESResult(end_view=jnp.where(has_end, end, -1).reshape(shape).astype(jnp.int32),
-                      walk_length=walk.moves.reshape(shape).astype(jnp.int32),
-                      status=status.reshape(shape).astype(jnp.int32))
+    return jnp.where(has_end, end, -1), walk.moves, status
+
+
+def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: np.ndarray,
+         max_moves: int = MAX_MOVES) -> GMESResult:
+    """Algorithm 2 from every (view, target) pair where start[view, target] holds (a concrete bool
+    [N, K], e.g. the labelled boxes); all those walks run at once in the jitted `walk`."""
+    start = np.asarray(start, bool)
+    start_view, target = (jnp.asarray(i, jnp.int32) for i in np.nonzero(start))
+    end, length, status = walk(next_view, scores, visible, start_view, target, max_moves=max_moves)
+    full = lambda fill, values: jnp.full(start.shape, fill, jnp.int32).at[start_view, target].set(values)  # noqa: E731
+    return GMESResult(end_view=full(-1, end), walk_length=full(0, length), status=full(NOT_LABELLED, status))
 
 
 def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES) -> GMESResult:
     """GMES over a ViewGraph: starts are its labelled boxes (difficulty <= max_difficulty)."""
-    return jax.jit(gmes, static_argnums=4)(
-        jnp.asarray(graph.next), graph_view_scores(graph), jnp.asarray(graph.visible),
-        jnp.asarray(graph.labelled(max_difficulty)), max_moves)
+    return gmes(jnp.asarray(graph.next), graph_view_scores(graph), jnp.asarray(graph.visible),
+                graph.labelled(max_difficulty), max_moves)
 
 
 def exclusion_counts(result: GMESResult) -> dict[str, int]:

@@ -1,0 +1,330 @@
+"""Benchmark: the pure AOD environment and vectorised GMES against plain-Python versions (issue 2).
+
+(a) env steps per second: jit(vmap(auto_reset)) over 1024 parallel envs with random moves drawn in JAX
+    (a lax.scan of STEPS_PER_CALL steps per call), on one and on two XLA CPU devices (each in its own
+    subprocess, JAX_NUM_CPU_DEVICES=1 / 2; with two, the env batch is sharded over a Mesh), against a
+    plain Python walk over the annotations dictionary (dict of dicts keyed by image name, as the public
+    AVD loaders step) with moves drawn by `random`, doing the same work per step (move, TAM reward,
+    end-state check, box and move mask of the new view, reset at the end of an episode). Target >= 20x.
+(b) GMES for all (start view, target) pairs (view scores included) against a plain-Python GMES over the
+    same annotations dictionary, in pairs per second. Target >= 50x.
+The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() (~3000 views, 34 instances).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, MOVES, RIGHT, ROTATE_CCW, ROTATE_CW
+from aodjax.graph import ViewGraph
+
+BUNDLE = Path("data/bundles/synthetic-avd/graph.npz")
+NUM_ENVS = 1024
+STEPS_PER_CALL = 128
+MAX_STEPS = 100
+ANNOTATION_KEYS = ("rotate_cw", "rotate_ccw", "left", "right", "forward", "backward")  # annotations.json names
+
+
+def random_graph(seed: int = 0, num_positions: int = 250, headings: int = 12, num_instances: int = 34,
+                 image_size: tuple[int, int] = (1920, 1080), spacing_mm: float = 300.0) -> ViewGraph:
+    """An AVD-like view graph: camera positions on a grid (a random subset of the cells), `headings`
+    views per position (rotations step between them), translations to the neighbouring cell in the
+    rounded direction of the move (impossible where that cell is absent), and instances 1..K-1 at random
+    places projected by a pinhole camera (60 degree field of view) into boxes; 10% of the boxes dropped
+    as occluded. N = num_positions * headings views."""
+    rng = np.random.default_rng(seed)
+    side = math.ceil(math.sqrt(num_positions / 0.8))
+    cells = rng.choice(side * side, num_positions, replace=False)
+    cell_xy = np.stack([cells // side, cells % side], -1)
+    grid = np.full((side, side), -1)
+    grid[cell_xy[:, 0], cell_xy[:, 1]] = np.arange(num_positions)
+    position_of_view = np.repeat(np.arange(num_positions), headings)
+    heading_of_view = np.tile(np.arange(headings), num_positions)
+    angle = 2 * np.pi * heading_of_view / headings
+    num_views = num_positions * headings
+
+    next_view = np.full((num_views, 6), -1, np.int32)
+    base = position_of_view * headings
+    next_view[:, ROTATE_CW] = base + (heading_of_view - 1) % headings
+    next_view[:, ROTATE_CCW] = base + (heading_of_view + 1) % headings
+    for move, offset in ((FORWARD, 0.0), (BACKWARD, np.pi), (LEFT, np.pi / 2), (RIGHT, -np.pi / 2)):
+        step_xy = np.rint(np.stack([np.cos(angle + offset), np.sin(angle + offset)], -1)).astype(int)
+        target_xy = cell_xy[position_of_view] + step_xy
+        inside = ((target_xy >= 0) & (target_xy < side)).all(-1) & (np.abs(step_xy).sum(-1) > 0)
+        neighbour = np.where(inside, grid[np.clip(target_xy[:, 0], 0, side - 1), np.clip(target_xy[:, 1], 0, side - 1)], -1)
+        next_view[:, move] = np.where(neighbour >= 0, neighbour * headings + heading_of_view, -1)
+
+    camera = cell_xy[position_of_view] * spacing_mm                               # [N, 2] mm
+    forward_dir = np.stack([np.cos(angle), np.sin(angle)], -1)
+    left_dir = np.stack([-np.sin(angle), np.cos(angle)], -1)
+    objects = rng.uniform(0, side * spacing_mm, (num_instances, 2))
+    height = rng.uniform(-300, 300, num_instances)
+    size = rng.uniform(80, 300, num_instances)
+    width, image_height = image_size
+    half_fov = np.radians(30)
+    focal = width / 2 / np.tan(half_fov)
+    relative = objects[None] - camera[:, None]                                    # [N, K, 2]
+    depth = (relative * forward_dir[:, None]).sum(-1)
+    lateral = (relative * left_dir[:, None]).sum(-1)
+    safe_depth = np.maximum(depth, 1.0)
+    cx = width / 2 - focal * lateral / safe_depth
+    cy = image_height / 2 - focal * height / safe_depth
+    half = focal * size / safe_depth / 2
+    boxes = np.stack([np.clip(cx - half, 0, width), np.clip(cy - half, 0, image_height),
+                      np.clip(cx + half, 0, width), np.clip(cy + half, 0, image_height)], -1)
+    box_w, box_h = boxes[..., 2] - boxes[..., 0], boxes[..., 3] - boxes[..., 1]
+    visible = ((depth > 150) & (depth < 4000) & (np.abs(np.arctan2(lateral, depth)) < half_fov)
+               & (box_w >= 2) & (box_h >= 2) & (rng.random(depth.shape) > 0.1))
+    visible[:, 0] = False                                                         # background
+    area = box_w * box_h
+    difficulty = np.select([area >= 300 * 300, area >= 200 * 200, area >= 100 * 100, area >= 50 * 30], [1, 2, 3, 4], 5)
+    boxes = np.where(visible[..., None], np.rint(boxes), 0).astype(np.float32)
+    graph = ViewGraph(
+        next=next_view, boxes=boxes, visible=visible, difficulty=np.where(visible, difficulty, 0).astype(np.int8),
+        image_size=image_size, scan_of_view=np.zeros(num_views, np.int32), scan_names=("Synthetic_001_1",),
+        image_names=tuple(f"00011{v + 1:06d}0101.jpg" for v in range(num_views)),
+        instance_names=("background",) + tuple(f"instance_{k:02d}" for k in range(1, num_instances)),
+        position=np.concatenate([camera, np.zeros((num_views, 1))], -1).astype(np.float32),
+        direction=np.concatenate([forward_dir, np.zeros((num_views, 1))], -1).astype(np.float32),
+        cluster=position_of_view.astype(np.int32))
+    graph.validate("random_graph")
+    return graph
+
+
+def benchmark_graph() -> ViewGraph:
+    return ViewGraph.load(BUNDLE) if BUNDLE.is_file() else random_graph()
+
+
+def annotations_dict(graph: ViewGraph) -> dict[str, dict]:
+    """The graph as AVD's annotations.json: {image: {move: image or "", "bounding_boxes": [[x0,y0,x1,y1,id,diff]]}}."""
+    names = graph.image_names
+    out = {}
+    for v, name in enumerate(names):
+        entry = {key: (names[graph.next[v, a]] if graph.next[v, a] >= 0 else "") for a, key in enumerate(ANNOTATION_KEYS)}
+        entry["bounding_boxes"] = [[*map(float, graph.boxes[v, k]), k, int(graph.difficulty[v, k])]
+                                   for k in np.flatnonzero(graph.visible[v])]
+        out[name] = entry
+    return out
+
+
+# ------------------------------------------------------------------ plain-Python references
+def _find_box(entry: dict, target: int):
+    for box in entry["bounding_boxes"]:
+        if box[4] == target:
+            return box
+    return None
+
+
+def _python_scores(annotations: dict, name: str, target: int, width: int, height: int) -> list[float]:
+    """Eq. 10 for the six moves from one view (same guards as aodjax.views)."""
+    box = _find_box(annotations[name], target)
+    scores = [-math.inf] * 6
+    if box is None:
+        return scores
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    dist = math.hypot((box[0] + box[2]) / 2 - width / 2, (box[1] + box[3]) / 2 - height / 2)
+    for a, key in enumerate(ANNOTATION_KEYS):
+        after_name = annotations[name][key]
+        after = _find_box(annotations[after_name], target) if after_name else None
+        if after is None:
+            continue
+        area_after = (after[2] - after[0]) * (after[3] - after[1])
+        dist_after = math.hypot((after[0] + after[2]) / 2 - width / 2, (after[1] + after[3]) / 2 - height / 2)
+        scores[a] = (area_after - area) / max(area, 1.0) + (dist - dist_after) / max(dist, 1.0)
+    return scores
+
+
+def python_gmes(annotations: dict, name: str, target: int, width: int, height: int, max_moves: int = 100):
+    """Algorithm 2 (papers.md reading) from one start; returns the end image name or None."""
+    visited = {name}
+    last = None
+    for moves in range(max_moves + 1):
+        scores = _python_scores(annotations, name, target, width, height)
+        if last is not None:
+            scores[INVERSE[last]] = -math.inf
+        best = max(range(6), key=lambda a: (scores[a], -a))
+        if scores[best] == -math.inf or best == BACKWARD:
+            return name
+        if moves == max_moves:
+            return None
+        name = annotations[name][ANNOTATION_KEYS[best]]
+        if name in visited:
+            return None
+        visited.add(name)
+        last = best
+
+
+def python_walk(annotations: dict, tasks: list, a_max: dict, end_of: dict, num_steps: int,
+                width: int, height: int, seed: int = 0) -> tuple[float, int]:
+    """Random moves over the annotations dict, one env step each: the move, the TAM reward (Eq. 8 with a
+    precomputed a_max, end state +1 and done), the observation of the new view (normalised box of the
+    target, move mask) and a new task at the end of an episode. Returns (total reward, visible steps)."""
+    rng = random.Random(seed)
+    total, visible_steps = 0.0, 0
+    name, target = rng.choice(tasks)
+    end, steps = end_of[(name, target)], 0
+    for _ in range(num_steps):
+        a = rng.randrange(6)
+        after = annotations[name][ANNOTATION_KEYS[a]]
+        done = False
+        if not after:
+            reward = -1.0
+        elif after == end:
+            reward, done = 1.0, True
+        else:
+            reward = 1.0 if a == a_max.get((name, target), -1) else -1.0
+        name = after or name
+        box = _find_box(annotations[name], target)
+        observation = ((box[0] + box[2]) / 2 / width, (box[1] + box[3]) / 2 / height,
+                       (box[2] - box[0]) / width, (box[3] - box[1]) / height) if box else (0.0, 0.0, 0.0, 0.0)
+        mask = [bool(annotations[name][key]) for key in ANNOTATION_KEYS]
+        total += reward
+        visible_steps += observation[2] > 0 and any(mask)
+        steps += 1
+        if done or steps >= MAX_STEPS:
+            name, target = rng.choice(tasks)
+            end, steps = end_of[(name, target)], 0
+    return total, visible_steps
+
+
+# ------------------------------------------------------------------ JAX measurements
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
+    """Env steps per second of the scanned jit(vmap(auto_reset)) on all visible XLA devices."""
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import AxisType, NamedSharding, PartitionSpec
+
+    from aodjax.envs.aod import EnvConfig, auto_reset, make_env_params, reset
+
+    config = EnvConfig(reward="tam")
+    params = make_env_params(graph, max_steps=MAX_STEPS)
+    devices = jax.devices()
+    mesh = jax.make_mesh((len(devices),), ("env",), axis_types=(AxisType.Auto,))
+    batch = NamedSharding(mesh, PartitionSpec("env"))
+    keys = jax.device_put(jax.random.split(jax.random.key(0), NUM_ENVS), batch)
+    _, states = jax.jit(jax.vmap(reset, in_axes=(0, None, None)), static_argnums=2)(keys, params, config)
+
+    @jax.jit
+    def rollout(keys, states, params):
+        def one_step(carry, _):
+            keys, states = carry
+            keys, action_keys, step_keys = jnp.moveaxis(jax.vmap(lambda k: jax.random.split(k, 3))(keys), 1, 0)
+            actions = jax.vmap(lambda k: jax.random.randint(k, (), 0, 6))(action_keys)
+            _, states, reward, *_ = jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None))(
+                step_keys, states, actions, params, config)
+            return (keys, states), reward.sum()
+        (keys, states), rewards = jax.lax.scan(one_step, (keys, states), None, length=STEPS_PER_CALL)
+        return keys, states, rewards.sum()
+
+    carry = [keys, states]
+
+    def call():
+        carry[0], carry[1], total = rollout(carry[0], carry[1], params)
+        total.block_until_ready()
+
+    call()  # compile
+    seconds = _median_time(call, repeats)
+    return {"devices": len(devices), "steps_per_s": NUM_ENVS * STEPS_PER_CALL / seconds}
+
+
+def _env_rate_in_subprocess(num_devices: int, repeats: int) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(num_devices)}
+    out = subprocess.run([sys.executable, "-m", "experiments.bench.env", "--jax-env-rate", str(repeats)],
+                         env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# ------------------------------------------------------------------ main
+def main(quick: bool = False) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from aodjax.gmes import gmes, task_pairs
+    from aodjax.results import record_bench
+    from aodjax.views import best_moves, view_scores
+
+    graph = benchmark_graph()
+    width, height = graph.image_size
+    annotations = annotations_dict(graph)
+    names = graph.image_names
+    repeats = 3 if quick else 7
+
+    # (b) GMES: all pairs under jit (view scores included) vs plain Python over the labelled starts
+    @jax.jit
+    def all_pairs(next_view, boxes, visible, start):
+        scores = view_scores(next_view, boxes, visible, (width, height))
+        return best_moves(scores), gmes(next_view, scores, visible, start)
+
+    arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible, graph.labelled())]
+    jax.block_until_ready(all_pairs(*arrays))
+    jax_seconds = _median_time(lambda: jax.block_until_ready(all_pairs(*arrays)), repeats)
+    a_max, result = all_pairs(*arrays)
+    starts = list(zip(*np.nonzero(graph.labelled())))
+    python_starts = starts[: 2000] if quick else starts
+    start = time.perf_counter()
+    python_end = [python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts]
+    python_seconds = time.perf_counter() - start
+    end_view = np.asarray(result.end_view)
+    agree = np.mean([(e or None) == (names[end_view[v, k]] if end_view[v, k] >= 0 else None)
+                     for (v, k), e in zip(python_starts, python_end)])
+    gmes_ours, gmes_reference = len(starts) / jax_seconds, len(python_starts) / python_seconds
+    print(f"gmes: {len(starts)} starts, jax {jax_seconds * 1e3:.1f} ms (median of {repeats}), python "
+          f"{python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio {gmes_ours / gmes_reference:.0f}x "
+          f"(agreement {agree:.4f})")
+    record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s", "plain-Python GMES over the annotations dict",
+                 50.0, views=graph.num_views, starts=len(starts), agreement=float(agree))
+
+    # (a) env steps: Python walk in this process, JAX on 1 and 2 devices in subprocesses
+    task_view, task_target = task_pairs(result)
+    tasks = [(names[v], int(k)) for v, k in zip(task_view, task_target)]
+    a_max = np.asarray(a_max)
+    a_max_of = {(names[v], k): int(a_max[v, k]) for v, k in zip(*np.nonzero(graph.visible))}
+    end_of = {task: names[end_view[v, k]] for task, v, k in zip(tasks, task_view, task_target)}
+    python_steps = 20_000 if quick else 100_000
+    python_rates = []
+    for seed in range(repeats):
+        start = time.perf_counter()
+        python_walk(annotations, tasks, a_max_of, end_of, python_steps, width, height, seed)
+        python_rates.append(python_steps / (time.perf_counter() - start))
+    python_rate = statistics.median(python_rates)
+    jax_rates = {n: _env_rate_in_subprocess(n, repeats)["steps_per_s"] for n in (1, 2)}
+    for n, rate in jax_rates.items():
+        print(f"env_step: {n} device(s): jax {rate:,.0f} steps/s, python {python_rate:,.0f} steps/s; "
+              f"ratio {rate / python_rate:.0f}x")
+    record_bench("env_step", jax_rates[1], python_rate, "env steps / s",
+                 "plain Python walk over the annotations dict (moves by random)", 20.0,
+                 two_devices=jax_rates[2], ratio_two_devices=jax_rates[2] / python_rate,
+                 num_envs=NUM_ENVS, views=graph.num_views, tasks=len(tasks))
+    return {"gmes": gmes_ours / gmes_reference, "env_step": jax_rates[1] / python_rate,
+            "env_step_two_devices": jax_rates[2] / python_rate}
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--jax-env-rate", type=int, metavar="REPEATS", help="internal: measure the JAX env here")
+    args = parser.parse_args()
+    if args.jax_env_rate:
+        print(json.dumps(jax_env_rate(benchmark_graph(), args.jax_env_rate)))
+    else:
+        main(quick=args.quick)

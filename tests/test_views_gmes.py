@@ -1,0 +1,206 @@
+"""View scores (Eq. 9-10) and GMES (Algorithm 2) against plain-Python versions written here."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
+from aodjax.gmes import CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, exclusion_counts, gmes, graph_gmes, task_pairs
+from aodjax.graph import ViewGraph
+from aodjax.views import best_moves, graph_view_scores
+from experiments.bench.env import random_graph
+
+IMAGE = (100, 80)
+
+
+def tiny_graph(next_view, boxes, visible=None, image_size=IMAGE) -> ViewGraph:
+    """A one-scan ViewGraph from a move table and pixel boxes [N, K, 4] (everything visible is labelled)."""
+    next_view = np.asarray(next_view, np.int32)
+    boxes = np.asarray(boxes, np.float32)
+    n, k = boxes.shape[:2]
+    visible = np.ones((n, k), bool) if visible is None else np.asarray(visible, bool)
+    return ViewGraph(next=next_view, boxes=boxes, visible=visible, difficulty=np.where(visible, 1, 0).astype(np.int8),
+                     image_size=image_size, scan_of_view=np.zeros(n, np.int32), scan_names=("Tiny_001_1",),
+                     image_names=tuple(f"v{i}.jpg" for i in range(n)),
+                     instance_names=tuple(f"i{i}" for i in range(k)),
+                     position=np.zeros((n, 3), np.float32), direction=np.zeros((n, 3), np.float32),
+                     cluster=np.arange(n, dtype=np.int32))
+
+
+def centred_box(half_width, cx=50.0, cy=40.0):
+    return [cx - half_width, cy - half_width / 2, cx + half_width, cy + half_width / 2]
+
+
+def corridor_graph(length=5) -> ViewGraph:
+    """Views 0..length-1 along a corridor: forward i -> i+1, backward i -> i-1; one target whose box grows
+    (and stays centred a little off the middle) as the camera moves forward."""
+    next_view = np.full((length, 6), -1)
+    next_view[:-1, FORWARD] = np.arange(1, length)
+    next_view[1:, BACKWARD] = np.arange(length - 1)
+    boxes = [[centred_box(4 + 4 * i, cx=60.0)] for i in range(length)]
+    return tiny_graph(next_view, boxes)
+
+
+def shuffled_random_graph(seed, num_positions=12, rewire=0.3) -> ViewGraph:
+    """random_graph with a fraction of its moves rewired to random views (arbitrary topology)."""
+    graph = random_graph(seed, num_positions=num_positions, headings=6, num_instances=6)
+    rng = np.random.default_rng(seed)
+    next_view = graph.next.copy()
+    rewired = rng.random(next_view.shape) < rewire
+    next_view[rewired] = rng.integers(-1, graph.num_views, rewired.sum())
+    return tiny_graph(next_view, graph.boxes, graph.visible, graph.image_size)
+
+
+# ---------------------------------------------------------------- plain-Python references
+def python_scores(graph: ViewGraph) -> np.ndarray:
+    width, height = graph.image_size
+    n, k = graph.visible.shape
+    out = np.full((n, k, 6), -math.inf)
+    for view in range(n):
+        for target in range(k):
+            if not graph.visible[view, target]:
+                continue
+            x0, y0, x1, y1 = (float(c) for c in graph.boxes[view, target])
+            area = (x1 - x0) * (y1 - y0)
+            dist = math.hypot((x0 + x1) / 2 - width / 2, (y0 + y1) / 2 - height / 2)
+            for move in range(6):
+                after = int(graph.next[view, move])
+                if after < 0 or not graph.visible[after, target]:
+                    continue
+                a0, b0, a1, b1 = (float(c) for c in graph.boxes[after, target])
+                area_after = (a1 - a0) * (b1 - b0)
+                dist_after = math.hypot((a0 + a1) / 2 - width / 2, (b0 + b1) / 2 - height / 2)
+                out[view, target, move] = (area_after - area) / max(area, 1.0) + (dist - dist_after) / max(dist, 1.0)
+    return out
+
+
+def python_gmes(next_view, scores, visible, view, target, max_moves=100):
+    """Returns (end view or None, moves, reason)."""
+    visited, last, moves = {view}, None, 0
+    while True:
+        score = list(scores[view, target])
+        best = max(range(6), key=lambda a: (score[a], -a))
+        if last is not None and best == INVERSE[last]:
+            score[best] = -math.inf                              # second best
+            best = max(range(6), key=lambda a: (score[a], -a))
+        if score[best] == -math.inf or best == BACKWARD:
+            if not visible[view, target]:
+                return None, moves, "end_not_visible"
+            return view, moves, "ok"
+        if moves == max_moves:
+            return None, moves, "cap"
+        view = int(next_view[view, best])
+        moves += 1
+        if view in visited:
+            return None, moves, "revisit"
+        visited.add(view)
+        last = best
+
+
+# ---------------------------------------------------------------- view scores
+def test_scores_on_the_corridor_prefer_forward():
+    graph = corridor_graph()
+    scores = np.asarray(graph_view_scores(graph))
+    a_max = np.asarray(best_moves(jnp.asarray(scores)))
+    assert (a_max[:-1, 0] == FORWARD).all()
+    assert a_max[-1, 0] == BACKWARD                                   # the only move left
+    impossible = graph.next < 0
+    assert np.isneginf(scores[:, 0][impossible]).all() and np.isfinite(scores[:, 0][~impossible]).all()
+    # view 0 -> 1: the box doubles in width and height (area x 4 -> +3), distance to centre is 10 both
+    assert scores[0, 0, FORWARD] == pytest.approx(3.0)
+
+
+def test_scores_guard_zero_distance_and_invisible_targets():
+    next_view = [[1, -1, -1, -1, -1, -1], [-1, 0, 2, -1, -1, -1], [-1, -1, -1, 1, -1, -1]]
+    boxes = [[centred_box(10)], [centred_box(10, cx=60.0)], [centred_box(10)]]
+    visible = [[True], [True], [False]]
+    scores = np.asarray(graph_view_scores(tiny_graph(next_view, boxes, visible)))
+    # D(s) = 0 at view 0 is clamped to 1 pixel: S = 0 + (0 - 10) / 1
+    assert scores[0, 0, ROTATE_CW] == pytest.approx(-10.0)
+    assert np.isneginf(scores[1, 0, LEFT])                            # target not visible after the move
+    assert np.isneginf(scores[2, 0]).all()                            # target not visible in s
+    assert np.asarray(best_moves(jnp.asarray(scores)))[2, 0] == -1
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_scores_match_python_on_random_graphs(seed):
+    graph = shuffled_random_graph(seed)
+    ours = np.asarray(graph_view_scores(graph))
+    ref = python_scores(graph)
+    np.testing.assert_array_equal(np.isfinite(ours), np.isfinite(ref))
+    finite = np.isfinite(ref)
+    np.testing.assert_allclose(ours[finite], ref[finite], rtol=1e-4, atol=1e-4)
+    ref_best = np.where(finite.any(-1), np.argmax(ref, -1), -1)
+    top2 = np.sort(np.where(finite, ref, -1e9), -1)[..., -2:]
+    clear = (top2[..., 1] - top2[..., 0]) > 1e-3                      # no near-tie between float32 and float64
+    np.testing.assert_array_equal(np.asarray(best_moves(jnp.asarray(ours)))[clear], ref_best[clear])
+
+
+# ---------------------------------------------------------------- GMES
+def test_gmes_corridor_ends_at_the_last_view():
+    result = graph_gmes(corridor_graph())
+    end, length, status = (np.asarray(x)[:, 0] for x in result)
+    # from view 3 forward reaches 4; at 4 a_max = backward is the inverse of forward and no second best: stop
+    np.testing.assert_array_equal(end, [4, 4, 4, 4, 4])
+    np.testing.assert_array_equal(length, [4, 3, 2, 1, 0])
+    np.testing.assert_array_equal(status, [OK, OK, OK, OK, START_IS_END])
+    views, targets = task_pairs(result)
+    np.testing.assert_array_equal(views, [0, 1, 2, 3])
+    assert exclusion_counts(result)["start_is_end"] == 1
+
+
+def test_gmes_cap_counts_moves():
+    graph = corridor_graph()
+    result = gmes(jnp.asarray(graph.next), graph_view_scores(graph), jnp.asarray(graph.visible),
+                  graph.labelled(), max_moves=2)
+    np.testing.assert_array_equal(np.asarray(result.status)[:, 0], [CAP, CAP, OK, OK, START_IS_END])
+    np.testing.assert_array_equal(np.asarray(result.end_view)[:, 0], [-1, -1, 4, 4, 4])
+
+
+def test_gmes_takes_the_second_best_instead_of_the_inverse():
+    # 0 -forward-> 1; at 1 backward (to 0) would be best but is the inverse of forward, so right (to 2) is
+    # taken; at 2 backward is best and not an inverse (last = right): 2 is the end state
+    next_view = np.full((4, 6), -1)
+    next_view[0, FORWARD] = 1
+    next_view[1, BACKWARD], next_view[1, RIGHT] = 0, 2
+    next_view[2, BACKWARD], next_view[2, LEFT] = 3, 1
+    boxes = [[centred_box(5)], [centred_box(6, cx=60.0)], [centred_box(6, cx=55.0)], [centred_box(30)]]
+    graph = tiny_graph(next_view, boxes)
+    scores = np.asarray(graph_view_scores(graph))
+    assert np.argmax(scores[1, 0]) == BACKWARD and np.argmax(scores[2, 0]) == BACKWARD
+    result = graph_gmes(graph)
+    assert int(result.end_view[0, 0]) == 2 and int(result.walk_length[0, 0]) == 2
+
+
+def test_gmes_revisit_has_no_end_state():
+    # a rotation cycle 0 -> 1 -> 2 -> 0 where rotate_cw is the only move
+    next_view = np.full((3, 6), -1)
+    next_view[:, ROTATE_CW] = [1, 2, 0]
+    boxes = [[centred_box(5 + i)] for i in range(3)]
+    result = graph_gmes(tiny_graph(next_view, boxes))
+    np.testing.assert_array_equal(np.asarray(result.status)[:, 0], [REVISIT] * 3)
+    np.testing.assert_array_equal(np.asarray(result.end_view)[:, 0], [-1] * 3)
+    np.testing.assert_array_equal(np.asarray(result.walk_length)[:, 0], [3] * 3)
+
+
+@pytest.mark.parametrize("seed, rewire, max_moves", [(0, 0.0, 3), (1, 0.3, 12), (2, 0.6, 12)])
+def test_gmes_matches_python_on_random_graphs(seed, rewire, max_moves):
+    graph = shuffled_random_graph(seed, num_positions=30, rewire=rewire)
+    scores = graph_view_scores(graph)
+    start = graph.labelled() & (np.random.default_rng(seed).random(graph.visible.shape) < 0.8)
+    result = gmes(jnp.asarray(graph.next), scores, jnp.asarray(graph.visible), start, max_moves=max_moves)
+    scores = np.asarray(scores)   # the walk is checked on the same float32 scores
+    reasons = {"ok": OK, "cap": CAP, "revisit": REVISIT, "end_not_visible": END_NOT_VISIBLE}
+    for view, target in zip(*np.nonzero(graph.visible)):
+        end, moves, reason = python_gmes(graph.next, scores, graph.visible, view, target, max_moves)
+        if not start[view, target]:
+            assert int(result.status[view, target]) == NOT_LABELLED and int(result.end_view[view, target]) == -1
+            continue
+        code = START_IS_END if reason == "ok" and end == view else reasons[reason]
+        assert int(result.status[view, target]) == code, (view, target)
+        assert int(result.end_view[view, target]) == (-1 if end is None else end)
+        assert int(result.walk_length[view, target]) == moves
+    counts = exclusion_counts(result)
+    assert sum(counts.values()) == graph.visible.size and counts["not_labelled"] == (~start).sum()
