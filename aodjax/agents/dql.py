@@ -1,0 +1,215 @@
+"""Deep Q-learning for active object recognition on GERMS (Malmir et al. 2015, Sec. 3, Algorithm 1).
+
+The state is the naive-Bayes fused belief B_t over the objects (Eq. 1, aodjax/envs/germs.py); a policy
+network of two ReLU layers and a linear layer maps B_t to the values of the ten wrist rotations
+(Sec. 3.1); it is trained on-policy by Q-learning (Eq. 2-3) on game plays of 5 moves over minibatches
+of 128 start frames, one update per move with the sum over the minibatch of each game's gradient.
+
+Two variants (Config.variant; germs-format.md lists the differences):
+- "paper": Boltzmann ("probabilistic") action selection, target R + gamma max_a Q(B_{t+1}, a), squared
+  TD error, plain SGD with lr 0.01 x 0.1 every 1000 iterations, greedy actions at test.
+- "public": the authors' DQL.py: "soft" selection (sample in proportion to Q - min Q) mixed with
+  epsilon-greedy, also at test; target alpha (R + gamma max Q') + (1 - alpha) Q(B_t, a_t) with alpha and
+  epsilon annealed over 20000 moves; RMSE loss; SGD with momentum 0.9 and weight decay 5e-4, lr floor
+  1e-4. Use it with reward="margin" and range_rule="wrap" (public_code_config) for the code as published.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from aodjax.envs import germs
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    variant: Literal["paper", "public"] = "paper"
+    hidden: int = 512                  # width of both ReLU layers (the public DQLArch.xml: 512)
+    batch_size: int = 128              # game plays per minibatch (Sec. 3.2)
+    game_length: int = 5               # moves per game play (Sec. 3.2)
+    iterations: int = 3500             # minibatches (Sec. 3.2: 5 epochs = 3500 iterations)
+    num_chunks: int = 7                # Trainer.chunk runs iterations / num_chunks minibatches
+    eval_steps: int = 30               # test moves after the first frame (Fig. 7)
+    range_rule: Literal["clamp", "wrap"] = "clamp"
+    reward: Literal["paper", "margin"] = "paper"
+
+    def __post_init__(self):
+        if self.iterations % self.num_chunks:
+            raise ValueError(f"iterations ({self.iterations}) must be a multiple of num_chunks ({self.num_chunks})")
+
+    @property
+    def env(self) -> germs.EnvConfig:
+        return germs.EnvConfig(range_rule=self.range_rule, reward=self.reward, max_steps=self.eval_steps)
+
+
+def public_code_config(**overrides) -> Config:
+    """The public DQL.py as published: its variant, margin reward and wrap-around wrist range."""
+    return Config(**{"variant": "public", "reward": "margin", "range_rule": "wrap", **overrides})
+
+
+@struct.dataclass
+class HParams:
+    lr: float = 0.01                   # lambda of Eq. 3
+    lr_decay: float = 0.1              # x 0.1 ...
+    lr_decay_every: float = 1000.0     # ... every 1000 iterations (the public code: every 5000 moves = 1000 x 5)
+    lr_floor: float = 0.0              # public: 1e-4
+    gamma: float = 0.9                 # discount of Eq. 2 (the public code's value)
+    temperature: float = 1.0           # paper: Boltzmann selection, P(a) proportional to exp(Q / temperature)
+    momentum: float = 0.0              # public: 0.9
+    weight_decay: float = 0.0          # public: 5e-4
+    anneal_moves: float = 20000.0      # public: alpha = max(0, 1 - moves / 20000), epsilon = max(min, 1 - moves / 20000)
+    epsilon_min: float = 0.1           # public
+
+
+def public_code_hparams(**overrides) -> HParams:
+    return HParams(**{"lr_floor": 1e-4, "momentum": 0.9, "weight_decay": 5e-4, **overrides})
+
+
+class QNetwork(nn.Module):
+    """Fig. 6: belief -> ReLU -> ReLU -> linear action values; the public code's init N(0, 0.01^2), biases 1."""
+    hidden: int
+
+    @nn.compact
+    def __call__(self, belief):
+        dense = lambda n: nn.Dense(n, kernel_init=nn.initializers.normal(0.01),  # noqa: E731
+                                   bias_init=nn.initializers.constant(1.0))
+        h = nn.relu(dense(self.hidden)(belief))
+        h = nn.relu(dense(self.hidden)(h))
+        return dense(germs.NUM_ACTIONS)(h)
+
+
+@struct.dataclass
+class GermsData:
+    train: germs.EnvParams             # training tracks (start frames drawn from all their frames)
+    test: germs.EnvParams              # test tracks (every frame a start state)
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    velocity: dict                     # momentum trace (zero and unused with momentum 0)
+    iteration: jax.Array               # minibatches done
+    key: jax.Array
+
+
+class Trainer(NamedTuple):
+    init: callable
+    chunk: callable
+    evaluate: callable
+    train: callable
+    num_chunks: int
+
+
+def make_train(config: Config) -> Trainer:
+    network = QNetwork(config.hidden)
+    env_config = config.env
+    iterations_per_chunk = config.iterations // config.num_chunks
+    public = config.variant == "public"
+
+    def init(key, hparams, data):
+        k_params, k_run = jax.random.split(key)
+        num_classes = data.train.log_beliefs.shape[-1]
+        params = network.init(k_params, jnp.zeros((num_classes,)))
+        return TrainState(params=params, velocity=jax.tree.map(jnp.zeros_like, params),
+                          iteration=jnp.int32(0), key=k_run)
+
+    def learning_rate(hparams, iteration):
+        """lr 0.01 x 0.1 every 1000 iterations (Sec. 3.2), floored for the public variant."""
+        decays = jnp.floor(iteration / hparams.lr_decay_every)
+        return jnp.maximum(hparams.lr * hparams.lr_decay ** decays, hparams.lr_floor)
+
+    def annealed(hparams, moves):
+        """The public code's alpha and epsilon, both 1 - moves / 20000 (epsilon floored at 0.1)."""
+        alpha = jnp.maximum(0.0, 1.0 - moves / hparams.anneal_moves)
+        epsilon = jnp.maximum(hparams.epsilon_min, 1.0 - moves / hparams.anneal_moves)
+        return alpha, epsilon
+
+    def select_action(key, q, hparams, epsilon):
+        """Alg. 1 line 11, Action-Selection(Q(B_c, a)) for one game play."""
+        if not public:
+            return jax.random.categorical(key, q / hparams.temperature)
+        k_soft, k_explore, k_uniform = jax.random.split(key, 3)
+        shifted = q - q.min()
+        soft = jax.random.categorical(k_soft, jnp.log(jnp.where(shifted.sum() > 0, shifted, 1.0)))
+        uniform = jax.random.randint(k_uniform, (), 0, germs.NUM_ACTIONS)
+        return jnp.where(jax.random.uniform(k_explore) < epsilon, uniform, soft)
+
+    def td_loss(params, beliefs, actions, targets):
+        q_taken = jnp.take_along_axis(network.apply(params, beliefs), actions[:, None], axis=1)[:, 0]
+        if public:
+            return jnp.sqrt(jnp.mean((q_taken - targets) ** 2))          # DQL.py: RMSE over the minibatch
+        return 0.5 * jnp.sum((q_taken - targets) ** 2)                   # Eq. 3, gradients summed over games
+
+    def sgd(params, velocity, grads, lr, hparams):
+        """W <- W - lambda g (Eq. 3); the public variant adds weight decay and momentum to g."""
+        velocity = jax.tree.map(lambda v, g, w: hparams.momentum * v + g + hparams.weight_decay * w,
+                                velocity, grads, params)
+        params = jax.tree.map(lambda w, v: w - lr * v, params, velocity)
+        return params, velocity
+
+    def iteration(carry, _, hparams, data):
+        """One minibatch: game plays of config.game_length moves from batch_size start frames (Alg. 1 lines 4-18)."""
+        params, velocity, step_count, key = carry
+        key, k_reset, k_moves = jax.random.split(key, 3)
+        reset = jax.vmap(germs.reset, in_axes=(0, None, None))
+        _, env_state = reset(jax.random.split(k_reset, config.batch_size), data.train, env_config)
+        lr = learning_rate(hparams, step_count)
+
+        def move(carry, xs):
+            params, velocity, env_state = carry
+            key, move_index = xs
+            moves = step_count * config.game_length + move_index
+            alpha, epsilon = annealed(hparams, moves)
+            beliefs = jax.vmap(germs.observe)(env_state)                              # B_c, line 9
+            q = network.apply(params, beliefs)                                        # line 10
+            k_select, k_step = jax.random.split(key)
+            actions = jax.vmap(select_action, in_axes=(0, 0, None, None))(
+                jax.random.split(k_select, config.batch_size), q, hparams, epsilon)   # line 11
+            step = jax.vmap(germs.step, in_axes=(0, 0, 0, None, None))
+            _, next_state, rewards, _, _, info = step(
+                jax.random.split(k_step, config.batch_size), env_state, actions, data.train, env_config)  # 12-14
+            q_next = network.apply(params, jax.vmap(germs.observe)(next_state))       # line 15
+            targets = rewards + hparams.gamma * q_next.max(axis=1)                    # Eq. 3
+            if public:
+                q_taken = jnp.take_along_axis(q, actions[:, None], axis=1)[:, 0]
+                targets = alpha * targets + (1 - alpha) * q_taken
+            loss, grads = jax.value_and_grad(td_loss)(params, beliefs, actions, jax.lax.stop_gradient(targets))
+            params, velocity = sgd(params, velocity, grads, lr, hparams)              # line 16
+            return (params, velocity, next_state), (loss, rewards.mean(), info["correct"].mean())  # line 17
+
+        xs = (jax.random.split(k_moves, config.game_length), jnp.arange(config.game_length))
+        (params, velocity, _), (loss, reward, correct) = jax.lax.scan(move, (params, velocity, env_state), xs)
+        return (params, velocity, step_count + 1, key), (loss.mean(), reward.mean(), correct.mean())
+
+    def chunk(state, hparams, data):
+        body = lambda carry, x: iteration(carry, x, hparams, data)  # noqa: E731
+        carry = (state.params, state.velocity, state.iteration, state.key)
+        (params, velocity, done, key), (loss, reward, correct) = jax.lax.scan(
+            body, carry, None, length=iterations_per_chunk)
+        metrics = {"loss": loss.mean(), "reward": reward.mean(), "train_accuracy": correct.mean(),
+                   "lr": learning_rate(hparams, done - 1)}
+        return TrainState(params=params, velocity=velocity, iteration=done, key=key), metrics
+
+    def evaluate(state, hparams, data):
+        """Sec. 4: test accuracy after 0..eval_steps moves from every test frame."""
+        _, epsilon = annealed(hparams, state.iteration * config.game_length)
+
+        def policy(key, belief):
+            q = network.apply(state.params, belief)
+            return select_action(key, q, hparams, epsilon) if public else jnp.argmax(q)
+
+        key = jax.random.fold_in(state.key, 1)
+        return {"accuracy": germs.accuracy_curve(key, data.test, env_config, config.eval_steps, policy)}
+
+    def train(key, hparams, data):
+        state = init(key, hparams, data)
+        body = lambda s, _: chunk(s, hparams, data)  # noqa: E731
+        return jax.lax.scan(body, state, None, length=config.num_chunks)
+
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, train=train, num_chunks=config.num_chunks)

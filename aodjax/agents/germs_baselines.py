@@ -1,0 +1,25 @@
+"""GERMS baselines of Sec. 4: random (uniform rotations) and sequential (one direction, frame by frame)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from aodjax.envs import germs
+
+
+def random_accuracy(key: jax.Array, params: germs.EnvParams, config: germs.EnvConfig, steps: int) -> jax.Array:
+    """Uniformly random rotations from every test frame; accuracy after 0..steps moves."""
+    uniform = lambda k, belief: jax.random.randint(k, (), 0, germs.NUM_ACTIONS)  # noqa: E731
+    return germs.accuracy_curve(key, params, config, steps, uniform)
+
+
+def sequential_accuracy(params: germs.EnvParams, steps: int) -> jax.Array:
+    """"Always starts from the same position and moves in the same direction to the next immediate
+    position" (Sec. 4), as the public code does it: from each track's first frame in pose order, the
+    next frame each move; after the last frame the belief stays. Accuracy over tracks after 0..steps moves."""
+    cumulative = jnp.cumsum(params.log_beliefs, axis=1)                    # [T, F, C]: frames 0..k fused
+    lengths = jnp.sum(params.poses < germs.PAD_POSE, axis=1)
+    seen = jnp.minimum(jnp.arange(steps + 1)[None, :], lengths[:, None] - 1)  # [T, steps + 1]
+    fused = jnp.take_along_axis(cumulative, seen[..., None], axis=1)        # [T, steps + 1, C]
+    return (jnp.argmax(fused, axis=-1) == params.labels[:, None]).mean(axis=0, dtype=jnp.float32)
