@@ -1,6 +1,7 @@
 """The AOD environment against a plain-Python environment written here; vmap, ODA, history rules."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +14,7 @@ from test_views_gmes import corridor_graph, shuffled_random_graph
 
 step_jit = jax.jit(step, static_argnums=4)
 reset_to_jit = jax.jit(reset_to, static_argnums=1)
+reset_batch = jax.jit(jax.vmap(reset, in_axes=(0, None, None)), static_argnums=2)
 
 CONFIGS = [EnvConfig(reward="tam"), EnvConfig(reward="tam", end_on_revisit=True, history_len=2),
            EnvConfig(reward="history"),
@@ -87,15 +89,23 @@ def assert_obs_equal(obs, expected):
     assert np.asarray(obs.past_moves).tolist() == expected["past_moves"]
 
 
-def random_params(seed, **kwargs) -> EnvParams:
-    graph = shuffled_random_graph(seed, num_positions=20, rewire=0.3)
-    scores = np.random.default_rng(seed).uniform(0, 1, graph.visible.shape) * graph.visible
-    return make_env_params(graph, scores=scores, tasks="labelled", **kwargs)
+@functools.cache
+def random_params() -> EnvParams:
+    graph = shuffled_random_graph(0, num_positions=20, rewire=0.3)
+    scores = np.random.default_rng(0).uniform(0, 1, graph.visible.shape) * graph.visible
+    return make_env_params(graph, scores=scores, tasks="labelled")
+
+
+def with_leaves(params: EnvParams, max_steps=None, oda=None) -> EnvParams:
+    """The same tables with other scalar leaves (no recompilation)."""
+    if max_steps is not None:
+        params = params.replace(max_steps=jnp.int32(max_steps))
+    return params if oda is None else params.replace(oda=jnp.float32(oda))
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: f"{c.reward}-{c.replace_impossible}-{c.end_on_revisit}")
 def test_step_matches_python_on_a_random_graph(config):
-    params = random_params(0, max_steps=7)
+    params = with_leaves(random_params(), max_steps=7)
     python_env = PythonEnv(params, config)
     rng = np.random.default_rng(1)
     key = jax.random.key(0)
@@ -126,9 +136,10 @@ def test_step_matches_python_on_a_random_graph(config):
 
 
 # ---------------------------------------------------------------- hand-built corridor (known answers)
-def corridor_params(**kwargs):
+@functools.cache
+def corridor_params(tasks="gmes", max_steps=100):
     scores = np.array([[0.1], [0.3], [0.5], [0.85], [0.9]])
-    return make_env_params(corridor_graph(), scores=scores, **kwargs)
+    return make_env_params(corridor_graph(), scores=scores, tasks=tasks, max_steps=max_steps)
 
 
 def run(params, config, view, actions):
@@ -151,7 +162,7 @@ def test_tam_rewards_on_the_corridor():
                                       (1, -1.0, False, False),   # possible but not a_max
                                       (2, 1.0, False, False), (3, 1.0, False, False),
                                       (4, 1.0, True, False)]     # end state
-    truncated = run(corridor_params(max_steps=2), config, 0, [LEFT, LEFT])
+    truncated = run(with_leaves(params, max_steps=2), config, 0, [LEFT, LEFT])
     assert [t[2:4] for t in truncated] == [(False, False), (False, True)]
 
 
@@ -179,10 +190,10 @@ def test_history_rewards_replacement_and_revisit_on_the_corridor():
 
 # ---------------------------------------------------------------- ODA, vmap, reset
 def test_oda_one_never_corrupts_and_zero_always_does():
-    params = random_params(1)
+    params = random_params()
     visible_view, visible_target = params.task_view[0], params.task_target[0]
     keys = jax.random.split(jax.random.key(3), 500)
-    boxes = jax.vmap(observed_box, in_axes=(0, None, None, None))
+    boxes = jax.jit(jax.vmap(observed_box, in_axes=(0, None, None, None)))
     true_box = np.asarray(params.box[visible_view, visible_target])
     right = np.asarray(boxes(keys, params.replace(oda=jnp.float32(1.0)), visible_view, visible_target))
     np.testing.assert_array_equal(right, np.broadcast_to(true_box, right.shape))
@@ -197,42 +208,44 @@ def test_oda_one_never_corrupts_and_zero_always_does():
 
 
 def test_vmap_equals_a_loop_of_single_steps():
-    params = random_params(2, oda=0.5)
+    params = with_leaves(random_params(), oda=0.5)
     config = EnvConfig(reward="history", replace_impossible=True, end_on_revisit=True)
     batch = 8
     keys = jax.random.split(jax.random.key(5), batch)
-    _, states = jax.vmap(reset, in_axes=(0, None, None))(keys, params, config)
+    _, states = reset_batch(keys, params, config)
     actions = jnp.arange(batch) % 6
+    batched_step = jax.jit(jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None)), static_argnums=4)
+    single_step = jax.jit(auto_reset, static_argnums=4)
     for _ in range(3):
         keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
-        batched = jax.jit(jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None)), static_argnums=4)(
-            keys, states, actions, params, config)
+        batched = batched_step(keys, states, actions, params, config)
         for i in range(batch):
-            single = auto_reset(keys[i], jax.tree.map(lambda x: x[i], states), actions[i], params, config)
+            single = single_step(keys[i], jax.tree.map(lambda x: x[i], states), actions[i], params, config)
             jax.tree.map(lambda b, s: np.testing.assert_array_equal(np.asarray(b)[i], np.asarray(s)), batched, single)
         states = batched[1]
 
 
 def test_vmap_over_oda_as_a_hyperparameter():
-    params = random_params(3)
+    params = random_params()
     config = EnvConfig()
     odas = jnp.array([0.0, 1.0])
     axes = jax.tree.map(lambda _: None, params).replace(oda=0)
-    obs, _ = jax.vmap(reset, in_axes=(None, axes, None))(jax.random.key(0), params.replace(oda=odas), config)
-    _, state = reset(jax.random.key(0), params, config)
+    obs, _ = jax.jit(jax.vmap(reset, in_axes=(None, axes, None)), static_argnums=2)(
+        jax.random.key(0), params.replace(oda=odas), config)
+    _, state = jax.jit(reset, static_argnums=2)(jax.random.key(0), params, config)
     true_box = np.asarray(params.box[state.view, state.target])
     np.testing.assert_array_equal(np.asarray(obs.box[1]), true_box)
     assert (np.asarray(obs.box[0]) != true_box).any() and np.allclose(obs.box[0][2:], true_box[2:])
 
 
 def test_reset_draws_tasks_and_auto_reset_restarts():
-    params = corridor_params(max_steps=1)
+    params = with_leaves(corridor_params(), max_steps=1)
     config = EnvConfig()
     keys = jax.random.split(jax.random.key(0), 64)
-    _, states = jax.vmap(reset, in_axes=(0, None, None))(keys, params, config)
+    _, states = reset_batch(keys, params, config)
     assert set(np.asarray(states.view).tolist()) == {0, 1, 2, 3}
     assert (np.asarray(states.end_view) == 4).all() and (np.asarray(states.steps) == 0).all()
-    obs, state = reset_to(params, config, 2, 0, jax.random.key(1))
+    obs, state = reset_to_jit(params, config, 2, 0, jax.random.key(1))
     obs, state, reward, terminated, truncated, info = jax.jit(auto_reset, static_argnums=4)(
         jax.random.key(2), state, FORWARD, params, config)
     assert bool(truncated) and int(info["final_obs"].view) == 3
@@ -241,6 +254,7 @@ def test_reset_draws_tasks_and_auto_reset_restarts():
 
 def test_config_is_static_and_hashable():
     assert hash(EnvConfig(reward="history")) == hash(dataclasses.replace(EnvConfig(), reward="history"))
+    params = corridor_params()
+    _, state = reset_to_jit(params, EnvConfig(), 0, 0, jax.random.key(0))
     with pytest.raises(ValueError, match="reward"):
-        step(jax.random.key(0), reset(jax.random.key(0), corridor_params(), EnvConfig())[1], 0,
-             corridor_params(), EnvConfig(reward="other"))
+        jax.eval_shape(functools.partial(step, config=EnvConfig(reward="other")), jax.random.key(0), state, 0, params)
