@@ -1,0 +1,349 @@
+"""TAM and the DQN family for robot active object detection (Liu et al. 2023,
+../shared/papers/liu2023-tam-dqn-aod.txt; decisions in ../shared/docs/papers.md section 1).
+
+One agent, one mechanism. The methods of Table 3 and Table 7 are settings of three HParams leaves, so
+one compiled program trains all of them side by side under vmap:
+
+    method          double-Q target   dueling head   action memory (Algorithm 1 lines 16-18, 36-38)
+    DQN, RTA        no                no             none
+    DDQN            yes               no             none
+    DQN_dueling     no                yes            none
+    D3QN            yes               yes            none
+    TAM             no                no             per_state (the default reading)
+    TAM_literal     no                no             literal
+
+Model (Sec. 3.1, Fig. 2): concat(frozen view feature, normalised box) -> Dense(64), ReLU -> 6 Q-values.
+The dueling head (DQN_dueling, D3QN) adds a value output on the same hidden layer:
+Q = V + A - mean(A), A being the 6 outputs that are Q itself without the dueling head. The CNN is frozen
+and precomputed (`data.features`: rgb, depth or both concatenated, one row per view).
+
+Targets: y = r + gamma * Q_t(s', a') with no bootstrap after the end state (a truncated episode still
+bootstraps); a' = argmax Q_t(s') (DQN) or argmax Q_e(s') (double Q-learning, van Hasselt et al. 2016).
+Loss: mean squared TD error over the minibatch; optimiser RMSProp (decay 0.9, optax's defaults).
+
+Schedule (Algorithm 1, N_s counting environment steps as papers.md decides): random actions while
+N_s <= 200, then epsilon-greedy; one minibatch update per step once N_s > 2000; the target network
+copied when N_s % 2000 == 0. `Trainer.init` runs steps 1..learning_starts (nothing is learnt before
+N_s > 2000, so they only fill the memory); every chunk then runs `chunk_steps` agent steps, one agent
+step = one environment step + one minibatch update. Table 3 = 10 chunks of 465 = 4650 learning steps;
+Fig. 8 evaluates after every chunk.
+
+Action memory readings (papers.md): `literal` keeps action_list and continue_search for the whole
+episode as printed; `per_state` gives them to the current view: both are reset (list full, flag down)
+whenever the view changes, so only the moves already tried from this view without leaving it (the
+impossible ones) are excluded, and a new view starts with an epsilon-greedy choice. Resetting the flag
+too is our decision: with the flag kept, every move after the first of an episode would be drawn from a
+full list at random and lines 11-15 would never act again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from aodjax.actions import NUM_MOVES
+from aodjax.envs import aod
+from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
+
+MEMORY_NONE, MEMORY_LITERAL, MEMORY_PER_STATE = 0, 1, 2
+READINGS = {"literal": MEMORY_LITERAL, "per_state": MEMORY_PER_STATE}
+ENV_CONFIG = aod.EnvConfig(reward="tam")   # Eq. 8 reward, impossible move = stay with -1, no replacement
+
+METHODS = {
+    "DQN": dict(double=False, dueling=False, action_memory=MEMORY_NONE),
+    "RTA": dict(double=False, dueling=False, action_memory=MEMORY_NONE),
+    "DDQN": dict(double=True, dueling=False, action_memory=MEMORY_NONE),
+    "DQN_dueling": dict(double=False, dueling=True, action_memory=MEMORY_NONE),
+    "D3QN": dict(double=True, dueling=True, action_memory=MEMORY_NONE),
+    "TAM": dict(double=False, dueling=False, action_memory=MEMORY_PER_STATE),
+    "TAM_per_state": dict(double=False, dueling=False, action_memory=MEMORY_PER_STATE),
+    "TAM_literal": dict(double=False, dueling=False, action_memory=MEMORY_LITERAL),
+}
+STATE_SPACES = {"rgb+box": ("rgb",), "depth+box": ("depth",), "rgb+depth+box": ("rgb", "depth")}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static, shape-setting settings (Table 2 defaults)."""
+    hidden: int = 64                 # hidden layer of the MLP
+    batch_size: int = 64             # minibatch
+    memory_size: int = 2000          # replay memory
+    random_steps: int = 200          # Algorithm 1 line 11: random actions while N_s <= 200
+    learning_starts: int = 2000      # line 32: learn once N_s > 2000
+    target_sync: int = 2000          # line 39: theta_t <- theta_e when N_s % 2000 == 0
+    chunk_steps: int = 465           # agent steps (= learning steps) per chunk
+    num_chunks: int = 10             # 10 x 465 = the 4650 learning steps of Table 3
+    budgets: tuple[int, ...] = (25, 50, 100)  # test move budgets; SR/AS/SPL reported at each
+    num_test_groups: int = 2         # test scans (Home_001_2, Home_005_2), rows of the test metrics
+
+    def __post_init__(self):
+        if min(self.hidden, self.batch_size, self.memory_size, self.chunk_steps, self.num_chunks) < 1:
+            raise ValueError("hidden, batch_size, memory_size, chunk_steps and num_chunks must be >= 1")
+        if not 1 <= self.learning_starts or self.target_sync < 1 or not self.budgets:
+            raise ValueError("learning_starts and target_sync must be >= 1 and budgets not empty")
+
+
+@struct.dataclass
+class HParams:
+    """Vmappable leaves: a row per run of a sweep."""
+    lr: Any = 0.001                   # Table 2
+    gamma: Any = 0.9                  # Table 2 "reward decay"
+    epsilon: Any = 0.1                # probability of a random action after N_s > 200 (Table 2 has none)
+    oda: Any = 1.0                    # detector accuracy (Table 5), training and test
+    double: Any = False               # double-Q target (DDQN, D3QN)
+    dueling: Any = False              # dueling head (DQN_dueling, D3QN)
+    action_memory: Any = MEMORY_NONE  # MEMORY_NONE (RTA and the baselines), MEMORY_LITERAL, MEMORY_PER_STATE
+
+
+def hparams_for(method: str, **overrides) -> HParams:
+    """HParams of a named method (METHODS), float32/int32/bool leaves, with overrides (lr, epsilon, oda...)."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    values = {**METHODS[method], **overrides}
+    defaults = HParams()
+    leaves = {f.name: values.get(f.name, getattr(defaults, f.name)) for f in dataclasses.fields(HParams)}
+    dtypes = {"double": bool, "dueling": bool, "action_memory": np.int32}
+    return HParams(**{k: np.asarray(v, dtypes.get(k, np.float32)) for k, v in leaves.items()})
+
+
+@struct.dataclass
+class TamData:
+    """Everything the Trainer reads, passed explicitly (never closed over)."""
+    env: aod.EnvParams         # the whole graph; task_view/task_target = the training tasks
+    features: jax.Array        # float32 [N, D]: the state-space feature of every view
+    test_view: jax.Array       # int32 [M]: start views of the test tasks
+    test_target: jax.Array     # int32 [M]
+    test_group: jax.Array      # int32 [M]: test scan of each task (0..num_test_groups-1)
+    test_optimal: jax.Array    # int32 [M]: shortest number of moves to the end state (oracle)
+
+
+# ------------------------------------------------------------------------------------------- network
+def init_network(key: jax.Array, feature_dim: int, hidden: int) -> dict:
+    """LeCun-normal weights (flax's Dense default), zero biases; the hidden layer acts on concat(feature, box)."""
+    k_hidden, k_advantage, k_value = jax.random.split(key, 3)
+    dense = jax.nn.initializers.lecun_normal()
+    return {"hidden": {"kernel": dense(k_hidden, (feature_dim + 4, hidden)), "bias": jnp.zeros(hidden)},
+            "advantage": {"kernel": dense(k_advantage, (hidden, NUM_MOVES)), "bias": jnp.zeros(NUM_MOVES)},
+            "value": {"kernel": dense(k_value, (hidden, 1)), "bias": jnp.zeros(1)}}
+
+
+def embed_views(params: dict, features: jax.Array) -> jax.Array:
+    """The feature part of the hidden layer, features [..., D] -> [..., hidden] (concat(f, b) @ W = f @ W_f + b @ W_b)."""
+    return features @ params["hidden"]["kernel"][:-4]
+
+
+def q_head(params: dict, embedded: jax.Array, box: jax.Array, dueling) -> jax.Array:
+    """Q-values [..., 6] from embed_views(...) and the box [..., 4]."""
+    hidden = jax.nn.relu(embedded + box @ params["hidden"]["kernel"][-4:] + params["hidden"]["bias"])
+    advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
+    value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
+    return jnp.where(dueling, value + advantage - advantage.mean(-1, keepdims=True), advantage)
+
+
+def q_values(params: dict, features: jax.Array, box: jax.Array, dueling) -> jax.Array:
+    return q_head(params, embed_views(params, features), box, dueling)
+
+
+def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -> jax.Array:
+    """y = r + gamma * Q_t(s', a') (no bootstrap after the end state); a' = argmax_a Q_t(s', a), or with the
+    double-Q target argmax_a Q_e(s', a)."""
+    next_action = jnp.where(double, jnp.argmax(q_next_online, -1), jnp.argmax(q_next_target, -1))
+    bootstrap = jnp.take_along_axis(q_next_target, next_action[..., None], -1)[..., 0]
+    return reward + gamma * (1.0 - terminated) * bootstrap
+
+
+def td_loss(params, target_params, batch: Transition, features, hparams: HParams):
+    q = q_values(params, features[batch.view], batch.box, hparams.dueling)
+    next_features = features[batch.next_view]
+    q_next_online = jax.lax.stop_gradient(q_values(params, next_features, batch.next_box, hparams.dueling))
+    q_next_target = q_values(target_params, next_features, batch.next_box, hparams.dueling)
+    target = td_target(batch.reward, batch.terminated, q_next_target, q_next_online, hparams.gamma, hparams.double)
+    q_taken = jnp.take_along_axis(q, batch.action[:, None], -1)[:, 0]
+    return jnp.mean(jnp.square(q_taken - jax.lax.stop_gradient(target)))
+
+
+OPTIMIZER = optax.scale_by_rms(decay=0.9, eps=1e-8)   # RMSProp; the learning rate (a leaf) is applied after
+
+
+# --------------------------------------------------------------------------------------------- agent
+@struct.dataclass
+class TrainState:
+    params: dict                  # theta_e, the evaluation network
+    target_params: dict           # theta_t
+    opt_state: Any
+    replay: Replay                # the storage S
+    env_state: aod.EnvState
+    obs: aod.Obs                  # s_t
+    action_list: jax.Array        # bool [6]: moves still in the list (Algorithm 1 line 9)
+    continue_search: jax.Array    # bool (line 8)
+    env_steps: jax.Array          # int32: N_s
+    key: jax.Array
+
+
+class Trainer(NamedTuple):
+    init: Callable
+    chunk: Callable
+    evaluate: Callable
+    num_chunks: int
+    train: Callable
+
+
+def training_env(hparams: HParams, data: TamData) -> aod.EnvParams:
+    return data.env.replace(oda=jnp.asarray(hparams.oda, jnp.float32))
+
+
+def select_action(key, state: TrainState, hparams: HParams, data: TamData, config: Config) -> jax.Array:
+    """Algorithm 1 lines 11-18."""
+    k_explore, k_random, k_list = jax.random.split(key, 3)
+    q = q_values(state.params, data.features[state.obs.view], state.obs.box, hparams.dueling)
+    explore = (state.env_steps <= config.random_steps) | (jax.random.uniform(k_explore) < hparams.epsilon)
+    action = jnp.where(explore, jax.random.randint(k_random, (), 0, NUM_MOVES), jnp.argmax(q))  # 11-15
+    from_list = (hparams.action_memory != MEMORY_NONE) & state.continue_search & state.action_list.any()
+    listed = jax.random.categorical(k_list, jnp.where(state.action_list, 0.0, -jnp.inf))  # a_s from the list
+    return jnp.where(from_list, listed, action).astype(jnp.int32)                      # 16-18
+
+
+def update_action_memory(state: TrainState, action, obs_after: aod.Obs, terminated, episode_over, hparams):
+    """Algorithm 1 lines 21 and 27 (continue_search), 36-38 (remove a_t), 7-9 (a new episode) and the
+    per_state reading (a new view starts a new memory)."""
+    continue_search = state.continue_search | ~terminated                              # lines 21, 27
+    action_list = jnp.where(continue_search, state.action_list & (jnp.arange(NUM_MOVES) != action),
+                            state.action_list)                                        # lines 36-38
+    new_view = obs_after.view != state.obs.view
+    fresh = episode_over | ((hparams.action_memory == MEMORY_PER_STATE) & new_view)  # lines 7-9 / per_state
+    return jnp.where(fresh, True, action_list), jnp.where(fresh, False, continue_search)
+
+
+def interact(state: TrainState, hparams: HParams, data: TamData, config: Config):
+    """One environment step, Algorithm 1 lines 4 and 11-31, 36-38."""
+    key, k_action, k_env = jax.random.split(state.key, 3)
+    env_steps = state.env_steps + 1                                                  # line 4
+    state = state.replace(env_steps=env_steps)
+    action = select_action(k_action, state, hparams, data, config)                   # lines 11-18
+    obs, env_state, reward, terminated, truncated, info = aod.auto_reset(            # lines 19-29
+        k_env, state.env_state, action, training_env(hparams, data), ENV_CONFIG)
+    after = info["final_obs"]                                                        # s_{t+1}
+    transition = Transition(view=state.obs.view, box=state.obs.box, action=action, reward=reward,
+                            next_view=after.view, next_box=after.box, terminated=terminated)
+    replay = replay_add(state.replay, transition)                                    # line 30
+    action_list, continue_search = update_action_memory(
+        state, action, after, terminated, terminated | truncated, hparams)
+    state = state.replace(replay=replay, env_state=env_state, obs=obs, action_list=action_list,  # line 31
+                          continue_search=continue_search, key=key)
+    return state, {"reward": reward, "terminated": terminated, "episode_over": terminated | truncated,
+                   "impossible": ~info["moved"]}
+
+
+def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
+    """One minibatch update (lines 32-35) and the target sync (lines 39-41)."""
+    key, k_batch = jax.random.split(state.key)
+    batch = replay_sample(state.replay, k_batch, config.batch_size)                  # line 33
+    loss, grads = jax.value_and_grad(td_loss)(state.params, state.target_params, batch, data.features,
+                                              hparams)
+    scaled, opt_state = OPTIMIZER.update(grads, state.opt_state)                     # line 34, RMSProp
+    params = jax.tree.map(lambda p, u: p - hparams.lr * u, state.params, scaled)
+    sync = state.env_steps % config.target_sync == 0                                 # line 39
+    target_params = jax.tree.map(lambda e, t: jnp.where(sync, e, t), params, state.target_params)  # line 40
+    state = state.replace(params=params, target_params=target_params, opt_state=opt_state, key=key)
+    return state, {"loss": loss, "batch_positives": jnp.sum(batch.reward > 0).astype(jnp.int32)}
+
+
+def make_train(config: Config = Config()) -> Trainer:
+
+    def agent_step(state, hparams, data):
+        state, step_info = interact(state, hparams, data, config)
+        state, learn_info = learn(state, hparams, data, config)
+        return state, {**step_info, **learn_info}
+
+    def init(key, hparams: HParams, data: TamData) -> TrainState:
+        """Line 1-2 (networks, N_s = 0), then N_s = 1..learning_starts: steps that only fill the memory."""
+        k_params, k_env, key = jax.random.split(key, 3)
+        params = init_network(k_params, data.features.shape[-1], config.hidden)
+        obs, env_state = aod.reset(k_env, training_env(hparams, data), ENV_CONFIG)
+        state = TrainState(params=params, target_params=params, opt_state=OPTIMIZER.init(params),
+                           replay=replay_init(config.memory_size), env_state=env_state, obs=obs,
+                           action_list=jnp.ones(NUM_MOVES, bool), continue_search=jnp.zeros((), bool),
+                           env_steps=jnp.zeros((), jnp.int32), key=key)
+        fill = lambda s, _: interact(s, hparams, data, config)  # noqa: E731
+        state, _ = jax.lax.scan(fill, state, None, config.learning_starts)
+        return state
+
+    def chunk(state: TrainState, hparams: HParams, data: TamData):
+        state, log = jax.lax.scan(lambda s, _: agent_step(s, hparams, data), state, None, config.chunk_steps)
+        metrics = {"loss": log["loss"].mean(), "reward": log["reward"].mean(),
+                   "episodes": log["episode_over"].sum(), "successes": log["terminated"].sum(),
+                   "impossible": log["impossible"].mean(),
+                   "memory_positive_fraction": positive_fraction(state.replay),
+                   "batch_positives": log["batch_positives"]}   # Numb(PT_t) per learning step (Eq. 13-14)
+        return state, metrics
+
+    def evaluate(state: TrainState, hparams: HParams, data: TamData) -> dict:
+        """Greedy from every test task; SR, AS, SPL per test scan and budget, optimal AS per scan."""
+        embedded = embed_views(state.params, data.features)       # the feature part once per view
+
+        def greedy(key, obs):
+            return jnp.argmax(q_head(state.params, embedded[obs.view], obs.box, hparams.dueling))
+
+        key = jax.random.fold_in(state.key, 0x7e57)
+        steps = steps_to_end(greedy, key, training_env(hparams, data), data.test_view, data.test_target,
+                             max(config.budgets))
+        return evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups, config.budgets)
+
+    def train(key, hparams, data):
+        """init + every chunk; metrics leaves [num_chunks, ...]."""
+        state = init(key, hparams, data)
+        return jax.lax.scan(lambda s, _: chunk(s, hparams, data), state, None, config.num_chunks)
+
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks, train=train)
+
+
+def positive_fraction(replay: Replay) -> jax.Array:
+    written = jnp.arange(replay.capacity) < replay.size
+    return jnp.sum((replay.data.reward > 0) & written) / jnp.maximum(replay.size, 1)
+
+
+# ---------------------------------------------------------------------------------------- evaluation
+def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, views, targets, budget: int) -> jax.Array:
+    """Moves each task (views[m], targets[m]) needs to reach its end state under policy(key, obs) -> move,
+    int32 [M]; budget + 1 where the end state is not reached within `budget` moves."""
+    env_params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
+
+    def run_task(task_key, view, target):
+        reset_key, walk_key = jax.random.split(task_key)
+        obs, env_state = aod.reset_to(env_params, ENV_CONFIG, view, target, reset_key)
+
+        def move(carry, step_key):
+            obs, env_state, steps, arrived = carry
+            policy_key, env_key = jax.random.split(step_key)
+            action = policy(policy_key, obs)
+            obs, env_state, _, terminated, _, _ = aod.step(env_key, env_state, action, env_params, ENV_CONFIG)
+            return (obs, env_state, steps + ~arrived, arrived | terminated), None
+
+        start = (obs, env_state, jnp.zeros((), jnp.int32), jnp.zeros((), bool))
+        (_, _, steps, arrived), _ = jax.lax.scan(move, start, jax.random.split(walk_key, budget))
+        return jnp.where(arrived, steps, budget + 1)
+
+    return jax.vmap(run_task)(jax.random.split(key, views.shape[0]), views, targets)
+
+
+def evaluation_metrics(steps, optimal, group, num_groups: int, budgets: tuple[int, ...]) -> dict:
+    """Per test group g and budget b (leaves [G, len(budgets)]): SR = successes / tasks, AS = mean moves of
+    the successes (NaN with none), SPL = mean of success * optimal / max(moves, optimal); optimal_AS [G] =
+    mean shortest path over the group's tasks."""
+    per_group = lambda x: jax.ops.segment_sum(x, group, num_groups)  # noqa: E731
+    tasks = per_group(jnp.ones_like(steps, jnp.float32))
+    sr, as_, spl = [], [], []
+    for budget in budgets:
+        success = (steps <= budget).astype(jnp.float32)
+        successes = per_group(success)
+        sr.append(successes / tasks)
+        as_.append(jnp.where(successes > 0, per_group(success * steps) / jnp.maximum(successes, 1), jnp.nan))
+        spl.append(per_group(success * optimal / jnp.maximum(steps, optimal)) / tasks)
+    return {"SR": jnp.stack(sr, -1), "AS": jnp.stack(as_, -1), "SPL": jnp.stack(spl, -1),
+            "optimal_AS": per_group(optimal.astype(jnp.float32)) / tasks}

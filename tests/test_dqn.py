@@ -1,0 +1,235 @@
+"""The DQN family and TAM (aodjax/agents/dqn.py) on probe environments with known optimal Q-values,
+against hand-computed targets, and against a plain-Python trace of Algorithm 1."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aodjax.actions import BACKWARD, FORWARD, LEFT, NUM_MOVES, RIGHT, ROTATE_CW
+from aodjax.agents import dqn
+from aodjax.envs import aod
+
+GAMMA = 0.9
+PROBE_VIEWS = 4           # every probe has 4 views and 3 tasks, so one compiled program serves all
+VARIANTS = ("DQN", "DDQN", "DQN_dueling", "D3QN", "TAM_literal", "TAM_per_state")
+PROBE_CONFIG = dqn.Config(memory_size=500, random_steps=100, learning_starts=100, target_sync=100,
+                          chunk_steps=6000, num_chunks=1, num_test_groups=1)
+
+
+def env_params(next_view, a_max, end_view, starts, max_steps=20) -> aod.EnvParams:
+    n = next_view.shape[0]
+    return aod.EnvParams(
+        next=jnp.asarray(next_view, jnp.int32),
+        box=jnp.tile(jnp.asarray([0.5, 0.5, 0.2, 0.2], jnp.float32), (n, 1, 1)),
+        visible=jnp.ones((n, 1), bool), score=jnp.zeros((n, 1)), a_max=jnp.asarray(a_max, jnp.int32),
+        end_view=jnp.asarray(end_view, jnp.int32), task_view=jnp.asarray(starts, jnp.int32),
+        task_target=jnp.zeros(len(starts), jnp.int32), max_steps=jnp.asarray(max_steps, jnp.int32),
+        oda=jnp.asarray(1.0), success_score=jnp.asarray(0.8))
+
+
+def tam_data(env: aod.EnvParams, features) -> dqn.TamData:
+    m = env.task_view.shape[0]
+    return dqn.TamData(env=env, features=jnp.asarray(features, jnp.float32), test_view=env.task_view,
+                       test_target=env.task_target, test_group=jnp.zeros(m, jnp.int32),
+                       test_optimal=jnp.ones(m, jnp.int32))
+
+
+def probe(kind: str):
+    """(data, states, Q*[states, 6]) of a probe environment; one-hot view features, one target."""
+    next_view = -np.ones((PROBE_VIEWS, NUM_MOVES), np.int32)
+    a_max = -np.ones((PROBE_VIEWS, 1), np.int32)
+    end_view = -np.ones((PROBE_VIEWS, 1), np.int32)
+    if kind == "one view":        # every move impossible: r = -1 forever, episodes only truncated
+        starts, states = [0, 0, 0], [0]
+        q_star = np.full((1, NUM_MOVES), -1 / (1 - GAMMA))
+    elif kind == "two views":     # forward reaches the end state, the rest stay in place
+        next_view[0, FORWARD] = end_view[0, 0] = 1
+        starts, states = [0, 0, 0], [0]
+        q_star = np.full((1, NUM_MOVES), -1 + GAMMA * 1.0)
+        q_star[0, FORWARD] = 1.0
+    else:                         # a chain 0 - 1 - 2 - 3 (end) by forward / backward, a_max = forward
+        for i in range(3):
+            next_view[i, FORWARD], next_view[i + 1, BACKWARD] = i + 1, i
+        a_max[:, 0], end_view[:3, 0] = FORWARD, 3
+        starts = states = [0, 1, 2]
+        value = {2: 1.0}
+        value[1] = 1 + GAMMA * value[2]
+        value[0] = 1 + GAMMA * value[1]
+        q_star = np.array([[value[i] if a == FORWARD else
+                            -1 + GAMMA * value[i - 1] if a == BACKWARD and i > 0 else
+                            -1 + GAMMA * value[i] for a in range(NUM_MOVES)] for i in states])
+    data = tam_data(env_params(next_view, a_max, end_view, starts), np.eye(PROBE_VIEWS))
+    return data, np.asarray(states), q_star
+
+
+@functools.cache
+def probe_train():
+    return jax.jit(jax.vmap(dqn.make_train(PROBE_CONFIG).train, in_axes=(0, 0, None)))
+
+
+@pytest.mark.parametrize("kind", ["one view", "two views", "chain"])
+def test_every_variant_converges_on_the_probe(kind):
+    data, states, q_star = probe(kind)
+    hparams = jax.tree.map(lambda *x: jnp.stack(x), *[dqn.hparams_for(m, epsilon=0.5) for m in VARIANTS])
+    state, metrics = probe_train()(jax.random.split(jax.random.key(0), len(VARIANTS)), hparams, data)
+    q = jax.vmap(lambda params, dueling: dqn.q_values(
+        params, data.features[states], data.env.box[states, 0], dueling))(state.params, hparams.dueling)
+    error = np.abs(np.asarray(q) - q_star[None])
+    tolerance = 0.1 + 0.06 * np.abs(q_star)
+    for variant, e in zip(VARIANTS, error):
+        assert (e <= tolerance).all(), f"{variant} on {kind}: |Q - Q*| = {e.round(3)}"
+    assert np.isfinite(np.asarray(metrics["loss"])).all()
+
+
+def test_double_q_and_plain_targets_by_hand():
+    q_next_target = jnp.array([[1.0, 5.0, 2.0], [0.5, -1.0, 3.0]])
+    q_next_online = jnp.array([[3.0, 0.0, 1.0], [0.0, 4.0, 1.0]])
+    reward = jnp.array([1.0, -1.0])
+    terminated = jnp.array([False, True])
+    plain = dqn.td_target(reward, terminated, q_next_target, q_next_online, 0.9, False)
+    double = dqn.td_target(reward, terminated, q_next_target, q_next_online, 0.9, True)
+    np.testing.assert_allclose(plain, [1 + 0.9 * 5.0, -1.0])    # max_a Q_t(s', a); none after the end
+    np.testing.assert_allclose(double, [1 + 0.9 * 1.0, -1.0])   # Q_t(s', argmax_a Q_e(s', a)) = Q_t(s', 0)
+
+
+def test_dueling_head_by_hand():
+    params = dqn.init_network(jax.random.key(3), 5, 8)
+    feature, box = jnp.arange(5.0) / 5, jnp.array([0.5, 0.4, 0.1, 0.2])
+    hidden = np.maximum(np.concatenate([feature, box]) @ params["hidden"]["kernel"] + params["hidden"]["bias"], 0)
+    advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
+    value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
+    np.testing.assert_allclose(dqn.q_values(params, feature, box, False), advantage, rtol=1e-5)
+    np.testing.assert_allclose(dqn.q_values(params, feature, box, True),
+                               value + advantage - advantage.mean(), rtol=1e-5, atol=1e-6)
+
+
+# -------------------------------------------------------------------- Algorithm 1, step by step
+TRACE_GRAPH = np.array([   # 5 views; view 4 is the end state of every task; -1 = impossible
+    # cw ccw left right fwd back
+    [1, -1, -1, 2, -1, -1],
+    [-1, 0, -1, -1, 3, -1],
+    [-1, -1, 0, -1, 3, 1],
+    [-1, 2, -1, -1, 4, 1],
+    [-1, -1, -1, -1, -1, 3],
+], np.int32)
+TRACE_A_MAX = np.array([RIGHT, FORWARD, FORWARD, FORWARD, BACKWARD], np.int32)
+
+
+def algorithm1_step(view, action_list, continue_search, action, greedy, reading, end, truncated):
+    """Plain Python, Algorithm 1 lines 16-38 for one step; `action` is what the agent took, checked
+    against what the algorithm allows; `truncated`: the step cap ends the episode. Returns the next
+    view, reward, done and the memory."""
+    if reading != "none" and continue_search and action_list:                  # lines 16-18
+        assert action in action_list, (action, action_list)
+    else:
+        assert action == greedy[view], (action, greedy[view])                  # line 12, epsilon = 0
+    after = TRACE_GRAPH[view, action]                                           # line 19
+    done = False
+    if after == -1:                                                             # lines 20-22
+        continue_search, after, reward = True, view, -1.0
+    elif after == end:                                                          # lines 24-25
+        done, reward = True, 1.0
+    else:                                                                       # line 27
+        continue_search, reward = True, (1.0 if action == TRACE_A_MAX[view] else -1.0)
+    if continue_search and action in action_list:                               # lines 36-38
+        action_list = [a for a in action_list if a != action]
+    if done or truncated or (reading == "per_state" and after != view):        # lines 7-9 / per_state
+        action_list, continue_search = list(range(NUM_MOVES)), False
+    return after, reward, done, action_list, continue_search
+
+
+TRACE_CONFIG = dqn.Config(random_steps=0, learning_starts=1, memory_size=64, num_test_groups=1)
+TRACE_MAX_STEPS = 12
+
+
+@functools.cache
+def trace_functions():
+    init = jax.jit(dqn.make_train(TRACE_CONFIG).init)
+    step = jax.jit(lambda s, h, d: dqn.interact(s, h, d, TRACE_CONFIG)[0])
+    return init, step
+
+
+@pytest.mark.parametrize("reading", ["literal", "per_state", "none"])
+def test_action_memory_follows_algorithm_1(reading):
+    env = env_params(TRACE_GRAPH, TRACE_A_MAX[:, None], np.full((5, 1), 4), [0, 1, 2, 3], TRACE_MAX_STEPS)
+    data = tam_data(env, jax.random.normal(jax.random.key(7), (5, 6)))
+    memory = {"none": dqn.MEMORY_NONE, **dqn.READINGS}[reading]
+    hparams = dqn.hparams_for("DQN", epsilon=0.0, action_memory=memory)
+    init, step = trace_functions()
+    state = init(jax.random.key(1), hparams, data)
+    greedy = np.asarray(jnp.argmax(dqn.q_values(state.params, data.features, env.box[:, 0], False), -1))
+    view = int(state.obs.view)
+    action_list = np.flatnonzero(np.asarray(state.action_list)).tolist()
+    continue_search = bool(state.continue_search)
+    from_list_steps = episodes = 0
+    for _ in range(150):
+        before = state
+        state = step(state, hparams, data)
+        slot = (int(state.replay.writes) - 1) % TRACE_CONFIG.memory_size
+        action = int(state.replay.data.action[slot])
+        from_list_steps += reading != "none" and continue_search and bool(action_list)
+        truncated = int(before.env_state.steps) + 1 >= TRACE_MAX_STEPS
+        after, reward, done, action_list, continue_search = algorithm1_step(
+            view, action_list, continue_search, action, greedy, reading, 4, truncated)
+        assert int(before.obs.view) == view
+        assert int(state.replay.data.next_view[slot]) == after
+        assert float(state.replay.data.reward[slot]) == reward
+        assert bool(state.replay.data.terminated[slot]) == done
+        assert np.flatnonzero(np.asarray(state.action_list)).tolist() == action_list
+        assert bool(state.continue_search) == continue_search
+        episodes += done or truncated
+        view = int(state.obs.view) if done or truncated else after   # a new episode: a task drawn by reset
+    assert episodes >= 5
+    assert from_list_steps > 20 if reading != "none" else from_list_steps == 0
+
+
+# ----------------------------------------------------------------------------- seeds and vmap
+SMALL_CONFIG = dqn.Config(memory_size=200, random_steps=20, learning_starts=100, target_sync=50,
+                          chunk_steps=50, num_chunks=2, num_test_groups=1)
+
+
+@functools.cache
+def small_setup():
+    features = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)
+    env = env_params(TRACE_GRAPH, TRACE_A_MAX[:, None], np.full((5, 1), 4), [0, 1, 2, 3], max_steps=30)
+    trainer = dqn.make_train(SMALL_CONFIG)
+    return trainer, jax.jit(trainer.init), tam_data(env, features)
+
+
+def test_vmap_over_two_seeds_equals_two_single_runs_and_seeds_differ():
+    trainer, init, data = small_setup()
+    hparams = dqn.hparams_for("TAM")
+    keys = jax.random.split(jax.random.key(42), 2)
+    batched = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))(keys, hparams, data)
+    single = jax.jit(trainer.train)
+    for i in range(2):
+        state, metrics = single(keys[i], hparams, data)
+        jax.tree.map(lambda b, s: np.testing.assert_allclose(b[i], s, rtol=2e-5, atol=1e-6),
+                     (batched[0].params, batched[1]), (state.params, metrics))
+        np.testing.assert_array_equal(batched[0].replay.data.action[i], state.replay.data.action)
+    first, second = (init(k, hparams, data).params["hidden"]["kernel"] for k in keys)
+    assert not np.allclose(first, second)
+
+
+def test_evaluate_reports_per_group_and_budget():
+    trainer, init, data = small_setup()
+    hparams = dqn.hparams_for("DQN")
+    result = jax.jit(trainer.evaluate)(init(jax.random.key(0), hparams, data), hparams, data)
+    assert result["SR"].shape == (1, 3) and result["AS"].shape == (1, 3) and result["SPL"].shape == (1, 3)
+    sr = np.asarray(result["SR"])[0]
+    assert ((0 <= sr) & (sr <= 1)).all() and (np.diff(sr) >= 0).all()   # larger budgets never lose
+
+
+def test_evaluation_metrics_by_hand():
+    steps = jnp.array([3, 101, 30, 10])       # 101 = not within the budget of 100
+    optimal = jnp.array([2, 4, 10, 10])
+    group = jnp.array([0, 0, 1, 1])
+    result = dqn.evaluation_metrics(steps, optimal, group, 2, (25, 100))
+    np.testing.assert_allclose(result["SR"], [[0.5, 0.5], [0.5, 1.0]])
+    np.testing.assert_allclose(result["AS"], [[3, 3], [10, 20]])
+    np.testing.assert_allclose(result["SPL"], [[2 / 3 / 2, 2 / 3 / 2], [0.5, (10 / 30 + 1) / 2]], rtol=1e-6)
+    np.testing.assert_allclose(result["optimal_AS"], [3, 10])
+    assert ROTATE_CW == 0 and LEFT == 2   # the move order the trace graph is written in
