@@ -1,0 +1,684 @@
+"""Layout of the synthetic AVD homes: rooms, furniture, target instances, the robot's grid and moves.
+
+Pure numpy, no rendering: `dataset_layout(seed)` decides every scan of the dataset at once (milliseconds),
+so each rendering process can rebuild any scan by name and the result does not depend on which process
+renders what. A home (Home_001) is shared by its scans (Home_001_1, Home_001_2): same rooms and
+furniture; the second scan has some instances moved, removed and added, and other light.
+
+Coordinates are pybullet's: metres, z up, yaw counter-clockwise from +x. Rooms are axis-aligned and
+their boundaries lie half-way between lattice lines, so a grid point is never on a wall.
+
+Moves (aodjax.actions order). Heading k (0..11) looks at yaw 30k degrees; index within a grid point
+increases counter-clockwise (rotate_ccw: k+1, rotate_cw: k-1), as in the real dataset. A translation
+goes to the lattice neighbour (8-neighbourhood, 0.3 m axial or 0.42 m diagonal) whose direction is
+closest to the heading (forward), heading+90 (left), heading-90 (right) or heading+180 (backward),
+keeping the heading: with 30-degree headings the closest neighbour is never more than 15 degrees
+off. Headings 0/90/180/270 move axially, the others diagonally. A translation exists when the
+neighbour is a grid point and the straight path to it is free; forward and backward (and left and
+right) are exact inverses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+
+import numpy as np
+
+from precompute.synth import catalog
+
+SCANS = ("Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_003_2", "Home_004_1", "Home_004_2",
+         "Home_005_1", "Home_005_2", "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2", "Office_001_1")
+
+GRID_STEP = 0.3
+NUM_HEADINGS = 12
+CAMERA_HEIGHT = 1.1
+CAMERA_PITCH = np.deg2rad(-15.0)   # aimed slightly down, so that floor and table tops are in view
+ROBOT_RADIUS = 0.25                 # a grid point this close to an obstacle is not reachable
+WALL_THICKNESS = 0.05               # each room's own wall, inside its boundary (shared walls are 0.1)
+WALL_HEIGHT = 2.5
+MIN_POINTS, MAX_POINTS = 40, 48     # grid points per scan (the render budget decides the maximum)
+MIN_TARGETS, MAX_TARGETS = 8, 15
+SCALE = 1000.0                      # image_structs world units are metres: world_pos * scale = mm
+MAX_VIEW_DISTANCE = 3.0             # targets go where some grid point sees them from closer than this
+
+# Lattice neighbour offsets by direction (multiples of 45 degrees, counter-clockwise from +x).
+_NEIGHBOURS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
+# Direction of each move relative to the heading (rotations have none).
+_MOVE_OFFSET_DEG = {2: 90.0, 3: -90.0, 4: 0.0, 5: 180.0}
+
+
+# ====================================================================== data
+@dataclasses.dataclass(frozen=True)
+class Rect:
+    """Oriented rectangle on the floor: centre, half extents along its own axes, yaw."""
+    cx: float
+    cy: float
+    hx: float
+    hy: float
+    yaw: float = 0.0
+
+    def to_local(self, points: np.ndarray) -> np.ndarray:
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        d = np.asarray(points, np.float64) - (self.cx, self.cy)
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+    def to_world(self, local: np.ndarray) -> np.ndarray:
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        local = np.asarray(local, np.float64)
+        return np.stack([self.cx + c * local[..., 0] - s * local[..., 1],
+                         self.cy + s * local[..., 0] + c * local[..., 1]], -1)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point to the rectangle (0 inside)."""
+        local = np.abs(self.to_local(points)) - (self.hx, self.hy)
+        return np.linalg.norm(np.maximum(local, 0.0), axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class Surface:
+    """Where objects can stand: a rectangle at height z, objects up to max_height tall."""
+    rect: Rect
+    z: float
+    kind: str                   # "floor", "under_table", "table", "cabinet", "shelf", "sofa", "stand"
+    max_height: float = np.inf
+
+
+@dataclasses.dataclass(frozen=True)
+class Room:
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    floor_texture: str
+    floor_rgba: tuple
+    wall_texture: str
+    wall_rgba: tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class Furniture:
+    """kind: dining_table, side_table, shelf (kiva), bookcase, cabinet, sofa, tv_stand, partition, carton.
+
+    footprint: the floor it blocks (local -y is its front); scale: of the pybullet_data model
+    (tables, shelf); size: (w, d, h) of the generated ones."""
+    kind: str
+    footprint: Rect
+    height: float
+    scale: float
+    texture: str
+    rgba: tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class Placement:
+    """An object standing on a surface: a target instance (instance_id >= 1) or clutter (shape only)."""
+    instance_id: int            # 0 for clutter
+    shape: catalog.Shape
+    x: float
+    y: float
+    z: float
+    yaw: float
+    surface: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Light:
+    direction: tuple            # towards the light (pybullet lightDirection)
+    color: tuple
+    ambient: float
+    diffuse: float
+    specular: float
+    exposure: float             # camera gain applied to the rendered image
+
+
+@dataclasses.dataclass(frozen=True)
+class Home:
+    name: str                   # "Home_001", "Office_001"
+    rooms: tuple[Room, ...]
+    walls: tuple[tuple[Rect, int], ...]   # wall boxes (footprint, index of the room whose texture it wears)
+    doors: tuple[Rect, ...]     # door openings (kept free of furniture)
+    furniture: tuple[Furniture, ...]
+    surfaces: tuple[Surface, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class ScanLayout:
+    name: str                   # "Home_001_1"
+    home: Home
+    targets: tuple[Placement, ...]
+    clutter: tuple[Placement, ...]
+    light: Light
+    points: np.ndarray          # float [P, 2] grid points (x, y)
+    moves: np.ndarray           # int32 [P * 12, 6] local view index per move, -1 impossible
+
+    @property
+    def num_views(self) -> int:
+        return len(self.points) * NUM_HEADINGS
+
+    @property
+    def present_ids(self) -> list[int]:
+        return sorted(p.instance_id for p in self.targets)
+
+    def image_names(self) -> list[str]:
+        return [image_name(self.name, v + 1) for v in range(self.num_views)]
+
+    def camera(self, view: int) -> tuple[np.ndarray, np.ndarray]:
+        """(eye [3], forward unit vector [3]) of a view, in pybullet coordinates."""
+        point, heading = divmod(view, NUM_HEADINGS)
+        yaw = heading * 2 * np.pi / NUM_HEADINGS
+        eye = np.array([*self.points[point], CAMERA_HEIGHT])
+        forward = np.array([np.cos(yaw) * np.cos(CAMERA_PITCH), np.sin(yaw) * np.cos(CAMERA_PITCH),
+                            np.sin(CAMERA_PITCH)])
+        return eye, forward
+
+    def avd_poses(self) -> dict[str, np.ndarray]:
+        """world_pos, direction, R, t, cluster_id of every view in the .mat convention (y up, metres).
+
+        R maps world to camera (x right, y down, z along the optical axis); world_pos = -R^T t,
+        direction = R^T [0, 0, 1]."""
+        n = self.num_views
+        out = {"world_pos": np.zeros((n, 3)), "direction": np.zeros((n, 3)), "R": np.zeros((n, 3, 3)),
+               "t": np.zeros((n, 3)), "cluster_id": np.arange(n) // NUM_HEADINGS}
+        for v in range(n):
+            eye, forward = self.camera(v)
+            right = np.cross(forward, (0.0, 0.0, 1.0))
+            right /= np.linalg.norm(right)
+            down = np.cross(forward, right)
+            R = np.stack([_to_avd(right), _to_avd(down), _to_avd(forward)])
+            out["R"][v] = R
+            out["world_pos"][v] = _to_avd(eye)
+            out["t"][v] = -R @ _to_avd(eye)
+            out["direction"][v] = _to_avd(forward)
+        return out
+
+
+def _to_avd(v: np.ndarray) -> np.ndarray:
+    """pybullet (z up) -> the .mat frame (y up, right-handed): (x, y, z) -> (x, z, -y)."""
+    return np.array([v[0], v[2], -v[1]])
+
+
+def image_name(scan: str, index: int) -> str:
+    """AVD RGB name: scene type, scene number, scan, image index (1..n), camera 01, type 01."""
+    kind, number, scan_number = scan.split("_")
+    return f"{0 if kind == 'Home' else 1}{int(number):03d}{int(scan_number)}{index:06d}0101.jpg"
+
+
+def rng_for(seed: int, *names: str) -> np.random.Generator:
+    """A generator that depends only on the seed and the names (stable across processes and runs)."""
+    return np.random.default_rng([seed, *(zlib.crc32(name.encode()) for name in names)])
+
+
+# ====================================================================== rooms
+def _snap(value: float) -> float:
+    """Nearest boundary coordinate: half-way between lattice lines."""
+    return GRID_STEP * (np.round(value / GRID_STEP - 0.5) + 0.5)
+
+
+def _make_rooms(rng: np.random.Generator, office: bool) -> tuple[list[tuple[float, float, float, float]], list[Rect]]:
+    """1-3 rectangles, each next one sharing part of an edge (with a door) with an earlier one."""
+    num_rooms = int(rng.choice([2, 3])) if office else int(rng.choice([1, 2, 2, 3]))
+    small = {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)}[num_rooms]
+    rooms = [(_snap(0.0), _snap(0.0), _snap(rng.uniform(*small)), _snap(rng.uniform(*small)))]
+    doors = []
+    while len(rooms) < num_rooms:
+        base = rooms[int(rng.integers(len(rooms)))]
+        w, d = _snap(rng.uniform(*small)), _snap(rng.uniform(*small))
+        east = rng.random() < 0.5
+        if east:  # new room to the east, overlapping in y
+            y0 = _snap(base[1] + rng.uniform(-0.6, 0.6))
+            room = (base[2], y0, base[2] + w, y0 + d)
+            lo, hi = max(base[1], room[1]), min(base[3], room[3])
+        else:     # to the north, overlapping in x
+            x0 = _snap(base[0] + rng.uniform(-0.6, 0.6))
+            room = (x0, base[3], x0 + w, base[3] + d)
+            lo, hi = max(base[0], room[0]), min(base[2], room[2])
+        clash = any(min(room[2], r[2]) - max(room[0], r[0]) > 1e-6 and min(room[3], r[3]) - max(room[1], r[1]) > 1e-6
+                    for r in rooms)
+        if clash or hi - lo < 1.5:
+            continue
+        # Door centred on a lattice line of the shared edge, at least 0.45 m from its ends.
+        centre = GRID_STEP * np.round(rng.uniform(lo + 0.6, hi - 0.6) / GRID_STEP)
+        width = rng.uniform(0.9, 1.1)
+        doors.append(Rect(base[2], centre, 0.15, width / 2) if east else Rect(centre, base[3], width / 2, 0.15))
+        rooms.append(room)
+    return rooms, doors
+
+
+def _walls(rooms, doors) -> list[tuple[Rect, int]]:
+    """Each room's four walls inside its boundary, cut where a door crosses them."""
+    walls = []
+    for index, (x0, y0, x1, y1) in enumerate(rooms):
+        t = WALL_THICKNESS
+        sides = [((x0, x1), y0 + t / 2, "x"), ((x0, x1), y1 - t / 2, "x"),
+                 ((y0, y1), x0 + t / 2, "y"), ((y0, y1), x1 - t / 2, "y")]
+        for (lo, hi), at, axis in sides:
+            cuts = []
+            for door in doors:
+                if axis == "x" and abs(door.cy - at) < 0.2 and door.hx > door.hy:
+                    cuts.append((door.cx - door.hx, door.cx + door.hx))
+                if axis == "y" and abs(door.cx - at) < 0.2 and door.hy > door.hx:
+                    cuts.append((door.cy - door.hy, door.cy + door.hy))
+            start = lo
+            for cut_lo, cut_hi in sorted(cuts) + [(hi, hi)]:
+                if cut_lo - start > 1e-6:
+                    mid, half = (start + cut_lo) / 2, (cut_lo - start) / 2
+                    walls.append((Rect(mid, at, half, t / 2) if axis == "x" else Rect(at, mid, t / 2, half), index))
+                start = max(start, cut_hi)
+    return walls
+
+
+# ====================================================================== furniture
+# (kind, weight at home, weight in the office)
+_FURNITURE_KINDS = (("dining_table", 2, 3), ("side_table", 2, 1), ("shelf", 1, 1), ("bookcase", 2, 2), ("cabinet", 3, 2),
+                    ("sofa", 2, 0), ("tv_stand", 1, 0), ("partition", 0, 2), ("carton", 0, 2))
+
+
+def _furniture_size(kind: str, rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """(w, d, h, scale) of one piece."""
+    if kind == "dining_table":   # table/table.urdf: 1.5 x 1.0 x 0.625 at scale 1
+        s = rng.uniform(0.6, 0.85)
+        return 1.5 * s, 1.0 * s, 0.625 * s, s
+    if kind == "side_table":     # table_square: 0.6 x 0.6 x 0.64
+        s = rng.uniform(0.8, 1.05)
+        return 0.6 * s, 0.6 * s, 0.64 * s, s
+    if kind == "shelf":          # kiva_shelf: 0.91 x 0.88 x 2.32
+        s = rng.uniform(0.6, 0.75)
+        return 0.91 * s, 0.88 * s, 2.32 * s, s
+    if kind == "bookcase":
+        return rng.uniform(0.7, 1.0), rng.uniform(0.3, 0.38), rng.uniform(1.5, 1.9), 1.0
+    if kind == "cabinet":
+        return rng.uniform(0.7, 1.4), rng.uniform(0.4, 0.55), rng.uniform(0.7, 0.95), 1.0
+    if kind == "sofa":
+        return rng.uniform(1.4, 1.9), rng.uniform(0.75, 0.9), 0.8, 1.0
+    if kind == "tv_stand":
+        return rng.uniform(1.0, 1.4), 0.42, 0.5, 1.0
+    if kind == "partition":
+        return rng.uniform(0.9, 1.4), 0.06, rng.uniform(1.3, 1.7), 1.0
+    return rng.uniform(0.35, 0.55), rng.uniform(0.3, 0.45), rng.uniform(0.3, 0.55), 1.0  # carton
+
+
+def _surfaces_of(piece: Furniture) -> list[Surface]:
+    """Where objects stand on a piece (in its own frame: -y is the front)."""
+    f, h = piece.footprint, piece.height
+
+    def sub(cx, cy, hx, hy):
+        return Rect(*f.to_world(np.array([cx, cy])), hx, hy, f.yaw)
+
+    if piece.kind in ("dining_table", "side_table"):
+        return [Surface(sub(0, 0, f.hx - 0.05, f.hy - 0.05), h, "table"),
+                Surface(sub(0, 0, f.hx - 0.12, f.hy - 0.12), 0.0, "under_table", max_height=h - 0.1)]
+    if piece.kind == "shelf":  # kiva_shelf boards (at scale 1), the ones a camera at 1.1 m sees into
+        boards = (0.384, 0.814, 1.074, 1.304, 1.544)
+        return [Surface(sub(0, 0, f.hx - 0.06, f.hy - 0.06), z * piece.scale, "shelf",
+                        max_height=(top - z) * piece.scale - 0.03)
+                for z, top in zip(boards, boards[1:] + (1.794,)) if z * piece.scale < 1.25]
+    if piece.kind == "bookcase":
+        return [Surface(sub(0, 0, f.hx - BOOKCASE_BOARD - 0.02, f.hy - 0.04), z + BOOKCASE_BOARD, "shelf",
+                        max_height=top - z - BOOKCASE_BOARD - 0.03)
+                for z, top in zip(bookcase_boards(h), bookcase_boards(h)[1:]) if z < 1.25]
+    if piece.kind == "cabinet":
+        return [Surface(sub(0, 0, f.hx - 0.05, f.hy - 0.05), h, "cabinet")]
+    if piece.kind == "sofa":   # seat in front of the back rest, between the arms
+        return [Surface(sub(0, -0.12, f.hx - 0.2, f.hy - 0.3), 0.42, "sofa")]
+    if piece.kind == "tv_stand":  # the screen stands at the back
+        return [Surface(sub(0, -0.1, f.hx - 0.05, 0.08), h, "stand")]
+    if piece.kind == "carton":
+        return [Surface(sub(0, 0, f.hx - 0.04, f.hy - 0.04), h, "cabinet")]
+    return []
+
+
+BOOKCASE_BOARD = 0.025   # board thickness
+
+
+def bookcase_boards(height: float) -> list[float]:
+    """Heights of the bottom of each board, floor to top, about 0.36 m apart."""
+    count = int(round(height / 0.36))
+    return [float(z) for z in np.linspace(0.06, height - BOOKCASE_BOARD, count + 1)]
+
+
+def _place_furniture(rng, rooms, doors, office: bool) -> list[Furniture]:
+    weights = np.array([k[2] if office else k[1] for k in _FURNITURE_KINDS], np.float64)
+    pieces: list[Furniture] = []
+    repeats = {"cabinet": 2, "carton": 2, "partition": 2}
+    keep_clear = [Rect(d.cx, d.cy, d.hx + 0.5, d.hy + 0.5) for d in doors]
+    for x0, y0, x1, y1 in rooms:
+        area = (x1 - x0) * (y1 - y0)
+        wanted = int(np.clip(round(area / 3.0 + rng.uniform(0, 1.5)), 2, 5))
+        placed, attempts, in_room = 0, 0, []
+        while placed < wanted and attempts < 60:
+            attempts += 1
+            kind = _FURNITURE_KINDS[rng.choice(len(weights), p=weights / weights.sum())][0]
+            if in_room.count(kind) >= repeats.get(kind, 1) or (
+                    kind == "shelf" and any(p.kind == "shelf" for p in pieces)):  # 10k triangles: one per home
+                continue
+            w, d, h, scale = _furniture_size(kind, rng)
+            inner = WALL_THICKNESS + 0.02
+            middle = kind in ("dining_table", "partition", "carton") and rng.random() < 0.5
+            if middle:
+                yaw = float(rng.choice([0.0, np.pi / 2]) + rng.uniform(-0.15, 0.15))
+                cx, cy = rng.uniform(x0 + 1.0, x1 - 1.0), rng.uniform(y0 + 1.0, y1 - 1.0)
+            else:  # back to a wall, front (local -y) towards the room
+                side = int(rng.integers(4))
+                yaw = (np.pi, 0.0, np.pi / 2, -np.pi / 2)[side]
+                along = rng.uniform(0.0, 1.0)
+                if side in (0, 1):   # south, north wall
+                    cx = x0 + inner + w / 2 + along * max(0.0, x1 - x0 - 2 * inner - w)
+                    cy = y0 + inner + d / 2 if side == 0 else y1 - inner - d / 2
+                else:                # west, east wall
+                    cy = y0 + inner + w / 2 + along * max(0.0, y1 - y0 - 2 * inner - w)
+                    cx = x0 + inner + d / 2 if side == 2 else x1 - inner - d / 2
+            rect = Rect(float(cx), float(cy), w / 2, d / 2, float(yaw))
+            corners = rect.to_world(np.array([[-w, -d], [w, -d], [w, d], [-w, d]]) / 2)
+            inside = ((corners[:, 0] >= x0 + inner - 1e-6) & (corners[:, 0] <= x1 - inner + 1e-6)
+                      & (corners[:, 1] >= y0 + inner - 1e-6) & (corners[:, 1] <= y1 - inner + 1e-6)).all()
+            if not inside or any(_rects_overlap(rect, other.footprint, 0.1) for other in pieces) \
+                    or any(_rects_overlap(rect, zone, 0.0) for zone in keep_clear):
+                continue
+            texture, rgba = _furniture_look(kind, rng)
+            pieces.append(Furniture(kind, rect, h, scale, texture, rgba))
+            in_room.append(kind)
+            placed += 1
+    return pieces
+
+
+def _furniture_look(kind: str, rng) -> tuple[str, tuple]:
+    if kind in ("sofa", "partition"):
+        texture = str(rng.choice(catalog.FABRIC_TEXTURES))
+        return texture, tint(rng, rng.uniform(0.45, 0.9))
+    if kind == "carton":
+        return "tray/tray.jpg", (0.85, 0.65, 0.42, 1.0)
+    if kind == "tv_stand":
+        return str(rng.choice(catalog.WOOD_TEXTURES)), tint(rng, rng.uniform(0.35, 0.6))
+    if kind in ("cabinet", "dining_table", "side_table", "bookcase"):
+        return str(rng.choice(catalog.WOOD_TEXTURES)), tint(rng, rng.uniform(0.6, 1.0))
+    return "", tint(rng, rng.uniform(0.7, 1.0))  # the shelf keeps its own material, tinted
+
+
+def tint(rng, brightness: float) -> tuple:
+    """A colour near grey/wood tones, times a brightness (room light baked into the surface)."""
+    hue = rng.uniform(0.75, 1.0, 3)
+    return tuple(float(v) for v in np.clip(hue * brightness, 0, 1)) + (1.0,)
+
+
+def _rects_overlap(a: Rect, b: Rect, margin: float) -> bool:
+    """Separating-axis test of two oriented rectangles grown by margin."""
+    def corners(r):
+        return r.to_world(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (r.hx + margin / 2, r.hy + margin / 2))
+    ca, cb = corners(a), corners(b)
+    for r in (a, b):
+        for axis in (np.array([np.cos(r.yaw), np.sin(r.yaw)]), np.array([-np.sin(r.yaw), np.cos(r.yaw)])):
+            pa, pb = ca @ axis, cb @ axis
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True
+
+
+# ====================================================================== grid
+def _free(points: np.ndarray, rooms, obstacles: list[tuple[Rect, float]]) -> np.ndarray:
+    """bool per point: inside the home and at least the robot radius (+ extra) from every obstacle."""
+    points = np.asarray(points, np.float64)
+    inside = np.zeros(len(points), bool)
+    for x0, y0, x1, y1 in rooms:
+        inside |= (points[:, 0] > x0) & (points[:, 0] < x1) & (points[:, 1] > y0) & (points[:, 1] < y1)
+    for rect, extra in obstacles:
+        inside &= rect.distance(points) >= ROBOT_RADIUS + extra
+    return inside
+
+
+def _grid(rng, rooms, doors, obstacles, wanted: int) -> np.ndarray:
+    """Grid points: the free lattice around a start near a door, grown breadth-first to `wanted` points."""
+    xs = np.arange(min(r[0] for r in rooms), max(r[2] for r in rooms), GRID_STEP)
+    ys = np.arange(min(r[1] for r in rooms), max(r[3] for r in rooms), GRID_STEP)
+    lattice = GRID_STEP * np.round(np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2) / GRID_STEP)
+    free = lattice[_free(lattice, rooms, obstacles)]
+    if len(free) == 0:
+        return free
+    neighbours = _neighbour_table(free, rooms, obstacles)
+    start_at = (np.array([doors[0].cx, doors[0].cy]) if doors
+                else np.mean([[r[0], r[1]] for r in rooms] + [[r[2], r[3]] for r in rooms], 0))
+    start_at = start_at + rng.normal(0, 0.3, 2)
+    start = int(np.argmin(np.linalg.norm(free - start_at, axis=1)))
+    order, seen, frontier = [], {start}, [start]
+    while frontier and len(order) < wanted:
+        order.extend(frontier)
+        nxt = []
+        for i in frontier:
+            for j in neighbours[i, ::2]:  # axial neighbours: the region grows in compact layers
+                if j >= 0 and j not in seen:
+                    seen.add(j)
+                    nxt.append(int(j))
+        rng.shuffle(nxt)
+        frontier = nxt
+    return free[sorted(order[:wanted])]
+
+
+def _neighbour_table(points, rooms, obstacles) -> np.ndarray:
+    """int [P, 8]: grid point reached in each lattice direction over a free path, -1 where none."""
+    key = {tuple(np.round(p / GRID_STEP).astype(int)): i for i, p in enumerate(points)}
+    cells = np.round(points / GRID_STEP).astype(int)
+    table = np.array([[key.get(tuple(c + offset), -1) for offset in _NEIGHBOURS] for c in cells]).reshape(-1, 8)
+    # One vectorised free-space test of three samples on every candidate path.
+    a = np.repeat(points, 8, axis=0)
+    b = points[np.maximum(table, 0)].reshape(-1, 2)
+    samples = (a[:, None] + np.linspace(0.25, 0.75, 3)[None, :, None] * (b - a)[:, None]).reshape(-1, 2)
+    path_free = _free(samples, rooms, obstacles).reshape(-1, 3).all(1).reshape(-1, 8)
+    return np.where(path_free & (table >= 0), table, -1)
+
+
+def grid_moves(points: np.ndarray, rooms, obstacles) -> np.ndarray:
+    """int32 [P * 12, 6]: view reached by each move (see the module docstring), -1 impossible."""
+    neighbours = _neighbour_table(points, rooms, obstacles)
+    moves = np.full((len(points) * NUM_HEADINGS, 6), -1, np.int32)
+    for i in range(len(points)):
+        for k in range(NUM_HEADINGS):
+            v = i * NUM_HEADINGS + k
+            moves[v, 0] = i * NUM_HEADINGS + (k - 1) % NUM_HEADINGS   # rotate_cw
+            moves[v, 1] = i * NUM_HEADINGS + (k + 1) % NUM_HEADINGS   # rotate_ccw
+            for move, offset in _MOVE_OFFSET_DEG.items():
+                direction = int(np.round(((k * 360 / NUM_HEADINGS + offset) % 360) / 45)) % 8
+                j = neighbours[i, direction]
+                if j >= 0:
+                    moves[v, move] = j * NUM_HEADINGS + k
+    return moves
+
+
+# ====================================================================== objects
+def _floor_surfaces(rooms) -> list[Surface]:
+    """Open floor of each room (objects there block grid points, as a real object would)."""
+    m = WALL_THICKNESS + 0.08
+    return [Surface(Rect((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2 - m, (y1 - y0) / 2 - m), 0.0, "floor")
+            for x0, y0, x1, y1 in rooms]
+
+
+def _place(rng, shape: catalog.Shape, surfaces: list[Surface], taken: list[tuple[float, float, float, float]],
+           blocked: list[Rect], near: np.ndarray | None, instance_id: int,
+           kinds: tuple[str, ...] | None = None) -> Placement | None:
+    """A pose on a random suitable surface, clear of other objects (and of furniture for floor spots)."""
+    radius, height = catalog.footprint_radius(shape), catalog.height_of(shape)
+    candidates = [s for s in surfaces if s.max_height >= height and (kinds is None or s.kind in kinds)
+                  and s.rect.hx > radius and s.rect.hy > radius]
+    for _ in range(40):
+        if not candidates:
+            return None
+        surface = _pick_surface(rng, candidates)
+        local = rng.uniform(-1, 1, 2) * (surface.rect.hx - radius, surface.rect.hy - radius)
+        x, y = surface.rect.to_world(local)
+        if any(np.hypot(x - ox, y - oy) < radius + orad + 0.02 and abs(surface.z - oz) < 0.05
+               for ox, oy, oz, orad in taken):
+            continue
+        if surface.kind == "floor" and any(r.distance(np.array([[x, y]]))[0] < radius + 0.02 for r in blocked):
+            continue
+        if near is not None:
+            distance = np.linalg.norm(near - (x, y), axis=1)
+            if distance.min() > MAX_VIEW_DISTANCE or distance.min() < 0.3:
+                continue
+        taken.append((x, y, surface.z, radius))
+        return Placement(instance_id, shape, float(x), float(y), float(surface.z),
+                         float(rng.uniform(-np.pi, np.pi)), surface.kind)
+    return None
+
+
+# How often objects stand on the floor, on furniture tops and on shelves (real homes: all three).
+_SURFACE_GROUPS = {"floor": 0.3, "under_table": 0.3, "table": 0.45, "cabinet": 0.45, "stand": 0.45,
+                   "sofa": 0.45, "shelf": 0.25}
+
+
+def _pick_surface(rng, candidates: list[Surface]) -> Surface:
+    """A group (floor, tops, shelves) by _SURFACE_GROUPS weight, then a surface of it at random."""
+    groups: dict[float, list[Surface]] = {}
+    for surface in candidates:
+        groups.setdefault(_SURFACE_GROUPS[surface.kind], []).append(surface)
+    weights = np.array(list(groups))
+    group = list(groups.values())[rng.choice(len(groups), p=weights / weights.sum())]
+    return group[int(rng.integers(len(group)))]
+
+
+def _choose_instances(rng, count: int, usage: np.ndarray, exclude=()) -> list[int]:
+    """Instance ids, least used first (random among equals), so every instance appears in several scans."""
+    ids = [i for i in range(1, 34) if i not in exclude]
+    priority = usage[ids] + rng.uniform(0, 0.9, len(ids))
+    chosen = [ids[j] for j in np.argsort(priority)[:count]]
+    usage[chosen] += 1
+    return chosen
+
+
+def clutter_shape(rng, kind: str) -> catalog.Shape:
+    if kind == "book":
+        w, t, h = rng.uniform(0.14, 0.22), rng.uniform(0.03, 0.06), rng.uniform(0.18, 0.26)
+        return catalog.Shape("box", (w, t, h), texture=str(rng.choice(catalog.BOOK_TEXTURES)),
+                             rgba=tint(rng, rng.uniform(0.5, 1.0)))
+    color = tuple(float(v) for v in rng.uniform(0.15, 1.0, 3)) + (1.0,)
+    return catalog.Shape("mesh", float(rng.uniform(0.08, 0.2)), source=str(rng.choice(catalog.CLUTTER_MESHES)),
+                         rgba=color)
+
+
+# ====================================================================== homes and scans
+def _make_home(seed: int, name: str, wanted_points: int) -> tuple[Home, list, np.ndarray, np.random.Generator]:
+    """Rooms and furniture of a home, retried until its grid has enough points."""
+    office = name.startswith("Office")
+    rng = rng_for(seed, name)
+    for _ in range(200):
+        rooms, doors = _make_rooms(rng, office)
+        walls = _walls(rooms, doors)
+        furniture = _place_furniture(rng, rooms, doors, office)
+        obstacles = [(rect, 0.0) for rect, _ in walls] + [(piece.footprint, 0.0) for piece in furniture]
+        points = _grid(rng, rooms, doors, obstacles, wanted_points)
+        if len(points) >= MIN_POINTS + 4:  # room for a few points lost to objects on the floor
+            break
+    else:
+        raise RuntimeError(f"{name}: no layout with {MIN_POINTS} grid points in 200 tries")
+    looks = []
+    for _ in rooms:
+        brightness = rng.uniform(0.7, 1.05)
+        looks.append((str(rng.choice(catalog.FLOOR_TEXTURES)), tint(rng, brightness * rng.uniform(0.7, 1.0)),
+                      str(rng.choice(catalog.WALL_TEXTURES)), tint(rng, brightness)))
+    rooms = tuple(Room(*r, *look) for r, look in zip(rooms, looks))
+    surfaces = [s for piece in furniture for s in _surfaces_of(piece)] + _floor_surfaces(rooms_xy(rooms))
+    return Home(name, rooms, tuple(walls), tuple(doors), tuple(furniture), tuple(surfaces)), obstacles, points, rng
+
+
+def rooms_xy(rooms) -> list[tuple[float, float, float, float]]:
+    return [(r.x0, r.y0, r.x1, r.y1) for r in rooms]
+
+
+def random_light(rng) -> Light:
+    elevation, azimuth = rng.uniform(0.5, 1.3), rng.uniform(-np.pi, np.pi)
+    warmth = rng.uniform(-1, 1)
+    color = (1.0, 1.0 - 0.06 * abs(warmth), 1.0 - 0.15 * warmth) if warmth > 0 else (0.92, 0.96, 1.0)
+    return Light(direction=(float(np.cos(azimuth) * np.cos(elevation)), float(np.sin(azimuth) * np.cos(elevation)),
+                            float(np.sin(elevation))),
+                 color=tuple(float(c) for c in color), ambient=float(rng.uniform(0.45, 0.65)),
+                 diffuse=float(rng.uniform(0.35, 0.6)), specular=float(rng.uniform(0.05, 0.25)),
+                 exposure=float(rng.uniform(0.85, 1.1)))
+
+
+def _finish_scan(name, home, obstacles, points, targets, clutter, light) -> ScanLayout:
+    """Objects on the floor block the grid points next to them; moves follow."""
+    floor_objects = [(Rect(p.x, p.y, 0.0, 0.0), catalog.footprint_radius(p.shape))
+                     for p in (*targets, *clutter) if p.surface == "floor"]
+    all_obstacles = obstacles + floor_objects
+    rooms = rooms_xy(home.rooms)
+    points = points[_free(points, rooms, all_obstacles)]
+    points = _largest_component(points, rooms, all_obstacles)
+    moves = grid_moves(points, rooms, all_obstacles)
+    return ScanLayout(name, home, tuple(targets), tuple(clutter), light, points, moves)
+
+
+def _largest_component(points, rooms, obstacles) -> np.ndarray:
+    """The grid points reachable from each other by translations (a scan is one connected capture)."""
+    neighbours = _neighbour_table(points, rooms, obstacles)
+    label = -np.ones(len(points), int)
+    for s in range(len(points)):
+        if label[s] >= 0:
+            continue
+        label[s], stack = s, [s]
+        while stack:
+            for j in neighbours[stack.pop()]:
+                if j >= 0 and label[j] < 0:
+                    label[j] = s
+                    stack.append(j)
+    biggest = np.bincount(label).argmax()
+    return points[label == biggest]
+
+
+def dataset_layout(seed: int = 0, max_points: int = MAX_POINTS) -> dict[str, ScanLayout]:
+    """Every scan of SCANS, decided together (instance usage is balanced over the whole dataset)."""
+    usage = np.zeros(34, np.int64)
+    layouts: dict[str, ScanLayout] = {}
+    homes = sorted({scan.rsplit("_", 1)[0] for scan in SCANS}, key=lambda h: SCANS.index(h + "_1"))
+    for home_name in homes:
+        rng_points = rng_for(seed, home_name, "points")
+        wanted = int(rng_points.integers(MIN_POINTS + 4, max_points + 1)) if max_points > MIN_POINTS + 4 else max_points
+        home, obstacles, points, rng = _make_home(seed, home_name, wanted)
+        surfaces = list(home.surfaces)
+        blocked = [piece.footprint for piece in home.furniture] + [rect for rect, _ in home.walls]
+        # First scan: targets spread over floor, furniture tops and shelves; clutter around them.
+        taken: list = []
+        count = int(rng.integers(MIN_TARGETS + 1, MAX_TARGETS))
+        targets = []
+        for instance_id in _choose_instances(rng, count, usage):
+            shape = catalog.INSTANCES[instance_id - 1].shape
+            placement = _place(rng, shape, surfaces, taken, blocked, points, instance_id)
+            if placement is not None:
+                targets.append(placement)
+        clutter = []
+        for _ in range(int(rng.integers(6, 12))):
+            kind = "book" if rng.random() < 0.35 else "blob"
+            kinds = ("shelf", "cabinet", "table") if kind == "book" else None
+            placement = _place(rng, clutter_shape(rng, kind), surfaces, taken, blocked, points, 0, kinds)
+            if placement is not None:
+                clutter.append(placement)
+        first = f"{home_name}_1"
+        layouts[first] = _finish_scan(first, home, obstacles, points, targets, clutter, random_light(rng))
+        second = f"{home_name}_2"
+        if second in SCANS:
+            targets2, clutter2 = _second_scan(rng, targets, clutter, surfaces, blocked, points, usage)
+            layouts[second] = _finish_scan(second, home, obstacles, points, targets2, clutter2, random_light(rng))
+    return {scan: layouts[scan] for scan in SCANS}
+
+
+def _second_scan(rng, targets, clutter, surfaces, blocked, points, usage):
+    """Same rooms: some instances removed, some moved, some added; a little clutter moved."""
+    order = list(rng.permutation(len(targets)))
+    removed = set(order[:int(rng.integers(1, 4))])
+    moved = set(order[len(removed):len(removed) + int(rng.integers(2, 5))])
+    kept = [t for i, t in enumerate(targets) if i not in removed and i not in moved]
+    taken = [(p.x, p.y, p.z, catalog.footprint_radius(p.shape)) for p in (*kept, *clutter)]
+    new_targets = list(kept)
+    for i in sorted(moved):
+        placement = _place(rng, targets[i].shape, surfaces, taken, blocked, points, targets[i].instance_id)
+        if placement is not None:
+            new_targets.append(placement)
+    present = {t.instance_id for t in targets}
+    wanted_new = int(np.clip(int(rng.integers(1, 4)), MIN_TARGETS - len(new_targets), MAX_TARGETS - len(new_targets)))
+    for instance_id in _choose_instances(rng, wanted_new, usage, exclude=present):
+        placement = _place(rng, catalog.INSTANCES[instance_id - 1].shape, surfaces, taken, blocked, points, instance_id)
+        if placement is not None:
+            new_targets.append(placement)
+    new_clutter = list(clutter)
+    for i in rng.permutation(len(clutter))[:2]:
+        placement = _place(rng, clutter[i].shape, surfaces, taken, blocked, points, 0)
+        if placement is not None:
+            new_clutter[i] = placement
+    return sorted(new_targets, key=lambda p: p.instance_id), new_clutter
