@@ -16,7 +16,9 @@ already visited, or that would need a move beyond the cap, has no end state; an 
 target ("all the generated end states will be checked"). Starts are the labelled (view, target) pairs
 (difficulty <= 4). A start whose end state is itself is excluded from the tasks (nothing to do).
 
-All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped.
+All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped; the
+move taken at each (view, target, a_last) is tabulated first, and each walk keeps its visited views as a
+bit set (P * N / 8 bytes for P starts over N views: 4.5 MB for 12k starts over 3000 views).
 """
 
 from __future__ import annotations
@@ -51,12 +53,34 @@ class GMESResult(NamedTuple):
 
 
 class _Walk(NamedTuple):
+    moves: jax.Array       # [] moves taken by every running walk (all running walks move in lock-step)
     view: jax.Array        # [P] current view s
     last_move: jax.Array   # [P] a_last, -1 = None
-    moves: jax.Array       # [P] moves taken
     running: jax.Array     # [P] bool
     status: jax.Array      # [P]
-    path: jax.Array        # [P, max_moves + 1] views visited, -1 = unused
+    length: jax.Array      # [P] moves taken
+    visited: jax.Array     # uint32 [P, ceil(N / 32)]: bit v of row p set once walk p has been at view v
+
+
+def _choices(scores: jax.Array) -> jax.Array:
+    """int32 [N, K, 7]: the move GMES takes at (view, target) after a_last = j - 1 (j = 0: None), or -1
+    where the walk stops there (the move is `backward`, or no move has a finite score).
+
+    Lines 6-9: the best move other than the inverse of a_last equals "the second best when a_max is the
+    inverse" (if a_max is not the inverse, excluding the inverse does not change it)."""
+    forbidden = jnp.concatenate([jnp.array([-1]), jnp.asarray(INVERSE)])                 # [7]
+    excluded = jnp.arange(NUM_MOVES) == forbidden[:, None]                               # [7, 6]
+    score = jnp.where(excluded, -jnp.inf, scores[:, :, None, :])                         # [N, K, 7, 6]
+    move = jnp.argmax(score, -1)
+    stop = ~jnp.isfinite(score).any(-1) | (move == BACKWARD)
+    return jnp.where(stop, -1, move).astype(jnp.int32)
+
+
+def _mark(visited: jax.Array, view: jax.Array, where: jax.Array) -> jax.Array:
+    """Set bit `view` of each row of the visited bit sets where `where` holds."""
+    rows = jnp.arange(view.shape[0])
+    word = visited[rows, view >> 5] | (jnp.uint32(1) << (view & 31).astype(jnp.uint32))
+    return visited.at[rows, jnp.where(where, view >> 5, visited.shape[1])].set(word, mode="drop")
 
 
 @functools.partial(jax.jit, static_argnames="max_moves")
@@ -66,48 +90,48 @@ def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view
 
     next_view: int32 [N, 6]; scores: float32 [N, K, 6] (aodjax.views.view_scores); visible: bool [N, K].
     Returns end view [P] (-1 none), moves taken [P] (up to the end state or the failure), status [P]."""
-    num_pairs = start_view.shape[0]
-    walk = _Walk(view=start_view, last_move=jnp.full_like(start_view, -1), moves=jnp.zeros_like(start_view),
+    num_pairs, num_views = start_view.shape[0], next_view.shape[0]
+    walk = _Walk(moves=jnp.zeros((), jnp.int32), view=start_view, last_move=jnp.full_like(start_view, -1),
                  running=jnp.ones(num_pairs, bool), status=jnp.full_like(start_view, OK),
-                 path=jnp.full((num_pairs, max_moves + 1), -1).at[:, 0].set(start_view))
-    inverse = jnp.asarray(INVERSE)
+                 length=jnp.zeros_like(start_view),
+                 visited=_mark(jnp.zeros((num_pairs, -(-num_views // 32)), jnp.uint32), start_view,
+                               jnp.ones(num_pairs, bool)))
+    choice = _choices(scores)
 
     def decide(walk: _Walk) -> _Walk:
-        score = scores[walk.view, target]                                   # Eq. 9 list L at s, [P, 6]
-        forbidden = jnp.where(walk.last_move >= 0, inverse[walk.last_move], -1)
-        # lines 7-9: taking the best move other than the inverse of a_last equals "the second best when
-        # a_max is the inverse" (if a_max is not the inverse, masking the inverse does not change it)
-        score = jnp.where(jnp.arange(NUM_MOVES) == forbidden[:, None], -jnp.inf, score)
-        move = jnp.argmax(score, -1)
-        stop_here = ~jnp.isfinite(score).any(-1) | (move == BACKWARD)       # lines 13-14, or no move
-        capped = ~stop_here & (walk.moves >= max_moves)
+        move = choice[walk.view, target, walk.last_move + 1]                # lines 6-9
+        stop_here = move < 0                                                # lines 13-14, or no move
+        capped = walk.running & ~stop_here & (walk.moves >= max_moves)
         moving = walk.running & ~stop_here & ~capped
         after = next_view[walk.view, move]                                  # line 12, s' = T(s, a)
-        revisit = moving & (walk.path == after[:, None]).any(-1)
-        moves = walk.moves + moving
-        status = jnp.where(walk.running & capped, CAP, jnp.where(revisit, REVISIT, walk.status))
-        path = walk.path.at[jnp.arange(num_pairs), jnp.where(moving, moves, max_moves + 1)].set(
-            after, mode="drop")
-        return _Walk(view=jnp.where(moving, after, walk.view), last_move=jnp.where(moving, move, walk.last_move),
-                     moves=moves, running=moving & ~revisit, status=status, path=path)
+        word = walk.visited[jnp.arange(num_pairs), after >> 5]
+        revisit = moving & ((word >> (after & 31).astype(jnp.uint32)) & 1).astype(bool)
+        status = jnp.where(capped, CAP, jnp.where(revisit, REVISIT, walk.status))
+        return _Walk(moves=walk.moves + 1, view=jnp.where(moving, after, walk.view),
+                     last_move=jnp.where(moving, move, walk.last_move), running=moving & ~revisit,
+                     status=status, length=walk.length + moving, visited=_mark(walk.visited, after, moving))
 
     walk = jax.lax.while_loop(lambda w: w.running.any(), decide, walk)
     end = walk.view
     status = jnp.where((walk.status == OK) & ~visible[end, target], END_NOT_VISIBLE, walk.status)
     status = jnp.where((status == OK) & (end == start_view), START_IS_END, status)
     has_end = (status == OK) | (status == START_IS_END)
-    return jnp.where(has_end, end, -1), walk.moves, status
+    return jnp.where(has_end, end, -1), walk.length, status
+
+
+@functools.partial(jax.jit, static_argnames="max_moves")
+def _gmes_of_starts(next_view, scores, visible, start_view, target, max_moves):
+    end, length, status = walk(next_view, scores, visible, start_view, target, max_moves=max_moves)
+    full = lambda fill, values: jnp.full(visible.shape, fill, jnp.int32).at[start_view, target].set(values)  # noqa: E731
+    return GMESResult(end_view=full(-1, end), walk_length=full(0, length), status=full(NOT_LABELLED, status))
 
 
 def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: np.ndarray,
          max_moves: int = MAX_MOVES) -> GMESResult:
     """Algorithm 2 from every (view, target) pair where start[view, target] holds (a concrete bool
     [N, K], e.g. the labelled boxes); all those walks run at once in the jitted `walk`."""
-    start = np.asarray(start, bool)
-    start_view, target = (jnp.asarray(i, jnp.int32) for i in np.nonzero(start))
-    end, length, status = walk(next_view, scores, visible, start_view, target, max_moves=max_moves)
-    full = lambda fill, values: jnp.full(start.shape, fill, jnp.int32).at[start_view, target].set(values)  # noqa: E731
-    return GMESResult(end_view=full(-1, end), walk_length=full(0, length), status=full(NOT_LABELLED, status))
+    start_view, target = (np.asarray(i, np.int32) for i in np.nonzero(np.asarray(start, bool)))
+    return _gmes_of_starts(next_view, scores, visible, start_view, target, max_moves=max_moves)
 
 
 def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES) -> GMESResult:

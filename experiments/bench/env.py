@@ -270,12 +270,13 @@ def main(quick: bool = False) -> dict:
     repeats = 3 if quick else 7
 
     # (b) GMES: all pairs under jit (view scores included) vs plain Python over the labelled starts
-    @jax.jit
-    def all_pairs(next_view, boxes, visible, start):
-        scores = view_scores(next_view, boxes, visible, (width, height))
-        return best_moves(scores), gmes(next_view, scores, visible, start)
+    scores_and_a_max = jax.jit(lambda *tables: (lambda s: (s, best_moves(s)))(view_scores(*tables, (width, height))))
 
-    arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible, graph.labelled())]
+    def all_pairs(next_view, boxes, visible, start):
+        scores, a_max = scores_and_a_max(next_view, boxes, visible)
+        return a_max, gmes(next_view, scores, visible, start)
+
+    arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)] + [graph.labelled()]
     jax.block_until_ready(all_pairs(*arrays))
     jax_seconds = _median_time(lambda: jax.block_until_ready(all_pairs(*arrays)), repeats)
     a_max, result = all_pairs(*arrays)
