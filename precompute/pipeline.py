@@ -1,0 +1,162 @@
+"""Build the AVD bundle of docs/interfaces.md from an AVD root: graph, view features, spatial map,
+detector scores, and meta.json (written last: a bundle without it is incomplete).
+
+    precompute_avd("data/synthetic-avd", "data/bundles/synthetic-avd",
+                   objects_root="data/synthetic-avd-objects")                     # the synthetic default
+    precompute_avd(real_root, out, backbone="resnet50", image_size=224,
+                   weights="resnet50.safetensors", objects_root=instance_images)  # TAM's setting
+
+The synthetic default is ResNet-18 at 112x112: with rendering (~5 min) the whole precompute must fit
+in 10 minutes on a fresh 2-core machine, and ResNet-18 at 112 (0.45 GMAC per image, the RGB and
+spatial outputs from one pass) leaves room for RGB, depth and every box crop of ~7,400 views, where
+ResNet-50 at 224 (4.1 GMAC) would take ~10x longer. ResNet-50 at 224 stays one argument away.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, META_FILE, SCORES_FILE,
+                           SPATIAL_FILE, features_file, file_record)
+from aodjax.graph import write_json_atomic
+from aodjax.results import versions
+from precompute.avd_io import read_avd
+from precompute.backbones import load_backbone
+from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
+                                 true_class_scores)
+from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, FeatureConfig, assemble,
+                                 embed_in_batches, extract_chunks, remove_partial)
+
+DEFAULT_BACKBONE = "resnet18"
+DEFAULT_IMAGE_SIZE = 112
+DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, rendering included, in "
+                  "<= 10 min on 2 CPU cores; ResNet-50 at 224 (TAM's setting) is available by config")
+
+
+def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int | None = None,
+                   objects_root=None, weights=None, seed: int = 0, scans: list[str] | None = None,
+                   crop_size: int = 64, spatial: bool = True, detector: DetectorConfig = DetectorConfig(),
+                   detector_train_scans: list[str] | None = None, batch_size: int = 32,
+                   chunk_views: int = 256, progress: bool = True) -> Path:
+    """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir; returns meta.json's path.
+
+    backbone/image_size: None = the synthetic default (DEFAULT_BACKBONE at DEFAULT_IMAGE_SIZE).
+    weights: torchvision weights of `backbone` (safetensors/npz/.pth); None = seeded-init. The spatial
+    map is always ResNet-18's, seeded-init unless `backbone` is ResNet-18 with weights.
+    Detector: trained on the object images of objects_root, or, with detector_train_scans, on those
+    scans' box crops (its accuracy is then reported on the other scans' crops).
+    A killed run resumes from its finished chunks when called again with the same arguments."""
+    started = time.perf_counter()
+    timings = {}
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / META_FILE).unlink(missing_ok=True)  # from here on the folder is an incomplete bundle
+    if objects_root is None and detector_train_scans is None:
+        raise DetectorError("the detector needs object images (objects_root: a folder with annotations.json) "
+                            "or training scans (detector_train_scans)")
+    backbone = backbone or DEFAULT_BACKBONE
+    config = FeatureConfig(image_size=image_size or DEFAULT_IMAGE_SIZE, crop_size=crop_size,
+                           batch_size=batch_size, chunk_views=chunk_views, spatial=spatial)
+
+    def lap(name: str, since: float) -> float:
+        now = time.perf_counter()
+        timings[f"{name}_s"] = round(now - since, 2)
+        return now
+
+    graph = read_avd(root, scans)
+    graph.save(out_dir / GRAPH_FILE)
+    t = lap("read_graph", started)
+
+    main = load_backbone(backbone, weights, seed)
+    spatial_backbone = None if not spatial else main if backbone == "resnet18" else load_backbone("resnet18", None, seed)
+    extractor = Extractor(main, spatial_backbone, config)
+    t = lap("load_backbones", t)
+
+    if detector_train_scans is None:
+        crops, labels = object_crops(objects_root, crop_size, workers=config.workers)
+        object_features = embed_in_batches(main, crops, batch_size)[0]
+        t = lap("object_images", t)
+
+    chunks = extract_chunks(root, graph, extractor, out_dir, progress)
+    t = lap("view_features", t)
+    outputs = {m: out_dir / features_file(m, backbone) for m in ("rgb", "depth")}
+    if spatial:
+        outputs["spatial"] = out_dir / SPATIAL_FILE
+    crop_features = assemble(chunks, graph.num_views, chunk_views, outputs)["crops"]
+    t = lap("assemble", t)
+
+    pairs = np.argwhere(graph.visible)
+    if detector_train_scans is None:
+        trained = train_detector(object_features, labels, graph.num_instances, detector)
+        held_out = np.ones(graph.visible.shape, bool)
+        trained_on = {"source": "object images", "path": str(objects_root), "crops": int(len(labels)),
+                      "mirrored": True}
+    else:
+        unknown = [s for s in detector_train_scans if s not in graph.scan_names]
+        if unknown:
+            raise DetectorError(f"detector_train_scans: {unknown[0]!r} is not a scan of {root}")
+        in_train = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in detector_train_scans])
+        rows = in_train[pairs[:, 0]]
+        trained = train_detector(crop_features[rows], pairs[rows, 1], graph.num_instances, detector)
+        held_out = np.broadcast_to(~in_train[:, None], graph.visible.shape)
+        trained_on = {"source": "scan crops", "scans": list(detector_train_scans), "crops": int(rows.sum())}
+    probabilities = trained.probabilities(crop_features)
+    scores = true_class_scores(probabilities, graph.visible)
+    _save_npy_atomic(out_dir / SCORES_FILE, scores)
+    labelled = graph.labelled()
+    detector_meta = {
+        "model": "logistic regression" if detector.hidden == 0 else f"MLP, hidden {detector.hidden}",
+        "config": dataclasses.asdict(detector), "trained_on": trained_on, "crop_size": crop_size,
+        "crop_context": CROP_CONTEXT,
+        "evaluated_on": "scan crops" + (" of the scans not trained on" if detector_train_scans else ""),
+        "accuracy": crop_accuracy(probabilities, graph.visible, held_out),
+        "accuracy_labelled": crop_accuracy(probabilities, graph.visible, held_out & labelled),
+        "scan_crops": int((graph.visible & held_out).sum()),
+        "mean_score_labelled": float(scores[labelled & held_out].mean()) if (labelled & held_out).any() else None,
+    }
+    lap("detector", t)
+
+    files = [GRAPH_FILE, SCORES_FILE, *(p.name for p in outputs.values())]
+    timings["total_s"] = round(time.perf_counter() - started, 2)
+    meta = {
+        "format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION,
+        "dataset": {"root": str(root), "scans": list(graph.scan_names), "views": graph.num_views},
+        "versions": versions(),
+        "backbone": {"name": backbone, "weights": main.weights_label, "seed": seed, "embed_dim": main.embed_dim,
+                     "image_size": config.image_size, "default": backbone == DEFAULT_BACKBONE and
+                     config.image_size == DEFAULT_IMAGE_SIZE, "choice": DEFAULT_CHOICE},
+        "image_size": config.image_size,
+        "stored_image_size": list(graph.image_size),
+        "inputs": {"rgb": "INTER_AREA resize to image_size^2, /255, ImageNet normalisation",
+                   "depth": f"mm / {DEPTH_RANGE_MM:g} clipped to [0, 1] (0 = missing), INTER_AREA resize, "
+                            f"replicated to 3 channels, ImageNet normalisation"},
+        "features": {m: features_file(m, backbone) for m in ("rgb", "depth")},
+        "spatial": SPATIAL_FILE if spatial else None,
+        "spatial_backbone": None if spatial_backbone is None else
+        {"name": "resnet18", "weights": spatial_backbone.weights_label, "layer": "layer2", "stride": 8},
+        "detector": detector_meta,
+        "devices": main.num_devices,
+        "timings": timings,
+        "files": {name: file_record(out_dir / name) for name in files},
+    }
+    write_json_atomic(out_dir / META_FILE, meta)
+    remove_partial(out_dir)
+    return out_dir / META_FILE
+
+
+def _save_npy_atomic(path: Path, array: np.ndarray) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.save(f, array)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
