@@ -340,7 +340,7 @@ def bookcase_boards(height: float) -> list[float]:
 def _place_furniture(rng, rooms, doors, office: bool) -> list[Furniture]:
     weights = np.array([k[2] if office else k[1] for k in _FURNITURE_KINDS], np.float64)
     pieces: list[Furniture] = []
-    repeats = {"cabinet": 2, "carton": 2, "partition": 2}
+    repeats = {"cabinet": 2, "carton": 2}
     keep_clear = [Rect(d.cx, d.cy, d.hx + 0.5, d.hy + 0.5) for d in doors]
     for x0, y0, x1, y1 in rooms:
         area = (x1 - x0) * (y1 - y0)

@@ -96,9 +96,7 @@ def instance_boxes(instance_map: np.ndarray, depth_m: np.ndarray, image_size) ->
     min_w = MIN_BOX_REFERENCE[0] * w / avd_io.REFERENCE_IMAGE_SIZE[0]
     min_h = MIN_BOX_REFERENCE[1] * h / avd_io.REFERENCE_IMAGE_SIZE[1]
     boxes = []
-    for instance_id in np.unique(instance_map):
-        if instance_id == 0:
-            continue
+    for instance_id in np.flatnonzero(np.bincount(instance_map.ravel())[1:]) + 1:
         mask = instance_map == instance_id
         rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
         x0, y0, x1, y1 = int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
@@ -211,9 +209,11 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
         clutter_heights = [p.getBasePositionAndOrientation(b, physicsClientId=client)[0][2] for b in clutter]
         projection = _projection(image_size)
         height = catalog.height_of(instance.shape)
-        index, attempts = 0, 0
-        while index < count and attempts < 20 * count:
-            attempts += 1
+        extent = max(height, 2 * catalog.footprint_radius(instance.shape))
+        index = 0
+        for _ in range(50 * count):  # views where the object is too small are drawn again
+            if index == count:
+                break
             plain = index % 2 == 0
             yaw = rng.uniform(-np.pi, np.pi)
             p.resetBasePositionAndOrientation(target, target_position, p.getQuaternionFromEuler((0, 0, yaw)),
@@ -229,7 +229,7 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
                     p.changeVisualShape(body, -1, textureUniqueId=builder.texture(texture),
                                         rgbaColor=list(avd_homes.tint(rng, rng.uniform(0.6, 1.0))),
                                         physicsClientId=client)
-            distance = rng.uniform(0.35, 1.6) * max(height, 0.12) / 0.15
+            distance = rng.uniform(0.25, 1.4) * extent / 0.15
             elevation, azimuth = rng.uniform(0.1, 0.9), rng.uniform(-np.pi, np.pi)
             centre = np.array([0.0, 0.0, height / 2]) + rng.normal(0, 0.02 * distance, 3)
             eye = centre + distance * np.array([np.cos(azimuth) * np.cos(elevation),
@@ -238,7 +238,7 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
             rgb, depth_m, seg = render_rgbd_seg(client, eye, (centre - eye) / distance, image_size, light, projection)
             mask = seg == target
             found = instance_boxes(np.where(mask, instance_id, 0), depth_m, image_size)
-            if not found or found[0]["pixels"] < 40:
+            if not found or found[0]["box"][5] > 4:  # smaller than the labelled minimum (50x30 at 1920x1080)
                 continue
             if plain:  # everything but the object becomes one plain colour
                 rgb = np.where(mask[..., None], rgb, rng.integers(30, 230, 3).astype(np.uint8))
@@ -251,6 +251,8 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
                 progress.put(1)
     finally:
         p.disconnect(client)
+    if index < count:
+        raise RuntimeError(f"{instance.name}: only {index} of {count} object images large enough")
     return annotations
 
 

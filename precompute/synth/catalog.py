@@ -115,10 +115,10 @@ BOOK_TEXTURES = ("jenga/jenga.png", "table/table.png", "tex256.png", "uvmap.png"
 # Surfaces (pybullet_data textures, tinted per room so that no two rooms look alike).
 FLOOR_TEXTURES = ("table/table.png", "checker_grid.jpg", "checker_blue.png", "tray/tray.jpg",
                   "roboschool/models_outdoor/stadium/stadium_grass.jpg", "heightmaps/gimp_overlay_out.png")
-WALL_TEXTURES = ("table/table.png", "checker_blue.png", "tray/tray.jpg", "", "")
-WOOD_TEXTURES = ("table/table.png", "tray/tray.jpg")
+WALL_TEXTURES = ("table/table.png", "tray/tray.jpg", "", "")   # "" = plain paint
+WOOD_TEXTURES = ("table/table.png",)
 FABRIC_TEXTURES = ("roboschool/models_outdoor/stadium/stadium_grass.jpg", "heightmaps/gimp_overlay_out.png",
-                   "checker_blue.png")
+                   "a1/meshes/trunk_A1.png")
 
 
 @functools.lru_cache(maxsize=None)
