@@ -29,6 +29,7 @@ Options of the history paper's training strategy (apply to both rewards):
 - end_on_revisit: reaching a view already visited in the episode (the start view included; staying in
   place counts) terminates it. Visits are remembered in a ring of the last max_visited views.
 terminated (the task ended) and truncated (step count reached max_steps without termination) are apart.
+Sub-keys are derived with jax.random.fold_in (several times cheaper than split on the CPU).
 """
 
 from __future__ import annotations
@@ -130,12 +131,16 @@ def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
 def observed_box(key: jax.Array, params: EnvParams, view: jax.Array, target: jax.Array) -> jax.Array:
     """The target box seen by a detector of accuracy params.oda (module docstring)."""
     box = params.box[view, target]
-    wrong_key, place_key = jax.random.split(key)
-    wrong = jax.random.uniform(wrong_key) >= params.oda          # probability 1 - oda
-    size = box[2:]
-    centre = size / 2 + jax.random.uniform(place_key, (2,)) * (1 - size)
-    wrong_box = jnp.concatenate([centre, size])
-    return jnp.where(wrong & params.visible[view, target], wrong_box, box)
+
+    def detect(key):
+        draw = jax.random.uniform(key, (3,))
+        wrong = draw[0] >= params.oda                            # probability 1 - oda
+        size = box[2:]
+        wrong_box = jnp.concatenate([size / 2 + draw[1:] * (1 - size), size])
+        return jnp.where(wrong & params.visible[view, target], wrong_box, box)
+
+    # oda = 1 never corrupts: skip the draws (a real branch unless oda itself is vmapped)
+    return jax.lax.cond(params.oda < 1, detect, lambda _: box, key)
 
 
 def _observe(key: jax.Array, state: EnvState, params: EnvParams) -> Obs:
@@ -156,11 +161,15 @@ def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.
     return _observe(key, state, params), state
 
 
-def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
-    """Start a task drawn uniformly from params.task_view / task_target."""
-    task_key, obs_key = jax.random.split(key)
+def _reset_drawn(task_key: jax.Array, obs_key: jax.Array, params: EnvParams, config: EnvConfig
+                 ) -> tuple[Obs, EnvState]:
     task = jax.random.randint(task_key, (), 0, params.task_view.shape[0])
     return reset_to(params, config, params.task_view[task], params.task_target[task], obs_key)
+
+
+def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
+    """Start a task drawn uniformly from params.task_view / task_target."""
+    return _reset_drawn(jax.random.fold_in(key, 0), jax.random.fold_in(key, 1), params, config)
 
 
 def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
@@ -210,9 +219,9 @@ def auto_reset(key: jax.Array, state: EnvState, action: jax.Array, params: EnvPa
                ) -> tuple[Obs, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
     """step, then (as gymnax) a fresh task from reset where the episode ended; the observation before
     the reset is info["final_obs"] (for bootstrapping a truncated episode)."""
-    step_key, reset_key = jax.random.split(key)
+    step_key, task_key, obs_key = (jax.random.fold_in(key, i) for i in range(3))
     obs, next_state, reward, terminated, truncated, info = step(step_key, state, action, params, config)
-    reset_obs, reset_state = reset(reset_key, params, config)
+    reset_obs, reset_state = _reset_drawn(task_key, obs_key, params, config)
     done = terminated | truncated
     pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
     info = {**info, "final_obs": obs}

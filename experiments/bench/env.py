@@ -199,13 +199,16 @@ def python_walk(annotations: dict, tasks: list, a_max: dict, end_of: dict, num_s
 
 
 # ------------------------------------------------------------------ JAX measurements
-def _median_time(fn, repeats: int) -> float:
-    times = []
+def _median_time(fn, repeats: int) -> tuple[float, float]:
+    """Median wall-clock and median CPU seconds (all threads of this process) of fn(). On a shared machine
+    the CPU time is the steadier measure; wall-clock is what the entries record."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
@@ -221,30 +224,33 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
     devices = jax.devices()
     mesh = jax.make_mesh((len(devices),), ("env",), axis_types=(AxisType.Auto,))
     batch = NamedSharding(mesh, PartitionSpec("env"))
-    keys = jax.device_put(jax.random.split(jax.random.key(0), NUM_ENVS), batch)
-    _, states = jax.jit(jax.vmap(reset, in_axes=(0, None, None)), static_argnums=2)(keys, params, config)
+    reset_keys = jax.device_put(jax.random.split(jax.random.key(0), NUM_ENVS), batch)
+    _, states = jax.jit(jax.vmap(reset, in_axes=(0, None, None)), static_argnums=2)(reset_keys, params, config)
 
     @jax.jit
-    def rollout(keys, states, params):
+    def rollout(key, states, params):
         def one_step(carry, _):
-            keys, states = carry
-            keys, action_keys, step_keys = jnp.moveaxis(jax.vmap(lambda k: jax.random.split(k, 3))(keys), 1, 0)
-            actions = jax.vmap(lambda k: jax.random.randint(k, (), 0, 6))(action_keys)
+            key, states = carry
+            key, action_key, env_key = jax.random.split(key, 3)
+            shard = lambda x: jax.lax.with_sharding_constraint(x, batch)  # noqa: E731
+            actions = shard(jax.random.randint(action_key, (NUM_ENVS,), 0, 6))
+            env_keys = shard(jax.vmap(jax.random.fold_in, in_axes=(None, 0))(env_key, jnp.arange(NUM_ENVS)))
             _, states, reward, *_ = jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None))(
-                step_keys, states, actions, params, config)
-            return (keys, states), reward.sum()
-        (keys, states), rewards = jax.lax.scan(one_step, (keys, states), None, length=STEPS_PER_CALL)
-        return keys, states, rewards.sum()
+                env_keys, states, actions, params, config)
+            return (key, states), reward.sum()
+        (key, states), rewards = jax.lax.scan(one_step, (key, states), None, length=STEPS_PER_CALL)
+        return key, states, rewards.sum()
 
-    carry = [keys, states]
+    carry = [jax.random.key(1), states]
 
     def call():
         carry[0], carry[1], total = rollout(carry[0], carry[1], params)
         total.block_until_ready()
 
     call()  # compile
-    seconds = _median_time(call, repeats)
-    return {"devices": len(devices), "steps_per_s": NUM_ENVS * STEPS_PER_CALL / seconds}
+    seconds, cpu_seconds = _median_time(call, repeats)
+    steps = NUM_ENVS * STEPS_PER_CALL
+    return {"devices": len(devices), "steps_per_s": steps / seconds, "steps_per_cpu_s": steps / cpu_seconds}
 
 
 def _env_rate_in_subprocess(num_devices: int, repeats: int) -> dict:
@@ -278,22 +284,23 @@ def main(quick: bool = False) -> dict:
 
     arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)] + [graph.labelled()]
     jax.block_until_ready(all_pairs(*arrays))
-    jax_seconds = _median_time(lambda: jax.block_until_ready(all_pairs(*arrays)), repeats)
+    jax_seconds, jax_cpu = _median_time(lambda: jax.block_until_ready(all_pairs(*arrays)), repeats)
     a_max, result = all_pairs(*arrays)
     starts = list(zip(*np.nonzero(graph.labelled())))
     python_starts = starts[: 2000] if quick else starts
-    start = time.perf_counter()
-    python_end = [python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts]
-    python_seconds = time.perf_counter() - start
+    python_end = []
+    python_seconds, python_cpu = _median_time(lambda: python_end.__setitem__(slice(None), [
+        python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts]), 1)
     end_view = np.asarray(result.end_view)
     agree = np.mean([(e or None) == (names[end_view[v, k]] if end_view[v, k] >= 0 else None)
                      for (v, k), e in zip(python_starts, python_end)])
     gmes_ours, gmes_reference = len(starts) / jax_seconds, len(python_starts) / python_seconds
+    cpu_ratio = (len(starts) / jax_cpu) / (len(python_starts) / python_cpu)
     print(f"gmes: {len(starts)} starts, jax {jax_seconds * 1e3:.1f} ms (median of {repeats}), python "
           f"{python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio {gmes_ours / gmes_reference:.0f}x "
-          f"(agreement {agree:.4f})")
+          f"wall, {cpu_ratio:.0f}x per CPU-second (agreement {agree:.4f})")
     record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s", "plain-Python GMES over the annotations dict",
-                 50.0, views=graph.num_views, starts=len(starts), agreement=float(agree))
+                 50.0, views=graph.num_views, starts=len(starts), agreement=float(agree), ratio_cpu_time=cpu_ratio)
 
     # (a) env steps: Python walk in this process, JAX on 1 and 2 devices in subprocesses
     task_view, task_target = task_pairs(result)
@@ -302,22 +309,22 @@ def main(quick: bool = False) -> dict:
     a_max_of = {(names[v], k): int(a_max[v, k]) for v, k in zip(*np.nonzero(graph.visible))}
     end_of = {task: names[end_view[v, k]] for task, v, k in zip(tasks, task_view, task_target)}
     python_steps = 20_000 if quick else 100_000
-    python_rates = []
-    for seed in range(repeats):
-        start = time.perf_counter()
-        python_walk(annotations, tasks, a_max_of, end_of, python_steps, width, height, seed)
-        python_rates.append(python_steps / (time.perf_counter() - start))
-    python_rate = statistics.median(python_rates)
-    jax_rates = {n: _env_rate_in_subprocess(n, repeats)["steps_per_s"] for n in (1, 2)}
+    python_seconds, python_cpu = _median_time(
+        lambda: python_walk(annotations, tasks, a_max_of, end_of, python_steps, width, height), repeats)
+    python_rate, python_cpu_rate = python_steps / python_seconds, python_steps / python_cpu
+    jax_rates = {n: _env_rate_in_subprocess(n, repeats) for n in (1, 2)}
     for n, rate in jax_rates.items():
-        print(f"env_step: {n} device(s): jax {rate:,.0f} steps/s, python {python_rate:,.0f} steps/s; "
-              f"ratio {rate / python_rate:.0f}x")
-    record_bench("env_step", jax_rates[1], python_rate, "env steps / s",
+        print(f"env_step: {n} device(s): jax {rate['steps_per_s']:,.0f} steps/s, python {python_rate:,.0f} "
+              f"steps/s; ratio {rate['steps_per_s'] / python_rate:.0f}x wall, "
+              f"{rate['steps_per_cpu_s'] / python_cpu_rate:.0f}x per CPU-second")
+    ratio = {n: rate["steps_per_s"] / python_rate for n, rate in jax_rates.items()}
+    record_bench("env_step", jax_rates[1]["steps_per_s"], python_rate, "env steps / s",
                  "plain Python walk over the annotations dict (moves by random)", 20.0,
-                 two_devices=jax_rates[2], ratio_two_devices=jax_rates[2] / python_rate,
-                 num_envs=NUM_ENVS, views=graph.num_views, tasks=len(tasks))
-    return {"gmes": gmes_ours / gmes_reference, "env_step": jax_rates[1] / python_rate,
-            "env_step_two_devices": jax_rates[2] / python_rate}
+                 two_devices=jax_rates[2]["steps_per_s"], ratio_two_devices=ratio[2],
+                 ratio_cpu_time=jax_rates[1]["steps_per_cpu_s"] / python_cpu_rate,
+                 ratio_cpu_time_two_devices=jax_rates[2]["steps_per_cpu_s"] / python_cpu_rate,
+                 num_envs=NUM_ENVS, steps_per_call=STEPS_PER_CALL, views=graph.num_views, tasks=len(tasks))
+    return {"gmes": gmes_ours / gmes_reference, "env_step": ratio[1], "env_step_two_devices": ratio[2]}
 
 
 if __name__ == "__main__":
