@@ -175,7 +175,7 @@ def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, En
 def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
          ) -> tuple[Obs, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
     """One move. Returns (obs, state, reward, terminated, truncated, info); info: success (end state
-    reached / score above success_score), moved (the view changed or a possible move was taken),
+    reached / score above success_score), moved (a possible move was taken; False = stayed),
     executed_action (after replacement), revisit (the new view was visited before), score (detector
     score of the target in the new view)."""
     action = jnp.asarray(action, jnp.int32)
@@ -188,22 +188,20 @@ def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, 
     view = jnp.where(moved, params.next[state.view, action], state.view)   # impossible: stay (Alg. 1 l. 22)
     steps = state.steps + 1
     revisit = (state.visited == view).any()
+    ends_on_revisit = revisit & config.end_on_revisit
     score = params.score[view, state.target]
 
     if config.reward == "tam":
         success = moved & (view == state.end_view)                            # Alg. 1 line 24
         on_a_max = action == params.a_max[state.view, state.target]          # Eq. 8 with Eq. 9
         reward = jnp.where(~moved, -1.0, jnp.where(success | on_a_max, 1.0, -1.0))
-        terminated = success
     elif config.reward == "history":
         success = score > params.success_score
-        terminated = success | (config.end_on_revisit & revisit)
-        ending = terminated | (steps >= params.max_steps)
-        reward = jnp.where(success | (ending & (score > state.initial_score)), score, 0.0)
+        episode_ends = success | ends_on_revisit | (steps >= params.max_steps)
+        reward = jnp.where(success | (episode_ends & (score > state.initial_score)), score, 0.0)
     else:
         raise ValueError(f"EnvConfig.reward must be 'tam' or 'history', not {config.reward!r}")
-    if config.end_on_revisit:
-        terminated = terminated | revisit
+    terminated = success | ends_on_revisit
     truncated = (steps >= params.max_steps) & ~terminated
 
     state = state.replace(
