@@ -49,6 +49,9 @@ from flax import struct
 
 from aodjax.actions import NUM_MOVES
 from aodjax.envs import aod
+from aodjax.gmes import exclusion_counts, graph_gmes
+from aodjax.graph import ViewGraph
+from aodjax.oracle import optimal_steps
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
 
 MEMORY_NONE, MEMORY_LITERAL, MEMORY_PER_STATE = 0, 1, 2
@@ -121,6 +124,45 @@ class TamData:
     test_target: jax.Array     # int32 [M]
     test_group: jax.Array      # int32 [M]: test scan of each task (0..num_test_groups-1)
     test_optimal: jax.Array    # int32 [M]: shortest number of moves to the end state (oracle)
+
+
+def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str, train_scans, test_scans,
+              scores: np.ndarray | None = None, train_episode_steps: int = 100,
+              standardise_features: bool = True) -> tuple[TamData, dict]:
+    """TamData for the TAM split: training tasks = every (start view, target) of train_scans with a GMES end
+    state, test tasks the same on test_scans (test_group = index in test_scans), optimal moves by BFS.
+
+    features: {"rgb": [N, D], "depth": [N, D]} (the bundle's frozen features); state_space one of
+    STATE_SPACES. standardise_features: each feature dimension to zero mean, unit variance over the views
+    (the box is already in [0, 1]). Returns the data and a summary (task counts, GMES exclusions)."""
+    if state_space not in STATE_SPACES:
+        raise ValueError(f"state_space {state_space!r}, expected one of {', '.join(STATE_SPACES)}")
+    unknown = sorted((set(train_scans) | set(test_scans)) - set(graph.scan_names))
+    if unknown:
+        raise ValueError(f"scan {unknown[0]!r} is not in the bundle (it has {', '.join(graph.scan_names)})")
+    state = np.concatenate([np.asarray(features[name], np.float32) for name in STATE_SPACES[state_space]], -1)
+    if standardise_features:
+        state = (state - state.mean(0)) / np.maximum(state.std(0), 1e-6)
+    env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps)
+    views, targets = np.asarray(env.task_view), np.asarray(env.task_target)
+    scan_of_task = np.asarray(graph.scan_of_view)[views]
+    scan_index = {name: i for i, name in enumerate(graph.scan_names)}
+    train = np.isin(scan_of_task, [scan_index[s] for s in train_scans])
+    test_group = np.full(views.shape, -1)
+    for g, scan in enumerate(test_scans):
+        test_group[scan_of_task == scan_index[scan]] = g
+    test = test_group >= 0
+    if not train.any() or not test.any():
+        raise ValueError(f"no {'training' if not train.any() else 'test'} task with a GMES end state")
+    end = np.asarray(env.end_view)[views[test], targets[test]]
+    data = TamData(env=env.replace(task_view=jnp.asarray(views[train]), task_target=jnp.asarray(targets[train])),
+                   features=jnp.asarray(state), test_view=jnp.asarray(views[test]),
+                   test_target=jnp.asarray(targets[test]), test_group=jnp.asarray(test_group[test], jnp.int32),
+                   test_optimal=jnp.asarray(optimal_steps(graph.next, views[test], end)))
+    summary = {"train_tasks": int(train.sum()), "feature_dim": int(state.shape[1]),
+               "test_tasks": {scan: int((test_group == g).sum()) for g, scan in enumerate(test_scans)},
+               "gmes_pairs": exclusion_counts(graph_gmes(graph))}
+    return data, summary
 
 
 # ------------------------------------------------------------------------------------------- network

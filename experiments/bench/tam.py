@@ -1,0 +1,350 @@
+"""Benchmark: TAM / DQN training throughput and the achieved FLOP/s of its update (issue 5).
+
+(a) Training throughput in agent steps per second (one agent step = one environment step + one
+    minibatch-64 update, Trainer.chunk), for 1, 8, 32 and 128 seeds trained together under
+    jit(vmap(...)), on one XLA CPU device and sharded over two (each in its own subprocess with
+    JAX_NUM_CPU_DEVICES=1 / 2; with two, the seed axis is sharded over a Mesh with AxisType.Auto),
+    against a straightforward reference DQN: PyTorch when importable, else NumPy, with the same network
+    (concat(feature, box) -> 64 ReLU -> 6), the same replay memory of view indices, minibatch 64,
+    RMSProp, the same environment tables, one seed at a time in a Python loop.
+    Target: >= 10x the reference at 32 seeds (512-d features, two XLA devices).
+(b) The achieved FLOP/s of the update alone (jit(vmap(learn)) over many seeds, FLOPs counted
+    analytically and cross-checked with XLA's cost analysis) against a dense float32 matmul on the same
+    machine. Target: >= 50% of the matmul's FLOP/s.
+Data: the bundle's graph (data/bundles/synthetic-avd) if present, else experiments.bench.env.random_graph;
+the features are the bundle's when they are 512-d, else seeded random 512-d features (the throughput
+depends on their width, not their values).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+BUNDLE = Path("data/bundles/synthetic-avd")
+FEATURE_DIM = 512
+SEED_COUNTS = (1, 8, 32, 128)
+BATCH = 64
+HIDDEN = 64
+
+
+def bench_inputs():
+    """(graph, features [N, 512] float32): see the module docstring."""
+    from experiments.bench.env import random_graph
+    if (BUNDLE / "meta.json").is_file():
+        from aodjax.bundle import load_avd_bundle
+        bundle = load_avd_bundle(BUNDLE)
+        graph, rgb = bundle.graph, np.asarray(bundle.features["rgb"], np.float32)
+        if rgb.shape[1] == FEATURE_DIM:
+            return graph, rgb, f"bundle {BUNDLE} ({bundle.backbone} features)"
+        source = f"bundle {BUNDLE} graph, random {FEATURE_DIM}-d features"
+    else:
+        graph, source = random_graph(), f"random_graph(), random {FEATURE_DIM}-d features"
+    features = np.random.default_rng(0).normal(size=(graph.num_views, FEATURE_DIM)).astype(np.float32)
+    return graph, features, source
+
+
+def _median_time(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+# ------------------------------------------------------------------------------------- ours (worker)
+def worker(quick: bool) -> dict:
+    """Runs in a subprocess whose JAX_NUM_CPU_DEVICES is set: throughput per seed count, update FLOP/s,
+    matmul FLOP/s."""
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    from aodjax.agents import dqn
+    from aodjax.sweep import RUN_AXIS, run_mesh
+
+    graph, features, _ = bench_inputs()
+    tam_data, _ = dqn.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
+                                standardise_features=False)
+    chunk_steps = 50 if quick else 200
+    config = dqn.Config(chunk_steps=chunk_steps, learning_starts=BATCH, random_steps=BATCH, num_test_groups=1)
+    trainer = dqn.make_train(config)
+    mesh = run_mesh()
+    devices = mesh.devices.size
+    per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
+    data = jax.device_put(tam_data, NamedSharding(mesh, PartitionSpec()))
+    repeats = 2 if quick else 5
+    out = {"devices": devices, "chunk_steps": chunk_steps, "throughput": {}}
+
+    def sharded_run(seeds):
+        keys = jax.random.split(jax.random.key(0), seeds)
+        hparams = jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + np.shape(x)), dqn.hparams_for("TAM"))
+        if seeds % devices == 0:
+            keys, hparams = jax.device_put((keys, hparams), per_run)
+        state = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))(keys, hparams, data)
+        return state, hparams
+
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)))
+    for seeds in SEED_COUNTS:
+        if seeds % devices:
+            out["throughput"][str(seeds)] = None        # one seed cannot be split over two devices
+            continue
+        state, hparams = sharded_run(seeds)
+        holder = {"state": state}
+
+        def run():
+            holder["state"], metrics = chunk(holder["state"], hparams, data)
+            jax.block_until_ready(metrics)
+        out["throughput"][str(seeds)] = seeds * chunk_steps / _median_time(run, repeats)
+
+    # (b) the update alone: learn steps over many seeds, replay filled by init
+    seeds = 128
+    state, hparams = sharded_run(seeds)
+    updates = 20 if quick else 50
+
+    def updates_only(state, hparams, data):
+        return jax.lax.scan(lambda s, _: dqn.learn(s, hparams, data, config), state, None, updates)[0]
+    update = jax.jit(jax.vmap(updates_only, in_axes=(0, 0, None)))
+    one_update = jax.jit(jax.vmap(lambda s, h, d: dqn.learn(s, h, d, config)[0], in_axes=(0, 0, None)))
+    cost = one_update.lower(state, hparams, data).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    holder = {"state": state}
+
+    def run_updates():
+        holder["state"] = update(holder["state"], hparams, data)
+        jax.block_until_ready(holder["state"].params)
+    seconds = _median_time(run_updates, repeats)
+    flops = update_flops(features.shape[1])
+    out["update"] = {"seeds": seeds, "updates": updates, "seconds": seconds,
+                     "flops_per_update_analytic": flops,
+                     "flops_per_update_xla": float(cost.get("flops", float("nan"))) / seeds if cost else None,
+                     "flop_per_s": seeds * updates * flops / seconds}
+
+    n = 1024 if quick else 2048
+    a = jax.device_put(jnp.asarray(np.random.default_rng(1).normal(size=(n, n)), jnp.float32))
+    matmul = jax.jit(lambda x: x @ x)
+    out["matmul"] = {"n": n, "flop_per_s": 2 * n ** 3 / _median_time(lambda: matmul(a).block_until_ready(),
+                                                                      repeats + 3)}
+    return out
+
+
+def update_flops(feature_dim: int, batch: int = BATCH, hidden: int = HIDDEN, moves: int = 6) -> float:
+    """Multiply-adds x 2 of one update: forward on s with the evaluation net, on s' with the evaluation
+    and the target net (double-Q flag), backward (dW1 = X^T dH, dW2 = H^T dQ, dH = dQ W2^T)."""
+    inputs, outputs = feature_dim + 4, moves + 1                 # box appended; advantage + value heads
+    forward = 2 * batch * (inputs * hidden + hidden * outputs)
+    backward = 2 * batch * (inputs * hidden + 2 * hidden * outputs)
+    return 3 * forward + backward
+
+
+# -------------------------------------------------------------------------------------- reference
+def reference_rate(quick: bool) -> tuple[float, str]:
+    """Agent steps per second of the straightforward loop (module docstring), one seed."""
+    try:
+        import torch  # noqa: F401
+        return _torch_reference(quick), "PyTorch DQN loop, one seed at a time (same net, buffer, batch)"
+    except ImportError:
+        return _numpy_reference(quick), ("NumPy DQN loop, one seed at a time (same net, replay of view "
+                                         "indices, minibatch 64, RMSProp; PyTorch is not installed)")
+
+
+def _reference_tables():
+    import jax
+    from aodjax.agents import dqn
+    graph, features, _ = bench_inputs()
+    data, _ = dqn.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
+                            standardise_features=False)
+    tables = jax.device_get({"next": data.env.next, "a_max": data.env.a_max, "end": data.env.end_view,
+                             "box": data.env.box, "task_view": data.env.task_view,
+                             "task_target": data.env.task_target})
+    return {k: np.asarray(v) for k, v in tables.items()}, features
+
+
+def _numpy_reference(quick: bool) -> float:
+    t, features = _reference_tables()
+    rng = np.random.default_rng(0)
+    d = features.shape[1] + 4
+    params = {"w1": rng.normal(size=(d, HIDDEN)) / np.sqrt(d), "b1": np.zeros(HIDDEN),
+              "w2": rng.normal(size=(HIDDEN, 6)) / np.sqrt(HIDDEN), "b2": np.zeros(6)}
+    params = {k: v.astype(np.float32) for k, v in params.items()}
+    target = {k: v.copy() for k, v in params.items()}
+    nu = {k: np.zeros_like(v) for k, v in params.items()}
+    capacity, lr, gamma = 2000, 1e-3, 0.9
+    buf = {"view": np.zeros(capacity, np.int64), "target": np.zeros(capacity, np.int64),
+           "action": np.zeros(capacity, np.int64), "reward": np.zeros(capacity, np.float32),
+           "next": np.zeros(capacity, np.int64), "done": np.zeros(capacity, np.float32)}
+
+    def state_input(views, targets):
+        return np.concatenate([features[views], t["box"][views, targets]], -1)
+
+    def forward(p, x):
+        h = np.maximum(x @ p["w1"] + p["b1"], 0)
+        return h, h @ p["w2"] + p["b2"]
+
+    def reset():
+        i = rng.integers(len(t["task_view"]))
+        return int(t["task_view"][i]), int(t["task_target"][i]), 0
+
+    view, goal, steps = reset()
+    writes = 0
+    total = 200 + (300 if quick else 1500)
+    start = None
+    for n_s in range(1, total + 1):
+        if n_s == 201:
+            start = time.perf_counter()
+        if n_s <= BATCH or rng.random() < 0.1:
+            action = int(rng.integers(6))
+        else:
+            action = int(np.argmax(forward(params, state_input([view], [goal]))[1][0]))
+        after = int(t["next"][view, action])
+        done = False
+        if after < 0:
+            after, reward = view, -1.0
+        elif after == t["end"][view, goal]:
+            reward, done = 1.0, True
+        else:
+            reward = 1.0 if action == t["a_max"][view, goal] else -1.0
+        slot = writes % capacity
+        for key, value in (("view", view), ("target", goal), ("action", action), ("reward", reward),
+                           ("next", after), ("done", float(done))):
+            buf[key][slot] = value
+        writes += 1
+        steps += 1
+        view = after
+        if done or steps >= 100:
+            view, goal, steps = reset()
+        if n_s > BATCH:
+            i = rng.integers(0, min(writes, capacity), BATCH)
+            x = state_input(buf["view"][i], buf["target"][i])
+            x_next = state_input(buf["next"][i], buf["target"][i])
+            h, q = forward(params, x)
+            _, q_next = forward(target, x_next)
+            y = buf["reward"][i] + gamma * (1 - buf["done"][i]) * q_next.max(1)
+            dq = np.zeros_like(q)
+            dq[np.arange(BATCH), buf["action"][i]] = 2 * (q[np.arange(BATCH), buf["action"][i]] - y) / BATCH
+            dh = (dq @ params["w2"].T) * (h > 0)
+            grads = {"w2": h.T @ dq, "b2": dq.sum(0), "w1": x.T @ dh, "b1": dh.sum(0)}
+            for k, g in grads.items():
+                nu[k] = 0.9 * nu[k] + 0.1 * g * g
+                params[k] -= lr * g / (np.sqrt(nu[k]) + 1e-8)
+            if n_s % 2000 == 0:
+                target = {k: v.copy() for k, v in params.items()}
+    return (total - 200) / (time.perf_counter() - start)
+
+
+def _torch_reference(quick: bool) -> float:
+    import torch
+    t, features = _reference_tables()
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    feats = torch.as_tensor(features)
+    boxes = torch.as_tensor(t["box"])
+    net = torch.nn.Sequential(torch.nn.Linear(features.shape[1] + 4, HIDDEN), torch.nn.ReLU(),
+                              torch.nn.Linear(HIDDEN, 6))
+    target = torch.nn.Sequential(torch.nn.Linear(features.shape[1] + 4, HIDDEN), torch.nn.ReLU(),
+                                 torch.nn.Linear(HIDDEN, 6))
+    target.load_state_dict(net.state_dict())
+    opt = torch.optim.RMSprop(net.parameters(), lr=1e-3, alpha=0.9)
+    capacity = 2000
+    buf = {k: torch.zeros(capacity, dtype=torch.long) for k in ("view", "target", "action", "next")}
+    buf.update(reward=torch.zeros(capacity), done=torch.zeros(capacity))
+
+    def reset():
+        i = rng.integers(len(t["task_view"]))
+        return int(t["task_view"][i]), int(t["task_target"][i]), 0
+
+    view, goal, steps = reset()
+    writes, total, start = 0, 200 + (300 if quick else 1500), None
+    for n_s in range(1, total + 1):
+        if n_s == 201:
+            start = time.perf_counter()
+        if n_s <= BATCH or rng.random() < 0.1:
+            action = int(rng.integers(6))
+        else:
+            with torch.no_grad():
+                action = int(net(torch.cat([feats[view], boxes[view, goal]])[None]).argmax())
+        after = int(t["next"][view, action])
+        done = False
+        if after < 0:
+            after, reward = view, -1.0
+        elif after == t["end"][view, goal]:
+            reward, done = 1.0, True
+        else:
+            reward = 1.0 if action == t["a_max"][view, goal] else -1.0
+        slot = writes % capacity
+        for key, value in (("view", view), ("target", goal), ("action", action), ("reward", reward),
+                           ("next", after), ("done", float(done))):
+            buf[key][slot] = value
+        writes, steps, view = writes + 1, steps + 1, after
+        if done or steps >= 100:
+            view, goal, steps = reset()
+        if n_s > BATCH:
+            i = torch.as_tensor(rng.integers(0, min(writes, capacity), BATCH))
+            x = torch.cat([feats[buf["view"][i]], boxes[buf["view"][i], buf["target"][i]]], -1)
+            x_next = torch.cat([feats[buf["next"][i]], boxes[buf["next"][i], buf["target"][i]]], -1)
+            with torch.no_grad():
+                y = buf["reward"][i] + 0.9 * (1 - buf["done"][i]) * target(x_next).max(1).values
+            q = net(x).gather(1, buf["action"][i][:, None])[:, 0]
+            loss = torch.mean((q - y) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if n_s % 2000 == 0:
+                target.load_state_dict(net.state_dict())
+    return (total - 200) / (time.perf_counter() - start)
+
+
+# ------------------------------------------------------------------------------------------- main
+def _run_worker(devices: int, quick: bool) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(devices)}
+    cmd = [sys.executable, "-m", "experiments.bench.tam", "--worker"] + (["--quick"] if quick else [])
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"bench worker ({devices} devices) failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main(quick: bool = False) -> dict:
+    from aodjax.results import record_bench
+    _, _, source = bench_inputs()
+    results = {devices: _run_worker(devices, quick) for devices in (1, 2)}
+    reference, reference_is = reference_rate(quick)
+    print(f"data: {source}")
+    print(f"reference ({reference_is}): {reference:,.0f} agent steps/s")
+    for devices, r in results.items():
+        rates = ", ".join(f"{s} seeds {v:,.0f}" if v else f"{s} seeds n/a" for s, v in r["throughput"].items())
+        print(f"ours, {devices} XLA device(s): {rates} agent steps/s")
+    best = results[2]["throughput"]["32"]
+    update = max((r["update"] for r in results.values()), key=lambda u: u["flop_per_s"])
+    matmul = max(r["matmul"]["flop_per_s"] for r in results.values())
+    print(f"update: {update['flop_per_s'] / 1e9:.2f} GFLOP/s ({update['seeds']} seeds; "
+          f"{update['flops_per_update_analytic'] / 1e6:.1f} MFLOP per update analytic, XLA cost analysis "
+          f"{(update['flops_per_update_xla'] or float('nan')) / 1e6:.1f}); dense matmul {matmul / 1e9:.2f} GFLOP/s")
+    throughput = {f"{d}_devices": r["throughput"] for d, r in results.items()}
+    record_bench("tam_train_32_seeds", best, reference, "agent steps/s", reference_is, 10,
+                 throughput=throughput, data=source, feature_dim=FEATURE_DIM, quick=quick)
+    record_bench("tam_update_flops", update["flop_per_s"], matmul, "FLOP/s",
+                 f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices", 0.5,
+                 update=update, matmul={d: r["matmul"] for d, r in results.items()}, quick=quick)
+    return results
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--worker", action="store_true")
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.quick)))
+    else:
+        main(quick=args.quick)
