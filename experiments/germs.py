@@ -1,0 +1,269 @@
+"""The GERMS paper's experiments (Malmir et al. 2015): Fig. 7 (accuracy against steps, both arms, DQL vs
+sequential vs random) and Table 2 (steps to reach an accuracy), over seeds.
+
+Data: a folder of belief files {train,val,test}-{left,right}.pickle in the public format: the real
+GERMS VGG-Beliefs folder, or the synthetic one this project renders (precompute/synth/germs_render.py,
+built here when missing). One DQL model per arm is trained on the train split for every seed, all
+seeds in one sweep (aodjax.sweep: jit(vmap(...)) sharded over the XLA devices), and evaluated from
+every test frame; "step k" = k wrist moves after the first frame (k + 1 images fused).
+
+Config tables (experiments/configs/germs_*.toml): [data] (DataSettings), [dql] (aodjax.agents.dql.Config),
+[hparams] (dql.HParams), [table2] (Table2Settings).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from aodjax.agents import dql, germs_baselines
+from aodjax.config import dataclass_from_table
+from aodjax.envs import germs
+from aodjax.results import mean_ci95, row, write_experiment
+from aodjax.sweep import run_sweep, seeds_of_slice
+
+METHODS = ("DQL", "Random", "Sequential")
+# The paper's Table 2 (real GERMS; germs-format.md): steps to reach each accuracy, None = not within 30.
+PAPER_TABLE2 = {
+    ("right", "Sequential"): (18, 30, None, None, None), ("right", "Random"): (2, 4, 6, 10, None),
+    ("right", "DQL"): (1, 2, 2, 3, 10),
+    ("left", "Sequential"): (15, 24, None, None, None), ("left", "Random"): (3, 10, 18, None, None),
+    ("left", "DQL"): (1, 3, 3, 7, None),
+}
+PAPER_THRESHOLDS = (0.48, 0.53, 0.55, 0.58, 0.62)
+
+
+@dataclasses.dataclass(frozen=True)
+class DataSettings:
+    beliefs: str = "data/germs-beliefs/synthetic-germs"   # folder of {split}-{arm}.pickle
+    synthetic: bool = True                                 # render + precompute the folder when missing
+    frames: str = "data/synthetic-germs"                   # where the synthetic frames go
+    arms: tuple[str, ...] = ("left", "right")
+
+
+@dataclasses.dataclass(frozen=True)
+class Table2Settings:
+    thresholds: tuple[float, ...] = PAPER_THRESHOLDS
+    fractions: tuple[float, ...] = (0.8, 0.9, 0.95, 0.99)  # of each arm's best mean accuracy
+
+
+def load_data(settings: DataSettings, arm: str):
+    """(train TrackSet, test TrackSet, dataset description) of one arm, building synthetic beliefs if asked."""
+    from precompute.germs_io import pickle_name, read_germs
+    root = Path(settings.beliefs)
+    if settings.synthetic and not (root / "meta.json").is_file():
+        from precompute.synth import germs_render
+        frames = Path(settings.frames)
+        if not (frames / "meta.json").is_file():
+            germs_render.render(frames)
+        germs_render.precompute_beliefs(frames, root)
+    sets = read_germs(root, arm, splits=("train", "test"))
+    meta_path = root / "meta.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    dataset = {"name": root.name, "synthetic": settings.synthetic, "beliefs": str(root),
+               "files": [pickle_name(s, arm) for s in ("train", "test")],
+               "backbone": meta.get("backbone", {"name": "unknown (given belief files)"})}
+    return sets["train"], sets["test"], dataset
+
+
+def steps_to_reach(curve: np.ndarray, threshold: float) -> float:
+    """First step whose accuracy is >= threshold; NaN when no step of the curve reaches it."""
+    reached = np.flatnonzero(np.asarray(curve) >= threshold - 1e-9)
+    return float(reached[0]) if reached.size else float("nan")
+
+
+_CURVES: dict[str, dict] = {}
+
+
+def accuracy_curves(cfg: dict) -> dict:
+    """Per arm and method, test accuracy [seeds, steps + 1]; cached so that Fig. 7 and Table 2 share one run."""
+    path = cfg["_path"]
+    data_settings = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
+    config = dataclass_from_table(dql.Config, cfg.get("dql"), f"{path}: [dql]")
+    hparams = dataclass_from_table(dql.HParams, cfg.get("hparams"), f"{path}: [hparams]")
+    run = cfg["run"]
+    seeds = seeds_of_slice(run["seeds"], run.get("slice"))
+    cache_key = json.dumps([dataclasses.asdict(data_settings), dataclasses.asdict(config),
+                            dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
+    if cache_key in _CURVES:
+        return _CURVES[cache_key]
+    curves, datasets, timings = {}, {}, {}
+    for arm in data_settings.arms:
+        train_set, test_set, datasets[arm] = load_data(data_settings, arm)
+        data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
+        start = time.perf_counter()
+        checkpoints = run.get("checkpoint_dir")
+        result = run_sweep(dql.make_train(config), data, [hparams], seeds, base_seed=run.get("base_seed", 0),
+                           checkpoint_dir=None if checkpoints is None else Path(checkpoints) / arm,
+                           resume=run.get("resume", False),
+                           on_chunk=lambda done, total, arm=arm: print(f"\rGERMS DQL {arm} arm: chunk {done}/{total}",
+                                                                       end="\n" if done == total else "", flush=True))
+        timings[arm] = round(time.perf_counter() - start, 1)
+        dql_curves = np.asarray(result.evaluations["accuracy"][:, -1])
+        random_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(run.get("base_seed", 0) + 1), s))(
+            np.asarray(seeds))
+        random = jax.jit(jax.vmap(lambda k: germs_baselines.random_accuracy(k, data.test, config.env,
+                                                                            config.eval_steps)))(random_keys)
+        sequential = germs_baselines.sequential_accuracy(data.test, config.eval_steps)
+        curves[arm] = {"DQL": dql_curves, "Random": np.asarray(random),
+                       "Sequential": np.asarray(sequential)[None]}          # deterministic: one value per step
+        curves[arm]["train_metrics"] = jax.tree.map(np.asarray, result.metrics)
+    _CURVES[cache_key] = {"curves": curves, "datasets": datasets, "config": config, "hparams": hparams,
+                          "seeds": seeds, "data": data_settings, "train_seconds": timings}
+    return _CURVES[cache_key]
+
+
+def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list) -> dict:
+    arms = run["data"].arms
+    dataset = {"name": run["datasets"][arms[0]]["name"], "synthetic": run["data"].synthetic,
+               "beliefs": run["data"].beliefs, "arms": list(arms)}
+    return {"paper": "GERMS", "reproduces": reproduces, "dataset": dataset,
+            "backbone": run["datasets"][arms[0]]["backbone"], "seeds": len(run["seeds"]),
+            "config": {"dql": dataclasses.asdict(run["config"]),
+                       "hparams": {k: float(v) for k, v in dataclasses.asdict(run["hparams"]).items()},
+                       "range_rule": run["config"].range_rule, "reward": run["config"].reward},
+            "train_seconds_per_arm": run["train_seconds"], "rows": rows, "published": published}
+
+
+def fig7(cfg: dict, out_dir: Path) -> Path:
+    """Fig. 7: accuracy against the number of steps (0..30), per arm, DQL vs Random vs Sequential, + PNG."""
+    run = accuracy_curves(cfg)
+    rows = []
+    for arm, by_method in run["curves"].items():
+        for method in METHODS:
+            for step in range(by_method[method].shape[1]):
+                rows.append(row(method, "accuracy", by_method[method][:, step], arm=arm, step=step))
+    name = cfg["run"].get("results_name", cfg["experiment"]["name"])
+    plot_fig7(run, out_dir / f"{name}.png")
+    return write_experiment(name, _payload(cfg, run, "Fig. 7", rows, []), out_dir)
+
+
+def plot_fig7(run: dict, path: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    arms = list(run["curves"])
+    fig, axes = plt.subplots(1, len(arms), figsize=(5 * len(arms), 3.6), sharey=True, squeeze=False)
+    for ax, arm in zip(axes[0], arms):
+        for method, colour in zip(METHODS, ("tab:red", "tab:blue", "tab:green")):
+            stats = [mean_ci95(c) for c in run["curves"][arm][method].T]
+            mean, ci = np.array([s[0] for s in stats]), np.nan_to_num(np.array([s[1] for s in stats]))
+            steps = np.arange(len(mean))
+            ax.plot(steps, 100 * mean, label=method, color=colour)
+            ax.fill_between(steps, 100 * (mean - ci), 100 * (mean + ci), color=colour, alpha=0.2)
+        ax.set_title(f"{arm} arm")
+        ax.set_xlabel("number of steps")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("test accuracy (%)")
+    axes[0][0].legend()
+    data = "synthetic GERMS" if run["data"].synthetic else "GERMS"
+    fig.suptitle(f"Fig. 7 on {data}: mean and 95% interval over {len(run['seeds'])} seeds")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def table2(cfg: dict, out_dir: Path) -> Path:
+    """Table 2: steps to reach fixed accuracies, and fixed fractions of each arm's best mean accuracy."""
+    run = accuracy_curves(cfg)
+    settings = dataclass_from_table(Table2Settings, cfg.get("table2"), f"{cfg['_path']}: [table2]")
+    rows = []
+    for arm, by_method in run["curves"].items():
+        best = max(float(by_method[m].mean(0).max()) for m in METHODS)
+        targets = [("accuracy", t, t) for t in settings.thresholds] + \
+                  [("fraction_of_best", f, f * best) for f in settings.fractions]
+        for method in METHODS:
+            for kind, level, threshold in targets:
+                per_seed = [steps_to_reach(c, threshold) for c in by_method[method]]
+                rows.append({**row(method, "steps_to_accuracy", per_seed, arm=arm), "target": kind,
+                             "level": level, "threshold": threshold,
+                             "steps_of_mean_curve": steps_to_reach(by_method[method].mean(0), threshold),
+                             "reached": int(np.isfinite(per_seed).sum())})
+    published = [{"method": method, "arm": arm, "metric": "steps_to_accuracy", "target": "accuracy",
+                  "level": level, "value": value, "dataset": "GERMS (real)"}
+                 for (arm, method), values in PAPER_TABLE2.items() for level, value in zip(PAPER_THRESHOLDS, values)]
+    name = cfg["run"].get("results_name", cfg["experiment"]["name"])
+    return write_experiment(name, _payload(cfg, run, "Table 2", rows, published), out_dir)
+
+
+EXPERIMENTS = {"fig7": fig7, "table2": table2}
+
+
+# ------------------------------------------------------------------------------------------ report
+def _fmt_steps(value) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{value:g}"
+
+
+def report_section(results_dir) -> str:
+    results_dir = Path(results_dir)
+    lines = []
+    fig_path, table_path = results_dir / "germs_fig7.json", results_dir / "germs_table2.json"
+    if fig_path.is_file():
+        doc = json.loads(fig_path.read_text())
+        data = "synthetic GERMS (rendered by this project)" if doc["dataset"]["synthetic"] else "GERMS"
+        steps_shown = (0, 1, 2, 3, 5, 10, 20, 30)
+        lines += [f"### Fig. 7 on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
+                  f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
+                  f"`{doc['config']['reward']}`, DQL variant `{doc['config']['dql']['variant']}`)", "",
+                  f"![Fig. 7](germs_fig7.png)", "",
+                  "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
+                  "|---|---|" + "---|" * len(steps_shown)]
+        cells = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"]}
+        for arm in doc["dataset"]["arms"]:
+            for method in METHODS:
+                values = []
+                for k in steps_shown:
+                    r = cells.get((arm, method, k))
+                    if r is None:
+                        values.append("")
+                    elif np.isfinite(r["ci95"]):
+                        values.append(f"{100 * r['mean']:.1f} ± {100 * r['ci95']:.1f}")
+                    else:
+                        values.append(f"{100 * r['mean']:.1f}")
+                lines.append(f"| {arm} | {method} | " + " | ".join(values) + " |")
+        lines += ["", "Sequential is deterministic (one value per step). Step k = k wrist moves after the "
+                  "first frame. Training time per arm (all seeds, one sweep): "
+                  + ", ".join(f"{a} {s} s" for a, s in doc["train_seconds_per_arm"].items()) + ".", ""]
+    if table_path.is_file():
+        doc = json.loads(table_path.read_text())
+        data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
+        rows = [r for r in doc["rows"] if r["target"] == "accuracy"]
+        levels = sorted({r["level"] for r in rows})
+        head = "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in levels) + " |"
+        rule = "|---|---|" + "---|" * len(levels)
+        lines += [f"### Table 2 on {data}: steps to reach an accuracy (mean curve over {doc['seeds']} seeds; "
+                  "- = not within 30 steps)", "", head, rule]
+        for arm in doc["dataset"]["arms"]:
+            for method in METHODS:
+                cells = {r["level"]: r for r in rows if r["arm"] == arm and r["method"] == method}
+                lines.append(f"| {arm} | {method} | " + " | ".join(
+                    _fmt_steps(cells[l]["steps_of_mean_curve"]) for l in levels) + " |")
+        fractions = [r for r in doc["rows"] if r["target"] == "fraction_of_best"]
+        levels = sorted({r["level"] for r in fractions})
+        lines += ["", f"### Table 2 on {data}, relative: steps to reach a fraction of each arm's best mean "
+                  "accuracy (mean curve; per-seed mean ± 95% interval over the seeds that reach it, n reached)", "",
+                  "| arm | method | " + " | ".join(f"{100 * l:g}% of best" for l in levels) + " |",
+                  "|---|---|" + "---|" * len(levels)]
+        for arm in doc["dataset"]["arms"]:
+            for method in METHODS:
+                cells = {r["level"]: r for r in fractions if r["arm"] == arm and r["method"] == method}
+                lines.append(f"| {arm} | {method} | " + " | ".join(
+                    f"{_fmt_steps(cells[l]['steps_of_mean_curve'])} ({_fmt_steps(cells[l]['mean'])}"
+                    + (f" ± {cells[l]['ci95']:.1f}" if np.isfinite(cells[l]["ci95"]) else "")
+                    + f", n={cells[l]['reached']})" for l in levels) + " |")
+        lines += ["", "### Table 2 as published (real GERMS, 136 objects, VGG/AlexNet beliefs; not comparable "
+                  "to the synthetic numbers above)", "",
+                  "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in PAPER_THRESHOLDS) + " |",
+                  "|---|---|" + "---|" * len(PAPER_THRESHOLDS)]
+        for (arm, method), values in PAPER_TABLE2.items():
+            lines.append(f"| {arm} | {method} | " + " | ".join(_fmt_steps(v) for v in values) + " |")
+        lines.append("")
+    return "\n".join(lines)
