@@ -44,9 +44,34 @@ class BackboneError(ValueError):
 
 
 # ------------------------------------------------------------------------------------------ modules
-def _conv(features: int, kernel: int, stride: int, padding: int, name: str, use_bias: bool = False) -> nn.Conv:
-    return nn.Conv(features, (kernel, kernel), strides=(stride, stride),
-                   padding=((padding, padding), (padding, padding)), use_bias=use_bias, name=name)
+class Conv2d(nn.Module):
+    """torch.nn.Conv2d (square kernel, symmetric zero padding) with nn.Conv's parameters: kernel HWIO, bias."""
+    features: int
+    kernel_size: int
+    stride: int
+    padding: int
+    use_bias: bool
+
+    @nn.compact
+    def __call__(self, x):
+        k, s = self.kernel_size, self.stride
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features))
+        padding = ((self.padding, self.padding),) * 2
+        dimensions = ("NHWC", "HWIO", "NHWC")
+        if min(x.shape[1:3]) < k:
+            # XLA:CPU's convolution is ~50x slower than im2col + matmul on maps smaller than the kernel
+            # (layer4 of a ResNet at 2x2, i.e. 64x64 crops). Patch features are ordered (c, kh, kw).
+            patches = jax.lax.conv_general_dilated_patches(x, (k, k), (s, s), padding, dimension_numbers=dimensions)
+            y = patches @ kernel.transpose(2, 0, 1, 3).reshape(-1, self.features)
+        else:
+            y = jax.lax.conv_general_dilated(x, kernel, (s, s), padding, dimension_numbers=dimensions)
+        if self.use_bias:
+            y = y + self.param("bias", nn.initializers.zeros, (self.features,))
+        return y
+
+
+def _conv(features: int, kernel: int, stride: int, padding: int, name: str, use_bias: bool = False) -> Conv2d:
+    return Conv2d(features, kernel, stride, padding, use_bias, name=name)
 
 
 def _batch_norm(name: str, calibrate: bool) -> nn.BatchNorm:

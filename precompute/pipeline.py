@@ -9,7 +9,8 @@ detector scores, and meta.json (written last: a bundle without it is incomplete)
 The synthetic default is ResNet-18 at 112x112: with rendering (~5 min) the whole precompute must fit
 in 10 minutes on a fresh 2-core machine, and ResNet-18 at 112 (0.45 GMAC per image, the RGB and
 spatial outputs from one pass) leaves room for RGB, depth and every box crop of ~7,400 views, where
-ResNet-50 at 224 (4.1 GMAC) would take ~10x longer. ResNet-50 at 224 stays one argument away.
+ResNet-50 at 224 (4.1 GMAC) would take ~10x longer. The other backbones default to 224x224, so
+`backbone="resnet50"` alone gives TAM's setting.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, Featur
                                  embed_in_batches, extract_chunks, remove_partial)
 
 DEFAULT_BACKBONE = "resnet18"
-DEFAULT_IMAGE_SIZE = 112
+DEFAULT_IMAGE_SIZE = {"resnet18": 112, "resnet50": 224, "alexnet": 224}
 DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, rendering included, in "
                   "<= 10 min on 2 CPU cores; ResNet-50 at 224 (TAM's setting) is available by config")
 
@@ -46,7 +47,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
                    chunk_views: int = 256, progress: bool = True) -> Path:
     """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir; returns meta.json's path.
 
-    backbone/image_size: None = the synthetic default (DEFAULT_BACKBONE at DEFAULT_IMAGE_SIZE).
+    backbone/image_size: None = the synthetic default, ResNet-18 at 112 (other backbones: 224).
     weights: torchvision weights of `backbone` (safetensors/npz/.pth); None = seeded-init. The spatial
     map is always ResNet-18's, seeded-init unless `backbone` is ResNet-18 with weights.
     Detector: trained on the object images of objects_root, or, with detector_train_scans, on those
@@ -61,7 +62,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         raise DetectorError("the detector needs object images (objects_root: a folder with annotations.json) "
                             "or training scans (detector_train_scans)")
     backbone = backbone or DEFAULT_BACKBONE
-    config = FeatureConfig(image_size=image_size or DEFAULT_IMAGE_SIZE, crop_size=crop_size,
+    config = FeatureConfig(image_size=image_size or DEFAULT_IMAGE_SIZE[backbone], crop_size=crop_size,
                            batch_size=batch_size, chunk_views=chunk_views, spatial=spatial)
 
     def lap(name: str, since: float) -> float:
@@ -130,7 +131,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         "versions": versions(),
         "backbone": {"name": backbone, "weights": main.weights_label, "seed": seed, "embed_dim": main.embed_dim,
                      "image_size": config.image_size, "default": backbone == DEFAULT_BACKBONE and
-                     config.image_size == DEFAULT_IMAGE_SIZE, "choice": DEFAULT_CHOICE},
+                     config.image_size == DEFAULT_IMAGE_SIZE[backbone], "choice": DEFAULT_CHOICE},
         "image_size": config.image_size,
         "stored_image_size": list(graph.image_size),
         "inputs": {"rgb": "INTER_AREA resize to image_size^2, /255, ImageNet normalisation",
