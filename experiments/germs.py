@@ -199,7 +199,7 @@ EXPERIMENTS = {"fig7": fig7, "table2": table2}
 
 # ------------------------------------------------------------------------------------------ report
 def _fmt_steps(value) -> str:
-    return "-" if value is None or not np.isfinite(value) else f"{value:g}"
+    return "-" if value is None or not np.isfinite(value) else f"{value:.3g}"
 
 
 def report_section(results_dir) -> str:
