@@ -17,6 +17,7 @@ PUBLIC_SCANS = ["Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_00
                 "Home_005_1", "Home_005_2", "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2", "Office_001_1"]
 SMALL = (128, 72)
 HOME = ["Home_005_1", "Home_005_2"]
+SMALL_POINTS = 36  # a reduced grid keeps the rendering tests short
 
 
 @pytest.fixture(scope="module")
@@ -25,12 +26,17 @@ def layouts():
 
 
 @pytest.fixture(scope="module")
+def small_layouts():
+    return avd_homes.dataset_layout(0, max_points=SMALL_POINTS)
+
+
+@pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    """One home, both scans, at 128x72 (+ 2 object images per instance)."""
+    """One home, both scans, on a reduced grid at 128x72 (+ 2 object images per instance)."""
     base = tmp_path_factory.mktemp("synth")
     root, objects = base / "avd", base / "objects"
     stats = render_synthetic_avd(root, objects, image_size=SMALL, seed=0, scans=HOME, workers=2,
-                                 objects_per_instance=2)
+                                 max_points=SMALL_POINTS, objects_per_instance=2)
     return root, objects, stats
 
 
@@ -103,7 +109,7 @@ def test_poses_follow_the_mat_conventions(layouts):
 
 
 # ---------------------------------------------------------------- one home rendered
-def test_reader_loads_without_warning_and_round_trips(rendered, layouts):
+def test_reader_loads_without_warning_and_round_trips(rendered, small_layouts):
     root, _, stats = rendered
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -111,7 +117,7 @@ def test_reader_loads_without_warning_and_round_trips(rendered, layouts):
     assert graph.scan_names == tuple(HOME) and graph.image_size == SMALL
     assert avd_io.read_instance_map(root) == {name: i for i, name in catalog.NAMES_BY_ID.items()}
     for name in HOME:
-        layout, views = layouts[name], graph.views_of_scan(name)
+        layout, views = small_layouts[name], graph.views_of_scan(name)
         assert len(views) == layout.num_views == stats["points_per_scan"][name] * 12
         assert list(graph.image_names[v] for v in views) == layout.image_names()
         local = np.where(graph.next[views] >= 0, graph.next[views] - views[0], -1)
@@ -119,7 +125,9 @@ def test_reader_loads_without_warning_and_round_trips(rendered, layouts):
         poses = layout.avd_poses()
         assert np.allclose(graph.position[views], poses["world_pos"] * avd_homes.SCALE, atol=1e-2)
         present = (root / name / avd_io.PRESENT_INSTANCES_FILE).read_text().split()
-        assert present == [catalog.NAMES_BY_ID[i] for i in layout.present_ids]
+        seen = sorted(set(np.flatnonzero(graph.visible[views].any(0))))
+        assert present == [catalog.NAMES_BY_ID[i] for i in seen] and set(seen) <= set(layout.present_ids)
+        assert len(seen) >= avd_homes.MIN_TARGETS
         annotations = json.loads((root / name / avd_io.ANNOTATIONS_FILE).read_text())
         for v in views[::37]:
             for x0, y0, x1, y1, k, difficulty in annotations[graph.image_names[v]]["bounding_boxes"]:
@@ -147,18 +155,20 @@ def test_instances_are_seen_often_small_truncated_and_occluded(rendered):
     assert len(instances) >= avd_homes.MIN_TARGETS
     totals = {key: sum(c[key] for c in instances.values()) for key in ("small", "truncated", "occluded")}
     assert all(v > 0 for v in totals.values()), totals
-    for name, counts in instances.items():
-        assert counts["views"] >= 10, (name, counts)
-        assert counts["labelled"] >= 5, (name, counts)
+    for name, counts in instances.items():  # on the reduced grid; the full set has hundreds per instance
+        assert counts["views"] >= 5, (name, counts)
+        assert counts["labelled"] >= 3, (name, counts)
+    assert np.median([c["views"] for c in instances.values()]) >= 30
 
 
 def test_gmes_finds_end_states_for_most_tasks(rendered):
-    root, _, _ = rendered
+    root, _, stats = rendered
     graph = avd_io.read_avd(root)
     status = np.asarray(graph_gmes(graph).status)
     starts = status != NOT_LABELLED
     assert starts.sum() > 100
     assert (status[starts] == OK).mean() >= 0.7
+    assert stats["gmes"]["fraction_with_end_state"] == pytest.approx((status[starts] == OK).mean(), abs=1e-3)
 
 
 def test_object_images_have_boxes(rendered):
@@ -175,10 +185,11 @@ def test_object_images_have_boxes(rendered):
 
 def test_rerun_skips_and_same_seed_gives_identical_data(rendered, tmp_path):
     root, objects, _ = rendered
-    again = render_synthetic_avd(root, objects, image_size=SMALL, seed=0, scans=HOME, workers=2, objects_per_instance=2)
+    again = render_synthetic_avd(root, objects, image_size=SMALL, seed=0, scans=HOME, workers=2,
+                                 max_points=SMALL_POINTS, objects_per_instance=2, gmes=False)
     assert again["skipped_scans"] == HOME and again["object_images_skipped"] and again["rendered_images"] == 0
     fresh = render_synthetic_avd(tmp_path / "avd", tmp_path / "objects", image_size=SMALL, seed=0, scans=HOME[:1],
-                                 workers=1, objects_per_instance=2)
+                                 workers=2, max_points=SMALL_POINTS, objects_per_instance=2, gmes=False)
     assert fresh["rendered_images"] > 0
     for path in ("annotations.json", "present_instance_names.txt"):
         assert (root / HOME[0] / path).read_bytes() == (tmp_path / "avd" / HOME[0] / path).read_bytes()

@@ -564,7 +564,7 @@ def _make_home(seed: int, name: str, wanted_points: int) -> tuple[Home, list, np
         furniture = _place_furniture(rng, rooms, doors, office)
         obstacles = [(rect, 0.0) for rect, _ in walls] + [(piece.footprint, 0.0) for piece in furniture]
         points = _grid(rng, rooms, doors, obstacles, wanted_points)
-        if len(points) >= MIN_POINTS + 4:  # room for a few points lost to objects on the floor
+        if len(points) >= min(wanted_points, MIN_POINTS + 4):  # room for points lost to objects on the floor
             break
     else:
         raise RuntimeError(f"{name}: no layout with {MIN_POINTS} grid points in 200 tries")
@@ -623,11 +623,14 @@ def _largest_component(points, rooms, obstacles) -> np.ndarray:
 
 
 def dataset_layout(seed: int = 0, max_points: int = MAX_POINTS) -> dict[str, ScanLayout]:
-    """Every scan of SCANS, decided together (instance usage is balanced over the whole dataset)."""
+    """Every scan of SCANS, decided together (instance usage is balanced over the whole dataset).
+
+    max_points caps the grid points of a scan (the render budget); fewer than MIN_POINTS only for tests."""
     usage = np.zeros(34, np.int64)
     layouts: dict[str, ScanLayout] = {}
     homes = sorted({scan.rsplit("_", 1)[0] for scan in SCANS}, key=lambda h: SCANS.index(h + "_1"))
     for home_name in homes:
+        # Grid size drawn per home; a max_points of MIN_POINTS + 4 or less fixes it (small test renders).
         rng_points = rng_for(seed, home_name, "points")
         wanted = int(rng_points.integers(MIN_POINTS + 4, max_points + 1)) if max_points > MIN_POINTS + 4 else max_points
         home, obstacles, points, rng = _make_home(seed, home_name, wanted)

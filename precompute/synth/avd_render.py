@@ -15,6 +15,11 @@ principal point at the image centre, 1.1 m high, 15 degrees down (avd_homes.CAME
 Depth: z along the optical axis; 0 (missing) below 0.4 m (the Kinect's near limit), beyond 10 m, and on
 about half of the pixels at depth edges, as a structured-light sensor loses them.
 RGB: exposure per scan and view, a slight blur (the renderer has no anti-aliasing) and sensor noise.
+Boxes: difficulty by avd_io.difficulty_of_box (the 1920x1080 buckets scaled to the image size); boxes
+under MIN_BOX_REFERENCE (25x15 at 1920x1080, half the labelled minimum) are left out.
+Object images (data/synthetic-avd-objects/<instance>/NNNN.jpg + annotations.json, docs/interfaces.md):
+each instance alone, alternately on a plain colour and among clutter before textured floor and wall,
+from random azimuths, elevations of 6-52 degrees, distances and lights; boxes of at least the labelled size.
 """
 
 from __future__ import annotations
@@ -45,7 +50,8 @@ DEPTH_RANGE_M = (0.4, 10.0)
 # Boxes smaller than this at 1920x1080 (half the difficulty-4 minimum of 50x30) are left out.
 MIN_BOX_REFERENCE = (25, 15)
 OBJECT_IMAGES_PER_INSTANCE = 36
-RENDER_INFO_FILE = "render_info.json"
+RENDER_INFO_FILE = "render_info.json"      # settings and per-scan statistics (what makes a scan skippable)
+REPORT_FILE = "render_report.json"         # the dataset-level quality summary of the last run
 CONTACT_SHEET_FILE = "contact_sheet.png"
 _PROGRESS_EVERY = 12
 
@@ -151,26 +157,33 @@ def render_scan(layout: ScanLayout, root: str, image_size, seed: int, progress=N
         name=layout.name, image_names=layout.image_names(), rgb=list(rgb_all), depth=list(depth_all),
         moves=layout.moves, boxes=boxes, world_pos=poses["world_pos"], direction=poses["direction"],
         R=poses["R"], t=poses["t"], cluster_id=poses["cluster_id"], scale=avd_homes.SCALE,
-        present_instances=[catalog.NAMES_BY_ID[i] for i in layout.present_ids])
+        present_instances=[catalog.NAMES_BY_ID[i] for i in _seen_instances(boxes)])
     avd_io.write_avd_scan(root, record)
     stats = _scan_stats(layout, flags, image_size)
     stats.update(render_seconds=round(render_seconds, 2), total_seconds=round(time.perf_counter() - started, 2))
     return stats
 
 
+def _seen_instances(boxes: list[list[tuple]]) -> list[int]:
+    """The scan's present instances: those with a box in some view (one placed where no grid point sees
+    it, e.g. deep on a shelf, is not listed, as the real dataset lists annotated instances)."""
+    return sorted({box[4] for view in boxes for box in view})
+
+
 def _scan_stats(layout: ScanLayout, flags: list[list[dict]], image_size) -> dict:
-    """Per present instance: views with a box, labelled (difficulty <= 4), small (4-5), truncated, occluded,
+    """Per instance seen: views with a box, labelled (difficulty <= 4), small (4-5), truncated, occluded,
     box heights; and the forward-move proxy (does the target's box grow one step forward?)."""
     per_instance = {}
     box_of = [{b["box"][4]: b for b in view} for view in flags]
-    for instance_id in layout.present_ids:
+    present = _seen_instances([[b["box"] for b in view] for view in flags])
+    for instance_id in present:
         seen = [view[instance_id] for view in box_of if instance_id in view]
         heights = [b["box"][3] - b["box"][1] for b in seen]
         per_instance[catalog.NAMES_BY_ID[instance_id]] = {
             "views": len(seen), "labelled": sum(b["box"][5] <= 4 for b in seen),
             "small": sum(b["box"][5] >= 4 for b in seen), "truncated": sum(b["truncated"] for b in seen),
             "occluded": sum(b["occluded"] for b in seen),
-            "box_height_px": [min(heights, default=0), max(heights, default=0)]}
+            "box_height_px": [min(heights), max(heights)]}
     grows, forward_pairs = 0, 0
     for view, boxes in enumerate(box_of):
         ahead = layout.moves[view, 4]
@@ -178,7 +191,8 @@ def _scan_stats(layout: ScanLayout, flags: list[list[dict]], image_size) -> dict
             if ahead >= 0 and b["box"][5] <= 4 and instance_id in box_of[ahead]:
                 forward_pairs += 1
                 grows += _area(box_of[ahead][instance_id]["box"]) > _area(b["box"])
-    return {"points": len(layout.points), "views": layout.num_views, "present": len(layout.present_ids),
+    return {"points": len(layout.points), "views": layout.num_views, "placed": len(layout.present_ids),
+            "present": len(present),
             "instances": per_instance, "forward_box_grows": round(grows / max(forward_pairs, 1), 3),
             "translations_possible": round(float((layout.moves[:, 2:] >= 0).mean()), 3)}
 
@@ -196,6 +210,8 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
     rng = avd_homes.rng_for(seed, "objects", instance.name)
     folder = Path(objects_root) / instance.name
     folder.mkdir(parents=True, exist_ok=True)
+    for stale in folder.glob("*.jpg"):  # from a run with other settings
+        stale.unlink()
     client = p.connect(p.DIRECT)
     annotations = {}
     try:
@@ -290,10 +306,11 @@ def _run_task(task):
 def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic-avd-objects",
                          image_size=(384, 216), seed=0, scans=None, workers=2,
                          max_points=avd_homes.MAX_POINTS,
-                         objects_per_instance=OBJECT_IMAGES_PER_INSTANCE) -> dict:
+                         objects_per_instance=OBJECT_IMAGES_PER_INSTANCE, gmes=True) -> dict:
     """Render the synthetic AVD root (scans skipped when already rendered with these settings) and the
-    object images; write instance_id_map.txt, render_info.json (settings, per-scan quality) and a
-    contact sheet. Returns the statistics (also printed: time and images per second)."""
+    object images; write instance_id_map.txt, render_info.json (settings, per-scan quality), a contact
+    sheet and render_report.json (the returned statistics; with gmes, also the fraction of tasks whose
+    GMES end state differs from the start, read back through avd_io.read_avd). Prints time and images/s."""
     started = time.perf_counter()
     root, objects_root = Path(root), Path(objects_root)
     image_size = (int(image_size[0]), int(image_size[1]))
@@ -349,10 +366,13 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     write_contact_sheet(root, scans, objects_root, root / CONTACT_SHEET_FILE)
     seconds = time.perf_counter() - started
     stats = summarise(info, scans)
+    if gmes:
+        stats["gmes"] = gmes_end_states(root, scans)
     stats.update(rendered_images=total, seconds=round(seconds, 1),
                  images_per_second=round(total / seconds, 1) if total else 0.0,
                  skipped_scans=[s for s in scans if s not in todo], object_images_skipped=objects_done,
                  root=str(root), objects_root=str(objects_root), contact_sheet=str(root / CONTACT_SHEET_FILE))
+    write_json_atomic(root / REPORT_FILE, stats)
     print(f"synthetic AVD: {total} images in {seconds:.1f} s ({stats['images_per_second']} images/s, "
           f"{workers} processes); {len(stats['skipped_scans'])} scans already present")
     return stats
@@ -374,6 +394,27 @@ def summarise(info: dict, scans: list[str]) -> dict:
             "present_per_scan": {s: v["present"] for s, v in per_scan.items()},
             "forward_box_grows": {s: v["forward_box_grows"] for s, v in per_scan.items()},
             "instances": dict(sorted(instances.items()))}
+
+
+def gmes_end_states(root: Path, scans: list[str]) -> dict:
+    """Read the scans back with the AVD reader (warnings are errors) and run GMES: per scan, the fraction
+    of (start view, target) pairs with a labelled target whose end state differs from the start."""
+    import warnings
+
+    from aodjax.gmes import NOT_LABELLED, OK, exclusion_counts, graph_gmes  # jax: only when asked
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        graph = avd_io.read_avd(root, scans)
+    result = graph_gmes(graph)
+    status = np.asarray(result.status)
+    starts = status != NOT_LABELLED
+    per_scan = {}
+    for index, scan in enumerate(graph.scan_names):
+        in_scan = starts & (graph.scan_of_view == index)[:, None]
+        per_scan[scan] = round(float((status[in_scan] == OK).mean()), 3) if in_scan.any() else 0.0
+    return {"fraction_with_end_state": round(float((status[starts] == OK).mean()), 3), "starts": int(starts.sum()),
+            "per_scan": per_scan, "counts": exclusion_counts(result)}
 
 
 def write_contact_sheet(root: Path, scans: list[str], objects_root: Path, path: Path, columns: int = 6) -> None:
@@ -427,7 +468,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
     stats = render_synthetic_avd(args.root, args.objects_root, (width, height), args.seed, args.scans, args.workers)
-    print(json.dumps({k: stats[k] for k in ("scans", "views", "points_per_scan", "forward_box_grows")}, indent=1))
+    print(json.dumps({k: stats[k] for k in ("scans", "views", "points_per_scan", "present_per_scan", "gmes")}, indent=1))
 
 
 if __name__ == "__main__":

@@ -111,16 +111,14 @@ class SceneBuilder:
             self.sdf("kiva_shelf/model.sdf", centre, f.yaw, piece.scale, piece.rgba)
         elif piece.kind == "bookcase":
             self._bookcase(piece)
-        elif piece.kind == "sofa":
-            def part(x, y, hx, hy):
-                return Rect(*f.to_world(np.array([x, y])), hx, hy, f.yaw)
-            self.box(part(0, 0, f.hx, f.hy), 0.0, 0.42, piece.rgba, piece.texture, 0.5)
-            self.box(part(0, f.hy - 0.1, f.hx, 0.1), 0.42, h - 0.42, piece.rgba, piece.texture, 0.5)
+        elif piece.kind == "sofa":  # seat, back rest, two arm rests
+            self.box(_part(f, 0, 0, f.hx, f.hy), 0.0, 0.42, piece.rgba, piece.texture, 0.5)
+            self.box(_part(f, 0, f.hy - 0.1, f.hx, 0.1), 0.42, h - 0.42, piece.rgba, piece.texture, 0.5)
             for side in (-1, 1):
-                self.box(part(side * (f.hx - 0.08), 0, 0.08, f.hy), 0.42, 0.2, piece.rgba, piece.texture, 0.5)
-        elif piece.kind == "tv_stand":
+                self.box(_part(f, side * (f.hx - 0.08), 0, 0.08, f.hy), 0.42, 0.2, piece.rgba, piece.texture, 0.5)
+        elif piece.kind == "tv_stand":  # a dark screen on top, towards the back: an occluder at eye height
             self.box(f, 0.0, h, piece.rgba, piece.texture, 0.8)
-            screen = Rect(*f.to_world(np.array([0.0, 0.1])), f.hx * 0.85, 0.03, f.yaw)
+            screen = _part(f, 0.0, 0.1, f.hx * 0.85, 0.03)
             self.box(screen, h, 0.55 * f.hx * 2 * 0.56, (0.05, 0.05, 0.06, 1.0))
         else:  # cabinet, partition, carton: one textured block
             self.box(f, 0.0, h, piece.rgba, piece.texture, 0.8)
@@ -128,15 +126,11 @@ class SceneBuilder:
     def _bookcase(self, piece: Furniture) -> None:
         """Open shelves from boards: two sides, a back, boards (a few hundred pixels of triangles, not 10k)."""
         f, h, t = piece.footprint, piece.height, BOOKCASE_BOARD
-
-        def part(x, y, hx, hy):
-            return Rect(*f.to_world(np.array([x, y])), hx, hy, f.yaw)
-
         for side in (-1, 1):
-            self.box(part(side * (f.hx - t / 2), 0, t / 2, f.hy), 0.0, h, piece.rgba, piece.texture, 0.8)
-        self.box(part(0, f.hy - t / 2, f.hx, t / 2), 0.0, h, piece.rgba, piece.texture, 0.8)
+            self.box(_part(f, side * (f.hx - t / 2), 0, t / 2, f.hy), 0.0, h, piece.rgba, piece.texture, 0.8)
+        self.box(_part(f, 0, f.hy - t / 2, f.hx, t / 2), 0.0, h, piece.rgba, piece.texture, 0.8)
         for z in bookcase_boards(h):
-            self.box(part(0, 0, f.hx - t, f.hy - t), z, t, piece.rgba, piece.texture, 0.8)
+            self.box(_part(f, 0, 0, f.hx - t, f.hy - t), z, t, piece.rgba, piece.texture, 0.8)
 
     def scan(self, layout: ScanLayout) -> None:
         """Objects first, then furniture, walls and floors: the renderer draws bodies in creation order and
@@ -167,6 +161,11 @@ class SceneBuilder:
         for body, instance_id in self.body_instance.items():
             lut[body + 1] = instance_id
         return lut
+
+
+def _part(footprint: Rect, x: float, y: float, hx: float, hy: float) -> Rect:
+    """A rectangle given in a piece's own frame (x along it, -y its front), in world coordinates."""
+    return Rect(*footprint.to_world(np.array([x, y])), hx, hy, footprint.yaw)
 
 
 @functools.lru_cache(maxsize=None)
