@@ -106,7 +106,8 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     hparams = jax.device_put(stack_settings(settings, padded_runs), per_run)
     data = jax.device_put(data, replicated)
 
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))
+    # out_shardings: without it the state comes back replicated and every device runs every run
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
     chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
     evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
 

@@ -89,10 +89,10 @@ def worker(quick: bool) -> dict:
     def sharded_run(seeds):
         keys = jax.random.split(jax.random.key(0), seeds)
         hparams = jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + np.shape(x)), dqn.hparams_for("TAM"))
-        if seeds % devices == 0:
-            keys, hparams = jax.device_put((keys, hparams), per_run)
-        state = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))(keys, hparams, data)
-        return state, hparams
+        sharding = per_run if seeds % devices == 0 else NamedSharding(mesh, PartitionSpec())
+        keys, hparams = jax.device_put((keys, hparams), sharding)
+        init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=sharding)
+        return init(keys, hparams, data), hparams
 
     chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)))
     for seeds in SEED_COUNTS:
@@ -108,27 +108,29 @@ def worker(quick: bool) -> dict:
         out["throughput"][str(seeds)] = seeds * chunk_steps / _median_time(run, repeats)
 
     # (b) the update alone: learn steps over many seeds, replay filled by init
-    seeds = 128
-    state, hparams = sharded_run(seeds)
     updates = 20 if quick else 50
 
     def updates_only(state, hparams, data):
         return jax.lax.scan(lambda s, _: dqn.learn(s, hparams, data, config), state, None, updates)[0]
     update = jax.jit(jax.vmap(updates_only, in_axes=(0, 0, None)))
     one_update = jax.jit(jax.vmap(lambda s, h, d: dqn.learn(s, h, d, config)[0], in_axes=(0, 0, None)))
-    cost = one_update.lower(state, hparams, data).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    holder = {"state": state}
-
-    def run_updates():
-        holder["state"] = update(holder["state"], hparams, data)
-        jax.block_until_ready(holder["state"].params)
-    seconds = _median_time(run_updates, repeats)
     flops = update_flops(features.shape[1])
-    out["update"] = {"seeds": seeds, "updates": updates, "seconds": seconds,
-                     "flops_per_update_analytic": flops,
-                     "flops_per_update_xla": float(cost.get("flops", float("nan"))) / seeds if cost else None,
-                     "flop_per_s": seeds * updates * flops / seconds}
+    out["update"] = []
+    for seeds in (32, 128):
+        state, hparams = sharded_run(seeds)
+        cost = one_update.lower(state, hparams, data).compile().cost_analysis()
+        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        holder = {"state": state}
+
+        def run_updates():
+            holder["state"] = update(holder["state"], hparams, data)
+            jax.block_until_ready(holder["state"].params)
+        seconds = _median_time(run_updates, repeats)
+        out["update"].append({"seeds": seeds, "updates": updates, "seconds": seconds,
+                              "flops_per_update_analytic": flops,
+                              # a sharded program's cost analysis counts one device's share
+                              "flops_per_update_xla": float(cost["flops"]) * devices / seeds if cost else None,
+                              "flop_per_s": seeds * updates * flops / seconds})
 
     n = 1024 if quick else 2048
     a = jax.device_put(jnp.asarray(np.random.default_rng(1).normal(size=(n, n)), jnp.float32))
@@ -149,7 +151,19 @@ def update_flops(feature_dim: int, batch: int = BATCH, hidden: int = HIDDEN, mov
 
 # -------------------------------------------------------------------------------------- reference
 def reference_rate(quick: bool) -> tuple[float, str]:
-    """Agent steps per second of the straightforward loop (module docstring), one seed."""
+    """Agent steps per second of the straightforward loop (module docstring), one seed, run in a
+    subprocess with one BLAS / torch thread (its fastest setting here: with two threads, OpenBLAS's
+    small matmuls collapse on a shared 2-core machine)."""
+    threads = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    cmd = [sys.executable, "-m", "experiments.bench.tam", "--reference"] + (["--quick"] if quick else [])
+    done = subprocess.run(cmd, env={**os.environ, **threads}, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"bench reference failed:\n{done.stderr[-2000:]}")
+    rate, reference_is = json.loads(done.stdout.strip().splitlines()[-1])
+    return rate, reference_is + "; one BLAS thread"
+
+
+def _reference_in_process(quick: bool) -> tuple[float, str]:
     try:
         import torch  # noqa: F401
         return _torch_reference(quick), "PyTorch DQN loop, one seed at a time (same net, buffer, batch)"
@@ -325,7 +339,7 @@ def main(quick: bool = False) -> dict:
         rates = ", ".join(f"{s} seeds {v:,.0f}" if v else f"{s} seeds n/a" for s, v in r["throughput"].items())
         print(f"ours, {devices} XLA device(s): {rates} agent steps/s")
     best = results[2]["throughput"]["32"]
-    update = max((r["update"] for r in results.values()), key=lambda u: u["flop_per_s"])
+    update = max((u for r in results.values() for u in r["update"]), key=lambda u: u["flop_per_s"])
     matmul = max(r["matmul"]["flop_per_s"] for r in results.values())
     print(f"update: {update['flop_per_s'] / 1e9:.2f} GFLOP/s ({update['seeds']} seeds; "
           f"{update['flops_per_update_analytic'] / 1e6:.1f} MFLOP per update analytic, XLA cost analysis "
@@ -342,9 +356,12 @@ def main(quick: bool = False) -> dict:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--worker", action="store_true")
+    parser.add_argument("--reference", action="store_true")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(worker(args.quick)))
+    elif args.reference:
+        print(json.dumps(_reference_in_process(args.quick)))
     else:
         main(quick=args.quick)
