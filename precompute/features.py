@@ -29,6 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
+import jax
 import numpy as np
 from tqdm import tqdm
 
@@ -142,10 +143,12 @@ class Extractor:
     config: FeatureConfig
 
     def fingerprint(self, graph: ViewGraph) -> str:
-        settings = {"config": dataclasses.asdict(self.config), "backbone": self.backbone.name,
-                    "weights": self.backbone.weights_label,
-                    "spatial": self.spatial_backbone.weights_label if self.spatial_backbone else None}
+        settings = {**dataclasses.asdict(self.config), "backbone": self.backbone.name}
+        del settings["workers"]  # decoding threads do not change a number
         digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
+        for backbone in (self.backbone, self.spatial_backbone):  # the weights themselves, not their file name
+            for leaf in jax.tree.leaves(jax.device_get(backbone.variables) if backbone else []):
+                digest.update(np.ascontiguousarray(leaf).tobytes())
         digest.update("\n".join(f"{s}/{n}" for s, n in zip(graph.scan_of_view, graph.image_names)).encode())
         digest.update(np.ascontiguousarray(graph.boxes[graph.visible]).tobytes())
         return digest.hexdigest()[:16]
@@ -166,7 +169,8 @@ class Extractor:
         crops = np.concatenate([v.crops for v in inputs])
         arrays["crops"] = embed_in_batches(self.backbone, crops, batch)[0] if len(crops) else \
             np.zeros((0, self.backbone.embed_dim), np.float32)
-        return {k: v.astype(np.float16) if k != "crops" else v.astype(np.float32) for k, v in arrays.items()}
+        # float16 for the bundle's files; the crop features stay float32 (the detector's input, not stored)
+        return {k: v.astype(np.float32 if k == "crops" else np.float16) for k, v in arrays.items()}
 
 
 def partial_dir(out_dir: Path, fingerprint: str) -> Path:
@@ -184,11 +188,16 @@ def extract_chunks(root, graph: ViewGraph, extractor: Extractor, out_dir, progre
     with tqdm(total=graph.num_views, initial=graph.num_views - sum(min(step, graph.num_views - s) for s in todo),
               unit="view", desc="view features", disable=not progress, smoothing=0.1) as bar, \
             ThreadPoolExecutor(extractor.config.workers) as pool:
-        for start in todo:
+        def submit(start):  # decoding the next chunk overlaps the forward passes of this one
             views = range(start, min(start + step, graph.num_views))
-            inputs = list(pool.map(lambda v: load_view(root, graph, v, extractor.config), views))
+            return [pool.submit(load_view, root, graph, v, extractor.config) for v in views]
+
+        pending = submit(todo[0]) if todo else []
+        for i, start in enumerate(todo):
+            inputs = [future.result() for future in pending]
+            pending = submit(todo[i + 1]) if i + 1 < len(todo) else []
             _save_atomic(_chunk_path(folder, start), extractor.chunk_arrays(inputs))
-            bar.update(len(views))
+            bar.update(len(inputs))
     return folder
 
 
