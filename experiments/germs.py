@@ -57,17 +57,16 @@ def load_data(settings: DataSettings, arm: str):
     from precompute.germs_io import pickle_name, read_germs
     root = Path(settings.beliefs)
     if settings.synthetic and not (root / "meta.json").is_file():
-        from precompute.synth import germs_render
-        frames = Path(settings.frames)
-        if not (frames / "meta.json").is_file():
-            germs_render.render(frames)
-        germs_render.precompute_beliefs(frames, root)
+        from precompute.synth.germs_render import render_and_precompute
+        render_and_precompute(frames_root=settings.frames, beliefs_root=root)
     sets = read_germs(root, arm, splits=("train", "test"))
     meta_path = root / "meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     dataset = {"name": root.name, "synthetic": settings.synthetic, "beliefs": str(root),
                "files": [pickle_name(s, arm) for s in ("train", "test")],
-               "backbone": meta.get("backbone", {"name": "unknown (given belief files)"})}
+               "backbone": meta.get("backbone", {"name": "unknown (given belief files)"}),
+               "summary": meta.get("summary", "given belief files"),
+               "single_frame_accuracy": meta.get("single_frame_accuracy", {})}
     return sets["train"], sets["test"], dataset
 
 
@@ -92,11 +91,11 @@ def accuracy_curves(cfg: dict) -> dict:
                             dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
     if cache_key in _CURVES:
         return _CURVES[cache_key]
-    curves, datasets, timings = {}, {}, {}
+    curves, datasets, timings, cpu_timings = {}, {}, {}, {}
     for arm in data_settings.arms:
         train_set, test_set, datasets[arm] = load_data(data_settings, arm)
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         checkpoints = run.get("checkpoint_dir")
         result = run_sweep(dql.make_train(config), data, [hparams], seeds, base_seed=run.get("base_seed", 0),
                            checkpoint_dir=None if checkpoints is None else Path(checkpoints) / arm,
@@ -104,6 +103,7 @@ def accuracy_curves(cfg: dict) -> dict:
                            on_chunk=lambda done, total, arm=arm: print(f"\rGERMS DQL {arm} arm: chunk {done}/{total}",
                                                                        end="\n" if done == total else "", flush=True))
         timings[arm] = round(time.perf_counter() - start, 1)
+        cpu_timings[arm] = round(time.process_time() - cpu_start, 1)
         dql_curves = np.asarray(result.evaluations["accuracy"][:, -1])
         random_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(run.get("base_seed", 0) + 1), s))(
             np.asarray(seeds))
@@ -114,20 +114,24 @@ def accuracy_curves(cfg: dict) -> dict:
                        "Sequential": np.asarray(sequential)[None]}          # deterministic: one value per step
         curves[arm]["train_metrics"] = jax.tree.map(np.asarray, result.metrics)
     _CURVES[cache_key] = {"curves": curves, "datasets": datasets, "config": config, "hparams": hparams,
-                          "seeds": seeds, "data": data_settings, "train_seconds": timings}
+                          "seeds": seeds, "data": data_settings, "train_seconds": timings,
+                          "train_cpu_seconds": cpu_timings, "devices": jax.device_count()}
     return _CURVES[cache_key]
 
 
 def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list) -> dict:
     arms = run["data"].arms
     dataset = {"name": run["datasets"][arms[0]]["name"], "synthetic": run["data"].synthetic,
-               "beliefs": run["data"].beliefs, "arms": list(arms)}
+               "beliefs": run["data"].beliefs, "arms": list(arms),
+               "summary": run["datasets"][arms[0]]["summary"],
+               "single_frame_accuracy": run["datasets"][arms[0]]["single_frame_accuracy"]}
     return {"paper": "GERMS", "reproduces": reproduces, "dataset": dataset,
             "backbone": run["datasets"][arms[0]]["backbone"], "seeds": len(run["seeds"]),
             "config": {"dql": dataclasses.asdict(run["config"]),
                        "hparams": {k: float(v) for k, v in dataclasses.asdict(run["hparams"]).items()},
                        "range_rule": run["config"].range_rule, "reward": run["config"].reward},
-            "train_seconds_per_arm": run["train_seconds"], "rows": rows, "published": published}
+            "train_seconds_per_arm": run["train_seconds"], "train_cpu_seconds_per_arm": run["train_cpu_seconds"],
+            "devices": run["devices"], "rows": rows, "published": published}
 
 
 def fig7(cfg: dict, out_dir: Path) -> Path:
@@ -229,9 +233,20 @@ def report_section(results_dir) -> str:
                     else:
                         values.append(f"{100 * r['mean']:.1f}")
                 lines.append(f"| {arm} | {method} | " + " | ".join(values) + " |")
+        cpu = doc.get("train_cpu_seconds_per_arm", {})
         lines += ["", "Sequential is deterministic (one value per step). Step k = k wrist moves after the "
-                  "first frame. Training time per arm (all seeds, one sweep): "
-                  + ", ".join(f"{a} {s} s" for a, s in doc["train_seconds_per_arm"].items()) + ".", ""]
+                  "first frame. Training time per arm (all seeds, one sweep over "
+                  f"{doc.get('devices', 1)} XLA device(s), compilation included): "
+                  + ", ".join(f"{a} {s} s wall / {cpu.get(a, float('nan')):.0f} s CPU"
+                              for a, s in doc["train_seconds_per_arm"].items()) + ".", ""]
+        single = doc["dataset"].get("single_frame_accuracy", {})
+        if single:
+            lines += [f"Data: {doc['dataset'].get('summary', '')}. Single-frame test accuracy of the beliefs "
+                      "(all frames / right family / frames with the mark in view / mark hidden): "
+                      + "; ".join(f"{arm} {100 * a['all']:.0f} / {100 * a['family']:.0f} / "
+                                  f"{100 * a['mark_in_view']:.0f} / {100 * a['mark_hidden']:.0f}%"
+                                  for arm in doc["dataset"]["arms"]
+                                  for a in [single.get(f"test-{arm}")] if isinstance(a, dict)) + ".", ""]
     if table_path.is_file():
         doc = json.loads(table_path.read_text())
         data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"

@@ -158,6 +158,11 @@ def read_germs(root: str | os.PathLike, arm: str, splits=SPLITS) -> dict[str, Tr
             for split in splits}
 
 
+def read_belief_files(root: str | os.PathLike) -> dict[str, dict[str, TrackSet]]:
+    """Every split of both arms of a belief folder, validated (`aodjax precompute --germs-beliefs`)."""
+    return {arm: read_germs(root, arm) for arm in ARMS}
+
+
 def write_germs_pickle(path: str | os.PathLike, x: np.ndarray, p: np.ndarray, y: np.ndarray, t: np.ndarray,
                        obj2label: dict[str, int]) -> Path:
     """Write (x, p, y, t, obj2label) in the public format (pickle protocol 2, readable by Python 2), atomically."""

@@ -5,24 +5,32 @@ turned 180 degrees about the wrist axis (horizontal, in the image plane), the wr
 recorded in servo ticks (4096 a turn; wrist angle 0 at tick 1024). Two arms (the right gripper holds
 the object from the image's right and turns it one way, the left from the left and the other way).
 Training tracks: 6 fixed poses per object (3 grasp orientations x 2 arms, Sec. 2.3); validation and
-test tracks: randomly perturbed grasps, object offsets, scales, wrist start and lighting (the paper's
-human-handed poses). Behind the object a cluttered background of drifting shapes and texture patches
-changes from frame to frame (the paper's TV screen showing classroom video).
+test tracks: randomly perturbed grasps, object offsets, wrist start and lighting (the paper's
+human-handed poses; 4 test tracks per object and arm where the paper has 2, for tighter intervals).
+Behind the object a cluttered background of drifting shapes and texture patches changes from frame to
+frame (the paper's TV screen showing classroom video).
 
-Objects come in look-alike families of three: the same mesh and colour, "plain", "spot" (a mark on the
-front face) and "back" (a differently coloured back plate). From the sides all three look the same;
-the front tells "spot" from the others, the back tells "back" from the others, so which views an agent
-chooses matters.
+Objects come in look-alike families of three (Fig. 3a: "not distinguishable from the rear view"): the
+same mesh and colour, and on the front face a visor, two fins around a recessed plate. The plate is the
+object's colour ("plain"), dark ("dark") or light ("light"). The fins hide the plate unless the front
+faces the camera within about MARK_HALF_ANGLE_DEGREES, so the three tell apart only from a narrow
+range of wrist poses; every grasp puts that range inside the 180-degree sweep (at the track's
+`mark_tick`, recorded in tracks.json for diagnostics; the belief files do not carry it).
 
 Layout of data/synthetic-germs/ (written by `render`):
     objects.json             [{"name", "label", "family", "member", "mesh", "colour"}], label = index
     tracks/<track>.npz       images uint8 [F, H, W, 3] RGB, poses int32 [F] wrist ticks (ascending),
-                             boxes int32 [F, 4] object box (xmin, ymin, xmax, ymax) in pixels
-    tracks.json              [{"track", "split", "arm", "object", "grasp", "frames", "file"}]
+                             boxes int32 [F, 4] object box (xmin, ymin, xmax, ymax) in pixels,
+                             masks bool [F, H, W] object and gripper pixels (the rest is background)
+    tracks.json              [{"track", "split", "arm", "object", "grasp", "frames", "file", "mark_tick"}]
     meta.json                seed, sizes, counts, timings (written last: a folder without it is incomplete)
 `precompute_beliefs` turns it into data/germs-beliefs/synthetic-germs/{train,val,test}-{left,right}.pickle
-in the public format (precompute/germs_io.py): frozen AlexNet fc7 features of the box crop, a softmax
-classifier trained on the training tracks only, its temperature fitted on the validation tracks.
+in the public format (precompute/germs_io.py): frozen AlexNet fc7 features of the box crop, reduced by
+PCA fitted on the training frames, and a softmax classifier trained on the training tracks only, each
+training frame also pasted on fresh backgrounds (so that the classifier cannot tell objects apart by
+the clutter behind them); its L2 penalty chosen and its temperature fitted on the validation tracks.
+`render_and_precompute` does both (each only when its output is missing) and is what `aodjax
+precompute` calls.
 
     python -m precompute.synth.germs_render [--out data] [--seed 0] [--workers 2]
 """
@@ -47,14 +55,18 @@ from aodjax.envs.germs import ARMS, TICKS_PER_TURN
 from aodjax.graph import write_json_atomic
 from precompute.germs_io import SPLITS, pickle_name, write_germs_pickle
 
-MEMBERS = ("plain", "spot", "back")
+MEMBERS = ("plain", "dark", "light")     # colour of the recessed plate: the object's own, dark, light
+MARK_COLOURS = {"dark": (0.08, 0.08, 0.08), "light": (0.97, 0.97, 0.92)}
+MARK_HALF_ANGLE_DEGREES = 30.0          # the visor's fins hide the plate beyond this angle from head-on
 FAMILY_COLOURS = [(0.85, 0.25, 0.25), (0.25, 0.7, 0.3), (0.25, 0.4, 0.9), (0.9, 0.75, 0.2), (0.7, 0.3, 0.8),
                   (0.2, 0.75, 0.8), (0.95, 0.55, 0.2), (0.6, 0.6, 0.6), (0.55, 0.35, 0.2), (0.9, 0.5, 0.7)]
 WRIST_ZERO_TICK = 1024                  # tick at which the wrist angle is 0
 SWEEP_TICKS = TICKS_PER_TURN // 2       # 180 degrees (Sec. 2.3)
-# Training grasps (Sec. 2.3, Fig. 4a): (roll about the wrist axis, yaw about the vertical) per orientation.
-TRAIN_GRASPS = ((0.0, 0.0), (math.pi / 3, math.pi / 6), (-math.pi / 3, -math.pi / 6))
-SPLIT_TRACKS_PER_ARM = {"train": len(TRAIN_GRASPS), "val": 1, "test": 2}   # test: each gripper twice (Sec. 2.3)
+# Training grasps (Sec. 2.3, Fig. 4a), 3 orientations: (wrist angle at which the front faces the camera,
+# yaw about the vertical). Test grasps draw the angle from MARK_ANGLE_RANGE: always inside the sweep.
+TRAIN_GRASPS = ((math.pi / 4, math.pi / 8), (math.pi / 2, 0.0), (3 * math.pi / 4, -math.pi / 8))
+MARK_ANGLE_RANGE = (math.pi / 6, 5 * math.pi / 6)
+SPLIT_TRACKS_PER_ARM = {"train": len(TRAIN_GRASPS), "val": 1, "test": 4}   # the paper: each gripper twice
 
 
 @dataclass(frozen=True)
@@ -91,15 +103,52 @@ def object_catalog(config: RenderConfig) -> list[dict]:
 
 
 def track_plan(config: RenderConfig, objects: list[dict]) -> list[dict]:
-    """Every track's split, arm, object and grasp kind, numbered in a fixed order."""
+    """Every track's split, arm, object and grasp kind, numbered in a fixed order, with its mark tick."""
     plan = []
     for split in SPLITS:
         for obj in objects:
             for arm in ARMS:
                 for k in range(SPLIT_TRACKS_PER_ARM[split]):
-                    plan.append({"track": len(plan), "split": split, "arm": arm, "object": obj["name"],
-                                 "grasp": f"fixed-{k}" if split == "train" else "perturbed"})
+                    spec = {"track": len(plan), "split": split, "arm": arm, "object": obj["name"],
+                            "grasp": f"fixed-{k}" if split == "train" else "perturbed"}
+                    grasp = track_grasp(config, spec)
+                    spec["mark_tick"] = WRIST_ZERO_TICK + round(grasp["mark_angle"] * TICKS_PER_TURN / (2 * math.pi))
+                    plan.append(spec)
     return plan
+
+
+def track_grasp(config: RenderConfig, spec: dict) -> dict:
+    """How the object is held in one track: drawn per track from the seed, fixed grasps for training."""
+    rng = np.random.default_rng([config.seed, 11, spec["track"]])
+    if spec["grasp"] == "perturbed":
+        grasp = {"mark_angle": rng.uniform(*MARK_ANGLE_RANGE), "yaw": rng.uniform(-math.pi / 6, math.pi / 6),
+                 "tilt": rng.uniform(-math.pi / 12, math.pi / 12),
+                 "offset": [rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03)],
+                 "start": WRIST_ZERO_TICK + int(rng.integers(-60, 61)),
+                 "light": [rng.uniform(-1, 1), -1.0, rng.uniform(0.2, 1.5)]}
+    else:
+        mark_angle, yaw = TRAIN_GRASPS[int(spec["grasp"].split("-")[1])]
+        grasp = {"mark_angle": mark_angle, "yaw": yaw, "tilt": 0.0, "offset": [0.0, 0.0, 0.0],
+                 "start": WRIST_ZERO_TICK + int(rng.integers(-20, 21)), "light": [0.4, -1.0, 0.8]}
+    grasp["rng"] = rng          # the track's pose spacing continues this stream
+    return grasp
+
+
+def background_rng(config: RenderConfig, spec: dict, obj: dict, copy: int = 0) -> np.random.Generator:
+    """The background clip of a track (copy 0: as rendered; 1, 2, ...: training augmentation copies).
+    Training tracks of one family, grasp and arm share their clips, so that in training the look-alikes
+    differ only by their mark and a classifier cannot tell them apart by what is behind them; every
+    other track gets its own clip."""
+    if spec["split"] == "train":
+        return np.random.default_rng([config.seed, 12, obj["family"], int(spec["grasp"].split("-")[1]),
+                                      ARMS.index(spec["arm"]), copy])
+    return np.random.default_rng([config.seed, 14, spec["track"]])
+
+
+def background_textures() -> list[np.ndarray]:
+    data = Path(pybullet_data.getDataPath())
+    return [cv2.cvtColor(cv2.imread(str(data / name)), cv2.COLOR_BGR2RGB)
+            for name in ("tex256.png", "checker_grid.jpg", "duckCM.png", "colors16.png")]
 
 
 class Scene:
@@ -115,8 +164,7 @@ class Scene:
         self.view = pb.computeViewMatrix([0, -config.camera_distance, 0], [0, 0, 0], [0, 0, 1],
                                          physicsClientId=self.client)
         self.projection = pb.computeProjectionMatrixFOV(config.fov, 1.0, 0.05, 5.0, physicsClientId=self.client)
-        self.textures = [cv2.cvtColor(cv2.imread(str(self.data / name)), cv2.COLOR_BGR2RGB)
-                         for name in ("tex256.png", "checker_grid.jpg", "duckCM.png", "colors16.png")]
+        self.textures = background_textures()
 
     def _visual(self, **kw) -> int:
         return self.pb.createVisualShape(physicsClientId=self.client, **kw)
@@ -134,7 +182,11 @@ class Scene:
             linkJointTypes=[pb.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 0]] * 2, physicsClientId=self.client)
 
     def body(self, obj: dict) -> tuple[int, float, np.ndarray]:
-        """The object as one multibody (mesh plus its member's mark), built once per worker; (id, scale, half extents)."""
+        """The object as one multibody (mesh plus the visor on its front, -y), built once per worker;
+        (id, scale, half extents). The visor: a plate in the member's colour at the bottom of a short
+        tube, its fins (+-z) deep enough to hide the plate beyond MARK_HALF_ANGLE_DEGREES of rotation about
+        the wrist axis (x), its sides (+-x) closing it against sideways views, an object-coloured backing
+        hiding it from behind."""
         if obj["name"] in self.bodies:
             return self.bodies[obj["name"]]
         pb = self.pb
@@ -143,58 +195,57 @@ class Scene:
         half = (hi - lo) * scale / 2
         mesh = self._visual(shapeType=pb.GEOM_MESH, fileName=str(self.data / obj["mesh"]), meshScale=[scale] * 3,
                             rgbaColor=[*obj["colour"], 1], visualFramePosition=list(-(lo + hi) / 2 * scale))
-        links = {}
-        if obj["member"] == "spot":      # a mark on the front face (+y of the object)
-            shape = self._visual(shapeType=pb.GEOM_SPHERE, radius=0.3 * min(half[0], half[2]) + 0.01,
-                                 rgbaColor=[0.05, 0.05, 0.05, 1])
-            links = {"shape": shape, "position": [0.0, -half[1] * 0.9, half[2] * 0.2]}
-        if obj["member"] == "back":      # a differently coloured back plate (-y of the object)
-            shape = self._visual(shapeType=pb.GEOM_BOX, halfExtents=[half[0] * 0.75, 0.01, half[2] * 0.75],
-                                 rgbaColor=[0.97, 0.97, 0.95, 1])
-            links = {"shape": shape, "position": [0.0, half[1] * 0.95, 0.0]}
-        kwargs = {}
-        if links:
-            kwargs = dict(linkMasses=[0], linkCollisionShapeIndices=[-1], linkVisualShapeIndices=[links["shape"]],
-                          linkPositions=[links["position"]], linkOrientations=[[0, 0, 0, 1]],
-                          linkInertialFramePositions=[[0, 0, 0]], linkInertialFrameOrientations=[[0, 0, 0, 1]],
-                          linkParentIndices=[0], linkJointTypes=[pb.JOINT_FIXED], linkJointAxis=[[0, 0, 0]])
-        uid = pb.createMultiBody(baseMass=0, baseVisualShapeIndex=mesh, basePosition=[0, 0, -10],
-                                 physicsClientId=self.client, **kwargs)
+        plate_x, plate_z, thickness = float(np.clip(0.6 * half[0], 0.03, 0.06)), 0.03, 0.004
+        depth = 2 * plate_z / math.tan(math.radians(MARK_HALF_ANGLE_DEGREES))
+        front = -half[1]
+        plate = self._visual(shapeType=pb.GEOM_BOX, halfExtents=[plate_x, thickness, plate_z],
+                             rgbaColor=[*MARK_COLOURS.get(obj["member"], obj["colour"]), 1])
+        fin = self._visual(shapeType=pb.GEOM_BOX, halfExtents=[plate_x + 2 * thickness, depth / 2, thickness],
+                           rgbaColor=[*obj["colour"], 1])
+        side = self._visual(shapeType=pb.GEOM_BOX, halfExtents=[thickness, depth / 2, plate_z],
+                            rgbaColor=[*obj["colour"], 1])
+        backing = self._visual(shapeType=pb.GEOM_BOX, halfExtents=[plate_x + 2 * thickness, thickness,
+                                                                   plate_z + 2 * thickness],
+                               rgbaColor=[*obj["colour"], 1])
+        positions = [[0.0, front - thickness, 0.0], [0.0, front - depth / 2, plate_z + thickness],
+                     [0.0, front - depth / 2, -plate_z - thickness], [plate_x + thickness, front - depth / 2, 0.0],
+                     [-plate_x - thickness, front - depth / 2, 0.0], [0.0, front + thickness, 0.0]]
+        n = len(positions)
+        uid = pb.createMultiBody(
+            baseMass=0, baseVisualShapeIndex=mesh, basePosition=[0, 0, -10], linkMasses=[0] * n,
+            linkCollisionShapeIndices=[-1] * n, linkVisualShapeIndices=[plate, fin, fin, side, side, backing],
+            linkPositions=positions, linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[0, 0, 0]] * n,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
+            linkJointTypes=[pb.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 0]] * n, physicsClientId=self.client)
         self.bodies[obj["name"]] = (uid, scale, half)
         return self.bodies[obj["name"]]
 
     def render_track(self, obj: dict, spec: dict) -> dict:
         """All frames of one track: images, wrist poses and object boxes."""
         pb, cfg = self.pb, self.config
-        rng = np.random.default_rng([cfg.seed, 11, spec["track"]])
+        grasp = track_grasp(cfg, spec)
+        rng = grasp["rng"]
         uid, _, half = self.body(obj)
         for other, _, _ in self.bodies.values():
             pb.resetBasePositionAndOrientation(other, [0, 0, -10], [0, 0, 0, 1], physicsClientId=self.client)
         side = 1.0 if spec["arm"] == "right" else -1.0          # gripper on the image's right or left
-        if spec["grasp"] == "perturbed":
-            roll, yaw = rng.uniform(-math.pi / 2, math.pi / 2), rng.uniform(-math.pi / 4, math.pi / 4)
-            tilt = rng.uniform(-math.pi / 8, math.pi / 8)
-            offset = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03)])
-            start = WRIST_ZERO_TICK + int(rng.integers(-120, 121))
-            light = [rng.uniform(-1, 1), -1.0, rng.uniform(0.2, 1.5)]
-        else:
-            roll, yaw = TRAIN_GRASPS[int(spec["grasp"].split("-")[1])]
-            tilt, offset = 0.0, np.zeros(3)
-            start = WRIST_ZERO_TICK + int(rng.integers(-20, 21))
-            light = [0.4, -1.0, 0.8]
+        # roll about the wrist axis such that the front faces the camera at wrist angle mark_angle
+        roll, tilt, yaw = -side * grasp["mark_angle"], grasp["tilt"], grasp["yaw"]
+        offset, start, light = np.asarray(grasp["offset"]), grasp["start"], grasp["light"]
         # poses: the sweep sampled unevenly (the servo speeds up and slows down), ascending, in ticks
         spacing = rng.uniform(0.6, 1.4, cfg.frames - 1)
         poses = start + np.round(np.concatenate([[0], np.cumsum(spacing) / spacing.sum()]) * SWEEP_TICKS)
         poses = np.clip(poses, 0, TICKS_PER_TURN - 1).astype(np.int32)
-        grasp = _rotation_matrix([roll, tilt, side * yaw])
-        background = Background(rng, cfg.image_size, self.textures)
+        hold = _rotation_matrix([roll, tilt, side * yaw])
+        background = Background(background_rng(cfg, spec, obj), cfg.image_size, self.textures)
         images = np.zeros((cfg.frames, cfg.image_size, cfg.image_size, 3), np.uint8)
+        masks = np.zeros((cfg.frames, cfg.image_size, cfg.image_size), bool)
         boxes = np.zeros((cfg.frames, 4), np.int32)
         grip_at = np.array([side * (half[0] + 0.07), 0, 0]) + offset
         for i, tick in enumerate(poses):
             angle = side * (tick - WRIST_ZERO_TICK) * 2 * math.pi / TICKS_PER_TURN
             wrist = _rotation_matrix([angle, 0, 0])              # about the wrist axis (image horizontal, x)
-            pb.resetBasePositionAndOrientation(uid, list(offset), _quaternion(wrist @ grasp),
+            pb.resetBasePositionAndOrientation(uid, list(offset), _quaternion(wrist @ hold),
                                                physicsClientId=self.client)
             grip = wrist @ _rotation_matrix([0, 0, 0 if side > 0 else math.pi])
             pb.resetBasePositionAndOrientation(self.gripper, list(grip_at), _quaternion(grip),
@@ -204,10 +255,11 @@ class Scene:
                                                   physicsClientId=self.client)
             rgb = np.asarray(rgb, np.uint8).reshape(cfg.image_size, cfg.image_size, 4)[..., :3]
             seg = np.asarray(seg).reshape(cfg.image_size, cfg.image_size)
-            images[i] = np.where((seg >= 0)[..., None], rgb, background.frame(i))
+            masks[i] = seg >= 0
+            images[i] = np.where(masks[i][..., None], rgb, background.frame(i))
             ys, xs = np.nonzero(seg == uid)
             boxes[i] = (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1) if len(xs) else (0, 0, cfg.image_size, cfg.image_size)
-        return {"images": images, "poses": poses, "boxes": boxes}
+        return {"images": images, "poses": poses, "boxes": boxes, "masks": masks}
 
 
 def _rotation_matrix(euler) -> np.ndarray:
@@ -234,7 +286,8 @@ class Background:
     def __init__(self, rng: np.random.Generator, size: int, textures: list[np.ndarray]):
         self.size = size
         self.base = rng.uniform(40, 200, 3)
-        self.shapes = [(rng.integers(3), rng.uniform(0, 255, 3), rng.uniform(0, size, 2), rng.uniform(-1.5, 1.5, 2),
+        # mid-range colours: no shape looks like a dark or light plate
+        self.shapes = [(rng.integers(3), rng.uniform(60, 200, 3), rng.uniform(0, size, 2), rng.uniform(-1.5, 1.5, 2),
                         rng.uniform(5, 20)) for _ in range(10)]
         self.patches = []
         for _ in range(3):
@@ -279,33 +332,51 @@ def _render_one(args) -> int:
     return spec["track"]
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the render workers), user + system."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def render(out: str | os.PathLike = "data/synthetic-germs", config: RenderConfig = RenderConfig(),
            workers: int = 2) -> Path:
     """Render every track into `out` (layout in the module docstring); deterministic per config.seed."""
     out = Path(out)
     (out / "tracks").mkdir(parents=True, exist_ok=True)
     (out / "meta.json").unlink(missing_ok=True)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), cpu_seconds()
     objects = object_catalog(config)
     plan = track_plan(config, objects)
     by_name = {o["name"]: o for o in objects}
     for spec in plan:
         spec["frames"], spec["file"] = config.frames, f"tracks/{spec['track']:05d}.npz"
     jobs = [(config, by_name[s["object"]], s, out / s["file"]) for s in plan]
-    with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        for _ in tqdm(pool.imap_unordered(_render_one, jobs, chunksize=4), total=len(jobs),
-                      desc="render synthetic GERMS", unit="track"):
-            pass
+    pool = multiprocessing.get_context("spawn").Pool(workers)
+    for _ in tqdm(pool.imap_unordered(_render_one, jobs, chunksize=4), total=len(jobs),
+                  desc="render synthetic GERMS", unit="track"):
+        pass
+    pool.close()
+    pool.join()             # joined, not terminated: the workers' CPU time then counts in cpu_seconds()
     write_json_atomic(out / "objects.json", objects)
     write_json_atomic(out / "tracks.json", plan)
-    write_json_atomic(out / "meta.json", {"format": "synthetic-germs", "version": 1, "config": asdict(config),
+    write_json_atomic(out / "meta.json", {"format": "synthetic-germs", "version": 2, "config": asdict(config),
                                           "objects": len(objects), "tracks": len(plan),
                                           "frames": len(plan) * config.frames,
-                                          "render_seconds": round(time.perf_counter() - start, 1)})
+                                          "render_seconds": round(time.perf_counter() - start, 1),
+                                          "render_cpu_seconds": round(cpu_seconds() - cpu_start, 1)})
     return out
 
 
 # ------------------------------------------------------------------------------------------ beliefs
+@dataclass(frozen=True)
+class BeliefConfig:
+    augment: int = 2                    # extra copies of every training frame, each on a fresh background
+    pca_dims: int = 256                 # fc7 (4096) -> the top principal components of the training frames
+    l2_grid: tuple[float, ...] = (1e-4, 1e-3, 1e-2, 1e-1)   # softmax L2 penalties tried, best on val kept
+    steps: int = 300                    # full-batch Adam steps of the softmax
+    batch: int = 256                    # frames per AlexNet call
+
+
 def box_crops(images: np.ndarray, boxes: np.ndarray, size: int, margin: float = 0.1) -> np.ndarray:
     """Square crops around each box (enlarged by `margin`), resized to size x size, float32 in [0, 1]."""
     n, height, width, _ = images.shape
@@ -318,16 +389,35 @@ def box_crops(images: np.ndarray, boxes: np.ndarray, size: int, margin: float = 
     return crops
 
 
+def on_fresh_background(track, rng: np.random.Generator, textures: list[np.ndarray]) -> np.ndarray:
+    """The track's object and gripper pixels pasted on a new moving background (training augmentation)."""
+    images, masks = track["images"], track["masks"]
+    background = Background(rng, images.shape[1], textures)
+    return np.stack([np.where(masks[i][..., None], images[i], background.frame(i)) for i in range(len(images))])
+
+
+def principal_components(x: np.ndarray, dims: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(mean [D], components [D, dims]) of x by a randomised SVD (two power iterations)."""
+    mean = x.mean(0)
+    centred = x - mean
+    rng = np.random.default_rng([seed, 17])
+    basis = centred.T @ (centred @ rng.standard_normal((x.shape[1], dims + 16)).astype(np.float32))
+    for _ in range(2):
+        basis, _ = np.linalg.qr(basis)
+        basis = centred.T @ (centred @ basis)
+    basis, _ = np.linalg.qr(basis)
+    _, _, vt = np.linalg.svd(centred @ basis, full_matrices=False)
+    return mean, (basis @ vt.T)[:, :dims].astype(np.float32)
+
+
 def train_softmax(features: np.ndarray, labels: np.ndarray, num_classes: int, steps: int = 300,
                   l2: float = 1e-3, seed: int = 0):
-    """Softmax regression on standardised features (the softmax layer of Fig. 6), full-batch Adam."""
+    """Softmax regression (the softmax layer of Fig. 6), full-batch Adam; returns features -> logits."""
     import jax
     import jax.numpy as jnp
     import optax
 
-    mean, std = features.mean(0), features.std(0) + 1e-6
-    x = jnp.asarray((features - mean) / std)
-    y = jnp.asarray(labels)
+    x, y = jnp.asarray(features), jnp.asarray(labels)
     params = {"w": 0.01 * jax.random.normal(jax.random.key(seed), (x.shape[1], num_classes)),
               "b": jnp.zeros(num_classes)}
     optimiser = optax.adam(1e-2)
@@ -346,7 +436,7 @@ def train_softmax(features: np.ndarray, labels: np.ndarray, num_classes: int, st
         return jax.lax.scan(update, (params, optimiser.init(params)), None, length=steps)[0][0]
 
     params = jax.device_get(fit(params))
-    return lambda f: ((f - mean) / std) @ params["w"] + params["b"]
+    return lambda f: f @ params["w"] + params["b"]
 
 
 def fit_temperature(logits: np.ndarray, labels: np.ndarray) -> float:
@@ -365,63 +455,138 @@ def softmax(z: np.ndarray) -> np.ndarray:
     return (e / e.sum(1, keepdims=True)).astype(np.float32)
 
 
+def view_accuracies(beliefs, labels, poses, mark_ticks, split_of, arm_of) -> dict:
+    """Single-frame accuracy per split and arm: all frames, the object's family, and frames whose pose is
+    within the mark's half-angle of the mark tick ("mark in view") or not."""
+    near = np.abs(poses - mark_ticks) <= MARK_HALF_ANGLE_DEGREES / 360 * TICKS_PER_TURN
+    predicted = beliefs.argmax(1)
+    family_of = lambda label: label // len(MEMBERS)  # noqa: E731
+    accuracy = {}
+    for split in SPLITS:
+        for arm in ARMS:
+            rows = (split_of == split) & (arm_of == arm)
+            right = predicted[rows] == labels[rows]
+            accuracy[f"{split}-{arm}"] = {
+                "all": round(float(right.mean()), 4),
+                "family": round(float((family_of(predicted[rows]) == family_of(labels[rows])).mean()), 4),
+                "mark_in_view": round(float(right[near[rows]].mean()), 4),
+                "mark_hidden": round(float(right[~near[rows]].mean()), 4)}
+    return accuracy
+
+
 def precompute_beliefs(frames_root: str | os.PathLike = "data/synthetic-germs",
                        out: str | os.PathLike = "data/germs-beliefs/synthetic-germs",
-                       weights: str | None = None, batch: int = 256) -> Path:
-    """Beliefs of every rendered frame in the public pickle format (module docstring)."""
+                       weights: str | None = None, settings: BeliefConfig = BeliefConfig()) -> Path:
+    """Beliefs of every rendered frame in the public pickle format (module docstring), and meta.json."""
     from precompute.backbones import load_backbone
 
     frames_root, out = Path(frames_root), Path(out)
+    (out / "meta.json").unlink(missing_ok=True)
     meta = json.loads((frames_root / "meta.json").read_text())
     config = RenderConfig(**meta["config"])
     objects = json.loads((frames_root / "objects.json").read_text())
     plan = json.loads((frames_root / "tracks.json").read_text())
     label_of = {o["name"]: o["label"] for o in objects}
-    start = time.perf_counter()
+    object_of = {o["name"]: o for o in objects}
+    start, cpu_start = time.perf_counter(), cpu_seconds()
     backbone = load_backbone("alexnet", weights=weights, seed=config.seed)
-    features, poses, track_of = [], [], []
-    pending: list[np.ndarray] = []
+    textures = background_textures()
+    features, augmented, poses, track_of, augmented_track_of = [], [], [], [], []
+    pending: list[tuple[np.ndarray, bool]] = []
 
     def flush():
-        features.append(backbone.embed(np.concatenate(pending)))
+        embedded = backbone.embed(np.concatenate([crops for crops, _ in pending]))
+        offsets = np.cumsum([0] + [len(crops) for crops, _ in pending])
+        for (_, is_copy), a, b in zip(pending, offsets[:-1], offsets[1:]):
+            (augmented if is_copy else features).append(embedded[a:b])
         pending.clear()
 
     for spec in tqdm(plan, desc="AlexNet features of box crops", unit="track"):
         with np.load(frames_root / spec["file"]) as track:
-            pending.append(box_crops(track["images"], track["boxes"], config.crop_size))
-            poses.append(track["poses"])
-        track_of.append(np.full(len(poses[-1]), spec["track"]))
-        if sum(len(p) for p in pending) >= batch:
+            track = dict(track)
+        pending.append((box_crops(track["images"], track["boxes"], config.crop_size), False))
+        poses.append(track["poses"])
+        track_of.append(np.full(len(track["poses"]), spec["track"]))
+        if spec["split"] == "train":
+            for copy in range(settings.augment):
+                rng = background_rng(config, spec, object_of[spec["object"]], copy + 1)
+                pending.append((box_crops(on_fresh_background(track, rng, textures), track["boxes"],
+                                          config.crop_size), True))
+                augmented_track_of.append(track_of[-1])
+        if sum(len(crops) for crops, _ in pending) >= settings.batch:
             flush()
     if pending:
         flush()
+    feature_seconds = time.perf_counter() - start
     features = np.concatenate(features).astype(np.float32)
     poses, track_of = np.concatenate(poses), np.concatenate(track_of)
     split_of = np.array([s["split"] for s in plan])[track_of]
     arm_of = np.array([s["arm"] for s in plan])[track_of]
-    labels = np.array([label_of[s["object"]] for s in plan])[track_of]
+    label_of_track = np.array([label_of[s["object"]] for s in plan])
+    labels = label_of_track[track_of]
+    mark_ticks = np.array([s["mark_tick"] for s in plan])[track_of]
 
-    train = split_of == "train"
-    classify = train_softmax(features[train], labels[train], len(objects), seed=config.seed)
-    logits = classify(features)
-    val = split_of == "val"
+    # classifier: PCA + softmax on the training frames and their copies; L2 and temperature on val
+    train, val = split_of == "train", split_of == "val"
+    train_x = np.concatenate([features[train], *augmented]) if augmented else features[train]
+    train_y = np.concatenate([labels[train], label_of_track[np.concatenate(augmented_track_of)]]) \
+        if augmented else labels[train]
+    mean, components = principal_components(train_x, settings.pca_dims, config.seed)
+    scale = float(((train_x - mean) @ components).std())
+    project = lambda f: (f - mean) @ components / scale  # noqa: E731
+    projected, train_projected = project(features), project(train_x)
+    candidates = []
+    for l2 in settings.l2_grid:
+        classify = train_softmax(train_projected, train_y, len(objects), steps=settings.steps, l2=l2,
+                                 seed=config.seed)
+        logits = classify(projected)
+        candidates.append((float((logits[val].argmax(1) == labels[val]).mean()), l2, logits))
+    val_accuracy, l2, logits = max(candidates, key=lambda c: (c[0], c[1]))
     temperature = fit_temperature(logits[val], labels[val])
     beliefs = softmax(logits / temperature)
     obj2label = {o["name"]: o["label"] for o in objects}
-    accuracy = {}
     for split in SPLITS:
         for arm in ARMS:
             rows = (split_of == split) & (arm_of == arm)
             write_germs_pickle(out / pickle_name(split, arm), beliefs[rows], poses[rows], labels[rows],
                                track_of[rows], obj2label)
-            accuracy[f"{split}-{arm}"] = round(float((beliefs[rows].argmax(1) == labels[rows]).mean()), 4)
+    accuracy = view_accuracies(beliefs, labels, poses, mark_ticks, split_of, arm_of)
     write_json_atomic(out / "meta.json", {
         "format": "germs-beliefs", "source": str(frames_root), "synthetic": True,
+        "summary": (f"synthetic GERMS: {len(objects)} objects in look-alike families of {len(MEMBERS)} told apart "
+                    f"only within ~{MARK_HALF_ANGLE_DEGREES:g} degrees of their mark; "
+                    f"{len(plan)} tracks x {config.frames} frames; beliefs from {backbone.weights_label} AlexNet "
+                    f"fc7 + PCA {settings.pca_dims} + softmax"),
         "backbone": {"name": "alexnet", "weights": backbone.weights_label, "feature": "fc7", "crop": config.crop_size},
-        "classifier": "softmax regression on the train split, temperature fitted on val",
-        "temperature": temperature, "single_frame_accuracy": accuracy,
-        "belief_seconds": round(time.perf_counter() - start, 1)})
+        "classifier": {"kind": "softmax regression on PCA of fc7, trained on the train split "
+                               f"(+{settings.augment} background-swapped copies of each frame)",
+                       "pca_dims": settings.pca_dims, "l2": l2, "l2_grid": list(settings.l2_grid),
+                       "val_accuracy_per_l2": {str(c[1]): round(c[0], 4) for c in candidates},
+                       "temperature": temperature},
+        "single_frame_accuracy": accuracy,
+        "timings": {"render_seconds": meta["render_seconds"], "render_cpu_seconds": meta.get("render_cpu_seconds"),
+                    "feature_seconds": round(feature_seconds, 1),
+                    "belief_seconds": round(time.perf_counter() - start, 1),
+                    "belief_cpu_seconds": round(cpu_seconds() - cpu_start, 1)}})
     return out
+
+
+def render_and_precompute(frames_root: str | os.PathLike = "data/synthetic-germs",
+                          beliefs_root: str | os.PathLike = "data/germs-beliefs/synthetic-germs",
+                          workers: int = 2, seed: int = 0, weights: str | None = None) -> dict:
+    """Render the frames if absent, then the beliefs if absent (a folder counts once its meta.json is
+    written); returns what was done, the wall and CPU seconds of both stages, and the beliefs' meta.json."""
+    frames_root, beliefs_root = Path(frames_root), Path(beliefs_root)
+    stats = {"frames_root": str(frames_root), "beliefs_root": str(beliefs_root), "rendered": False,
+             "precomputed": False}
+    if not (frames_root / "meta.json").is_file():
+        render(frames_root, RenderConfig(seed=seed), workers=workers)
+        stats["rendered"] = True
+    if not (beliefs_root / "meta.json").is_file():
+        precompute_beliefs(frames_root, beliefs_root, weights=weights)
+        stats["precomputed"] = True
+    meta = json.loads((beliefs_root / "meta.json").read_text())
+    return {**stats, **meta["timings"], "meta": meta}
 
 
 def main(argv=None) -> None:
@@ -431,8 +596,10 @@ def main(argv=None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--weights", default=None, help="torchvision AlexNet weights (default: seeded init)")
     args = parser.parse_args(argv)
-    frames = render(Path(args.out) / "synthetic-germs", RenderConfig(seed=args.seed), workers=args.workers)
-    print(precompute_beliefs(frames, Path(args.out) / "germs-beliefs" / "synthetic-germs", weights=args.weights))
+    stats = render_and_precompute(Path(args.out) / "synthetic-germs", Path(args.out) / "germs-beliefs" / "synthetic-germs",
+                                  workers=args.workers, seed=args.seed, weights=args.weights)
+    print(json.dumps({k: v for k, v in stats.items() if k != "meta"}, indent=1))
+    print(json.dumps(stats["meta"]["single_frame_accuracy"], indent=1))
 
 
 if __name__ == "__main__":
