@@ -147,18 +147,23 @@ TRACE_MAX_STEPS = 12
 
 @functools.cache
 def trace_functions():
-    init = jax.jit(dqn.make_train(TRACE_CONFIG).init)
+    trainer = dqn.make_train(TRACE_CONFIG)
     step = jax.jit(lambda s, h, d: dqn.interact(s, h, d, TRACE_CONFIG)[0])
-    return init, step
+    return jax.jit(trainer.init), step, jax.jit(trainer.evaluate)
+
+
+def trace_data() -> dqn.TamData:
+    env = env_params(TRACE_GRAPH, TRACE_A_MAX[:, None], np.full((5, 1), 4), [0, 1, 2, 3], TRACE_MAX_STEPS)
+    return tam_data(env, jax.random.normal(jax.random.key(7), (5, 6)))
 
 
 @pytest.mark.parametrize("reading", ["literal", "per_state", "none"])
 def test_action_memory_follows_algorithm_1(reading):
-    env = env_params(TRACE_GRAPH, TRACE_A_MAX[:, None], np.full((5, 1), 4), [0, 1, 2, 3], TRACE_MAX_STEPS)
-    data = tam_data(env, jax.random.normal(jax.random.key(7), (5, 6)))
+    data = trace_data()
+    env = data.env
     memory = {"none": dqn.MEMORY_NONE, **dqn.READINGS}[reading]
     hparams = dqn.hparams_for("DQN", epsilon=0.0, action_memory=memory)
-    init, step = trace_functions()
+    init, step, _ = trace_functions()
     state = init(jax.random.key(1), hparams, data)
     greedy = np.asarray(jnp.argmax(dqn.q_values(state.params, data.features, env.box[:, 0], False), -1))
     view = int(state.obs.view)
@@ -187,20 +192,11 @@ def test_action_memory_follows_algorithm_1(reading):
 
 
 # ----------------------------------------------------------------------------- seeds and vmap
-SMALL_CONFIG = dqn.Config(memory_size=200, random_steps=20, learning_starts=100, target_sync=50,
-                          chunk_steps=50, num_chunks=2, num_test_groups=1)
-
-
-@functools.cache
-def small_setup():
-    features = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)
+def test_vmap_over_two_seeds_equals_two_single_runs():
     env = env_params(TRACE_GRAPH, TRACE_A_MAX[:, None], np.full((5, 1), 4), [0, 1, 2, 3], max_steps=30)
-    trainer = dqn.make_train(SMALL_CONFIG)
-    return trainer, jax.jit(trainer.init), tam_data(env, features)
-
-
-def test_vmap_over_two_seeds_equals_two_single_runs_and_seeds_differ():
-    trainer, init, data = small_setup()
+    data = tam_data(env, np.random.default_rng(0).normal(size=(5, 6)))
+    trainer = dqn.make_train(dqn.Config(memory_size=200, random_steps=20, learning_starts=100, target_sync=50,
+                                        chunk_steps=50, num_chunks=2, num_test_groups=1))
     hparams = dqn.hparams_for("TAM")
     keys = jax.random.split(jax.random.key(42), 2)
     batched = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))(keys, hparams, data)
@@ -210,14 +206,20 @@ def test_vmap_over_two_seeds_equals_two_single_runs_and_seeds_differ():
         jax.tree.map(lambda b, s: np.testing.assert_allclose(b[i], s, rtol=2e-5, atol=1e-6),
                      (batched[0].params, batched[1]), (state.params, metrics))
         np.testing.assert_array_equal(batched[0].replay.data.action[i], state.replay.data.action)
-    first, second = (init(k, hparams, data).params["hidden"]["kernel"] for k in keys)
-    assert not np.allclose(first, second)
+
+
+def test_two_seeds_start_from_different_parameters():
+    init, _, _ = trace_functions()
+    hparams = dqn.hparams_for("TAM")
+    first, second = (init(jax.random.key(seed), hparams, trace_data()).params for seed in (0, 1))
+    for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(second)):
+        assert a.shape == b.shape and (not np.allclose(a, b) or not np.any(a))   # biases start at zero
 
 
 def test_evaluate_reports_per_group_and_budget():
-    trainer, init, data = small_setup()
-    hparams = dqn.hparams_for("DQN")
-    result = jax.jit(trainer.evaluate)(init(jax.random.key(0), hparams, data), hparams, data)
+    init, _, evaluate = trace_functions()
+    data, hparams = trace_data(), dqn.hparams_for("DQN")
+    result = evaluate(init(jax.random.key(0), hparams, data), hparams, data)
     assert result["SR"].shape == (1, 3) and result["AS"].shape == (1, 3) and result["SPL"].shape == (1, 3)
     sr = np.asarray(result["SR"])[0]
     assert ((0 <= sr) & (sr <= 1)).all() and (np.diff(sr) >= 0).all()   # larger budgets never lose
