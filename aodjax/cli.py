@@ -58,8 +58,13 @@ def precompute(args, stages: Stages | None = None) -> None:
     else:
         avd_root, objects_root = Path(args.avd_root), args.objects_root
         bundle = Path(args.bundle or DATA / "bundles" / Path(args.avd_root).name)
-    with stages.stage(f"precompute AVD bundle -> {bundle}"):
-        precompute_avd(avd_root, bundle, objects_root=objects_root, backbone=args.backbone, weights=args.weights)
+    if _complete_bundle(bundle, args) and not args.force:
+        print(f"AVD bundle {bundle} is complete (backbone {args.backbone or 'default'}); --force rebuilds it")
+    else:
+        with stages.stage(f"precompute AVD bundle -> {bundle}"):
+            precompute_avd(avd_root, bundle, objects_root=objects_root, backbone=args.backbone,
+                           image_size=args.image_size, weights=args.weights,
+                           detector_train_scans=args.detector_train_scans)
     if not args.skip_germs:
         from precompute.synth import germs_render
         if args.germs_beliefs is None:
@@ -70,6 +75,23 @@ def precompute(args, stages: Stages | None = None) -> None:
             from precompute.germs_io import read_belief_files
             with stages.stage(f"check GERMS belief files in {args.germs_beliefs}"):
                 read_belief_files(args.germs_beliefs)
+
+
+def _complete_bundle(bundle: Path, args) -> bool:
+    """A finished bundle made with the asked-for backbone, weights and input size."""
+    from aodjax.bundle import load_avd_bundle
+    from aodjax.graph import BundleError
+    if not (bundle / "meta.json").is_file():
+        return False
+    try:
+        meta = load_avd_bundle(bundle).meta
+    except BundleError:
+        return False
+    made = meta.get("backbone", {})
+    wanted_weights = Path(args.weights).name if args.weights else "seeded-init"
+    return ((args.backbone is None and made.get("default")) or made.get("name") == args.backbone) \
+        and made.get("weights") == wanted_weights \
+        and (args.image_size is None or made.get("image_size") == args.image_size)
 
 
 # ---------------------------------------------------------------------------------------- train
@@ -131,7 +153,8 @@ def train_all(args) -> None:
     from experiments.run import experiment_configs, run_config
     stages = Stages()
     args.avd_root = args.objects_root = args.bundle = args.germs_beliefs = args.weights = None
-    args.skip_germs = False
+    args.image_size = args.detector_train_scans = None
+    args.skip_germs = args.force = False
     precompute(args, stages)
     configs = experiment_configs()
     for i, config in enumerate(configs, 1):
@@ -160,6 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bundle", help="where the AVD bundle goes (default data/bundles/<root name>)")
     p.add_argument("--weights", help="backbone weights file in torchvision's layout (safetensors/npz); "
                                      "default: seeded initialisation")
+    p.add_argument("--image-size", type=int, help="backbone input size (default: 112 for resnet18, 224 otherwise)")
+    p.add_argument("--detector-train-scans", nargs="+",
+                   help="train the detector on these scans' box crops instead of object images")
+    p.add_argument("--force", action="store_true", help="rebuild a bundle that is already complete")
     p.add_argument("--germs-beliefs", help="folder of the public GERMS belief pickles instead of synthetic GERMS")
     p.add_argument("--skip-germs", action="store_true", help="only the AVD bundle")
     data_options(p)
