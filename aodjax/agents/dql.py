@@ -2,7 +2,8 @@
 
 The state is the naive-Bayes fused belief B_t over the objects (Eq. 1, aodjax/envs/germs.py); a policy
 network of two ReLU layers and a linear layer maps B_t to the values of the ten wrist rotations
-(Sec. 3.1); it is trained on-policy by Q-learning (Eq. 2-3) on game plays of 5 moves over minibatches
+(Sec. 3.1; B_t as probabilities, as the paper feeds it: bounded in [0, 1] and summing to one, where the
+log belief the environment keeps is unbounded below); it is trained on-policy by Q-learning (Eq. 2-3) on game plays of 5 moves over minibatches
 of 128 start frames, one update per move with the sum over the minibatch of each game's gradient.
 
 Two variants (Config.variant; germs-format.md lists the differences):
