@@ -368,7 +368,7 @@ def plot_fig7(rows, methods, path: Path) -> None:
         for metric, style in (("PTPM", ":"), ("PTPB", "--")):
             x, mean, _ = _curve(rows, method, metric)
             twin.plot(x, mean, style, label=metric, color="tab:red" if metric == "PTPB" else "tab:green")
-        twin.set_ylim(0, 1)
+        twin.set_ylim(0, 0.5)
         twin.set_ylabel("proportion")
         ax.set_title(f"{method} (synthetic AVD)")
         lines = ax.get_legend_handles_labels()
