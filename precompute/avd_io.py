@@ -8,6 +8,7 @@ The layout and its quirks are described in ../shared/docs/avd-format.md.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import re
@@ -380,6 +381,17 @@ def write_instance_map(root: str | os.PathLike, names_by_id: dict[int, str]) -> 
         raise
 
 
+def _write_mat(path: Path, contents: dict) -> None:
+    """savemat with a fixed header text: scipy stamps the creation time there, and the same scan
+    should give the same bytes."""
+    buffer = io.BytesIO()
+    scipy.io.savemat(buffer, contents)
+    data = bytearray(buffer.getvalue())
+    header = b"MATLAB 5.0 MAT-file, written by aodjax precompute.avd_io"
+    data[:116] = header.ljust(116, b" ")  # the MAT v5 header is 116 bytes of text
+    path.write_bytes(bytes(data))
+
+
 def write_avd_scan(root: str | os.PathLike, scan: ScanRecord) -> None:
     """Write one scan folder in the real AVD layout, atomically: a failed write leaves no half scan.
 
@@ -394,8 +406,7 @@ def write_avd_scan(root: str | os.PathLike, scan: ScanRecord) -> None:
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; the scan folder is for everyone
         _write_images(tmp, scan)
         (tmp / ANNOTATIONS_FILE).write_text(json.dumps(_annotations(scan), indent=1) + "\n")
-        scipy.io.savemat(str(tmp / IMAGE_STRUCTS_FILE),
-                         {"image_structs": _image_structs(scan), "scale": float(scan.scale)})
+        _write_mat(tmp / IMAGE_STRUCTS_FILE, {"image_structs": _image_structs(scan), "scale": float(scan.scale)})
         (tmp / PRESENT_INSTANCES_FILE).write_text("".join(f"{name}\n" for name in scan.present_instances))
         target = root / scan.name
         if target.exists():  # a directory cannot be renamed onto a non-empty one: move the old aside first

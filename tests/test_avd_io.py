@@ -95,6 +95,15 @@ def test_round_trip_one_scan(tmp_path):
     assert read_instance_map(tmp_path) == {name: k for k, name in INSTANCES.items()}
 
 
+def test_same_scan_gives_the_same_bytes(tmp_path):
+    for run in ("a", "b"):
+        write_avd_scan(tmp_path / run, tiny_scan())
+    for path in sorted((tmp_path / "a" / "Home_001_1").rglob("*")):
+        if path.is_file():
+            twin = tmp_path / "b" / path.relative_to(tmp_path / "a")
+            assert path.read_bytes() == twin.read_bytes(), path.name
+
+
 def test_written_layout_is_the_real_one(tmp_path):
     scan = tiny_scan()
     write_root(tmp_path, scan)
