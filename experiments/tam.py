@@ -25,7 +25,7 @@ import numpy as np
 from aodjax.agents import baselines, dqn
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
-from aodjax.results import mean_ci95, row, write_experiment
+from aodjax.results import row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
 
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
