@@ -42,9 +42,11 @@ class DataSettings:
     train_scans: tuple[str, ...] = TAM_TRAIN_SCANS
     test_scans: tuple[str, ...] = TAM_TEST_SCANS
     train_episode_steps: int = 100       # truncation of a training episode (Algorithm 1 has none)
-    standardise_features: bool = True
+    normalisation: str = "balanced"     # dqn.NORMALISATIONS; "none" is the paper's printed model
 
     def __post_init__(self):
+        if self.normalisation not in dqn.NORMALISATIONS:
+            raise ValueError(f"normalisation {self.normalisation!r} is not one of {', '.join(dqn.NORMALISATIONS)}")
         if self.state_space not in dqn.STATE_SPACES:
             raise ValueError(f"state_space {self.state_space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
 
@@ -108,7 +110,7 @@ def _load(data: DataSettings, state_space: str | None = None):
     tam_data, summary = dqn.make_data(
         bundle.graph, bundle.features, state_space or data.state_space, data.train_scans, data.test_scans,
         scores=bundle.scores, train_episode_steps=data.train_episode_steps,
-        standardise_features=data.standardise_features)
+        normalisation=data.normalisation)
     return bundle, tam_data, summary
 
 
@@ -191,7 +193,7 @@ def _payload(reproduces: str, bundle, data: DataSettings, seeds, rows, published
             "dataset": {"name": bundle.path.name, "synthetic": bool(bundle.meta.get("synthetic", True)),
                         "bundle": str(data.bundle), "scans_train": list(data.train_scans),
                         "scans_test": list(data.test_scans), "state_space": data.state_space,
-                        "standardise_features": data.standardise_features, "tasks": summary},
+                        "normalisation": data.normalisation, "tasks": summary},
             "backbone": {"name": bundle.backbone, "weights": bundle.weights},
             "seeds": len(seeds), "rows": rows, "published": published, "train_seconds": seconds, **extra}
 

@@ -32,7 +32,8 @@ def env_params(next_view, a_max, end_view, starts, max_steps=20) -> aod.EnvParam
 
 def tam_data(env: aod.EnvParams, features) -> dqn.TamData:
     m = env.task_view.shape[0]
-    return dqn.TamData(env=env, features=jnp.asarray(features, jnp.float32), test_view=env.task_view,
+    return dqn.TamData(env=env, features=jnp.asarray(features, jnp.float32), box_shift=jnp.zeros(4),
+                       box_scale=jnp.ones(4), test_view=env.task_view,
                        test_target=env.task_target, test_group=jnp.zeros(m, jnp.int32),
                        test_optimal=jnp.ones(m, jnp.int32))
 

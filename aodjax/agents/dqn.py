@@ -119,30 +119,59 @@ def hparams_for(method: str, **overrides) -> HParams:
 class TamData:
     """Everything the Trainer reads, passed explicitly (never closed over)."""
     env: aod.EnvParams         # the whole graph; task_view/task_target = the training tasks
-    features: jax.Array        # float32 [N, D]: the state-space feature of every view
+    features: jax.Array        # float32 [N, D]: the state-space feature of every view (already normalised)
+    box_shift: jax.Array       # float32 [4]: the network sees (box - box_shift) * box_scale
+    box_scale: jax.Array       # float32 [4]
     test_view: jax.Array       # int32 [M]: start views of the test tasks
     test_target: jax.Array     # int32 [M]
     test_group: jax.Array      # int32 [M]: test scan of each task (0..num_test_groups-1)
     test_optimal: jax.Array    # int32 [M]: shortest number of moves to the end state (oracle)
 
 
+# How the two input groups, the frozen feature [D] and the box [4], are scaled before concat (Fig. 2):
+# - "none": as they are (the paper's printed model: concat(CNN feature, box));
+# - "per_dimension": each feature dimension standardised, the box as it is (in [0, 1]);
+# - "balanced": each feature dimension and each box coordinate standardised, then each group divided by
+#   the square root of its size, so both groups carry the same total variance (1). Without it the 512
+#   feature dimensions give the hidden layer ~2500x the input variance of the 4 box numbers (box stds
+#   0.03-0.27), and the box, which alone predicts a_max (the rewarded move) best, is drowned out.
+# All statistics come from the training scans' views and tasks only.
+NORMALISATIONS = ("none", "per_dimension", "balanced")
+
+
+def normalise_state(features: np.ndarray, train_views: np.ndarray, train_boxes: np.ndarray, normalisation: str
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features [N, D], box_shift [4], box_scale [4]) for `normalisation` (NORMALISATIONS), statistics
+    over features[train_views] and train_boxes [T, 4] (the boxes of the training tasks' start views)."""
+    if normalisation not in NORMALISATIONS:
+        raise ValueError(f"normalisation {normalisation!r}, expected one of {', '.join(NORMALISATIONS)}")
+    box_shift, box_scale = np.zeros(4, np.float32), np.ones(4, np.float32)
+    if normalisation == "none":
+        return features, box_shift, box_scale
+    seen = features[train_views]
+    features = (features - seen.mean(0)) / np.maximum(seen.std(0), 1e-6)
+    if normalisation == "balanced":
+        features = features / np.sqrt(features.shape[1])
+        box_shift = train_boxes.mean(0)
+        box_scale = 1.0 / (np.maximum(train_boxes.std(0), 1e-6) * np.sqrt(4))
+    return features.astype(np.float32), box_shift.astype(np.float32), box_scale.astype(np.float32)
+
+
 def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str, train_scans, test_scans,
               scores: np.ndarray | None = None, train_episode_steps: int = 100,
-              standardise_features: bool = True) -> tuple[TamData, dict]:
+              normalisation: str = "balanced") -> tuple[TamData, dict]:
     """TamData for the TAM split: training tasks = every (start view, target) of train_scans with a GMES end
     state, test tasks the same on test_scans (test_group = index in test_scans), optimal moves by BFS.
 
     features: {"rgb": [N, D], "depth": [N, D]} (the bundle's frozen features); state_space one of
-    STATE_SPACES. standardise_features: each feature dimension to zero mean, unit variance over the views
-    (the box is already in [0, 1]). Returns the data and a summary (task counts, GMES exclusions)."""
+    STATE_SPACES; normalisation one of NORMALISATIONS (statistics from the training scans only).
+    Returns the data and a summary (task counts, GMES exclusions)."""
     if state_space not in STATE_SPACES:
         raise ValueError(f"state_space {state_space!r}, expected one of {', '.join(STATE_SPACES)}")
     unknown = sorted((set(train_scans) | set(test_scans)) - set(graph.scan_names))
     if unknown:
         raise ValueError(f"scan {unknown[0]!r} is not in the bundle (it has {', '.join(graph.scan_names)})")
     state = np.concatenate([np.asarray(features[name], np.float32) for name in STATE_SPACES[state_space]], -1)
-    if standardise_features:
-        state = (state - state.mean(0)) / np.maximum(state.std(0), 1e-6)
     env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps)
     views, targets = np.asarray(env.task_view), np.asarray(env.task_target)
     scan_of_task = np.asarray(graph.scan_of_view)[views]
@@ -154,9 +183,13 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
     test = test_group >= 0
     if not train.any() or not test.any():
         raise ValueError(f"no {'training' if not train.any() else 'test'} task with a GMES end state")
+    train_views = np.nonzero(np.isin(np.asarray(graph.scan_of_view), [scan_index[s] for s in train_scans]))[0]
+    train_boxes = np.asarray(env.box)[views[train], targets[train]]
+    state, box_shift, box_scale = normalise_state(state, train_views, train_boxes, normalisation)
     end = np.asarray(env.end_view)[views[test], targets[test]]
     data = TamData(env=env.replace(task_view=jnp.asarray(views[train]), task_target=jnp.asarray(targets[train])),
-                   features=jnp.asarray(state), test_view=jnp.asarray(views[test]),
+                   features=jnp.asarray(state), box_shift=jnp.asarray(box_shift), box_scale=jnp.asarray(box_scale),
+                   test_view=jnp.asarray(views[test]),
                    test_target=jnp.asarray(targets[test]), test_group=jnp.asarray(test_group[test], jnp.int32),
                    test_optimal=jnp.asarray(optimal_steps(graph.next, views[test], end)))
     summary = {"train_tasks": int(train.sum()), "feature_dim": int(state.shape[1]),
@@ -181,7 +214,7 @@ def embed_views(params: dict, features: jax.Array) -> jax.Array:
 
 
 def q_head(params: dict, embedded: jax.Array, box: jax.Array, dueling) -> jax.Array:
-    """Q-values [..., 6] from embed_views(...) and the box [..., 4]."""
+    """Q-values [..., 6] from embed_views(...) and the normalised box [..., 4] (network_box)."""
     hidden = jax.nn.relu(embedded + box @ params["hidden"]["kernel"][-4:] + params["hidden"]["bias"])
     advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
     value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
@@ -192,6 +225,11 @@ def q_values(params: dict, features: jax.Array, box: jax.Array, dueling) -> jax.
     return q_head(params, embed_views(params, features), box, dueling)
 
 
+def network_box(data: TamData, box: jax.Array) -> jax.Array:
+    """The observed box [..., 4] as the network sees it (NORMALISATIONS)."""
+    return (box - data.box_shift) * data.box_scale
+
+
 def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -> jax.Array:
     """y = r + gamma * Q_t(s', a') (no bootstrap after the end state); a' = argmax_a Q_t(s', a), or with the
     double-Q target argmax_a Q_e(s', a)."""
@@ -200,11 +238,11 @@ def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -
     return reward + gamma * (1.0 - terminated) * bootstrap
 
 
-def td_loss(params, target_params, batch: Transition, features, hparams: HParams):
-    q = q_values(params, features[batch.view], batch.box, hparams.dueling)
-    next_features = features[batch.next_view]
-    q_next_online = jax.lax.stop_gradient(q_values(params, next_features, batch.next_box, hparams.dueling))
-    q_next_target = q_values(target_params, next_features, batch.next_box, hparams.dueling)
+def td_loss(params, target_params, batch: Transition, data: TamData, hparams: HParams):
+    q = q_values(params, data.features[batch.view], network_box(data, batch.box), hparams.dueling)
+    next_features, next_box = data.features[batch.next_view], network_box(data, batch.next_box)
+    q_next_online = jax.lax.stop_gradient(q_values(params, next_features, next_box, hparams.dueling))
+    q_next_target = q_values(target_params, next_features, next_box, hparams.dueling)
     target = td_target(batch.reward, batch.terminated, q_next_target, q_next_online, hparams.gamma, hparams.double)
     q_taken = jnp.take_along_axis(q, batch.action[:, None], -1)[:, 0]
     return jnp.mean(jnp.square(q_taken - jax.lax.stop_gradient(target)))
@@ -243,7 +281,7 @@ def training_env(hparams: HParams, data: TamData) -> aod.EnvParams:
 def select_action(key, state: TrainState, hparams: HParams, data: TamData, config: Config) -> jax.Array:
     """Algorithm 1 lines 11-18."""
     k_explore, k_random, k_list = jax.random.split(key, 3)
-    q = q_values(state.params, data.features[state.obs.view], state.obs.box, hparams.dueling)
+    q = q_values(state.params, data.features[state.obs.view], network_box(data, state.obs.box), hparams.dueling)
     explore = (state.env_steps <= config.random_steps) | (jax.random.uniform(k_explore) < hparams.epsilon)
     action = jnp.where(explore, jax.random.randint(k_random, (), 0, NUM_MOVES), jnp.argmax(q))  # 11-15
     from_list = (hparams.action_memory != MEMORY_NONE) & state.continue_search & state.action_list.any()
@@ -286,8 +324,7 @@ def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
     """One minibatch update (lines 32-35) and the target sync (lines 39-41)."""
     key, k_batch = jax.random.split(state.key)
     batch = replay_sample(state.replay, k_batch, config.batch_size)                  # line 33
-    loss, grads = jax.value_and_grad(td_loss)(state.params, state.target_params, batch, data.features,
-                                              hparams)
+    loss, grads = jax.value_and_grad(td_loss)(state.params, state.target_params, batch, data, hparams)
     scaled, opt_state = OPTIMIZER.update(grads, state.opt_state)                     # line 34, RMSProp
     params = jax.tree.map(lambda p, u: p - hparams.lr * u, state.params, scaled)
     sync = state.env_steps % config.target_sync == 0                                 # line 39
@@ -330,7 +367,7 @@ def make_train(config: Config = Config()) -> Trainer:
         embedded = embed_views(state.params, data.features)       # the feature part once per view
 
         def greedy(key, obs):
-            return jnp.argmax(q_head(state.params, embedded[obs.view], obs.box, hparams.dueling))
+            return jnp.argmax(q_head(state.params, embedded[obs.view], network_box(data, obs.box), hparams.dueling))
 
         key = jax.random.fold_in(state.key, 0x7e57)
         steps = steps_to_end(greedy, key, training_env(hparams, data), data.test_view, data.test_target,

@@ -75,7 +75,7 @@ def worker(quick: bool) -> dict:
 
     graph, features, _ = bench_inputs()
     tam_data, _ = dqn.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
-                                standardise_features=False)
+                                normalisation="none")
     chunk_steps = 50 if quick else 200
     config = dqn.Config(chunk_steps=chunk_steps, learning_starts=BATCH, random_steps=BATCH, num_test_groups=1)
     trainer = dqn.make_train(config)
@@ -177,7 +177,7 @@ def _reference_tables():
     from aodjax.agents import dqn
     graph, features, _ = bench_inputs()
     data, _ = dqn.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
-                            standardise_features=False)
+                            normalisation="none")
     tables = jax.device_get({"next": data.env.next, "a_max": data.env.a_max, "end": data.env.end_view,
                              "box": data.env.box, "task_view": data.env.task_view,
                              "task_target": data.env.task_target})
