@@ -1,20 +1,12 @@
 """A tiny Trainer (noisy SGD on a linear regression) for testing the sweep machinery on its own."""
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
+from aodjax.trainer import Trainer
+
 STEPS_PER_CHUNK = 5
 NUM_CHUNKS = 4
-
-
-class Trainer(NamedTuple):
-    init: callable
-    chunk: callable
-    evaluate: callable
-    num_chunks: int
-    train: callable
 
 
 def make_toy_trainer(num_chunks: int = NUM_CHUNKS) -> Trainer:
@@ -36,15 +28,7 @@ def make_toy_trainer(num_chunks: int = NUM_CHUNKS) -> Trainer:
     def evaluate(state, hparams, data):
         return {"error": jnp.mean((data["x"] @ state["w"] - data["y"]) ** 2)}
 
-    def train(key, hparams, data):
-        state = init(key, hparams, data)
-        history = []
-        for _ in range(num_chunks):
-            state, metrics = chunk(state, hparams, data)
-            history.append(metrics)
-        return state, jax.tree.map(lambda *m: jnp.stack(m), *history)
-
-    return Trainer(init, chunk, evaluate, num_chunks, train)
+    return Trainer(init, chunk, evaluate, num_chunks)
 
 
 def toy_data():

@@ -18,7 +18,7 @@ Two variants (Config.variant; germs-format.md lists the differences):
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import flax.linen as nn
 import jax
@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from aodjax.envs import germs
+from aodjax.trainer import Trainer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,14 +98,6 @@ class TrainState:
     velocity: dict                     # momentum trace (zero and unused with momentum 0)
     iteration: jax.Array               # minibatches done
     key: jax.Array
-
-
-class Trainer(NamedTuple):
-    init: callable
-    chunk: callable
-    evaluate: callable
-    train: callable
-    num_chunks: int
 
 
 def make_train(config: Config) -> Trainer:
@@ -208,9 +201,4 @@ def make_train(config: Config) -> Trainer:
         key = jax.random.fold_in(state.key, 1)
         return {"accuracy": germs.accuracy_curve(key, data.test, env_config, config.eval_steps, policy)}
 
-    def train(key, hparams, data):
-        state = init(key, hparams, data)
-        body = lambda s, _: chunk(s, hparams, data)  # noqa: E731
-        return jax.lax.scan(body, state, None, length=config.num_chunks)
-
-    return Trainer(init=init, chunk=chunk, evaluate=evaluate, train=train, num_chunks=config.num_chunks)
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
