@@ -441,7 +441,8 @@ def _caption(doc) -> str:
     if "train_tasks" not in tasks and tasks:
         tasks = next(iter(tasks.values()))
     return (f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features "
-            f"({doc['backbone']['weights']}); {tasks.get('train_tasks', '?')} training tasks, test tasks "
+            f"({doc['backbone']['weights']}), inputs normalised {d.get('normalisation', 'per_dimension')!r} "
+            f"(aodjax.agents.dqn.NORMALISATIONS); {tasks.get('train_tasks', '?')} training tasks, test tasks "
             f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {DEFAULT_BUDGET} moves "
             f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s.")
 

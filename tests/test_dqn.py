@@ -236,3 +236,21 @@ def test_evaluation_metrics_by_hand():
     np.testing.assert_allclose(result["SPL"], [[2 / 3 / 2, 2 / 3 / 2], [0.5, (10 / 30 + 1) / 2]], rtol=1e-6)
     np.testing.assert_allclose(result["optimal_AS"], [3, 10])
     assert ROTATE_CW == 0 and LEFT == 2   # the move order the trace graph is written in
+
+
+def test_balanced_normalisation_gives_box_and_feature_equal_variance_from_training_views():
+    rng = np.random.default_rng(0)
+    features = rng.normal(3.0, 5.0, (40, 512)).astype(np.float32)
+    features[30:] += 100.0                                 # held-out views: must not move the statistics
+    boxes = rng.uniform(0.0, 0.3, (25, 4)).astype(np.float32)
+    train_views = np.arange(30)
+    scaled, shift, scale = dqn.normalise_state(features, train_views, boxes, "balanced")
+    np.testing.assert_allclose(scaled[train_views].var(0).sum(), 1.0, rtol=1e-3)
+    np.testing.assert_allclose((((boxes - shift) * scale) ** 2).mean(0).sum(), 1.0, rtol=1e-3)
+    assert scaled[30:].mean() > 0.5     # (100 / 5) / sqrt(512) = 0.88 with training statistics, 0.07 with all
+    plain, shift, scale = dqn.normalise_state(features, train_views, boxes, "none")
+    np.testing.assert_array_equal(plain, features)
+    np.testing.assert_array_equal(scale, np.ones(4))
+    per_dimension, _, scale = dqn.normalise_state(features, train_views, boxes, "per_dimension")
+    np.testing.assert_allclose(per_dimension[train_views].std(0), 1.0, rtol=1e-3)
+    np.testing.assert_array_equal(scale, np.ones(4))

@@ -12,7 +12,8 @@ one compiled program trains all of them side by side under vmap:
     TAM             no                no             per_state (the default reading)
     TAM_literal     no                no             literal
 
-Model (Sec. 3.1, Fig. 2): concat(frozen view feature, normalised box) -> Dense(64), ReLU -> 6 Q-values.
+Model (Sec. 3.1, Fig. 2): concat(frozen view feature, box) -> Dense(64), ReLU -> 6 Q-values, the two
+input groups scaled as NORMALISATIONS says ("balanced" by default, "none" is the printed model).
 The dueling head (DQN_dueling, D3QN) adds a value output on the same hidden layer:
 Q = V + A - mean(A), A being the 6 outputs that are Q itself without the dueling head. The CNN is frozen
 and precomputed (`data.features`: rgb, depth or both concatenated, one row per view).
