@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 export JAX_PLATFORMS ?= cpu
+# Two XLA devices on the CPU: sweeps shard their runs over both cores.
+export JAX_NUM_CPU_DEVICES ?= 2
 
 .PHONY: setup precompute train-all test bench report clean-results
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
@@ -122,6 +123,8 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
                                eval_shapes)
     done = 0
 
+    if checkpoint_dir is not None and not resume and Path(checkpoint_dir).exists():
+        shutil.rmtree(checkpoint_dir)  # a fresh run: earlier checkpoints of this experiment are stale
     manager = _checkpoint_manager(checkpoint_dir) if checkpoint_dir is not None else None
     if manager is not None and resume and manager.latest_step() is not None:
         done, state, metrics, evaluations = _restore(manager, state, metrics, evaluations)

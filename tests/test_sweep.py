@@ -105,3 +105,13 @@ def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
     b = json.loads((tmp_path / "clean.json").read_text())
     for name in ("w", "loss", "error"):
         np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]))
+
+
+def test_a_fresh_run_replaces_stale_checkpoints(tmp_path):
+    trainer = make_toy_trainer(num_chunks=2)
+    first = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds=[0], checkpoint_dir=tmp_path / "ckpt")
+    other = [{"lr": jnp.float32(0.2), "scale": jnp.float32(1.0)}]
+    again = sweep.run_sweep(trainer, toy_data(), other, seeds=[0], checkpoint_dir=tmp_path / "ckpt")
+    single, _ = single_run(trainer, other[0], 0)
+    np.testing.assert_allclose(again.state["w"][0], single["w"], rtol=1e-5)
+    assert not np.allclose(first.state["w"], again.state["w"])
