@@ -114,3 +114,22 @@ def test_failed_write_leaves_earlier_results_intact(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert first.read_text() == before
     assert [p.name for p in tmp_path.iterdir()] == ["toy.json"]
+
+
+def test_cli_wrong_dataset_path_is_one_line(tmp_path, capsys):
+    bundle = tmp_path / "bundle"
+    code = cli.main(["precompute", "--avd-root", str(tmp_path / "no-such-root"), "--bundle", str(bundle),
+                     "--objects-root", str(tmp_path), "--skip-germs"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("aodjax precompute: error:") and "no-such-root" in err
+    assert "\n" not in err
+    assert not (bundle / "meta.json").exists()
+
+
+def test_cli_unknown_config_key_is_one_line(tmp_path, capsys):
+    config = tmp_path / "exp.toml"
+    config.write_text('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "table3"\n[run]\nseedz = 3\n')
+    assert cli.main(["train", str(config), "--out", str(tmp_path / "results")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown key 'seedz'" in err and "\n" not in err
+    assert not (tmp_path / "results").exists()
