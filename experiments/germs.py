@@ -107,8 +107,10 @@ def accuracy_curves(cfg: dict) -> dict:
         dql_curves = np.asarray(result.evaluations["accuracy"][:, -1])
         random_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(run.get("base_seed", 0) + 1), s))(
             np.asarray(seeds))
-        random = jax.jit(jax.vmap(lambda k: germs_baselines.random_accuracy(k, data.test, config.env,
-                                                                            config.eval_steps)))(random_keys)
+        # the test tracks are an argument, not a closed-over constant XLA would fold into the program
+        random = jax.jit(jax.vmap(lambda k, test: germs_baselines.random_accuracy(k, test, config.env,
+                                                                                  config.eval_steps),
+                                  in_axes=(0, None)))(random_keys, data.test)
         sequential = germs_baselines.sequential_accuracy(data.test, config.eval_steps)
         curves[arm] = {"DQL": dql_curves, "Random": np.asarray(random),
                        "Sequential": np.asarray(sequential)[None]}          # deterministic: one value per step
