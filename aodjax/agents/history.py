@@ -1,0 +1,364 @@
+"""The history-based AOD network (Ye, Wang and Li, "A Novel Active Object Detection Network Based on
+Historical Scenes and Movements", ../shared/papers/ye-history-aod-network.txt) and the AVD authors'
+reference policy RM, trained with REINFORCE on the AOD environment (aodjax.envs.aod, reward="history").
+
+Read beside the paper:
+- Sec. III, Eq. 1-6, Fig. 2: `AODNetwork`. pi_img = frozen ResNet-18 conv1..layer2 (precomputed: the
+  bundle's spatial map, average-pooled down by `pool_feature_maps`) + two trainable {5x5 conv, ReLU,
+  2x2 max-pool} blocks (`ViewEncoder`). pi_lstm = the same encoder per past view, its move one-hot, an
+  LSTM over the H = 3 previous pairs. pi_box, pi_space = one dense ReLU layer each on the normalised box
+  (Eq. 5) and the 6-bit mask of possible moves. pi_act = fully connected layers -> 6 move scores (Eq. 6);
+  softmax for sampling in training, argmax at test.
+- Sec. III, last paragraph, and Sec. IV-C: the missing history at the start of an episode (`history_window`,
+  `fictional_history`): zeros (Ours1), fictional moves leading to the current view, forward preferred
+  (Ours2), copies of the closest time step (Ours3, the paper's method). RM = the same network without the
+  history branch (avd-format.md, last section), trained the same way.
+- Eq. 7 and Sec. IV-B: episodes of T = 5 moves; the env gives the one non-zero reward R (detector score
+  above 0.8: R = score and the episode ends; otherwise at the end R = final score if it beats the initial
+  one, else 0); an impossible move is replaced by the next possible one, forward first; a revisited view
+  ends the episode (EnvConfig replace_impossible, end_on_revisit). `reinforce_loss`: REINFORCE with a
+  baseline, Adam.
+
+Decisions (the paper leaves them open):
+- Baseline: for each episode the mean return of the *other* episodes of the same batch (leave-one-out,
+  so it does not depend on the episode's own actions and the gradient stays unbiased).
+- The log-probability is that of the move the policy drew; a replacement of an impossible move is part
+  of the environment. The history records the move executed (the env's past_moves).
+- Ours3 at t = 0: the closest time step is the current one; its move is not taken yet, so the copies
+  are (current view, no move). Ours2: going back from view v, the fictional pair is (u, a) for the first
+  move a of the paper's order (forward, left, right, backward, cw, ccw) with next[u, a] = v; where no
+  move leads to v, (v, no move). "No move" is the all-zero one-hot, as are Ours1's missing moves.
+- An entropy bonus (hparams.entropy_coef, not in the paper) keeps the softmax from collapsing early.
+- Test (Tables I-II, Fig. 3): greedy, impossible moves replaced as in training, no revisit ending (the
+  revisit rule is a training strategy), T = 16; Table II's T = 10 reads the same paths.
+- Each view is encoded once per rollout: the current view's embedding is cached in the episode's memory
+  and the LSTM reads the cached embeddings (Ours2's fictional views are encoded once at the start).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from aodjax.actions import INVERSE, NUM_MOVES
+from aodjax.agents.baselines import rollout, run_tasks
+from aodjax.envs import aod
+from aodjax.graph import ViewGraph
+
+METHODS = ("RM", "Ours1", "Ours2", "Ours3")
+# How each method fills the history before the episode has H past steps (Sec. IV-C); RM has no history.
+FILLING = {"RM": None, "Ours1": "zeros", "Ours2": "forward", "Ours3": "closest"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    method: Literal["RM", "Ours1", "Ours2", "Ours3"] = "Ours3"
+    history_len: int = 3                 # H previous (view, move) pairs (Eq. 1)
+    conv_channels: tuple[int, ...] = (32, 32)   # widths of the two {5x5 conv, ReLU, 2x2 max-pool} blocks
+    lstm_size: int = 64
+    embed_size: int = 16                 # width of pi_box and pi_space
+    hidden_size: int = 64                # pi_act's hidden layer
+    episode_len: int = 5                 # T of training (Sec. IV-B)
+    eval_len: int = 16                   # T of the test rollouts (Table I; Table II and Fig. 3 read prefixes)
+    batch_episodes: int = 20             # episodes per policy-gradient update
+    updates_per_chunk: int = 25
+    num_chunks: int = 8
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, not {self.method!r}")
+        if len(self.conv_channels) != 2 or min(self.conv_channels) < 1:
+            raise ValueError(f"conv_channels must be two positive widths, not {self.conv_channels}")
+        if self.batch_episodes < 2:
+            raise ValueError("batch_episodes must be at least 2 (the baseline is a leave-one-out mean)")
+        for name in ("history_len", "lstm_size", "embed_size", "hidden_size", "episode_len", "eval_len",
+                     "updates_per_chunk", "num_chunks"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be positive, not {getattr(self, name)}")
+
+    @property
+    def filling(self) -> str | None:
+        return FILLING[self.method]
+
+
+@struct.dataclass
+class HParams:
+    learning_rate: float = 1e-3   # Adam
+    entropy_coef: float = 0.01
+
+
+class TrainState(NamedTuple):
+    params: dict
+    opt_state: optax.OptState
+    key: jax.Array
+
+
+class Memory(NamedTuple):
+    """An episode's history: H slots of filling, then one slot per time step (slot H + k = time k)."""
+    embeddings: jax.Array   # float32 [H + T, E]: pi_img of the view at each slot
+    moves: jax.Array        # int32 [H + T]: move executed from that view, -1 = none (zero one-hot)
+
+
+# ---------------------------------------------------------------------------------------- network
+class Conv5x5(nn.Module):
+    """A 5x5 convolution, stride 1, zero "same" padding, as the sum of its 25 shifted 1x1 convolutions
+    (matmuls): the function of nn.Conv(features, (5, 5)). XLA:CPU's kernel-gradient convolution runs
+    ~20x slower inside the while loop of a scanned training chunk; matmuls do not."""
+    features: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:             # [B, h, w, C] -> [B, h, w, features]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (5, 5, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        height, width = x.shape[1:3]
+        padded = jnp.pad(x, ((0, 0), (2, 2), (2, 2), (0, 0)))
+        taps = [padded[:, i:i + height, j:j + width] @ kernel[i, j] for i in range(5) for j in range(5)]
+        return sum(taps) + bias
+
+
+class ViewEncoder(nn.Module):
+    """pi_img (Eq. 2) after the frozen ResNet-18 layers: two {5x5 conv, ReLU, 2x2 max-pool} blocks."""
+    channels: tuple[int, ...]
+
+    @nn.compact
+    def __call__(self, feature_maps: jax.Array) -> jax.Array:   # [B, h, w, 128] -> [B, E]
+        x = feature_maps.astype(jnp.float32)
+        for width in self.channels:
+            x = nn.max_pool(nn.relu(Conv5x5(width)(x)), (2, 2), strides=(2, 2))
+        return x.reshape(x.shape[0], -1)
+
+
+class AODNetwork(nn.Module):
+    """Fig. 2: scores of the 6 moves from the history, the current view, the box and the action space."""
+    config: Config
+
+    def setup(self):
+        c = self.config
+        self.pi_img = ViewEncoder(c.conv_channels)                      # Eq. 2 (and Eq. 1's image part)
+        if c.filling is not None:
+            self.pi_lstm = nn.OptimizedLSTMCell(c.lstm_size)            # Eq. 1
+        self.pi_box = nn.Dense(c.embed_size)                            # Eq. 3 on the Eq. 5 box
+        self.pi_space = nn.Dense(c.embed_size)                          # Eq. 4
+        self.pi_act_hidden = nn.Dense(c.hidden_size)                    # Eq. 6
+        self.pi_act_scores = nn.Dense(NUM_MOVES)
+
+    def encode(self, feature_maps: jax.Array) -> jax.Array:
+        return self.pi_img(feature_maps)
+
+    def __call__(self, past_embeddings, past_moves, embedding, box, mask) -> jax.Array:
+        parts = [embedding, nn.relu(self.pi_box(box)), nn.relu(self.pi_space(mask.astype(jnp.float32)))]
+        if self.config.filling is not None:
+            carry = (jnp.zeros(self.config.lstm_size), jnp.zeros(self.config.lstm_size))
+            for pair in jnp.concatenate([past_embeddings, jax.nn.one_hot(past_moves, NUM_MOVES)], -1):
+                carry, z_lstm = self.pi_lstm(carry, pair)               # oldest pair first
+            parts.insert(0, z_lstm)
+        return self.pi_act_scores(nn.relu(self.pi_act_hidden(jnp.concatenate(parts))))
+
+    def initialize(self, feature_map, box, mask) -> jax.Array:
+        """Touches every layer once (Flax init)."""
+        embedding = self.encode(feature_map[None])[0]
+        h = self.config.history_len
+        return self(jnp.zeros((h,) + embedding.shape), jnp.full((h,), -1), embedding, box, mask)
+
+
+# ---------------------------------------------------------------------------------- the history
+def history_window(memory: Memory, t: jax.Array, history_len: int, filling: str | None):
+    """The H (embedding, move) pairs of times t-H .. t-1, oldest first (Eq. 1). Times before 0 read the
+    filling's prefix slots (zeros: Ours1; fictional: Ours2); "closest" (Ours3) reads the closest time step
+    instead: slot of time max(k, 0), where time 0 at t = 0 is the current view with no move yet."""
+    slots = t + jnp.arange(history_len)                    # slot H + (t - H + j), j = 0..H-1
+    if filling == "closest":
+        slots = jnp.maximum(slots, history_len)
+    # A one-hot matmul rather than a gather: its gradient is a matmul, not a scatter (slow under vmap).
+    pick = jax.nn.one_hot(slots, memory.moves.shape[0], dtype=memory.embeddings.dtype)
+    return pick @ memory.embeddings, memory.moves[slots]
+
+
+def fictional_history(next_view: jax.Array, view: jax.Array, history_len: int):
+    """Ours2: H fictional (view, move) pairs that lead to `view`, oldest first. From v, the pair before is
+    (u, a) for the first a in REPLACEMENT_ORDER (forward first) with u = next[v, INVERSE[a]] and
+    next[u, a] = v; where no move leads to v, (v, -1): the robot stood still."""
+    order = jnp.asarray(aod.REPLACEMENT_ORDER)
+    inverse = jnp.asarray(INVERSE)[order]
+
+    def back(v, _):
+        u = next_view[v, inverse]                                              # [6] candidate predecessors
+        leads = (u >= 0) & (next_view[jnp.maximum(u, 0), order] == v)
+        found = leads.any()
+        first = jnp.argmax(leads)
+        u, a = jnp.where(found, u[first], v), jnp.where(found, order[first], -1)
+        return u, (u, a)
+
+    _, (views, moves) = jax.lax.scan(back, jnp.asarray(view, jnp.int32), None, length=history_len)
+    return views[::-1], moves[::-1]
+
+
+# ---------------------------------------------------------------------------------- policy gradient
+def reinforce_loss(log_probs: jax.Array, alive: jax.Array, returns: jax.Array) -> jax.Array:
+    """Eq. 7 by REINFORCE: -(1/B) sum_b (R_b - baseline_b) sum_t log pi(a_bt), over the moves taken;
+    baseline_b = mean return of the batch's other episodes. log_probs, alive [B, T]; returns [B]."""
+    batch = returns.shape[0]
+    baseline = (returns.sum() - returns) / (batch - 1)
+    advantage = jax.lax.stop_gradient(returns - baseline)
+    return -jnp.mean(advantage * jnp.where(alive, log_probs, 0.0).sum(-1))
+
+
+# ---------------------------------------------------------------------------------- data
+def pool_feature_maps(maps: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Average-pool spatial maps [N, h, w, C] to [N, size[0], size[1], C] over near-equal bins (float16)."""
+    maps = np.asarray(maps)
+    rows = np.array_split(np.arange(maps.shape[1]), size[0])
+    cols = np.array_split(np.arange(maps.shape[2]), size[1])
+    out = np.empty((maps.shape[0], size[0], size[1], maps.shape[3]), np.float16)
+    for i, r in enumerate(rows):
+        for j, c in enumerate(cols):
+            out[:, i, j] = maps[:, r[0]:r[-1] + 1, c[0]:c[-1] + 1].astype(np.float32).mean((1, 2))
+    return out
+
+
+def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float = 0.8,
+              max_difficulty: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Start tasks (view, target) in `scans`: the target is labelled in the view with a score at or below
+    the threshold, and some view of the same scan scores above it (a good view exists)."""
+    labelled = graph.labelled(max_difficulty)
+    good = labelled & (scores > success_score)
+    in_scans = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in scans])
+    scan_has_good = np.zeros((len(graph.scan_names), graph.num_instances), bool)
+    np.logical_or.at(scan_has_good, graph.scan_of_view, good)
+    start = labelled & ~good & in_scans[:, None] & scan_has_good[graph.scan_of_view]
+    views, targets = np.nonzero(start)
+    return views.astype(np.int32), targets.astype(np.int32)
+
+
+def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks: tuple[np.ndarray, np.ndarray]) -> dict:
+    """The pytree every Trainer function takes: env params (training tasks), per-view feature maps,
+    the evaluation tasks."""
+    return {"env": env_params, "features": jnp.asarray(feature_maps),
+            "eval_view": jnp.asarray(eval_tasks[0], jnp.int32),
+            "eval_target": jnp.asarray(eval_tasks[1], jnp.int32)}
+
+
+# ---------------------------------------------------------------------------------- trainer
+class Trainer(NamedTuple):
+    init: callable
+    chunk: callable
+    evaluate: callable
+    num_chunks: int
+    train: callable
+
+
+def env_configs(config: Config) -> tuple[aod.EnvConfig, aod.EnvConfig]:
+    """(training, test) env settings: the paper's training strategy, and the test without revisit ending."""
+    common = dict(reward="history", history_len=config.history_len, replace_impossible=True)
+    return (aod.EnvConfig(**common, max_visited=config.episode_len + 1, end_on_revisit=True),
+            aod.EnvConfig(**common, max_visited=1, end_on_revisit=False))
+
+
+def make_train(config: Config) -> Trainer:
+    net = AODNetwork(config)
+    optimizer = optax.scale_by_adam()
+    train_env, test_env = env_configs(config)
+    h = config.history_len
+
+    def encode(params, feature_maps):
+        return net.apply(params, feature_maps, method=AODNetwork.encode)
+
+    def begin(params, data, num_moves, start_view) -> Memory:
+        """An episode's empty memory; Ours2 fills its prefix with the encoded fictional history."""
+        size = jax.eval_shape(encode, params, data["features"][:1]).shape[-1]
+        memory = Memory(jnp.zeros((h + num_moves, size)), jnp.full((h + num_moves,), -1, jnp.int32))
+        if config.filling == "forward":
+            views, moves = fictional_history(data["env"].next, start_view, h)
+            memory = Memory(memory.embeddings.at[:h].set(encode(params, data["features"][views])),
+                            memory.moves.at[:h].set(moves))
+        return memory
+
+    def move_scores(params, memory: Memory, t, embedding, box, mask) -> jax.Array:
+        """Eq. 6 at time t, the current view's embedding and the history read from the memory."""
+        past_embeddings, past_moves = history_window(memory, t, h, config.filling)
+        return net.apply(params, past_embeddings, past_moves, embedding, box, mask)
+
+    def policy(params, data, greedy: bool):
+        """aodjax.agents.baselines.Policy of the network: each view encoded once, its embedding cached in
+        the memory; extras = the observed box (the one input the env draws at random, ODA)."""
+        def act(memory: Memory, key, obs: aod.Obs, t):
+            embedding = encode(params, data["features"][obs.view][None])[0]
+            slot = jnp.arange(memory.moves.shape[0])       # (selects, not scatters: fast under vmap)
+            memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
+                            jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
+            scores = move_scores(params, memory, t, embedding, obs.box, obs.mask)
+            action = jnp.argmax(scores) if greedy else jax.random.categorical(key, scores)
+            return memory, action, (action, obs.box)
+        return act
+
+    def episode_log_probs(params, data, memory: Memory, views, actions, boxes):
+        """log pi(a_t) and the entropy of pi at every time step of a recorded episode, recomputed with
+        gradients in one batch: the T views encoded together, the memory rebuilt from those embeddings."""
+        steps = actions.shape[0]
+        embeddings = jax.lax.optimization_barrier(encode(params, data["features"][views[:steps]]))
+        prefix = begin(params, data, steps, views[0]).embeddings[:h]
+        memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
+        masks = data["env"].next[views[:steps]] >= 0
+        scores = jax.vmap(move_scores, (None, None, 0, 0, 0, 0))(
+            params, memory, jnp.arange(steps), embeddings, boxes, masks)
+        log_pi = jax.nn.log_softmax(scores)
+        entropy = -(jnp.exp(log_pi) * log_pi).sum(-1)
+        return jnp.take_along_axis(log_pi, actions[:, None], -1)[:, 0], entropy
+
+    def init(key, hparams: HParams, data) -> TrainState:
+        init_key, key = jax.random.split(key)
+        env = data["env"]
+        params = net.init(init_key, data["features"][0], env.box[0, 0], env.next[0] >= 0,
+                          method=AODNetwork.initialize)
+        return TrainState(params, optimizer.init(params), key)
+
+    def update(state: TrainState, hparams: HParams, data):
+        """One policy-gradient step on a batch of sampled training episodes (Sec. IV-B, Eq. 7)."""
+        key, reset_key, run_key = jax.random.split(state.key, 3)
+        env = data["env"].replace(max_steps=jnp.asarray(config.episode_len, jnp.int32))
+        batch, steps = config.batch_episodes, config.episode_len
+        obs, env_state = jax.vmap(aod.reset, (0, None, None))(jax.random.split(reset_key, batch), env, train_env)
+        act = policy(state.params, data, greedy=False)
+        run = lambda k, o, s: rollout(act, begin(state.params, data, steps, o.view), k, o, s,  # noqa: E731
+                                      env, train_env, steps)
+        memory, episodes = jax.vmap(run)(jax.random.split(run_key, batch), obs, env_state)
+        actions, boxes = episodes.extras
+        returns = episodes.rewards.sum(-1)
+
+        def loss_fn(params):
+            log_probs, entropy = jax.vmap(episode_log_probs, (None, None, 0, 0, 0, 0))(
+                params, data, memory, episodes.views, actions, boxes)
+            mean_entropy = jnp.where(episodes.alive, entropy, 0.0).sum() / episodes.alive.sum()
+            return reinforce_loss(log_probs, episodes.alive, returns) - hparams.entropy_coef * mean_entropy
+
+        loss, grads = jax.value_and_grad(loss_fn)(state.params)
+        direction, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, jax.tree.map(lambda d: -hparams.learning_rate * d, direction))
+        success = (env.score[episodes.views, env_state.target[:, None]] > env.success_score).any(-1)
+        return TrainState(params, opt_state, key), {"loss": loss, "return": returns.mean(),
+                                                     "success": success.mean()}
+
+    def chunk(state: TrainState, hparams: HParams, data):
+        return jax.lax.scan(lambda s, _: update(s, hparams, data), state, None, config.updates_per_chunk)
+
+    def evaluate(state: TrainState, hparams: HParams, data) -> dict:
+        """Greedy test episodes of eval_len moves from every evaluation task: the views visited and the
+        target's detector score there, [M, eval_len + 1] (frozen after success)."""
+        env = data["env"].replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
+        episodes = run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
+                             data["eval_view"], data["eval_target"], config.eval_len,
+                             begin=lambda obs: begin(state.params, data, config.eval_len, obs.view))
+        return {"views": episodes.views, "scores": env.score[episodes.views, data["eval_target"][:, None]]}
+
+    def train(key, hparams: HParams, data):
+        state = init(key, hparams, data)
+        return jax.lax.scan(lambda s, _: chunk(s, hparams, data), state, None, config.num_chunks)
+
+    return Trainer(init, chunk, evaluate, config.num_chunks, train)
