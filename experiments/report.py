@@ -47,7 +47,10 @@ def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
         backbone = meta.get("backbone", {})
         if isinstance(backbone, dict):
             backbone = ", ".join(f"{k} {v}" for k, v in backbone.items())
-        lines.append(f"| data `{name}` | {synthetic}; {meta.get('summary', '')} |")
+        dataset = meta.get("dataset", {})
+        summary = meta.get("summary") or (f"{len(dataset.get('scans', []))} scans, {dataset.get('views', '?')} views "
+                                          f"from {dataset.get('root', '?')}" if dataset else "")
+        lines.append(f"| data `{name}` | {synthetic}; {summary} |")
         if backbone:
             lines.append(f"| backbone (`{name}`) | {backbone} |")
     seeds = sorted({int(d.get("seeds", 0)) for d in docs if d.get("seeds")})

@@ -128,6 +128,8 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     meta = {
         "format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION,
         "dataset": {"root": str(root), "scans": list(graph.scan_names), "views": graph.num_views},
+        # the synthetic renderer leaves render_info.json at the root; a real AVD root has none
+        "synthetic": (Path(root) / "render_info.json").is_file(),
         "versions": versions(),
         "backbone": {"name": backbone, "weights": main.weights_label, "seed": seed, "embed_dim": main.embed_dim,
                      "image_size": config.image_size, "default": backbone == DEFAULT_BACKBONE and
