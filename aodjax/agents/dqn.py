@@ -40,7 +40,7 @@ full list at random and lines 11-15 would never act again.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +54,7 @@ from aodjax.gmes import exclusion_counts, graph_gmes
 from aodjax.graph import ViewGraph
 from aodjax.oracle import optimal_steps
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
+from aodjax.trainer import Trainer
 
 MEMORY_NONE, MEMORY_LITERAL, MEMORY_PER_STATE = 0, 1, 2
 READINGS = {"literal": MEMORY_LITERAL, "per_state": MEMORY_PER_STATE}
@@ -267,14 +268,6 @@ class TrainState:
     key: jax.Array
 
 
-class Trainer(NamedTuple):
-    init: Callable
-    chunk: Callable
-    evaluate: Callable
-    num_chunks: int
-    train: Callable
-
-
 def training_env(hparams: HParams, data: TamData) -> aod.EnvParams:
     return data.env.replace(oda=jnp.asarray(hparams.oda, jnp.float32))
 
@@ -375,12 +368,7 @@ def make_train(config: Config = Config()) -> Trainer:
                              max(config.budgets))
         return evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups, config.budgets)
 
-    def train(key, hparams, data):
-        """init + every chunk; metrics leaves [num_chunks, ...]."""
-        state = init(key, hparams, data)
-        return jax.lax.scan(lambda s, _: chunk(s, hparams, data), state, None, config.num_chunks)
-
-    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks, train=train)
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
 
 
 def positive_fraction(replay: Replay) -> jax.Array:
