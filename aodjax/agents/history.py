@@ -143,7 +143,9 @@ class AODNetwork(nn.Module):
         c = self.config
         self.pi_img = ViewEncoder(c.conv_channels)                      # Eq. 2 (and Eq. 1's image part)
         if c.filling is not None:
-            self.pi_lstm = nn.OptimizedLSTMCell(c.lstm_size)            # Eq. 1
+            # lecun_normal, not Flax's orthogonal recurrent init: the QR it needs, batched by vmap over
+            # seeds, deadlocks in jaxlib's CPU LAPACK thread pool (3 or more seeds).
+            self.pi_lstm = nn.OptimizedLSTMCell(c.lstm_size, recurrent_kernel_init=nn.initializers.lecun_normal())  # Eq. 1
         self.pi_box = nn.Dense(c.embed_size)                            # Eq. 3 on the Eq. 5 box
         self.pi_space = nn.Dense(c.embed_size)                          # Eq. 4
         self.pi_act_hidden = nn.Dense(c.hidden_size)                    # Eq. 6
@@ -178,7 +180,8 @@ def history_window(memory: Memory, t: jax.Array, history_len: int, filling: str 
         slots = jnp.maximum(slots, history_len)
     # A one-hot matmul rather than a gather: its gradient is a matmul, not a scatter (slow under vmap).
     pick = jax.nn.one_hot(slots, memory.moves.shape[0], dtype=memory.embeddings.dtype)
-    return pick @ memory.embeddings, memory.moves[slots]
+    known = slots < history_len + t                      # the move of time t is not taken yet
+    return pick @ memory.embeddings, jnp.where(known, memory.moves[slots], -1)
 
 
 def fictional_history(next_view: jax.Array, view: jax.Array, history_len: int):
@@ -302,7 +305,7 @@ def make_train(config: Config) -> Trainer:
         """log pi(a_t) and the entropy of pi at every time step of a recorded episode, recomputed with
         gradients in one batch: the T views encoded together, the memory rebuilt from those embeddings."""
         steps = actions.shape[0]
-        embeddings = jax.lax.optimization_barrier(encode(params, data["features"][views[:steps]]))
+        embeddings = encode(params, data["features"][views[:steps]])
         prefix = begin(params, data, steps, views[0]).embeddings[:h]
         memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
         masks = data["env"].next[views[:steps]] >= 0

@@ -1,0 +1,410 @@
+"""The history AOD paper's experiments (Ye, Wang and Li) on an AVD bundle: Table I, Table II, Fig. 3.
+
+One training serves the three: for every official split and learned method (RM, Ours1-3) the seeds train
+together in one sweep (aodjax.sweep: `jit(vmap(...))` over seeds, sharded over the XLA devices); the
+trained policies then run greedy test episodes of T = 16 moves from the split's test tasks (unknown
+scenes) and from its training tasks (known scenes). Table I reads SR at 16 moves per test scan, Table II
+APL and final score at 10 moves, Fig. 3 SR after each number of moves. Random and Forward
+(aodjax.agents.baselines) run the same episodes. The per-task results of a (split, method) are cached in
+<out_dir>/cache/ under a hash of everything that produced them, so the second and third experiment
+reuse the first one's training. Beyond the paper: the oracle's fewest moves to a good view
+(aodjax.oracle, BFS) and SPL.
+
+The paper's numbers are from the real AVD; on the synthetic bundle they are a reference only, and every
+title says which data ours come from.
+
+Config tables (experiments/configs/history_*.toml): [data] (DataSettings), [agent] (history.Config
+without `method`), [hparams] (history.HParams), [table] (TableSettings).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aodjax import metrics, oracle
+from aodjax.agents import baselines, history
+from aodjax.bundle import load_avd_bundle
+from aodjax.config import check_keys, dataclass_from_table
+from aodjax.envs import aod
+from aodjax.results import row, write_experiment
+from aodjax.sweep import run_sweep, seeds_of_slice
+
+SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of the 14 train)
+    1: ("Home_001_1", "Home_001_2", "Home_008_1"),
+    2: ("Home_003_1", "Home_003_2", "Office_001_1"),
+    3: ("Home_002_1", "Home_014_1", "Home_014_2"),
+}
+METHODS = ("Random", "Forward") + history.METHODS
+SUCCESS_SCORE = 0.8      # Sec. IV-C: a detection task succeeds when the classifier's score passes 0.8
+TABLE1_MOVES, TABLE2_MOVES = 16, 10
+
+# Published numbers (real AVD), Table I: SR at T = 16 per test scan, in METHODS order.
+PUBLISHED_TABLE1 = {
+    "Home_001_1": (0.242, 0.169, 0.323, 0.406, 0.375, 0.384),
+    "Home_001_2": (0.259, 0.145, 0.463, 0.695, 0.545, 0.628),
+    "Home_008_1": (0.289, 0.239, 0.540, 0.688, 0.666, 0.667),
+    "Home_003_1": (0.284, 0.178, 0.379, 0.475, 0.477, 0.489),
+    "Home_003_2": (0.267, 0.163, 0.403, 0.446, 0.459, 0.520),
+    "Office_001_1": (0.249, 0.174, 0.332, 0.332, 0.339, 0.334),
+    "Home_002_1": (0.314, 0.285, 0.563, 0.776, 0.789, 0.728),
+    "Home_014_1": (0.331, 0.207, 0.306, 0.417, 0.449, 0.538),
+    "Home_014_2": (0.444, 0.267, 0.653, 0.665, 0.613, 0.672),
+    "average": (0.298, 0.203, 0.440, 0.544, 0.526, 0.551),
+}
+# Table II at T = 10: (APL known, score known, APL unknown, score unknown).
+PUBLISHED_TABLE2 = {
+    "Random": (8.262, 0.9278, 8.333, 0.9302), "Forward": (8.135, 0.9295, 8.531, 0.9306),
+    "RM": (6.252, 0.9289, 7.220, 0.9319), "Ours1": (5.847, 0.9322, 6.575, 0.9294),
+    "Ours2": (5.826, 0.9300, 6.828, 0.9339), "Ours3": (5.810, 0.9317, 6.828, 0.9350),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class DataSettings:
+    bundle: str = "data/bundles/synthetic-avd"
+    pooled_size: tuple[int, ...] = (8, 8)   # the stored ResNet-18 layer2 map, average-pooled to this
+    max_eval_tasks: int = 800               # test episodes per split and scene kind (a fixed random subset)
+
+    def __post_init__(self):
+        if len(self.pooled_size) != 2 or min(self.pooled_size) < 4:
+            raise ValueError(f"pooled_size must be two sizes >= 4 (two 2x2 pools), not {self.pooled_size}")
+        if self.max_eval_tasks < 1:
+            raise ValueError("max_eval_tasks must be positive")
+
+
+@dataclasses.dataclass(frozen=True)
+class TableSettings:
+    splits: tuple[int, ...] = (1, 2, 3)
+    methods: tuple[str, ...] = METHODS
+
+    def __post_init__(self):
+        if not set(self.splits) <= set(SPLITS):
+            raise ValueError(f"splits must be among {sorted(SPLITS)}, not {self.splits}")
+        if not set(self.methods) <= set(METHODS):
+            raise ValueError(f"methods must be among {', '.join(METHODS)}, not {self.methods}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    data: DataSettings
+    agent: dict            # history.Config fields except method
+    hparams: history.HParams
+    table: TableSettings
+    seeds: list[int]
+    base_seed: int
+
+
+def settings(cfg: dict) -> Settings:
+    where = cfg.get("_path", "config")
+    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "table", "_path"}, where)
+    agent = dict(cfg.get("agent", {}))
+    if "method" in agent:
+        raise ValueError(f"{where}: [agent] method is set per row of the table ([table] methods)")
+    dataclass_from_table(history.Config, agent, f"{where}: [agent]")           # checks keys and types
+    run = cfg["run"]
+    return Settings(dataclass_from_table(DataSettings, cfg.get("data"), f"{where}: [data]"),
+                    {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},
+                    dataclass_from_table(history.HParams, cfg.get("hparams"), f"{where}: [hparams]"),
+                    dataclass_from_table(TableSettings, cfg.get("table"), f"{where}: [table]"),
+                    seeds_of_slice(run["seeds"], run.get("slice")), int(run.get("base_seed", 0)))
+
+
+# ---------------------------------------------------------------------------------- data
+class SplitData:
+    """A bundle's arrays for one split: env params over the training tasks, pooled maps, and the known-
+    and unknown-scene evaluation tasks with their scans and oracle distances."""
+
+    def __init__(self, bundle, maps: np.ndarray, split: int, data: DataSettings):
+        graph, scores = bundle.graph, bundle.scores
+        test_scans = SPLITS[split]
+        train_scans = [s for s in graph.scan_names if s not in test_scans]
+        train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
+        self.env = aod.make_env_params(graph, scores, tasks=train_tasks, success_score=SUCCESS_SCORE)
+        self.maps = maps
+        distance = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)     # [N, K] BFS moves
+        rng = np.random.default_rng(split)
+        self.tasks = {}
+        for scenes, tasks in (("known", train_tasks), ("unknown", history.aod_tasks(graph, scores, test_scans,
+                                                                                     SUCCESS_SCORE))):
+            pick = np.sort(rng.permutation(tasks[0].size)[:data.max_eval_tasks])
+            views, targets = tasks[0][pick], tasks[1][pick]
+            self.tasks[scenes] = {"views": views, "targets": targets,
+                                  "scan": np.asarray(graph.scan_names)[graph.scan_of_view[views]],
+                                  "optimal": distance[views, targets]}
+
+    def agent_data(self, scenes: str) -> dict:
+        tasks = self.tasks[scenes]
+        return history.make_data(self.env, self.maps, (tasks["views"], tasks["targets"]))
+
+
+def load_bundle(data: DataSettings):
+    bundle = load_avd_bundle(data.bundle)
+    if bundle.spatial is None:
+        raise ValueError(f"{data.bundle}: the bundle has no spatial map (spatial_rgb_resnet18.npy); "
+                         "rerun `make precompute`")
+    return bundle, history.pool_feature_maps(bundle.spatial, tuple(data.pooled_size))
+
+
+# ---------------------------------------------------------------------------------- runs
+def _cache_key(s: Settings, split: int, method: str, bundle) -> str:
+    text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), s.seeds, s.base_seed,
+                       split, method, bundle.meta.get("files", {}).get("scores.npy", {}).get("sha256")],
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_method(s: Settings, split_data: SplitData, split: int, method: str, cfg: dict) -> dict:
+    """Greedy test episodes of T = 16 moves: {scenes: scores [seeds, M, 17]} (target score after each move)."""
+    _, test_env = history.env_configs(history.Config(**s.agent))
+    if method in baselines.BASELINES:
+        out = {}
+        for scenes in ("known", "unknown"):
+            data = split_data.agent_data(scenes)
+            env = data["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+            run = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
+                baselines.BASELINES[method], key, env, test_env, data["eval_view"], data["eval_target"],
+                TABLE1_MOVES).views))
+            keys = jax.vmap(lambda seed: jax.random.fold_in(jax.random.key(s.base_seed), seed))(jnp.asarray(s.seeds))
+            views = np.asarray(run(keys))
+            out[scenes] = np.asarray(env.score)[views, data["eval_target"][None, :, None]]
+        return out
+    trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
+    checkpoint = cfg["run"].get("checkpoint_dir")
+    result = run_sweep(trainer, split_data.agent_data("unknown"), [s.hparams], s.seeds, base_seed=s.base_seed,
+                       checkpoint_dir=None if checkpoint is None else Path(checkpoint) / f"split{split}-{method}",
+                       resume=bool(cfg["run"].get("resume")))
+    known = split_data.agent_data("known")
+    evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
+    hparams = jax.tree.map(lambda x: jnp.full((len(s.seeds),), x), s.hparams)
+    return {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
+            "known": np.asarray(evaluate(result.state, hparams, known)["scores"])}
+
+
+def all_runs(cfg: dict, out_dir: Path) -> tuple[Settings, dict, dict, object]:
+    """{(split, method): {scenes: scores [seeds, M, 17]}}, the SplitData of each split, and the bundle."""
+    s = settings(cfg)
+    bundle, maps = load_bundle(s.data)
+    cache = Path(out_dir) / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    runs, splits = {}, {}
+    for split in s.table.splits:
+        splits[split] = SplitData(bundle, maps, split, s.data)
+        for method in s.table.methods:
+            path = cache / f"history-split{split}-{method}-{_cache_key(s, split, method, bundle)}.npz"
+            if path.is_file():
+                with np.load(path) as z:
+                    runs[split, method] = {k: z[k] for k in z.files}
+                continue
+            print(f"history: split {split}, {method}: {len(s.seeds)} seeds", flush=True)
+            runs[split, method] = run_method(s, splits[split], split, method, cfg)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, **runs[split, method])
+            tmp.replace(path)
+    return s, runs, splits, bundle
+
+
+# ---------------------------------------------------------------------------------- metrics
+def success_steps(scores: np.ndarray, moves: int) -> tuple[np.ndarray, np.ndarray]:
+    """(success within `moves`, moves taken until the first success) from scores [..., T + 1]."""
+    good = scores[..., 1:moves + 1] > SUCCESS_SCORE
+    return good.any(-1), np.where(good.any(-1), good.argmax(-1) + 1, moves)
+
+
+def per_seed(fn, scores: np.ndarray, select=None) -> np.ndarray:
+    select = np.ones(scores.shape[1], bool) if select is None else select
+    return np.asarray([float(fn(seed_scores[select])) for seed_scores in scores])
+
+
+def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list) -> dict:
+    return {"paper": "history", "reproduces": reproduces,
+            "dataset": {"name": Path(s.data.bundle).name, "synthetic": "synthetic" in str(s.data.bundle),
+                        "splits": {str(k): list(v) for k, v in SPLITS.items() if k in s.table.splits}},
+            "backbone": {"name": "resnet18 conv1..layer2", "weights": bundle.meta["backbone"]["weights"]},
+            "seeds": len(s.seeds),
+            "settings": {"data": dataclasses.asdict(s.data), "agent": s.agent,
+                         "hparams": dataclasses.asdict(s.hparams)},
+            "rows": rows, "published": published}
+
+
+def table1(cfg: dict, out_dir: Path) -> Path:
+    """Table I: SR at T = 16 per test scan and on average, three splits, six methods."""
+    s, runs, splits, bundle = all_runs(cfg, out_dir)
+    rows = []
+    for method in s.table.methods:
+        averages = []
+        for split in s.table.splits:
+            scan_of_task = splits[split].tasks["unknown"]["scan"]
+            scores = runs[split, method]["unknown"]
+            for scan in SPLITS[split]:
+                sr = per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), scores, scan_of_task == scan)
+                rows.append(row(method, "SR", sr, scan=scan, split=split))
+                averages.append(sr)
+        rows.append(row(method, "SR", np.mean(averages, 0), scan="average"))
+    published = [{"method": m, "scan": scan, "metric": "SR", "value": values[METHODS.index(m)], "data": "real AVD"}
+                 for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods]
+    return write_experiment(cfg["run"].get("results_name", "history_table1"),
+                            _payload(s, bundle, "Table I", rows, published), out_dir)
+
+
+def table2(cfg: dict, out_dir: Path) -> Path:
+    """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together);
+    beyond the paper SR, SPL and the oracle's fewest moves to a good view."""
+    s, runs, splits, bundle = all_runs(cfg, out_dir)
+    rows = []
+    for method in s.table.methods:
+        for scenes in ("known", "unknown"):
+            scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
+            optimal = np.concatenate([splits[split].tasks[scenes]["optimal"] for split in s.table.splits])
+            success, steps = success_steps(scores, TABLE2_MOVES)
+            for metric, values in (
+                    ("APL", [metrics.average_path_length(a, b, TABLE2_MOVES) for a, b in zip(success, steps)]),
+                    ("score", scores[..., TABLE2_MOVES].mean(-1)),
+                    ("SR", success.mean(-1)),
+                    ("SPL", [metrics.spl(a, optimal, b) for a, b in zip(success, steps)]),
+                    ("optimal_AS", [np.mean(optimal[optimal >= 0])] * len(scores))):
+                rows.append(row(method, metric, np.asarray(values, np.float64), scenes=scenes))
+    published = [{"method": m, "scenes": scenes, "metric": metric, "value": values[i], "data": "real AVD"}
+                 for m, values in PUBLISHED_TABLE2.items() if m in s.table.methods
+                 for i, (scenes, metric) in enumerate([("known", "APL"), ("known", "score"),
+                                                       ("unknown", "APL"), ("unknown", "score")])]
+    return write_experiment(cfg["run"].get("results_name", "history_table2"),
+                            _payload(s, bundle, "Table II", rows, published), out_dir)
+
+
+def fig3(cfg: dict, out_dir: Path) -> Path:
+    """Fig. 3: SR against the number of moves (1..16), known and unknown scenes; writes the PNG beside."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s, runs, _, bundle = all_runs(cfg, out_dir)
+    rows = []
+    name = cfg["run"].get("results_name", "history_fig3")
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, scenes in zip(axes, ("known", "unknown")):
+        for method in s.table.methods:
+            scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
+            curve = np.stack([success_steps(scores, k)[0].mean(-1) for k in range(1, TABLE1_MOVES + 1)], 1)
+            for k in range(TABLE1_MOVES):
+                rows.append(row(method, "SR", curve[:, k], scenes=scenes, step=k + 1))
+            mean = curve.mean(0)
+            half = np.asarray([r["ci95"] for r in rows[-TABLE1_MOVES:]])
+            steps = np.arange(1, TABLE1_MOVES + 1)
+            ax.plot(steps, mean, marker="o", markersize=3, label=method)
+            ax.fill_between(steps, mean - np.nan_to_num(half), mean + np.nan_to_num(half), alpha=0.2)
+        ax.set_title(f"{scenes} scenes (synthetic AVD, {len(s.seeds)} seeds, 95% CI)")
+        ax.set_xlabel("number of moves")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("success rate")
+    axes[1].legend()
+    figure.suptitle("Fig. 3 reproduced on synthetic AVD: SR against the number of moves")
+    figure.tight_layout()
+    png = Path(out_dir) / f"{name}.png"
+    figure.savefig(png, dpi=120)
+    plt.close(figure)
+    payload = _payload(s, bundle, "Fig. 3", rows, [])
+    payload["plot"] = png.name
+    return write_experiment(name, payload, out_dir)
+
+
+EXPERIMENTS = {"table1": table1, "table2": table2, "fig3": fig3}
+
+
+# ---------------------------------------------------------------------------------- report
+def _cell(rows, **where) -> str:
+    for r in rows:
+        if all(r.get(k) == v for k, v in where.items()):
+            ci = "" if not np.isfinite(r["ci95"]) else f" ± {r['ci95']:.3f}"
+            return f"{r['mean']:.3f}{ci}"
+    return ""
+
+
+def _published(doc, **where) -> str:
+    for p in doc.get("published", []):
+        if all(p.get(k) == v for k, v in where.items()):
+            return f"{p['value']:.3f}"
+    return ""
+
+
+def report_section(results_dir) -> str:
+    results_dir = Path(results_dir)
+    docs = {}
+    for name in ("history_table1", "history_table2", "history_fig3"):
+        path = results_dir / f"{name}.json"
+        if path.is_file():
+            try:
+                docs[name] = json.loads(path.read_text())
+            except ValueError:
+                pass
+    if not docs:
+        return "_No history-paper results yet: run `aodjax train experiments/configs/history_*.toml`._\n"
+    out = ["Ours: mean ± 95% interval over seeds on synthetic AVD; published: the paper on the real AVD (a "
+           "reference only, other data). Success = target detector score > 0.8. Random and Forward are not "
+           "trained (one rollout per seed).", ""]
+    any_doc = next(iter(docs.values()))
+    out += [_choices(any_doc), ""]
+    if "history_table1" in docs:
+        doc = docs["history_table1"]
+        methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+        out += [f"**Table I (synthetic AVD): SR at T = 16 per test scan, {doc['seeds']} seeds** "
+                "(ours / published real-AVD)", "",
+                "| split | scan | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+        for split, scans in SPLITS.items():
+            for scan in scans:
+                out.append(f"| {split} | {scan} | " + " | ".join(
+                    f"{_cell(doc['rows'], method=m, scan=scan)} / {_published(doc, method=m, scan=scan)}"
+                    for m in methods) + " |")
+        out.append("| | average | " + " | ".join(
+            f"{_cell(doc['rows'], method=m, scan='average')} / {_published(doc, method=m, scan='average')}"
+            for m in methods) + " |")
+        out.append("")
+    if "history_table2" in docs:
+        doc = docs["history_table2"]
+        methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+        out += [f"**Table II (synthetic AVD): APL and final score at T = 10, {doc['seeds']} seeds** "
+                "(ours / published real-AVD; SR, SPL and the oracle's fewest moves are beyond the paper)", "",
+                "| method | APL known | score known | APL unknown | score unknown | SR unknown | SPL unknown |",
+                "|---|---|---|---|---|---|---|"]
+        for m in methods:
+            cells = [f"{_cell(doc['rows'], method=m, scenes=sc, metric=me)} / "
+                     f"{_published(doc, method=m, scenes=sc, metric=me)}"
+                     for sc, me in (("known", "APL"), ("known", "score"), ("unknown", "APL"), ("unknown", "score"))]
+            cells += [_cell(doc["rows"], method=m, scenes="unknown", metric=me) for me in ("SR", "SPL")]
+            out.append(f"| {m} | " + " | ".join(cells) + " |")
+        out += ["", "Oracle (BFS) fewest moves to a good view, mean over the test tasks that have one: known "
+                f"{_cell(doc['rows'], method=methods[0], scenes='known', metric='optimal_AS')}, unknown "
+                f"{_cell(doc['rows'], method=methods[0], scenes='unknown', metric='optimal_AS')}.", ""]
+    if "history_fig3" in docs:
+        doc = docs["history_fig3"]
+        out += [f"**Fig. 3 (synthetic AVD): SR against the number of moves** — ![fig3]({doc.get('plot')})", ""]
+        methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+        for scenes in ("known", "unknown"):
+            out += [f"{scenes} scenes:", "", "| moves | " + " | ".join(methods) + " |",
+                    "|---|" + "---|" * len(methods)]
+            for k in (1, 2, 4, 8, 12, 16):
+                out.append(f"| {k} | " + " | ".join(_cell(doc["rows"], method=m, scenes=scenes, step=k)
+                                                   for m in methods) + " |")
+            out.append("")
+    return "\n".join(out)
+
+
+def _choices(doc: dict) -> str:
+    st = doc.get("settings", {})
+    data, agent, hp = st.get("data", {}), st.get("agent", {}), st.get("hparams", {})
+    a = history.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()})
+    updates = a.num_chunks * a.updates_per_chunk
+    return (f"Choices for the 20-minute 2-core budget: the stored ResNet-18 layer2 map (backbone weights "
+            f"{doc.get('backbone', {}).get('weights')}) average-pooled to {tuple(data.get('pooled_size', ()))}; "
+            f"conv widths {a.conv_channels}, LSTM {a.lstm_size}, FC {a.hidden_size}; {updates} REINFORCE "
+            f"updates of {a.batch_episodes} episodes (T = {a.episode_len}), Adam lr {hp.get('learning_rate')}, "
+            f"entropy bonus {hp.get('entropy_coef')}, baseline = leave-one-out batch mean; "
+            f"{data.get('max_eval_tasks')} test tasks per split and scene kind. The pooled map keeps the cost "
+            "of an encoding (two 5x5 convs) small enough that 5 seeds x 4 learned methods x 3 splits train in "
+            "the budget, while leaving a coarse layout of where things are in the view.")

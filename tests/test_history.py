@@ -1,0 +1,250 @@
+"""The history AOD agent (aodjax/agents/history.py) and the baselines it is compared with."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.flatten_util import ravel_pytree
+
+from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
+from aodjax.agents import history as hist
+from aodjax.agents.baselines import forward_policy, random_policy, run_tasks
+from aodjax.envs import aod
+from aodjax.graph import ViewGraph
+
+
+def make_graph(next_view: np.ndarray, visible: np.ndarray) -> ViewGraph:
+    n, k = visible.shape
+    boxes = np.zeros((n, k, 4), np.float32)
+    boxes[..., :2], boxes[..., 2:] = 100.0, 200.0
+    return ViewGraph(next=np.asarray(next_view, np.int32), boxes=boxes, visible=visible,
+                     difficulty=np.where(visible, 2, 0).astype(np.int8), image_size=(384, 216),
+                     scan_of_view=np.zeros(n, np.int32), scan_names=("Home_001_1",),
+                     image_names=tuple(f"{i:015d}.jpg" for i in range(n)),
+                     instance_names=tuple(f"i{j}" for j in range(k)),
+                     position=np.zeros((n, 3), np.float32), direction=np.zeros((n, 3), np.float32),
+                     cluster=np.arange(n, dtype=np.int32))
+
+
+def random_graph(seed: int, n: int = 40, k: int = 3):
+    rng = np.random.default_rng(seed)
+    next_view = rng.integers(0, n, (n, 6))
+    next_view[rng.random((n, 6)) < 0.4] = -1
+    visible = rng.random((n, k)) < 0.7
+    visible[:, 0] = False
+    scores = np.where(visible, rng.random((n, k)), 0).astype(np.float32)
+    return make_graph(next_view, visible), scores
+
+
+SMALL = dict(conv_channels=(4, 4), lstm_size=8, embed_size=4, hidden_size=8, batch_episodes=6,
+             updates_per_chunk=2, num_chunks=2, eval_len=4)
+
+
+def small_data(seed=0):
+    graph, scores = random_graph(seed)
+    tasks = hist.aod_tasks(graph, scores, ["Home_001_1"])
+    env = aod.make_env_params(graph, scores, tasks=tasks)
+    maps = np.random.default_rng(seed).standard_normal((graph.num_views, 4, 8, 16)).astype(np.float16)
+    return hist.make_data(env, maps, tasks)
+
+
+# ----------------------------------------------------------------------------------- the fillings
+def hand_memory(h=3, steps=4):
+    """Slots 0..2 = the filling's prefix (embedding 100 + slot), slot 3 + k = time k (embedding k)."""
+    embeddings = jnp.asarray([[100.0 + s] for s in range(h)] + [[float(k)] for k in range(steps)])
+    moves = jnp.asarray([7, 8, 9] + [k + 1 for k in range(steps)], jnp.int32)  # labels, not real moves
+    return hist.Memory(embeddings, moves)
+
+
+@pytest.mark.parametrize("t, zeros_or_forward, closest", [
+    (0, [0, 1, 2], [3, 3, 3]),     # no past at all: the prefix / three copies of the current step
+    (1, [1, 2, 3], [3, 3, 3]),     # one real pair (time 0)
+    (2, [2, 3, 4], [3, 3, 4]),
+    (3, [3, 4, 5], [3, 4, 5]),     # the full window: every filling reads the real history
+])
+def test_history_window_fillings(t, zeros_or_forward, closest):
+    memory = hand_memory()
+    for filling, slots in [("zeros", zeros_or_forward), ("forward", zeros_or_forward), ("closest", closest)]:
+        embeddings, moves = hist.history_window(memory, jnp.asarray(t), 3, filling)
+        np.testing.assert_array_equal(np.asarray(embeddings), np.asarray(memory.embeddings)[slots])
+        np.testing.assert_array_equal(np.asarray(moves), np.asarray(memory.moves)[slots])
+
+
+def test_fictional_history_prefers_forward_and_walks_back():
+    # 0 -forward-> 1 -forward-> 2; 3 -rotate_cw-> 0 (0 has no view behind it); 4 isolated.
+    next_view = np.full((5, 6), -1, np.int32)
+    next_view[0, FORWARD], next_view[1, BACKWARD] = 1, 0
+    next_view[1, FORWARD], next_view[2, BACKWARD] = 2, 1
+    next_view[1, LEFT], next_view[2, RIGHT] = 2, 1          # forward must win over left
+    next_view[3, ROTATE_CW], next_view[0, ROTATE_CCW] = 0, 3
+    views, moves = hist.fictional_history(jnp.asarray(next_view), 2, 3)
+    # oldest first: 1 -backward-> 0 -forward-> 1 -forward-> 2 (backward comes before rotate_cw in the order)
+    np.testing.assert_array_equal(views, [1, 0, 1])
+    np.testing.assert_array_equal(moves, [BACKWARD, FORWARD, FORWARD])
+    views, moves = hist.fictional_history(jnp.asarray(next_view), 0, 2)
+    np.testing.assert_array_equal(views, [0, 1])             # 0 -forward-> 1 -backward-> 0
+    np.testing.assert_array_equal(moves, [FORWARD, BACKWARD])
+    views, moves = hist.fictional_history(jnp.asarray(next_view), 4, 3)
+    np.testing.assert_array_equal(views, [4, 4, 4])          # nothing leads to 4: it stood still
+    np.testing.assert_array_equal(moves, [-1, -1, -1])
+
+
+def test_greedy_evaluation_follows_the_env():
+    """Test episodes: views along the graph's moves, the target's score read at each, frozen on success."""
+    data = small_data()
+    config = hist.Config(method="Ours1", **SMALL)
+    trainer = hist.make_train(config)
+    state = trainer.init(jax.random.key(0), hist.HParams(), data)
+    out = jax.jit(trainer.evaluate)(state, hist.HParams(), data)
+    views, scores = np.asarray(out["views"]), np.asarray(out["scores"])
+    next_view = np.asarray(data["env"].next)
+    score_table = np.asarray(data["env"].score)
+    target = np.asarray(data["eval_target"])
+    assert views.shape == (target.size, config.eval_len + 1)
+    np.testing.assert_array_equal(views[:, 0], data["eval_view"])
+    for m in range(target.size):
+        for t in range(config.eval_len):
+            if scores[m, t] > 0.8:
+                assert views[m, t + 1] == views[m, t]                       # ended: frozen
+            else:
+                assert views[m, t + 1] in next_view[views[m, t]]            # one possible move
+        np.testing.assert_allclose(scores[m], score_table[views[m], target[m]])
+
+
+def test_conv5x5_is_a_same_convolution():
+    x = jax.random.normal(jax.random.key(1), (2, 4, 6, 3))
+    conv = hist.Conv5x5(5)
+    params = conv.init(jax.random.key(2), x)
+    kernel, bias = params["params"]["kernel"], params["params"]["bias"] + 0.5
+    expected = jax.lax.conv_general_dilated(x, kernel, (1, 1), "SAME",
+                                            dimension_numbers=("NHWC", "HWIO", "NHWC")) + bias
+    got = conv.apply({"params": {"kernel": kernel, "bias": bias}}, x)
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------------- the env rules
+def plain_python_episode(next_view, scores, target, start, actions, threshold=0.8, max_steps=5):
+    """The training strategy of Sec. IV-B written out: replacement forward first, stop on revisit."""
+    order = [FORWARD, LEFT, RIGHT, BACKWARD, ROTATE_CW, ROTATE_CCW]
+    view, visited, reward, trace = start, {start}, 0.0, [start]
+    for t, action in enumerate(actions[:max_steps]):
+        if next_view[view][action] < 0:
+            action = next(a for a in order if next_view[view][a] >= 0)
+        view = int(next_view[view][action])
+        trace.append(view)
+        score = scores[view][target]
+        revisit = view in visited
+        visited.add(view)
+        last = t == max_steps - 1
+        if score > threshold or revisit or last:
+            reward = score if (score > threshold or score > scores[start][target]) else 0.0
+            return trace, reward
+    return trace, reward
+
+
+def test_replacement_and_revisit_against_plain_python():
+    graph, scores = random_graph(3, n=30)
+    rng = np.random.default_rng(4)
+    env = aod.make_env_params(graph, scores, tasks="labelled", max_steps=5)
+    train_env, _ = hist.env_configs(hist.Config(**SMALL))
+    step = jax.jit(aod.step, static_argnums=4)
+    checked = 0
+    for _ in range(40):
+        view = int(rng.integers(30))
+        target = int(rng.integers(1, 3))
+        actions = [int(a) for a in rng.integers(0, 6, 5)]
+        if not (graph.next[view] >= 0).any():
+            continue
+        trace, reward = plain_python_episode(graph.next, scores, target, view, actions)
+        obs, state = aod.reset_to(env, train_env, view, target, jax.random.key(0))
+        recorded = [view]
+        total = 0.0
+        for a in actions:
+            obs, state, r, terminated, truncated, _ = step(jax.random.key(1), state, a, env, train_env)
+            recorded.append(int(state.view))
+            total += float(r)
+            if terminated or truncated:
+                break
+        assert recorded == trace, (view, target, actions)
+        assert total == pytest.approx(reward)
+        checked += 1
+    assert checked > 20
+
+
+def test_forward_policy_replaces_like_the_paper():
+    mask = jnp.asarray([True, True, False, True, False, True])      # forward and left impossible
+    obs = aod.Obs(jnp.int32(0), jnp.zeros(4), mask, jnp.full(3, -1), jnp.full(3, -1))
+    assert int(forward_policy(None, jax.random.key(0), obs, 0)[1]) == RIGHT
+    obs = obs.replace(mask=jnp.ones(6, bool))
+    assert int(forward_policy(None, jax.random.key(0), obs, 0)[1]) == FORWARD
+    draws = jax.vmap(lambda k: random_policy(None, k, obs, 0)[1])(jax.random.split(jax.random.key(0), 600))
+    assert set(np.unique(draws)) == set(range(6))
+
+
+# ----------------------------------------------------------------------------------- the loss
+def test_reinforce_loss_matches_hand_computation():
+    # Two episodes of two steps; the second episode ended after its first move.
+    log_probs = jnp.log(jnp.asarray([[0.5, 0.25], [0.2, 0.9]]))
+    alive = jnp.asarray([[True, True], [True, False]])
+    returns = jnp.asarray([0.9, 0.0])
+    # baselines: leave-one-out means = [0.0, 0.9]; advantages = [0.9, -0.9]
+    expected = -((0.9 * (np.log(0.5) + np.log(0.25))) + (-0.9 * np.log(0.2))) / 2
+    assert float(hist.reinforce_loss(log_probs, alive, returns)) == pytest.approx(expected, rel=1e-6)
+    # the gradient pushes the first episode's moves up and the second's down
+    grad = jax.grad(lambda lp: hist.reinforce_loss(lp, alive, returns))(log_probs)
+    np.testing.assert_allclose(grad, [[-0.45, -0.45], [0.45, 0.0]], rtol=1e-6)
+
+
+# ----------------------------------------------------------------------------------- learning
+def probe_data():
+    """Start views 0..5 each see the target badly; from start s exactly one move leads to a good view
+    (score 0.95), the move s, and the feature map of s says which (channel s lit); every other move leads
+    to a dead end of score 0.05 (below the start's 0.3: reward 0)."""
+    n = 6 + 6 + 1
+    good, dead = np.arange(6, 12), 12
+    next_view = np.full((n, 6), -1, np.int32)
+    for s in range(6):
+        next_view[s] = dead
+        next_view[s, s] = good[s]
+    next_view[good] = dead
+    next_view[dead] = dead
+    visible = np.zeros((n, 2), bool)
+    visible[:, 1] = True
+    scores = np.zeros((n, 2), np.float32)
+    scores[:6, 1], scores[good, 1], scores[dead, 1] = 0.3, 0.95, 0.05
+    graph = make_graph(next_view, visible)
+    maps = np.zeros((n, 4, 8, 8), np.float16)
+    for s in range(6):
+        maps[s, ..., s] = 1.0
+    tasks = (np.arange(6, dtype=np.int32), np.ones(6, np.int32))
+    env = aod.make_env_params(graph, scores, tasks=tasks)
+    return hist.make_data(env, maps, tasks)
+
+
+@pytest.mark.parametrize("method", ["RM", "Ours3"])
+def test_probe_task_is_learned(method):
+    data = probe_data()
+    config = hist.Config(method=method, conv_channels=(8, 8), lstm_size=8, embed_size=4, hidden_size=16,
+                         batch_episodes=16, updates_per_chunk=150, num_chunks=1, eval_len=3)
+    trainer = hist.make_train(config)
+    hparams = hist.HParams(learning_rate=1e-2)
+    state, metrics = jax.jit(trainer.train)(jax.random.key(0), hparams, data)
+    scores = trainer.evaluate(state, hparams, data)["scores"]
+    assert float((scores[:, 1] > 0.8).mean()) == 1.0        # the right move from every start, greedily
+    assert float(metrics["success"][0, :5].mean()) < 0.6    # it had to learn it
+
+
+def test_vmap_over_two_seeds_equals_two_single_runs():
+    data = small_data(1)
+    trainer = hist.make_train(hist.Config(method="Ours2", **SMALL))
+    hparams = hist.HParams()
+    keys = jax.random.split(jax.random.key(7), 2)
+    batched = jax.jit(jax.vmap(trainer.train, (0, None, None)))(keys, hparams, data)
+    train = jax.jit(trainer.train)
+    singles = [train(k, hparams, data) for k in keys]
+    for i, (state, metrics) in enumerate(singles):
+        np.testing.assert_allclose(ravel_pytree(jax.tree.map(lambda x: x[i], batched[0].params))[0],
+                                   ravel_pytree(state.params)[0], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(batched[1]["return"][i], metrics["return"], rtol=1e-4, atol=1e-5)
+    first = [ravel_pytree(trainer.init(k, hparams, data).params)[0] for k in keys]
+    assert not np.allclose(first[0], first[1])              # different keys, different parameters
