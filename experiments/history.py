@@ -69,8 +69,8 @@ PUBLISHED_TABLE2 = {
 @dataclasses.dataclass(frozen=True)
 class DataSettings:
     bundle: str = "data/bundles/synthetic-avd"
-    pooled_size: tuple[int, ...] = (8, 8)   # the stored ResNet-18 layer2 map, average-pooled to this
-    max_eval_tasks: int = 800               # test episodes per split and scene kind (a fixed random subset)
+    pooled_size: tuple[int, ...] = (4, 4)   # the stored ResNet-18 layer2 map, average-pooled to this
+    max_eval_tasks: int = 500               # test episodes per split and scene kind (a fixed random subset)
 
     def __post_init__(self):
         if len(self.pooled_size) != 2 or min(self.pooled_size) < 4:

@@ -70,6 +70,10 @@ class Config:
     batch_episodes: int = 20             # episodes per policy-gradient update
     updates_per_chunk: int = 25
     num_chunks: int = 8
+    # Test moves: "argmax" (Eq. 6), "argmax_unvisited" (argmax over the moves that do not lead back to the
+    # current view or one of the H views in the history: the training's revisit rule applied at test),
+    # "sample" (draw from the softmax).
+    test_policy: Literal["argmax", "argmax_unvisited", "sample"] = "argmax"
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -215,15 +219,18 @@ def reinforce_loss(log_probs: jax.Array, alive: jax.Array, returns: jax.Array) -
 
 # ---------------------------------------------------------------------------------- data
 def pool_feature_maps(maps: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Average-pool spatial maps [N, h, w, C] to [N, size[0], size[1], C] over near-equal bins (float16)."""
+    """Average-pool spatial maps [N, h, w, C] to [N, size[0], size[1], C] over near-equal bins, then
+    standardise each channel (zero mean, unit variance over all views and positions; the frozen
+    layer2 activations are all positive, and their shared mean would swamp the first conv); float16."""
     maps = np.asarray(maps)
     rows = np.array_split(np.arange(maps.shape[1]), size[0])
     cols = np.array_split(np.arange(maps.shape[2]), size[1])
-    out = np.empty((maps.shape[0], size[0], size[1], maps.shape[3]), np.float16)
+    out = np.empty((maps.shape[0], size[0], size[1], maps.shape[3]), np.float32)
     for i, r in enumerate(rows):
         for j, c in enumerate(cols):
             out[:, i, j] = maps[:, r[0]:r[-1] + 1, c[0]:c[-1] + 1].astype(np.float32).mean((1, 2))
-    return out
+    mean, std = out.mean((0, 1, 2)), out.std((0, 1, 2))
+    return ((out - mean) / np.maximum(std, 1e-6)).astype(np.float16)
 
 
 def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float = 0.8,
@@ -297,7 +304,17 @@ def make_train(config: Config) -> Trainer:
             memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
                             jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
             scores = move_scores(params, memory, t, embedding, obs.box, obs.mask)
-            action = jnp.argmax(scores) if greedy else jax.random.categorical(key, scores)
+            if not greedy:
+                action = jax.random.categorical(key, scores)
+            elif config.test_policy == "sample":
+                action = jax.random.categorical(key, scores)
+            elif config.test_policy == "argmax_unvisited":
+                # the revisit rule at test: skip moves back to the views in the observation's history
+                after = jnp.where(obs.mask, data["env"].next[obs.view], obs.view)
+                seen = (after[:, None] == jnp.append(obs.past_views, obs.view)[None]).any(-1)
+                action = jnp.argmax(jnp.where(seen & ~seen.all(), -jnp.inf, scores))
+            else:
+                action = jnp.argmax(scores)
             return memory, action, (action, obs.box)
         return act
 

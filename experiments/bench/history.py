@@ -22,7 +22,7 @@ from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
 
 BUNDLE = Path("data/bundles/synthetic-avd")
-POOLED = (8, 8)
+POOLED = (4, 4)
 AGENT = dict(conv_channels=(16, 32), batch_episodes=20)   # experiments/configs/history_*.toml
 TABLE1_UPDATES = 12 * 25                                   # ... num_chunks x updates_per_chunk
 
