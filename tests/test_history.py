@@ -249,3 +249,14 @@ def test_vmap_over_two_seeds_equals_two_single_runs():
         np.testing.assert_allclose(batched[1]["return"][i], metrics["return"], rtol=1e-4, atol=1e-5)
     first = [ravel_pytree(trainer.init(k, hparams, data).params)[0] for k in keys]
     assert not np.allclose(first[0], first[1])              # different keys, different parameters
+
+
+def test_argmax_unvisited_skips_moves_back_into_the_history():
+    next_view = jnp.asarray([[1, 2, 3, 4, 5, -1]] + [[0] * 6] * 5, jnp.int32)
+    scores = jnp.asarray([0.0, 1.0, 2.0, 3.0, 4.0, 9.0])                 # best: backward (impossible: stays)
+    obs = aod.Obs(jnp.int32(0), jnp.zeros(4), next_view[0] >= 0, jnp.asarray([-1, 5, 4]), jnp.full(3, -1))
+    # backward stays (0), forward -> 5, right -> 4: all in the history; the next best is left (-> 3)
+    assert int(hist.argmax_unvisited(scores, obs, next_view)) == LEFT
+    obs = obs.replace(past_views=jnp.asarray([1, 2, 3]), mask=jnp.ones(6, bool))
+    blocked = jnp.asarray([[1, 2, 3, 1, 2, 3]] + [[0] * 6] * 5, jnp.int32)
+    assert int(hist.argmax_unvisited(scores, obs, blocked)) == BACKWARD  # all seen: plain argmax

@@ -8,7 +8,7 @@ Read beside the paper:
   2x2 max-pool} blocks (`ViewEncoder`). pi_lstm = the same encoder per past view, its move one-hot, an
   LSTM over the H = 3 previous pairs. pi_box, pi_space = one dense ReLU layer each on the normalised box
   (Eq. 5) and the 6-bit mask of possible moves. pi_act = fully connected layers -> 6 move scores (Eq. 6);
-  softmax for sampling in training, argmax at test.
+  softmax for sampling in training, argmax at test (see test_policy below).
 - Sec. III, last paragraph, and Sec. IV-C: the missing history at the start of an episode (`history_window`,
   `fictional_history`): zeros (Ours1), fictional moves leading to the current view, forward preferred
   (Ours2), copies of the closest time step (Ours3, the paper's method). RM = the same network without the
@@ -29,10 +29,17 @@ Decisions (the paper leaves them open):
   move a of the paper's order (forward, left, right, backward, cw, ccw) with next[u, a] = v; where no
   move leads to v, (v, no move). "No move" is the all-zero one-hot, as are Ours1's missing moves.
 - An entropy bonus (hparams.entropy_coef, not in the paper) keeps the softmax from collapsing early.
-- Test (Tables I-II, Fig. 3): greedy, impossible moves replaced as in training, no revisit ending (the
-  revisit rule is a training strategy), T = 16; Table II's T = 10 reads the same paths.
+- Test (Tables I-II, Fig. 3): deterministic, impossible moves replaced as in training, no revisit ending,
+  T = 16; Table II's T = 10 reads the same paths. Config.test_policy: "argmax" is Eq. 6; a memoryless
+  argmax policy loops for ever once it revisits a view, so "argmax_unvisited" (the training's revisit rule
+  carried to test: argmax over the moves that do not lead back to a view of the observed history) is
+  offered too; "sample" draws from the softmax.
 - Each view is encoded once per rollout: the current view's embedding is cached in the episode's memory
   and the LSTM reads the cached embeddings (Ours2's fictional views are encoded once at the start).
+- An update (`update`) is two passes: a sampled rollout without gradients, then the log-probabilities
+  of the drawn moves recomputed with gradients in one batch (the T views of each episode encoded
+  together, the memory rebuilt from those embeddings), which XLA runs far faster than
+  differentiating through the sequential rollout.
 """
 
 from __future__ import annotations
@@ -207,6 +214,14 @@ def fictional_history(next_view: jax.Array, view: jax.Array, history_len: int):
     return views[::-1], moves[::-1]
 
 
+def argmax_unvisited(scores: jax.Array, obs: aod.Obs, next_view: jax.Array) -> jax.Array:
+    """The best-scoring move that does not lead back to the current view or a view of the observed
+    history (the training's revisit rule carried to test); plain argmax when every move does."""
+    after = jnp.where(obs.mask, next_view[obs.view], obs.view)        # an impossible move stays
+    seen = (after[:, None] == jnp.append(obs.past_views, obs.view)[None]).any(-1)
+    return jnp.argmax(jnp.where(seen & ~seen.all(), -jnp.inf, scores))
+
+
 # ---------------------------------------------------------------------------------- policy gradient
 def reinforce_loss(log_probs: jax.Array, alive: jax.Array, returns: jax.Array) -> jax.Array:
     """Eq. 7 by REINFORCE: -(1/B) sum_b (R_b - baseline_b) sum_t log pi(a_bt), over the moves taken;
@@ -309,10 +324,7 @@ def make_train(config: Config) -> Trainer:
             elif config.test_policy == "sample":
                 action = jax.random.categorical(key, scores)
             elif config.test_policy == "argmax_unvisited":
-                # the revisit rule at test: skip moves back to the views in the observation's history
-                after = jnp.where(obs.mask, data["env"].next[obs.view], obs.view)
-                seen = (after[:, None] == jnp.append(obs.past_views, obs.view)[None]).any(-1)
-                action = jnp.argmax(jnp.where(seen & ~seen.all(), -jnp.inf, scores))
+                action = argmax_unvisited(scores, obs, data["env"].next)
             else:
                 action = jnp.argmax(scores)
             return memory, action, (action, obs.box)
