@@ -58,6 +58,7 @@ from aodjax.actions import INVERSE, NUM_MOVES
 from aodjax.agents.baselines import rollout, run_tasks
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
+from aodjax.trainer import Trainer
 
 METHODS = ("RM", "Ours1", "Ours2", "Ours3")
 # How each method fills the history before the episode has H past steps (Sec. IV-C); RM has no history.
@@ -271,14 +272,6 @@ def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks: tuple[np.ndar
 
 
 # ---------------------------------------------------------------------------------- trainer
-class Trainer(NamedTuple):
-    init: callable
-    chunk: callable
-    evaluate: callable
-    num_chunks: int
-    train: callable
-
-
 def env_configs(config: Config) -> tuple[aod.EnvConfig, aod.EnvConfig]:
     """(training, test) env settings: the paper's training strategy, and the test without revisit ending."""
     common = dict(reward="history", history_len=config.history_len, replace_impossible=True)
@@ -389,8 +382,4 @@ def make_train(config: Config) -> Trainer:
                              begin=lambda obs: begin(state.params, data, config.eval_len, obs.view))
         return {"views": episodes.views, "scores": env.score[episodes.views, data["eval_target"][:, None]]}
 
-    def train(key, hparams: HParams, data):
-        state = init(key, hparams, data)
-        return jax.lax.scan(lambda s, _: chunk(s, hparams, data), state, None, config.num_chunks)
-
-    return Trainer(init, chunk, evaluate, config.num_chunks, train)
+    return Trainer(init, chunk, evaluate, config.num_chunks)
