@@ -8,7 +8,7 @@ from jax.flatten_util import ravel_pytree
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax.agents import history as hist
-from aodjax.agents.baselines import forward_policy, random_policy, run_tasks
+from aodjax.agents.baselines import forward_policy, random_policy
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 
@@ -236,13 +236,16 @@ def test_probe_task_is_learned(method):
 
 
 def test_vmap_over_two_seeds_equals_two_single_runs():
+    """As aodjax.sweep runs it: jit(vmap(init, chunk)) over seeds against each seed alone."""
     data = small_data(1)
     trainer = hist.make_train(hist.Config(method="Ours2", **SMALL))
     hparams = hist.HParams()
     keys = jax.random.split(jax.random.key(7), 2)
-    batched = jax.jit(jax.vmap(trainer.train, (0, None, None)))(keys, hparams, data)
-    train = jax.jit(trainer.train)
-    singles = [train(k, hparams, data) for k in keys]
+    both = jax.tree.map(lambda x: jnp.stack([x, x]), hparams)
+    states = jax.vmap(trainer.init, (0, 0, None))(keys, both, data)
+    batched = jax.jit(jax.vmap(trainer.chunk, (0, 0, None)))(states, both, data)
+    chunk = jax.jit(trainer.chunk)
+    singles = [chunk(trainer.init(k, hparams, data), hparams, data) for k in keys]
     for i, (state, metrics) in enumerate(singles):
         np.testing.assert_allclose(ravel_pytree(jax.tree.map(lambda x: x[i], batched[0].params))[0],
                                    ravel_pytree(state.params)[0], rtol=1e-4, atol=1e-5)
