@@ -184,6 +184,23 @@ def _reference_tables():
     return {k: np.asarray(v) for k, v in tables.items()}, features
 
 
+def _reference_env_step(t, buf, slot: int, view: int, goal: int, action: int) -> tuple[int, bool]:
+    """One TAM env step in plain Python (Eq. 8, end state, impossible move), written into buffer slot
+    `slot`; shared by the NumPy and PyTorch reference loops."""
+    after = int(t["next"][view, action])
+    done = False
+    if after < 0:
+        after, reward = view, -1.0
+    elif after == t["end"][view, goal]:
+        reward, done = 1.0, True
+    else:
+        reward = 1.0 if action == t["a_max"][view, goal] else -1.0
+    for key, value in (("view", view), ("target", goal), ("action", action), ("reward", reward),
+                       ("next", after), ("done", float(done))):
+        buf[key][slot] = value
+    return after, done
+
+
 def _numpy_reference(quick: bool) -> float:
     t, features = _reference_tables()
     rng = np.random.default_rng(0)
@@ -220,18 +237,7 @@ def _numpy_reference(quick: bool) -> float:
             action = int(rng.integers(6))
         else:
             action = int(np.argmax(forward(params, state_input([view], [goal]))[1][0]))
-        after = int(t["next"][view, action])
-        done = False
-        if after < 0:
-            after, reward = view, -1.0
-        elif after == t["end"][view, goal]:
-            reward, done = 1.0, True
-        else:
-            reward = 1.0 if action == t["a_max"][view, goal] else -1.0
-        slot = writes % capacity
-        for key, value in (("view", view), ("target", goal), ("action", action), ("reward", reward),
-                           ("next", after), ("done", float(done))):
-            buf[key][slot] = value
+        after, done = _reference_env_step(t, buf, writes % capacity, view, goal, action)
         writes += 1
         steps += 1
         view = after
@@ -287,18 +293,7 @@ def _torch_reference(quick: bool) -> float:
         else:
             with torch.no_grad():
                 action = int(net(torch.cat([feats[view], boxes[view, goal]])[None]).argmax())
-        after = int(t["next"][view, action])
-        done = False
-        if after < 0:
-            after, reward = view, -1.0
-        elif after == t["end"][view, goal]:
-            reward, done = 1.0, True
-        else:
-            reward = 1.0 if action == t["a_max"][view, goal] else -1.0
-        slot = writes % capacity
-        for key, value in (("view", view), ("target", goal), ("action", action), ("reward", reward),
-                           ("next", after), ("done", float(done))):
-            buf[key][slot] = value
+        after, done = _reference_env_step(t, buf, writes % capacity, view, goal, action)
         writes, steps, view = writes + 1, steps + 1, after
         if done or steps >= 100:
             view, goal, steps = reset()
