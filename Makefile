@@ -6,7 +6,8 @@ export JAX_PLATFORMS ?= cpu
 # Two XLA devices on the CPU: sweeps shard their runs over both cores.
 export JAX_NUM_CPU_DEVICES ?= 2
 
-.PHONY: setup precompute train-all test bench report clean-results
+
+.PHONY: setup setup-bench precompute train-all test bench report clean-results
 
 setup: $(VENV)/.installed
 
@@ -15,6 +16,10 @@ $(VENV)/.installed: pyproject.toml
 	$(VENV)/bin/pip install -q --upgrade pip
 	$(VENV)/bin/pip install -q -e '.[dev]'
 	touch $@
+
+# Optional: PyTorch (CPU) for the reference columns of `make bench`; without it those columns are empty.
+setup-bench: setup
+	$(VENV)/bin/pip install -q -e '.[dev,bench]'
 
 precompute: setup
 	$(PY) -m aodjax.cli precompute

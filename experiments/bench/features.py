@@ -2,9 +2,11 @@
 
 ResNet-18 and ResNet-50 embeddings at their configured input sizes (precompute.pipeline's defaults:
 112 for the synthetic default ResNet-18, 224 for ResNet-50) on a seeded batch, on one XLA CPU device and sharded over two (each in its own subprocess with
-JAX_NUM_CPU_DEVICES=1 / 2), against torchvision's CPU forward of the same batch where torch is
-importable (here, or in the interpreter named by AODJAX_TORCH_PYTHON, e.g. a separate venv with torch;
-otherwise the reference is None). Target: at least as fast as torchvision (ratio >= 1).
+JAX_NUM_CPU_DEVICES=1 / 2), against PyTorch's CPU forward of the same network on the same batch where torch
+is importable (`make setup-bench` installs it; or the interpreter named by AODJAX_TORCH_PYTHON, e.g. a
+separate venv with torch and torchvision): torchvision's model where torchvision imports, else the same
+layers built from torch.nn (`torch_resnet`); otherwise the reference is None. Target: at least as fast
+as torchvision (ratio >= 1).
 Also records precompute_total_s from the last pipeline run's meta.json (data/bundles/synthetic-avd).
 
 This module imports neither jax nor torch at the top, so the torch side runs in a torch-only venv:
@@ -49,18 +51,57 @@ def jax_rate(name: str, size: int, batch: int, repeats: int) -> dict:
     return {"devices": backbone.num_devices, "images_per_s": _median_rate(lambda: backbone.embed(images), batch, repeats)}
 
 
+def torch_resnet(name: str):
+    """torchvision's ResNet-18 / ResNet-50 up to the global pool, built from torch.nn layer by layer (same
+    layers, shapes and FLOPs as torchvision.models.<name>): torchvision cannot be installed beside the CPU
+    build of torch that `make setup-bench` installs, and the forward's speed is torch's convolutions."""
+    from torch import nn
+
+    def conv_bn(cin, cout, kernel, stride=1):
+        return [nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=False), nn.BatchNorm2d(cout)]
+
+    class Block(nn.Module):
+        def __init__(self, cin, width, stride, bottleneck):
+            super().__init__()
+            cout = width * (4 if bottleneck else 1)
+            if bottleneck:
+                layers = [*conv_bn(cin, width, 1), nn.ReLU(), *conv_bn(width, width, 3, stride), nn.ReLU(),
+                          *conv_bn(width, cout, 1)]
+            else:
+                layers = [*conv_bn(cin, width, 3, stride), nn.ReLU(), *conv_bn(width, width, 3)]
+            self.body = nn.Sequential(*layers)
+            self.shortcut = (nn.Sequential(*conv_bn(cin, cout, 1, stride)) if stride != 1 or cin != cout
+                             else nn.Identity())
+
+        def forward(self, x):
+            return (self.body(x) + self.shortcut(x)).relu()
+
+    blocks, bottleneck = {"resnet18": ((2, 2, 2, 2), False), "resnet50": ((3, 4, 6, 3), True)}[name]
+    layers = [*conv_bn(3, 64, 7, 2), nn.ReLU(), nn.MaxPool2d(3, 2, 1)]
+    cin = 64
+    for stage, count in enumerate(blocks):
+        width = 64 * 2 ** stage
+        for i in range(count):
+            layers.append(Block(cin, width, 2 if stage and not i else 1, bottleneck))
+            cin = width * (4 if bottleneck else 1)
+    return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten()).eval()
+
+
 def torch_rate(name: str, size: int, batch: int, repeats: int) -> dict:
     import torch
-    import torchvision
     torch.set_num_threads(os.cpu_count())
-    model = getattr(torchvision.models, name)(weights=None).eval()
+    try:
+        import torchvision
+        model, built_by = getattr(torchvision.models, name)(weights=None).eval(), f"torchvision {torchvision.__version__}"
+    except ImportError:
+        model, built_by = torch_resnet(name), "torch.nn, torchvision's layers"
     images = torch.from_numpy(seeded_batch(size, batch).transpose(0, 3, 1, 2).copy())
 
     def forward():
         with torch.inference_mode():
             model(images)
 
-    return {"torch": torch.__version__, "threads": torch.get_num_threads(),
+    return {"torch": torch.__version__, "model": built_by, "threads": torch.get_num_threads(),
             "images_per_s": _median_rate(forward, batch, repeats)}
 
 
@@ -73,7 +114,6 @@ def _in_subprocess(python: str, flag: str, name: str, size: int, repeats: int, e
 def torch_reference(name: str, size: int, repeats: int) -> dict | None:
     try:
         import torch  # noqa: F401
-        import torchvision  # noqa: F401
         return torch_rate(name, size, BATCH, repeats)
     except ImportError:
         pass
@@ -95,11 +135,11 @@ def main(quick: bool = False) -> dict:
         reference = torch_reference(name, size, repeats)
         reference_rate = reference["images_per_s"] if reference else None
         print(f"features_{name} at {size}x{size}, batch {BATCH}: jax {ours[1]:.1f} img/s on 1 device, "
-              f"{ours[2]:.1f} on 2; torchvision "
+              f"{ours[2]:.1f} on 2; PyTorch "
               + (f"{reference_rate:.1f} img/s ({reference['threads']} threads)" if reference else "not installed"))
         entry = record_bench(f"features_{name}", ours[2], reference_rate, "images / s",
-                             f"torchvision {reference['torch']} CPU forward, same batch" if reference else
-                             "torchvision CPU forward (torch not installed: no reference)", 1.0,
+                             f"PyTorch {reference['torch']} CPU forward ({reference['model']}), same batch" if reference else
+                             "PyTorch CPU forward (torch not installed, `make setup-bench` installs it: no reference)", 1.0,
                              image_size=size, batch=BATCH, one_device=ours[1], two_devices=ours[2],
                              median_of=repeats)
         ratios[name] = entry["ratio"]
