@@ -255,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"aodjax {args.command}: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # e.g. a full disk or an unwritable results folder
-        print(f"aodjax {args.command}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"aodjax {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     return 0
 

@@ -28,8 +28,9 @@ import argparse
 import json
 import multiprocessing as mp
 import os
-import queue
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import cv2
@@ -341,24 +342,27 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     if tasks:
         context = mp.get_context("spawn")  # a fresh interpreter per process: no pybullet state inherited
         progress_queue = context.Queue()
-        with context.Pool(max(1, min(workers, len(tasks))), _worker_init, (progress_queue,)) as pool, \
+        # ProcessPoolExecutor, not multiprocessing.Pool: a worker that dies (killed, out of memory) breaks
+        # the pool with an error here instead of leaving its task waiting for ever.
+        with ProcessPoolExecutor(max(1, min(workers, len(tasks))), mp_context=context, initializer=_worker_init,
+                                 initargs=(progress_queue,)) as pool, \
                 tqdm(total=total, unit="img", desc="synthetic AVD", smoothing=0.1) as bar:
-            pending = [pool.apply_async(_run_task, (task,)) for task in tasks]
+            pending = {pool.submit(_run_task, task) for task in tasks}
             while pending:
-                try:
-                    bar.update(progress_queue.get(timeout=0.2))
-                except queue.Empty:
-                    pass
-                for result in [r for r in pending if r.ready()]:
-                    pending.remove(result)
-                    kind, name, value = result.get()  # re-raises a worker's exception here
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                while not progress_queue.empty():
+                    bar.update(progress_queue.get())
+                for result in done:
+                    try:
+                        kind, name, value = result.result()  # re-raises a worker's exception here
+                    except BrokenProcessPool:
+                        raise ChildProcessError("synthetic AVD: a rendering process died (killed, or out of memory?); "
+                                           "run again to continue from the finished scans") from None
                     if kind == "scan":
                         info["scans"][name] = value
                         write_json_atomic(root / RENDER_INFO_FILE, info)
                     else:
                         object_annotations.update(value)
-            while not progress_queue.empty():
-                bar.update(progress_queue.get())
     if not objects_done:
         write_json_atomic(objects_root / "annotations.json", dict(sorted(object_annotations.items())))
         write_json_atomic(objects_root / RENDER_INFO_FILE, {"settings": object_settings,
