@@ -188,14 +188,15 @@ def published_rows(table: str, label_key: str, scans) -> list[dict]:
     return out
 
 
-def _payload(reproduces: str, bundle, data: DataSettings, seeds, rows, published, summary, seconds, **extra):
+def _payload(reproduces: str, bundle, data: DataSettings, agent: dqn.Config, seeds, rows, published, summary, seconds, **extra):
     return {"paper": "TAM", "reproduces": reproduces,
             "dataset": {"name": bundle.path.name, "synthetic": bool(bundle.meta.get("synthetic", True)),
                         "bundle": str(data.bundle), "scans_train": list(data.train_scans),
                         "scans_test": list(data.test_scans), "state_space": data.state_space,
                         "normalisation": data.normalisation, "tasks": summary},
             "backbone": {"name": bundle.backbone, "weights": bundle.weights},
-            "seeds": len(seeds), "rows": rows, "published": published, "train_seconds": seconds, **extra}
+            "test_policy": agent.test_policy, "seeds": len(seeds), "rows": rows, "published": published,
+            "train_seconds": seconds, **extra}
 
 
 def _hparams(method: str, shared: dict, **overrides) -> dqn.HParams:
@@ -220,7 +221,7 @@ def methods_table(cfg: dict, out_dir: Path) -> Path:
     rows += floor_rows(sweep.floors, tam_data, agent, shared, seeds, cfg["run"].get("base_seed", 0), data.test_scans)
     reproduces = cfg["experiment"].get("reproduces", "")
     published = published_rows("Table 3", "method", data.test_scans) if reproduces == "Table 3" else []
-    payload = _payload(reproduces, bundle, data, seeds, rows, published, summary, seconds,
+    payload = _payload(reproduces, bundle, data, agent, seeds, rows, published, summary, seconds,
                        learning_steps=agent.chunk_steps * agent.num_chunks)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
 
@@ -235,7 +236,7 @@ def table5_oda(cfg: dict, out_dir: Path) -> Path:
     final = _final(result)
     rows = [r for i, (m, oda) in enumerate(grid)
             for r in test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda)]
-    payload = _payload("Table 5", bundle, data, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
+    payload = _payload("Table 5", bundle, data, agent, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
                        summary, seconds)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
 
@@ -252,7 +253,7 @@ def table6_state(cfg: dict, out_dir: Path) -> Path:
         final = _final(result)
         rows += [r for i, m in enumerate(sweep.methods) for r in
                  test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, state_space=space)]
-    payload = _payload("Table 6", bundle, data, seeds, rows,
+    payload = _payload("Table 6", bundle, data, agent, seeds, rows,
                        published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
 
@@ -278,7 +279,7 @@ def table7_fig8(cfg: dict, out_dir: Path) -> Path:
                      if r["metric"] == "SR" and r["budget"] == _default_budget(agent.budgets)]
     out = Path(out_dir)
     plot_fig8(rows, list(data.test_scans) + ["average"], sweep.methods, out / "tam_fig8.png")
-    payload = _payload("Table 7, Fig. 8", bundle, data, seeds, rows,
+    payload = _payload("Table 7, Fig. 8", bundle, data, agent, seeds, rows,
                        published_rows("Table 7", "method", data.test_scans), summary, seconds,
                        plots=["tam_fig8.png"], evaluation_steps=steps)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
@@ -303,13 +304,13 @@ def fig7(cfg: dict, out_dir: Path) -> Path:
             rows += [row(m, metric, values[:, k], step=int(t[k])) for k in range(len(t))]
     out = Path(out_dir)
     plot_fig7(rows, sweep.methods, out / "tam_fig7.png")
-    payload = _payload("Fig. 7", bundle, data, seeds, rows, [], summary, seconds, plots=["tam_fig7.png"])
+    payload = _payload("Fig. 7", bundle, data, agent, seeds, rows, [], summary, seconds, plots=["tam_fig7.png"])
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
 
 
 def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dict, seeds, base_seed: int,
                scans) -> list[dict]:
-    """Random and Forward (aodjax.agents.baselines) from every test task, one evaluation per seed."""
+    """The floors (aodjax.agents.baselines.BASELINES) from every test task, one evaluation per seed."""
     rows = []
     keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(base_seed), s))(np.asarray(seeds))
     env = tam_data.env.replace(oda=np.float32(shared.get("oda", 1.0)))
@@ -442,7 +443,8 @@ def _caption(doc) -> str:
         tasks = next(iter(tasks.values()))
     return (f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features "
             f"({doc['backbone']['weights']}), inputs normalised {d.get('normalisation', 'per_dimension')!r} "
-            f"(aodjax.agents.dqn.NORMALISATIONS); {tasks.get('train_tasks', '?')} training tasks, test tasks "
+            f"(aodjax.agents.dqn.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
+            f"(aodjax.agents.dqn.TEST_POLICIES); {tasks.get('train_tasks', '?')} training tasks, test tasks "
             f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {DEFAULT_BUDGET} moves "
             f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s.")
 

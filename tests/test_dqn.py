@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, NUM_MOVES, RIGHT, ROTATE_CW
-from aodjax.agents import dqn
+from aodjax.agents import baselines, dqn
 from aodjax.envs import aod
 
 GAMMA = 0.9
@@ -254,3 +254,60 @@ def test_balanced_normalisation_gives_box_and_feature_equal_variance_from_traini
     per_dimension, _, scale = dqn.normalise_state(features, train_views, boxes, "per_dimension")
     np.testing.assert_allclose(per_dimension[train_views].std(0), 1.0, rtol=1e-3)
     np.testing.assert_array_equal(scale, np.ones(4))
+
+
+def q_table_network(table: np.ndarray) -> dict:
+    """Network parameters whose Q-values on one-hot view features are table[view] (hidden = the one-hot)."""
+    views = table.shape[0]
+    return {"hidden": {"kernel": jnp.concatenate([jnp.eye(views), jnp.zeros((4, views))]), "bias": jnp.zeros(views)},
+            "advantage": {"kernel": jnp.asarray(table, jnp.float32), "bias": jnp.zeros(NUM_MOVES)},
+            "value": {"kernel": jnp.zeros((views, 1)), "bias": jnp.zeros(1)}}
+
+
+@pytest.mark.parametrize("test_policy, expected_sr", [("argmax", 0.0), ("argmax_no_undo", 1.0)])
+def test_no_undo_test_policy_breaks_the_reciprocating_loop(test_policy, expected_sr):
+    # 0 -forward-> 1, 1 -backward-> 0, 1 -right-> 2 (the end state); Q prefers the impossible rotate_cw,
+    # then forward at 0, backward then right at 1: plain argmax stays at 0 for ever, no_undo goes 0, 1, 2.
+    next_view = -np.ones((3, NUM_MOVES), np.int32)
+    next_view[0, FORWARD], next_view[1, BACKWARD], next_view[1, RIGHT] = 1, 0, 2
+    table = np.zeros((3, NUM_MOVES), np.float32)
+    table[0, FORWARD], table[1, BACKWARD], table[1, RIGHT] = 2.0, 2.0, 1.0
+    table[0, ROTATE_CW] = 5.0
+    env = env_params(next_view, np.full((3, 1), FORWARD), np.full((3, 1), 2), [0])
+    data = tam_data(env, np.eye(3))
+    trainer = dqn.make_train(dqn.Config(num_test_groups=1, budgets=(10,), test_policy=test_policy))
+    state = trainer.init(jax.random.key(0), dqn.hparams_for("DQN"), data).replace(params=q_table_network(table))
+    result = trainer.evaluate(state, dqn.hparams_for("DQN"), data)
+    np.testing.assert_allclose(result["SR"], [[expected_sr]])
+    if expected_sr:
+        np.testing.assert_allclose(result["AS"], [[2.0]])
+
+
+def test_test_policy_is_checked():
+    with pytest.raises(ValueError, match="test_policy"):
+        dqn.Config(test_policy="greedy")
+
+
+def no_undo_reference(mask, last):
+    """Plain Python: possible moves except INVERSE[last], all possible moves if that leaves none."""
+    inverse = {0: 1, 1: 0, 2: 3, 3: 2, 4: 5, 5: 4}
+    allowed = [bool(m) and not (last >= 0 and a == inverse[last]) for a, m in enumerate(mask)]
+    return allowed if any(allowed) else [bool(m) for m in mask]
+
+
+def test_no_undo_moves_and_its_random_floor_against_plain_python():
+    rng = np.random.default_rng(0)
+    cases = [(rng.random(NUM_MOVES) < 0.5, int(rng.integers(-1, NUM_MOVES))) for _ in range(40)]
+    cases += [(np.eye(NUM_MOVES, dtype=bool)[BACKWARD], FORWARD), (np.zeros(NUM_MOVES, bool), LEFT)]
+    for mask, last in cases:
+        obs = aod.Obs(view=jnp.int32(0), box=jnp.zeros(4), mask=jnp.asarray(mask),
+                      past_views=jnp.array([-1, -1, 0]), past_moves=jnp.array([-1, -1, last], jnp.int32))
+        allowed = no_undo_reference(mask, last)
+        np.testing.assert_array_equal(baselines.no_undo_moves(obs), allowed)
+        draws = jax.vmap(lambda k: baselines.random_no_undo_policy(None, k, obs, 0)[1])(
+            jax.random.split(jax.random.key(1), 600))
+        counts = np.bincount(np.asarray(draws), minlength=NUM_MOVES)
+        expected = np.asarray(allowed if any(allowed) else [True] * NUM_MOVES, float)
+        expected = 600 * expected / expected.sum()
+        assert (counts[expected == 0] == 0).all(), (mask, last, counts)
+        assert (np.abs(counts - expected)[expected > 0] < 5 * np.sqrt(expected[expected > 0])).all(), counts

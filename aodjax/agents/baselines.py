@@ -6,7 +6,8 @@ step"; "Forward: the robot takes forward action at each time step". Forward appl
 an impossible move itself (Sec. IV-B: "one of the remaining actions ... is selected ... and the forward
 is always the default selection", the env's REPLACEMENT_ORDER), so it does the same whether or not the
 env replaces impossible moves. Random draws uniformly over the six moves; an impossible draw is handled
-by the env as the env's config says.
+by the env as the env's config says. Random_no_undo is the floor of the TAM test policy "argmax_no_undo"
+(aodjax.agents.dqn): the same move rule, no_undo_moves, with a uniform draw in place of the Q-values.
 
 A policy is a pure function `act(carry, key, obs, t) -> (carry, action, extras)`: `carry` is whatever the
 policy remembers (None for the baselines), `extras` any per-step arrays it wants back (log-probabilities
@@ -21,7 +22,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from aodjax.actions import NUM_MOVES
+from aodjax.actions import INVERSE, NUM_MOVES
 from aodjax.envs import aod
 
 Policy = Callable[[Any, jax.Array, aod.Obs, jax.Array], tuple[Any, jax.Array, Any]]
@@ -38,7 +39,24 @@ def forward_policy(carry, key: jax.Array, obs: aod.Obs, t: jax.Array):
     return carry, order[jnp.argmax(obs.mask[order])], ()
 
 
-BASELINES: dict[str, Policy] = {"Random": random_policy, "Forward": forward_policy}
+def no_undo_moves(obs: aod.Obs) -> jax.Array:
+    """bool [6]: the possible moves (obs.mask) other than the inverse of the last move (GMES's rule against
+    reciprocating moves, Algorithm 2); the inverse stays allowed when it is the only possible move."""
+    last = obs.past_moves[-1]
+    undo = (last >= 0) & (jnp.arange(NUM_MOVES) == jnp.asarray(INVERSE)[jnp.maximum(last, 0)])
+    allowed = obs.mask & ~undo
+    return jnp.where(allowed.any(), allowed, obs.mask)
+
+
+def random_no_undo_policy(carry, key: jax.Array, obs: aod.Obs, t: jax.Array):
+    """Random over no_undo_moves (uniformly; any move when none is possible)."""
+    allowed = no_undo_moves(obs)
+    allowed = jnp.where(allowed.any(), allowed, True)
+    return carry, jax.random.categorical(key, jnp.where(allowed, 0.0, -jnp.inf)).astype(jnp.int32), ()
+
+
+BASELINES: dict[str, Policy] = {"Random": random_policy, "Forward": forward_policy,
+                                "Random_no_undo": random_no_undo_policy}
 
 
 class Episode(NamedTuple):

@@ -29,6 +29,14 @@ N_s > 2000, so they only fill the memory); every chunk then runs `chunk_steps` a
 step = one environment step + one minibatch update. Table 3 = 10 chunks of 465 = 4650 learning steps;
 Fig. 8 evaluates after every chunk.
 
+Test policy (Config.test_policy; the paper does not print one): "argmax" = greedy over the six Q-values;
+"argmax_no_undo" (our default) = greedy over the possible moves (obs.mask) other than the inverse of the
+last move (baselines.no_undo_moves, GMES's own rule against reciprocating moves). The state (feature, box)
+is Markov and the plain greedy policy deterministic (ODA 1), so one impossible move (stay, same state) or
+one A -> B -> A pair repeats until the budget ends: on the synthetic default these two loops are ~all of
+plain argmax's failures, and even a supervised a_max classifier (an upper bound of what the Q-network can
+learn from these features) is below Random under plain argmax (docs in results/report.md, issue 5).
+
 Action memory readings (papers.md): `literal` keeps action_list and continue_search for the whole
 episode as printed; `per_state` gives them to the current view: both are reset (list full, flag down)
 whenever the view changes, so only the moves already tried from this view without leaving it (the
@@ -49,6 +57,7 @@ import optax
 from flax import struct
 
 from aodjax.actions import NUM_MOVES
+from aodjax.agents.baselines import no_undo_moves
 from aodjax.envs import aod
 from aodjax.gmes import exclusion_counts, graph_gmes
 from aodjax.graph import ViewGraph
@@ -70,6 +79,7 @@ METHODS = {
     "TAM_per_state": dict(double=False, dueling=False, action_memory=MEMORY_PER_STATE),
     "TAM_literal": dict(double=False, dueling=False, action_memory=MEMORY_LITERAL),
 }
+TEST_POLICIES = ("argmax", "argmax_no_undo")
 STATE_SPACES = {"rgb+box": ("rgb",), "depth+box": ("depth",), "rgb+depth+box": ("rgb", "depth")}
 
 
@@ -86,12 +96,15 @@ class Config:
     num_chunks: int = 10             # 10 x 465 = the 4650 learning steps of Table 3
     budgets: tuple[int, ...] = (25, 50, 100)  # test move budgets; SR/AS/SPL reported at each
     num_test_groups: int = 2         # test scans (Home_001_2, Home_005_2), rows of the test metrics
+    test_policy: str = "argmax_no_undo"   # TEST_POLICIES (module docstring); "argmax" = plain greedy
 
     def __post_init__(self):
         if min(self.hidden, self.batch_size, self.memory_size, self.chunk_steps, self.num_chunks) < 1:
             raise ValueError("hidden, batch_size, memory_size, chunk_steps and num_chunks must be >= 1")
         if not 1 <= self.learning_starts or self.target_sync < 1 or not self.budgets:
             raise ValueError("learning_starts and target_sync must be >= 1 and budgets not empty")
+        if self.test_policy not in TEST_POLICIES:
+            raise ValueError(f"test_policy {self.test_policy!r}, expected one of {', '.join(TEST_POLICIES)}")
 
 
 @struct.dataclass
@@ -357,11 +370,14 @@ def make_train(config: Config = Config()) -> Trainer:
         return state, metrics
 
     def evaluate(state: TrainState, hparams: HParams, data: TamData) -> dict:
-        """Greedy from every test task; SR, AS, SPL per test scan and budget, optimal AS per scan."""
+        """Config.test_policy from every test task; SR, AS, SPL per test scan and budget, optimal AS per scan."""
         embedded = embed_views(state.params, data.features)       # the feature part once per view
 
         def greedy(key, obs):
-            return jnp.argmax(q_head(state.params, embedded[obs.view], network_box(data, obs.box), hparams.dueling))
+            q = q_head(state.params, embedded[obs.view], network_box(data, obs.box), hparams.dueling)
+            if config.test_policy == "argmax_no_undo":
+                q = jnp.where(no_undo_moves(obs), q, -jnp.inf)
+            return jnp.argmax(q)
 
         key = jax.random.fold_in(state.key, 0x7e57)
         steps = steps_to_end(greedy, key, training_env(hparams, data), data.test_view, data.test_target,
