@@ -258,3 +258,33 @@ def test_config_is_static_and_hashable():
     _, state = reset_to_jit(params, EnvConfig(), 0, 0, jax.random.key(0))
     with pytest.raises(ValueError, match="reward"):
         jax.eval_shape(functools.partial(step, config=EnvConfig(reward="other")), jax.random.key(0), state, 0, params)
+
+
+def test_auto_reset_restarts_only_the_ended_envs():
+    """Over many steps of a batch: where an episode ended the state and observation are reset_to's for one
+    of the tasks, elsewhere they are step's; with oda = 1 the observations carry the true boxes."""
+    params = with_leaves(random_params(), max_steps=3)
+    config = EnvConfig(reward="history", end_on_revisit=True)
+    batch = 32
+    _, states = reset_batch(jax.random.split(jax.random.key(7), batch), params, config)
+    batched_auto_reset = jax.jit(jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None)), static_argnums=4)
+    batched_step = jax.jit(jax.vmap(step, in_axes=(0, 0, 0, None, None)), static_argnums=4)
+    tasks = set(zip(np.asarray(params.task_view).tolist(), np.asarray(params.task_target).tolist()))
+    restarted = continued = 0
+    for t in range(6):
+        keys = jax.random.split(jax.random.key(100 + t), batch)
+        actions = jax.random.randint(jax.random.key(200 + t), (batch,), 0, 6)
+        obs, new_states, _, terminated, truncated, info = batched_auto_reset(keys, states, actions, params, config)
+        stepped_obs, stepped, *_ = batched_step(keys, states, actions, params, config)
+        jax.tree.map(np.testing.assert_array_equal, info["final_obs"], stepped_obs)
+        for i in np.flatnonzero(~np.asarray(terminated | truncated)):
+            jax.tree.map(lambda a, b: np.testing.assert_array_equal(a[i], b[i]), (obs, new_states), (stepped_obs, stepped))
+            continued += 1
+        for i in np.flatnonzero(np.asarray(terminated | truncated)):
+            view, target = int(new_states.view[i]), int(new_states.target[i])
+            assert (view, target) in tasks
+            expected = reset_to_jit(params, config, view, target, jax.random.key(0))
+            jax.tree.map(lambda a, b: np.testing.assert_array_equal(a[i], b), (obs, new_states), expected)
+            restarted += 1
+        states = new_states
+    assert restarted and continued

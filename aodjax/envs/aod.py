@@ -143,6 +143,12 @@ def observed_box(key: jax.Array, params: EnvParams, view: jax.Array, target: jax
     return jax.lax.cond(params.oda < 1, detect, lambda _: box, key)
 
 
+def _ring_set(ring: jax.Array, slot: jax.Array, value: jax.Array) -> jax.Array:
+    """ring.at[slot].set(value) as a select: under vmap, a scatter with one index per env is a serial
+    loop on the CPU, the select a fused vector operation."""
+    return jnp.where(jnp.arange(ring.shape[0]) == slot, value, ring)
+
+
 def _observe(key: jax.Array, state: EnvState, params: EnvParams) -> Obs:
     return Obs(view=state.view, box=observed_box(key, params, state.view, state.target),
                mask=params.next[state.view] >= 0, past_views=state.past_views, past_moves=state.past_moves)
@@ -157,19 +163,23 @@ def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.
                      initial_score=params.score[view, target], steps=jnp.zeros((), jnp.int32),
                      past_views=jnp.full((config.history_len,), -1, jnp.int32),
                      past_moves=jnp.full((config.history_len,), -1, jnp.int32),
-                     visited=jnp.full((config.max_visited,), -1, jnp.int32).at[0].set(view))
+                     visited=_ring_set(jnp.full((config.max_visited,), -1, jnp.int32), 0, view))
     return _observe(key, state, params), state
 
 
-def _reset_drawn(task_key: jax.Array, obs_key: jax.Array, params: EnvParams, config: EnvConfig
-                 ) -> tuple[Obs, EnvState]:
-    task = jax.random.randint(task_key, (), 0, params.task_view.shape[0])
-    return reset_to(params, config, params.task_view[task], params.task_target[task], obs_key)
+def _draw_task(task_key: jax.Array, params: EnvParams) -> jax.Array:
+    """A task index uniform over the M tasks: the first word of task_key (itself a threefry output)
+    modulo M, bias below M / 2^32. auto_reset draws one for every env at every step, and on the CPU each
+    threefry call under vmap is a rolled while loop of fixed cost (tens of microseconds per batch step);
+    jax.random.bits would hash once more, jax.random.randint four times."""
+    word = jax.random.key_data(task_key).reshape(-1)[0]
+    return (word % jnp.uint32(params.task_view.shape[0])).astype(jnp.int32)
 
 
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
     """Start a task drawn uniformly from params.task_view / task_target."""
-    return _reset_drawn(jax.random.fold_in(key, 0), jax.random.fold_in(key, 1), params, config)
+    task = _draw_task(jax.random.fold_in(key, 0), params)
+    return reset_to(params, config, params.task_view[task], params.task_target[task], jax.random.fold_in(key, 1))
 
 
 def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
@@ -208,7 +218,7 @@ def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, 
         view=view, steps=steps,
         past_views=jnp.concatenate([state.past_views, state.view[None]])[1:],
         past_moves=jnp.concatenate([state.past_moves, action[None]])[1:],
-        visited=state.visited.at[steps % config.max_visited].set(view))
+        visited=_ring_set(state.visited, steps % config.max_visited, view))
     info = {"success": success, "moved": moved, "executed_action": action, "revisit": revisit, "score": score}
     return _observe(key, state, params), state, reward.astype(jnp.float32), terminated, truncated, info
 
@@ -217,11 +227,24 @@ def auto_reset(key: jax.Array, state: EnvState, action: jax.Array, params: EnvPa
                ) -> tuple[Obs, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
     """step, then (as gymnax) a fresh task from reset where the episode ended; the observation before
     the reset is info["final_obs"] (for bootstrapping a truncated episode)."""
-    step_key, task_key, obs_key = (jax.random.fold_in(key, i) for i in range(3))
+    step_key, obs_key = _noise_keys(key, params)
     obs, next_state, reward, terminated, truncated, info = step(step_key, state, action, params, config)
-    reset_obs, reset_state = _reset_drawn(task_key, obs_key, params, config)
     done = terminated | truncated
+    task = _draw_task(jax.random.fold_in(key, 1), params)
+    # Envs that go on pass their own (view, target) through reset_to and discard the result: its gathers
+    # then read the rows the step has just read, and only the envs that start a task read random places of
+    # the large tables (cache misses that were the largest part of a step when every env read them).
+    reset_obs, reset_state = reset_to(params, config, jnp.where(done, params.task_view[task], next_state.view),
+                                      jnp.where(done, params.task_target[task], next_state.target), obs_key)
     pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
     info = {**info, "final_obs": obs}
     return (jax.tree.map(pick, reset_obs, obs), jax.tree.map(pick, reset_state, next_state),
             reward, terminated, truncated, info)
+
+
+def _noise_keys(key: jax.Array, params: EnvParams) -> tuple[jax.Array, jax.Array]:
+    """The keys of auto_reset's two ODA draws (the step's observation, the reset's), derived only where
+    the detector is noisy: with oda = 1 observed_box draws nothing, the keys go unused, and each
+    derivation would be a threefry while loop per step on the CPU."""
+    derive = lambda key: (jax.random.fold_in(key, 0), jax.random.fold_in(key, 2))  # noqa: E731
+    return jax.lax.cond(params.oda < 1, derive, lambda key: (key, key), key)

@@ -14,6 +14,7 @@ The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -212,7 +213,11 @@ def _median_time(fn, repeats: int) -> tuple[float, float]:
 
 
 def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
-    """Env steps per second of the scanned jit(vmap(auto_reset)) on all visible XLA devices."""
+    """Env steps per second of jit(vmap(auto_reset)) on all visible XLA devices: each call scans
+    STEPS_PER_CALL steps of NUM_ENVS envs; the random moves and the per-env step keys of the whole call
+    are drawn up front in two batched calls (as an agent would draw its own), and each step consumes its
+    observation (visible target and a possible move, as python_walk counts) and its reward, so that XLA
+    cannot drop the work of observing. With several devices the env batch is split over them."""
     import jax
     import jax.numpy as jnp
     from jax.sharding import AxisType, NamedSharding, PartitionSpec
@@ -223,23 +228,29 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
     params = make_env_params(graph, max_steps=MAX_STEPS)
     devices = jax.devices()
     mesh = jax.make_mesh((len(devices),), ("env",), axis_types=(AxisType.Auto,))
-    batch = NamedSharding(mesh, PartitionSpec("env"))
-    reset_keys = jax.device_put(jax.random.split(jax.random.key(0), NUM_ENVS), batch)
+    by_env = NamedSharding(mesh, PartitionSpec("env"))
+    by_env_per_step = NamedSharding(mesh, PartitionSpec(None, "env"))
+    params = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
+    reset_keys = jax.device_put(jax.random.split(jax.random.key(0), NUM_ENVS), by_env)
     _, states = jax.jit(jax.vmap(reset, in_axes=(0, None, None)), static_argnums=2)(reset_keys, params, config)
+    env_step = jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None))
 
-    @jax.jit
+    @functools.partial(jax.jit, donate_argnums=1)
     def rollout(key, states, params):
-        def one_step(carry, _):
-            key, states = carry
-            key, action_key, env_key = jax.random.split(key, 3)
-            shard = lambda x: jax.lax.with_sharding_constraint(x, batch)  # noqa: E731
-            actions = shard(jax.random.randint(action_key, (NUM_ENVS,), 0, 6))
-            env_keys = shard(jax.vmap(jax.random.fold_in, in_axes=(None, 0))(env_key, jnp.arange(NUM_ENVS)))
-            _, states, reward, *_ = jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None))(
-                env_keys, states, actions, params, config)
-            return (key, states), reward.sum()
-        (key, states), rewards = jax.lax.scan(one_step, (key, states), None, length=STEPS_PER_CALL)
-        return key, states, rewards.sum()
+        key, action_key, env_key = jax.random.split(key, 3)
+        split_over_envs = functools.partial(jax.lax.with_sharding_constraint, shardings=by_env_per_step)
+        actions = split_over_envs(jax.random.randint(action_key, (STEPS_PER_CALL, NUM_ENVS), 0, 6))
+        env_keys = split_over_envs(jax.random.split(env_key, (STEPS_PER_CALL, NUM_ENVS)))
+
+        def one_step(carry, keys_and_actions):
+            states, per_env_total = carry
+            keys, actions = keys_and_actions
+            obs, states, reward, *_ = env_step(keys, states, actions, params, config)
+            visible = (obs.box[:, 2] > 0) & obs.mask.any(-1)
+            return (states, per_env_total + reward + visible), None
+        # totals stay per env until the end: a per-step sum over envs would synchronise the devices each step
+        (states, per_env_total), _ = jax.lax.scan(one_step, (states, jnp.zeros(NUM_ENVS)), (env_keys, actions))
+        return key, states, per_env_total.sum()
 
     carry = [jax.random.key(1), states]
 
@@ -247,10 +258,13 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
         carry[0], carry[1], total = rollout(carry[0], carry[1], params)
         total.block_until_ready()
 
-    call()  # compile
+    start = time.perf_counter()
+    call()
+    compile_seconds = time.perf_counter() - start
     seconds, cpu_seconds = _median_time(call, repeats)
     steps = NUM_ENVS * STEPS_PER_CALL
-    return {"devices": len(devices), "steps_per_s": steps / seconds, "steps_per_cpu_s": steps / cpu_seconds}
+    return {"devices": len(devices), "steps_per_s": steps / seconds, "steps_per_cpu_s": steps / cpu_seconds,
+            "first_call_s": compile_seconds}
 
 
 def _env_rate_in_subprocess(num_devices: int, repeats: int) -> dict:
