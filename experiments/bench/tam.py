@@ -4,7 +4,8 @@
     minibatch-64 update, Trainer.chunk), for 1, 8, 32 and 128 seeds trained together under
     jit(vmap(...)), on one XLA CPU device and sharded over two (each in its own subprocess with
     JAX_NUM_CPU_DEVICES=1 / 2; with two, the seed axis is sharded over a Mesh with AxisType.Auto),
-    against a straightforward reference DQN: PyTorch when importable, else NumPy, with the same network
+    against straightforward reference DQN loops, PyTorch (when importable: the reference of the target)
+    and NumPy (always run, the fallback reference), with the same network
     (concat(feature, box) -> 64 ReLU -> 6), the same replay memory of view indices, minibatch 64,
     RMSProp, the same environment tables, one seed at a time in a Python loop.
     Target: >= 10x the reference at 32 seeds (512-d features, two XLA devices).
@@ -150,26 +151,26 @@ def update_flops(feature_dim: int, batch: int = BATCH, hidden: int = HIDDEN, mov
 
 
 # -------------------------------------------------------------------------------------- reference
-def reference_rate(quick: bool) -> tuple[float, str]:
-    """Agent steps per second of the straightforward loop (module docstring), one seed, run in a
-    subprocess with one BLAS / torch thread (its fastest setting here: with two threads, OpenBLAS's
-    small matmuls collapse on a shared 2-core machine)."""
+def reference_rates(quick: bool) -> dict[str, float]:
+    """Agent steps per second of the straightforward loops (module docstring), one seed: {"pytorch": ...,
+    "numpy": ...} ("pytorch" only when torch imports), run in a subprocess with one BLAS / torch thread
+    (their fastest setting here: with two threads, the small matmuls collapse on a shared 2-core machine)."""
     threads = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     cmd = [sys.executable, "-m", "experiments.bench.tam", "--reference"] + (["--quick"] if quick else [])
     done = subprocess.run(cmd, env={**os.environ, **threads}, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"bench reference failed:\n{done.stderr[-2000:]}")
-    rate, reference_is = json.loads(done.stdout.strip().splitlines()[-1])
-    return rate, reference_is + "; one BLAS thread"
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _reference_in_process(quick: bool) -> tuple[float, str]:
+def _reference_in_process(quick: bool) -> dict[str, float]:
+    rates = {"numpy": _numpy_reference(quick)}
     try:
         import torch  # noqa: F401
-        return _torch_reference(quick), "PyTorch DQN loop, one seed at a time (same net, buffer, batch)"
     except ImportError:
-        return _numpy_reference(quick), ("NumPy DQN loop, one seed at a time (same net, replay of view "
-                                         "indices, minibatch 64, RMSProp; PyTorch is not installed)")
+        return rates
+    torch.set_num_threads(1)
+    return {"pytorch": _torch_reference(quick), **rates}
 
 
 def _reference_tables():
@@ -327,9 +328,14 @@ def main(quick: bool = False) -> dict:
     from aodjax.results import record_bench
     _, _, source = bench_inputs()
     results = {devices: _run_worker(devices, quick) for devices in (1, 2)}
-    reference, reference_is = reference_rate(quick)
+    references = reference_rates(quick)
+    if "pytorch" in references:
+        reference, reference_is = references["pytorch"], "PyTorch DQN loop, one seed at a time"
+    else:
+        reference, reference_is = references["numpy"], "NumPy DQN loop (fallback: PyTorch is not installed)"
+    reference_is += " (same net, replay of view indices, minibatch 64, RMSProp); one BLAS / torch thread"
     print(f"data: {source}")
-    print(f"reference ({reference_is}): {reference:,.0f} agent steps/s")
+    print(", ".join(f"reference {k} loop: {v:,.0f} agent steps/s" for k, v in references.items()))
     for devices, r in results.items():
         rates = ", ".join(f"{s} seeds {v:,.0f}" if v else f"{s} seeds n/a" for s, v in r["throughput"].items())
         print(f"ours, {devices} XLA device(s): {rates} agent steps/s")
@@ -341,7 +347,7 @@ def main(quick: bool = False) -> dict:
           f"{(update['flops_per_update_xla'] or float('nan')) / 1e6:.1f}); dense matmul {matmul / 1e9:.2f} GFLOP/s")
     throughput = {f"{d}_devices": r["throughput"] for d, r in results.items()}
     record_bench("tam_train_32_seeds", best, reference, "agent steps/s", reference_is, 10,
-                 throughput=throughput, data=source, feature_dim=FEATURE_DIM, quick=quick)
+                 throughput=throughput, references=references, data=source, feature_dim=FEATURE_DIM, quick=quick)
     record_bench("tam_update_flops", update["flop_per_s"], matmul, "FLOP/s",
                  f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices", 0.5,
                  update=update, matmul={d: r["matmul"] for d, r in results.items()}, quick=quick)
