@@ -27,7 +27,9 @@ from aodjax.envs import germs
 from aodjax.results import mean_ci95, row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
 
-METHODS = ("DQL", "Random", "Sequential")
+METHODS = ("DQL", "Random", "Sequential", "Random-new")
+# Random-new: uniform over the rotations that reach a frame not fused yet: Random on DQL's action set when
+# [dql] revisits = "masked" (beyond the paper, which compares with Random and Sequential only).
 # The paper's Table 2 (real GERMS; germs-format.md): steps to reach each accuracy, None = not within 30.
 PAPER_TABLE2 = {
     ("right", "Sequential"): (18, 30, None, None, None), ("right", "Random"): (2, 4, 6, 10, None),
@@ -91,7 +93,7 @@ def accuracy_curves(cfg: dict) -> dict:
                             dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
     if cache_key in _CURVES:
         return _CURVES[cache_key]
-    curves, datasets, timings, cpu_timings = {}, {}, {}, {}
+    curves, distinct, datasets, timings, cpu_timings = {}, {}, {}, {}, {}
     for arm in data_settings.arms:
         train_set, test_set, datasets[arm] = load_data(data_settings, arm)
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
@@ -104,18 +106,24 @@ def accuracy_curves(cfg: dict) -> dict:
                                                                        end="\n" if done == total else "", flush=True))
         timings[arm] = round(time.perf_counter() - start, 1)
         cpu_timings[arm] = round(time.process_time() - cpu_start, 1)
-        dql_curves = np.asarray(result.evaluations["accuracy"][:, -1])
         random_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(run.get("base_seed", 0) + 1), s))(
             np.asarray(seeds))
         # the test tracks are an argument, not a closed-over constant XLA would fold into the program
-        random = jax.jit(jax.vmap(lambda k, test: germs_baselines.random_accuracy(k, test, config.env,
-                                                                                  config.eval_steps),
-                                  in_axes=(0, None)))(random_keys, data.test)
+        random, random_new = (jax.jit(jax.vmap(
+            lambda k, test, revisits=revisits: germs_baselines.random_curves(k, test, config.env, config.eval_steps,
+                                                                             revisits),
+            in_axes=(0, None)))(random_keys, data.test) for revisits in ("allowed", "masked"))
         sequential = germs_baselines.sequential_accuracy(data.test, config.eval_steps)
-        curves[arm] = {"DQL": dql_curves, "Random": np.asarray(random),
+        evaluation = {name: np.asarray(v[:, -1]) for name, v in result.evaluations.items()}
+        curves[arm] = {"DQL": evaluation["accuracy"], "Random": np.asarray(random["accuracy"]),
+                       "Random-new": np.asarray(random_new["accuracy"]),
                        "Sequential": np.asarray(sequential)[None]}          # deterministic: one value per step
+        # frames fused after k moves: how much each policy has seen (Sequential: k + 1)
+        distinct[arm] = {"DQL": evaluation["distinct_frames"], "Random": np.asarray(random["distinct_frames"]),
+                         "Random-new": np.asarray(random_new["distinct_frames"]),
+                         "Sequential": np.arange(config.eval_steps + 1, dtype=np.float32)[None] + 1}
         curves[arm]["train_metrics"] = jax.tree.map(np.asarray, result.metrics)
-    _CURVES[cache_key] = {"curves": curves, "datasets": datasets, "config": config, "hparams": hparams,
+    _CURVES[cache_key] = {"curves": curves, "distinct_frames": distinct, "datasets": datasets, "config": config, "hparams": hparams,
                           "seeds": seeds, "data": data_settings, "train_seconds": timings,
                           "train_cpu_seconds": cpu_timings, "devices": jax.device_count()}
     return _CURVES[cache_key]
@@ -144,6 +152,8 @@ def fig7(cfg: dict, out_dir: Path) -> Path:
         for method in METHODS:
             for step in range(by_method[method].shape[1]):
                 rows.append(row(method, "accuracy", by_method[method][:, step], arm=arm, step=step))
+                rows.append(row(method, "distinct_frames", run["distinct_frames"][arm][method][:, step],
+                                arm=arm, step=step))
     name = cfg["run"].get("results_name", cfg["experiment"]["name"])
     plot_fig7(run, out_dir / f"{name}.png")
     return write_experiment(name, _payload(cfg, run, "Fig. 7", rows, []), out_dir)
@@ -157,7 +167,7 @@ def plot_fig7(run: dict, path: Path) -> Path:
     arms = list(run["curves"])
     fig, axes = plt.subplots(1, len(arms), figsize=(5 * len(arms), 3.6), sharey=True, squeeze=False)
     for ax, arm in zip(axes[0], arms):
-        for method, colour in zip(METHODS, ("tab:red", "tab:blue", "tab:green")):
+        for method, colour in zip(METHODS, ("tab:red", "tab:blue", "tab:green", "tab:gray")):
             stats = [mean_ci95(c) for c in run["curves"][arm][method].T]
             mean, ci = np.array([s[0] for s in stats]), np.nan_to_num(np.array([s[1] for s in stats]))
             steps = np.arange(len(mean))
@@ -222,7 +232,8 @@ def report_section(results_dir) -> str:
                   f"![Fig. 7](germs_fig7.png)", "",
                   "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
                   "|---|---|" + "---|" * len(steps_shown)]
-        cells = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"]}
+        cells = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"] if r["metric"] == "accuracy"}
+        frames = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"] if r["metric"] == "distinct_frames"}
         for arm in doc["dataset"]["arms"]:
             for method in METHODS:
                 values = []
@@ -235,6 +246,23 @@ def report_section(results_dir) -> str:
                     else:
                         values.append(f"{100 * r['mean']:.1f}")
                 lines.append(f"| {arm} | {method} | " + " | ".join(values) + " |")
+        if frames:
+            lines += ["", "Distinct frames fused after k steps (mean over start frames and seeds):", "",
+                      "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
+                      "|---|---|" + "---|" * len(steps_shown)]
+            lines += [f"| {arm} | {method} | " + " | ".join(f"{frames[(arm, method, k)]['mean']:.1f}"
+                                                           for k in steps_shown) + " |"
+                      for arm in doc["dataset"]["arms"] for method in METHODS if (arm, method, 0) in frames]
+        dql_config = doc["config"]["dql"]
+        defaults = {f.name: f.default for f in dataclasses.fields(dql.Config)}
+        departures = [f"`{key} = {value}` (default `{defaults[key]}`)" for key, value in dql_config.items()
+                      if key in defaults and key != "num_chunks" and value != defaults[key]]
+        hparams = {f.name: f.default for f in dataclasses.fields(dql.HParams)}
+        departures += [f"`{key} = {value:g}` (default `{hparams[key]:g}`)"
+                       for key, value in doc["config"]["hparams"].items() if value != hparams.get(key, value)]
+        lines += ["", "DQL settings that differ from the defaults of aodjax/agents/dql.py (the defaults are the "
+                  "paper's, the width the public code's; the config file says why each differs): "
+                  + ", ".join(departures) + "."]
         cpu = doc.get("train_cpu_seconds_per_arm", {})
         lines += ["", "Sequential is deterministic (one value per step). Step k = k wrist moves after the "
                   "first frame. Training time per arm (all seeds, one sweep over "

@@ -36,13 +36,28 @@ def test_dql_learns_the_best_rotation():
     trainer = dql.make_train(config)
     state, metrics = jax.jit(trainer.train)(jax.random.key(0), hparams, data)
     accuracy = np.asarray(jax.jit(trainer.evaluate)(state, hparams, data)["accuracy"])
-    random = np.asarray(germs_baselines.random_accuracy(jax.random.key(1), data.test, config.env, 4))
+    random = np.asarray(germs_baselines.random_curves(jax.random.key(1), data.test, config.env, 4)["accuracy"])
     assert np.isfinite(np.asarray(metrics["loss"])).all()
     assert accuracy[0] == random[0]                 # the same first frames
     assert accuracy[3] > 0.85 and accuracy[3] > random[3] + 0.4, (accuracy, random)
     # the greedy policy from the first frames is +pi/4 (action 9)
     q = trainer_q(trainer, state, config, data)
     assert np.mean(np.argmax(q, axis=1) == 9) > 0.9
+
+
+def test_dql_with_this_projects_settings_learns_the_probe():
+    """Minibatch-mean gradient, each distinct frame fused once, moves to fused frames masked: still +pi/4 first."""
+    data = probe_data()
+    config = dql.Config(hidden=32, batch_size=64, iterations=400, num_chunks=2, eval_steps=4,
+                        batch_gradient="mean", fusion="new_frames", revisits="masked")
+    hparams = dql.HParams(lr=0.1, lr_decay_every=300.0, temperature=5.0)   # at temperature 1 it never explores
+    trainer = dql.make_train(config)
+    state, _ = jax.jit(trainer.train)(jax.random.key(0), hparams, data)
+    curves = jax.jit(trainer.evaluate)(state, hparams, data)
+    random = germs_baselines.random_curves(jax.random.key(1), data.test, config.env, 4)
+    assert float(curves["accuracy"][3]) > float(random["accuracy"][3]) + 0.3, (curves, random)
+    np.testing.assert_allclose(np.asarray(curves["distinct_frames"]), np.arange(1, 6))   # never a fused frame
+    assert np.mean(np.argmax(trainer_q(trainer, state, config, data), axis=1) == 9) > 0.9
 
 
 def trainer_q(trainer, state, config, data):

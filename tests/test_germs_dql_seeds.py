@@ -12,6 +12,12 @@ def test_vmap_over_seeds_equals_single_runs_and_seeds_differ():
                                   dql.HParams())
 
 
+def test_vmap_equals_single_runs_with_fused_frames_masked_and_pose_observed():
+    check_vmap_equals_single_runs(dql.Config(hidden=16, batch_size=8, iterations=10, num_chunks=2, eval_steps=3,
+                                             batch_gradient="mean", fusion="new_frames", revisits="masked",
+                                             observation="belief_and_pose"), dql.HParams(temperature=5.0))
+
+
 def check_vmap_equals_single_runs(config, hparams):
     data = probe_data()
     trainer = dql.make_train(config)

@@ -81,3 +81,65 @@ def test_step_follows_track_and_rewards():
         assert bool(info["correct"]) and float(reward) == (10.0 if reward_kind == "paper" else pytest.approx(0.0))
         _, state, reward, *_ = germs.step(jax.random.key(0), state, 0, params, config)  # -32 from 200 -> frame 2
         assert int(state.frame) == 2 and float(reward) == -10.0
+
+
+def line_tracks(num_frames=10, classes=3):
+    """One track, poses 0, 100, ..., frame k believes class k % classes most."""
+    poses = np.arange(num_frames, dtype=np.int32)[None] * 100
+    beliefs = np.full((1, num_frames, classes), 0.1, np.float32)
+    beliefs[0, np.arange(num_frames), np.arange(num_frames) % classes] = 0.8
+    beliefs /= beliefs.sum(-1, keepdims=True)
+    return germs.TrackSet(beliefs=beliefs, poses=poses, lengths=np.array([num_frames], np.int32),
+                          labels=np.array([1], np.int32), arms=np.zeros(1, np.int8),
+                          track_ids=np.zeros(1, np.int64), rows=np.arange(num_frames)[None],
+                          class_names=tuple("abcdefg"[:classes]))
+
+
+@pytest.mark.parametrize("fusion", ["every_move", "new_frames"])
+def test_fusion_rules_against_direct_product(fusion):
+    """A walk that runs into the low end (clamp) and comes back: every_move multiplies every frame reached,
+    new_frames each distinct frame once."""
+    tracks = line_tracks()
+    params = germs.make_env_params(tracks)
+    config = germs.EnvConfig(fusion=fusion)
+    actions = [4, 0, 4, 4, 7, 7, 0]            # -512, -32, -512, -512, +128, +128, -32 ticks
+    _, state = germs.reset_to(params, config, 0, 3)
+    frames = [3]
+    for a in actions:                          # each move starts from the pose of the frame reached
+        _, state, *_ = germs.step(jax.random.key(0), state, a, params, config)
+        pose = min(max(int(tracks.poses[0, frames[-1]]) + int(germs.ACTION_TICKS[a]), 0), 900)
+        frames.append(python_nearest(list(tracks.poses[0]), pose))
+        assert int(state.frame) == frames[-1]
+    counted = frames if fusion == "every_move" else sorted(set(frames))
+    product = np.prod(tracks.beliefs[0, counted].astype(np.float64), axis=0)
+    np.testing.assert_allclose(np.exp(state.log_belief), product / product.sum(), rtol=1e-4)
+    assert np.asarray(state.fused).nonzero()[0].tolist() == sorted(set(frames))
+
+
+def test_moves_to_new_frames_and_pose_observation_against_python():
+    tracks = line_tracks()
+    params = germs.make_env_params(tracks)
+    for rule in ("clamp", "wrap"):
+        config = germs.EnvConfig(range_rule=rule, fusion="new_frames", observation="belief_and_pose")
+        _, state = germs.reset_to(params, config, 0, 8)
+        for a in (0, 2, 7):                    # fused: 8, 7, 6 (or as the range rule takes it), ...
+            _, state, *_ = germs.step(jax.random.key(0), state, a, params, config)
+        fused = set(np.asarray(state.fused).nonzero()[0].tolist())
+        pose = int(tracks.poses[0, int(state.frame)])
+        for a, offset in enumerate(germs.ACTION_TICKS):
+            target = min(max(pose + offset, 0), 900) if rule == "clamp" else python_wrap(pose + offset, 0, 900)
+            want_new = python_nearest(list(tracks.poses[0]), target) not in fused
+            assert bool(germs.moves_to_new_frames(state, params, config)[a]) == want_new
+        observation = np.asarray(germs.observe(state, params, config))
+        assert observation.shape == (4,) and observation[3] == pytest.approx(pose / 900)
+        np.testing.assert_allclose(observation[:3], np.exp(state.log_belief))
+
+
+def test_evaluate_policy_counts_distinct_frames():
+    params = germs.make_env_params(line_tracks())
+    config = germs.EnvConfig(fusion="new_frames")
+    always_up = lambda key, state: jnp.int32(7)      # +128 ticks: one frame up, then the clamp at 900  # noqa: E731
+    curves = germs.evaluate_policy(jax.random.key(0), params, config, 4, always_up)
+    starts = np.arange(10)
+    want = [np.mean([len(set(min(s + j, 9) for j in range(k + 1))) for s in starts]) for k in range(5)]
+    np.testing.assert_allclose(np.asarray(curves["distinct_frames"]), want, rtol=1e-6)

@@ -13,6 +13,10 @@ Two variants (Config.variant; germs-format.md lists the differences):
   epsilon-greedy, also at test; target alpha (R + gamma max Q') + (1 - alpha) Q(B_t, a_t) with alpha and
   epsilon annealed over 20000 moves; RMSE loss; SGD with momentum 0.9 and weight decay 5e-4, lr floor
   1e-4. Use it with reward="margin" and range_rule="wrap" (public_code_config) for the code as published.
+
+Options beyond the paper (defaults = the paper; experiments/configs/germs_*.toml say which a run uses and
+why): batch_gradient "mean", fusion "new_frames" and observation "belief_and_pose" (aodjax/envs/germs.py),
+revisits "masked", and a game length other than 5 (e.g. the evaluation horizon).
 """
 
 from __future__ import annotations
@@ -40,6 +44,16 @@ class Config:
     eval_steps: int = 30               # test moves after the first frame (Fig. 7)
     range_rule: Literal["clamp", "wrap"] = "clamp"
     reward: Literal["paper", "margin"] = "paper"
+    # Sec. 3.2 updates with "the sum of their gradients" over the minibatch's games; with lr 0.01 that is a
+    # step 128 x the mean's, which on synthetic GERMS leaves every ReLU unit dead after the first 500
+    # iterations (Q = the output biases, one action everywhere). "mean": the minibatch mean (as DQL.py's RMSE).
+    batch_gradient: Literal["sum", "mean"] = "sum"
+    fusion: Literal["every_move", "new_frames"] = "every_move"            # germs.EnvConfig.fusion
+    observation: Literal["belief", "belief_and_pose"] = "belief"         # germs.EnvConfig.observation
+    # "allowed": any of the ten rotations (the paper). "masked": rotations that reach a frame already fused
+    # are not selected, in training and test, while any rotation reaches a new one (with fusion
+    # "new_frames" such a move adds nothing, and a greedy policy whose state did not change repeats it for ever).
+    revisits: Literal["allowed", "masked"] = "allowed"
 
     def __post_init__(self):
         if self.iterations % self.num_chunks:
@@ -47,7 +61,8 @@ class Config:
 
     @property
     def env(self) -> germs.EnvConfig:
-        return germs.EnvConfig(range_rule=self.range_rule, reward=self.reward, max_steps=self.eval_steps)
+        return germs.EnvConfig(range_rule=self.range_rule, reward=self.reward, max_steps=self.eval_steps,
+                               fusion=self.fusion, observation=self.observation)
 
 
 def public_code_config(**overrides) -> Config:
@@ -108,8 +123,7 @@ def make_train(config: Config) -> Trainer:
 
     def init(key, hparams, data):
         k_params, k_run = jax.random.split(key)
-        num_classes = data.train.log_beliefs.shape[-1]
-        params = network.init(k_params, jnp.zeros((num_classes,)))
+        params = network.init(k_params, jnp.zeros((germs.observation_size(data.train, env_config),)))
         return TrainState(params=params, velocity=jax.tree.map(jnp.zeros_like, params),
                           iteration=jnp.int32(0), key=k_run)
 
@@ -124,21 +138,30 @@ def make_train(config: Config) -> Trainer:
         epsilon = jnp.maximum(hparams.epsilon_min, 1.0 - moves / hparams.anneal_moves)
         return alpha, epsilon
 
+    def allowed_q(q, env_state, env_params):
+        """Q with the rotations that `revisits` excludes at -inf."""
+        if config.revisits == "allowed":
+            return q
+        new = germs.moves_to_new_frames(env_state, env_params, env_config)
+        return jnp.where(new | ~new.any(), q, -jnp.inf)
+
     def select_action(key, q, hparams, epsilon):
-        """Alg. 1 line 11, Action-Selection(Q(B_c, a)) for one game play."""
+        """Alg. 1 line 11, Action-Selection(Q(B_c, a)) for one game play (q: allowed_q)."""
         if not public:
             return jax.random.categorical(key, q / hparams.temperature)
         k_soft, k_explore, k_uniform = jax.random.split(key, 3)
-        shifted = q - q.min()
-        soft = jax.random.categorical(k_soft, jnp.log(jnp.where(shifted.sum() > 0, shifted, 1.0)))
-        uniform = jax.random.randint(k_uniform, (), 0, germs.NUM_ACTIONS)
+        allowed = jnp.isfinite(q)
+        shifted = jnp.where(allowed, q - jnp.min(jnp.where(allowed, q, jnp.inf)), 0.0)
+        soft = jax.random.categorical(k_soft, jnp.log(jnp.where(shifted.sum() > 0, shifted, allowed)))
+        uniform = jax.random.categorical(k_uniform, jnp.where(allowed, 0.0, -jnp.inf))
         return jnp.where(jax.random.uniform(k_explore) < epsilon, uniform, soft)
 
     def td_loss(params, beliefs, actions, targets):
         q_taken = jnp.take_along_axis(network.apply(params, beliefs), actions[:, None], axis=1)[:, 0]
         if public:
             return jnp.sqrt(jnp.mean((q_taken - targets) ** 2))          # DQL.py: RMSE over the minibatch
-        return 0.5 * jnp.sum((q_taken - targets) ** 2)                   # Eq. 3, gradients summed over games
+        squared = 0.5 * (q_taken - targets) ** 2                         # Eq. 3 for each game
+        return jnp.sum(squared) if config.batch_gradient == "sum" else jnp.mean(squared)
 
     def sgd(params, velocity, grads, lr, hparams):
         """W <- W - lambda g (Eq. 3); the public variant adds weight decay and momentum to g."""
@@ -146,6 +169,12 @@ def make_train(config: Config) -> Trainer:
                                 velocity, grads, params)
         params = jax.tree.map(lambda w, v: w - lr * v, params, velocity)
         return params, velocity
+
+    def observe(env_state, env_params):
+        return jax.vmap(germs.observe, in_axes=(0, None, None))(env_state, env_params, env_config)
+
+    def batch_allowed_q(q, env_state, env_params):
+        return jax.vmap(allowed_q, in_axes=(0, 0, None))(q, env_state, env_params)
 
     def iteration(carry, _, hparams, data):
         """One minibatch: game plays of config.game_length moves from batch_size start frames (Alg. 1 lines 4-18)."""
@@ -160,15 +189,17 @@ def make_train(config: Config) -> Trainer:
             key, move_index = xs
             moves = step_count * config.game_length + move_index
             alpha, epsilon = annealed(hparams, moves)
-            beliefs = jax.vmap(germs.observe)(env_state)                              # B_c, line 9
+            beliefs = observe(env_state, data.train)                                  # B_c, line 9
             q = network.apply(params, beliefs)                                        # line 10
+            q_allowed = batch_allowed_q(q, env_state, data.train)
             k_select, k_step = jax.random.split(key)
             actions = jax.vmap(select_action, in_axes=(0, 0, None, None))(
-                jax.random.split(k_select, config.batch_size), q, hparams, epsilon)   # line 11
+                jax.random.split(k_select, config.batch_size), q_allowed, hparams, epsilon)  # line 11
             step = jax.vmap(germs.step, in_axes=(0, 0, 0, None, None))
             _, next_state, rewards, _, _, info = step(
                 jax.random.split(k_step, config.batch_size), env_state, actions, data.train, env_config)  # 12-14
-            q_next = network.apply(params, jax.vmap(germs.observe)(next_state))       # line 15
+            q_next = network.apply(params, observe(next_state, data.train))           # line 15
+            q_next = batch_allowed_q(q_next, next_state, data.train)
             targets = rewards + hparams.gamma * q_next.max(axis=1)                    # Eq. 3
             if public:
                 q_taken = jnp.take_along_axis(q, actions[:, None], axis=1)[:, 0]
@@ -194,11 +225,12 @@ def make_train(config: Config) -> Trainer:
         """Sec. 4: test accuracy after 0..eval_steps moves from every test frame."""
         _, epsilon = annealed(hparams, state.iteration * config.game_length)
 
-        def policy(key, belief):
-            q = network.apply(state.params, belief)
+        def policy(key, env_state):
+            q = network.apply(state.params, germs.observe(env_state, data.test, env_config))
+            q = allowed_q(q, env_state, data.test)
             return select_action(key, q, hparams, epsilon) if public else jnp.argmax(q)
 
         key = jax.random.fold_in(state.key, 1)
-        return {"accuracy": germs.accuracy_curve(key, data.test, env_config, config.eval_steps, policy)}
+        return germs.evaluate_policy(key, data.test, env_config, config.eval_steps, policy)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)

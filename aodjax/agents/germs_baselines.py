@@ -8,10 +8,20 @@ import jax.numpy as jnp
 from aodjax.envs import germs
 
 
-def random_accuracy(key: jax.Array, params: germs.EnvParams, config: germs.EnvConfig, steps: int) -> jax.Array:
-    """Uniformly random rotations from every test frame; accuracy after 0..steps moves."""
-    uniform = lambda k, belief: jax.random.randint(k, (), 0, germs.NUM_ACTIONS)  # noqa: E731
-    return germs.accuracy_curve(key, params, config, steps, uniform)
+def random_curves(key: jax.Array, params: germs.EnvParams, config: germs.EnvConfig, steps: int,
+                  revisits: str = "allowed") -> dict:
+    """Uniformly random rotations from every test frame; germs.evaluate_policy after 0..steps moves.
+
+    revisits="masked": uniform over the rotations that reach a frame not fused yet (any, if none does),
+    the action set DQL chooses from with dql.Config.revisits="masked"."""
+    if revisits not in ("allowed", "masked"):
+        raise ValueError(f"revisits must be 'allowed' or 'masked', not {revisits!r}")
+
+    def uniform(key, state):
+        new = germs.moves_to_new_frames(state, params, config)
+        allowed = new | ~new.any() | (revisits == "allowed")
+        return jax.random.categorical(key, jnp.where(allowed, 0.0, -jnp.inf))
+    return germs.evaluate_policy(key, params, config, steps, uniform)
 
 
 def sequential_accuracy(params: germs.EnvParams, steps: int) -> jax.Array:

@@ -4,6 +4,15 @@ A TrackSet holds the tracks of one arm and split as padded arrays: per track the
 pose, each frame's belief over the objects, the track's label and arm. The state is the naive-Bayes fused
 belief of the frames seen so far (Eq. 1), kept in log space; an action rotates the wrist by one of ten
 offsets and the next frame is the frame of the same track whose pose is nearest to the new wrist pose.
+
+Two choices the paper leaves open on a recorded data set (EnvConfig; the paper's reading is the default):
+- fusion: Alg. 1 line 14 fuses the frame every move reaches. On the robot every move takes a new image;
+  in a recording a move into a range end (clamp) or back to a pose already seen returns the *same*
+  frame, and fusing it again counts one observation many times ("every_move", the paper as written and
+  the public code). "new_frames" fuses each distinct frame once: Eq. 1 over the distinct observations.
+- observation: the policy network's input. The paper: the fused belief B_t alone (Sec. 3). "belief_and_pose"
+  adds where the wrist is in the track's range (0 at the low end, 1 at the high end), which the robot
+  reads from its encoder (Sec. 2.5); without it a belief-only policy cannot tell a range end from the middle.
 """
 
 from __future__ import annotations
@@ -63,6 +72,8 @@ class EnvConfig:
     range_rule: str = "clamp"   # "clamp" (the paper's wrist range) | "wrap" (the public code's DataLoader rule)
     reward: str = "paper"       # "paper": +-10 on the fused prediction | "margin": +10 x (top1 - top2) if right
     max_steps: int = 30
+    fusion: str = "every_move"  # "every_move" (Alg. 1 as written) | "new_frames": a frame already fused adds nothing
+    observation: str = "belief"  # "belief" (Sec. 3.1: B_t) | "belief_and_pose": B_t and the wrist's place in its range
 
 
 @struct.dataclass
@@ -81,6 +92,7 @@ class EnvState:
     track: jax.Array          # int32
     frame: jax.Array          # int32: index into the track's frames
     log_belief: jax.Array     # float32 [C]: log P(O | I_1..I_n), normalised
+    fused: jax.Array          # bool [F]: frames of the track fused so far
     steps: jax.Array          # int32: moves taken
 
 
@@ -106,9 +118,32 @@ def fuse(log_belief: jax.Array, log_frame_belief: jax.Array) -> jax.Array:
     return normalise_log(log_belief + log_frame_belief)
 
 
-def observe(state: EnvState) -> jax.Array:
-    """The network's input: the accumulated belief B_t (probabilities)."""
-    return jnp.exp(state.log_belief)
+def observe(state: EnvState, params: EnvParams, config: EnvConfig) -> jax.Array:
+    """The network's input: the accumulated belief B_t (probabilities), and with "belief_and_pose" the
+    pose of the current frame scaled to 0..1 over the track's range."""
+    belief = jnp.exp(state.log_belief)
+    if config.observation == "belief":
+        return belief
+    if config.observation == "belief_and_pose":
+        t = state.track
+        span = jnp.maximum(params.pose_max[t] - params.pose_min[t], 1)
+        place = (params.poses[t, state.frame] - params.pose_min[t]) / span
+        return jnp.concatenate([belief, place[None].astype(belief.dtype)])
+    raise ValueError(f"observation must be 'belief' or 'belief_and_pose', not {config.observation!r}")
+
+
+def observation_size(params: EnvParams, config: EnvConfig) -> int:
+    return params.log_beliefs.shape[-1] + (config.observation == "belief_and_pose")
+
+
+def fuse_frame(state: EnvState, frame, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
+    """(log belief, fused mask) after looking at `frame`; with "new_frames" a frame already fused adds nothing."""
+    log_belief = fuse(state.log_belief, params.log_beliefs[state.track, frame])
+    if config.fusion == "new_frames":
+        log_belief = jnp.where(state.fused[frame], state.log_belief, log_belief)
+    elif config.fusion != "every_move":
+        raise ValueError(f"fusion must be 'every_move' or 'new_frames', not {config.fusion!r}")
+    return log_belief, state.fused.at[frame].set(True)
 
 
 # ------------------------------------------------------------------------------------------ wrist
@@ -149,9 +184,10 @@ def reward_of(log_belief: jax.Array, label, kind: str) -> jax.Array:
 # ------------------------------------------------------------------------------------------ gymnax API
 def reset_to(params: EnvParams, config: EnvConfig, track, frame) -> tuple[jax.Array, EnvState]:
     """Start from a given frame: the state is that frame's belief alone (Alg. 1 lines 6-9)."""
+    fused = jnp.zeros(params.poses.shape[1], bool).at[frame].set(True)
     state = EnvState(track=jnp.asarray(track, jnp.int32), frame=jnp.asarray(frame, jnp.int32),
-                     log_belief=normalise_log(params.log_beliefs[track, frame]), steps=jnp.int32(0))
-    return observe(state), state
+                     log_belief=normalise_log(params.log_beliefs[track, frame]), fused=fused, steps=jnp.int32(0))
+    return observe(state, params, config), state
 
 
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, EnvState]:
@@ -160,41 +196,55 @@ def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[jax.Arr
     return reset_to(params, config, params.start_track[i], params.start_frame[i])
 
 
+def next_frame(state: EnvState, action, params: EnvParams, config: EnvConfig) -> jax.Array:
+    """Alg. 1 line 12, Next-Image: the frame nearest to the wrist pose after rotating by ACTION_TICKS[action]."""
+    t = state.track
+    pose = target_pose(params.poses[t, state.frame], jnp.asarray(ACTION_TICKS)[action],
+                       params.pose_min[t], params.pose_max[t], config.range_rule)
+    return nearest_frame(params.poses[t], pose)
+
+
+def moves_to_new_frames(state: EnvState, params: EnvParams, config: EnvConfig) -> jax.Array:
+    """bool [NUM_ACTIONS]: which rotations reach a frame not fused yet (the robot knows the poses it has seen)."""
+    frames = jax.vmap(next_frame, in_axes=(None, 0, None, None))(state, jnp.arange(NUM_ACTIONS), params, config)
+    return ~state.fused[frames]
+
+
 def step(key: jax.Array, state: EnvState, action, params: EnvParams, config: EnvConfig):
     """Rotate the wrist by ACTION_TICKS[action], look at the nearest frame, fuse its belief (Alg. 1 lines 12-14)."""
     del key  # the transition is deterministic
     t = state.track
-    pose = target_pose(params.poses[t, state.frame], jnp.asarray(ACTION_TICKS)[action],
-                       params.pose_min[t], params.pose_max[t], config.range_rule)
-    frame = nearest_frame(params.poses[t], pose)
-    log_belief = fuse(state.log_belief, params.log_beliefs[t, frame])
-    new_state = EnvState(track=t, frame=frame, log_belief=log_belief, steps=state.steps + 1)
+    frame = next_frame(state, action, params, config)
+    log_belief, fused = fuse_frame(state, frame, params, config)
+    new_state = EnvState(track=t, frame=frame, log_belief=log_belief, fused=fused, steps=state.steps + 1)
     reward = reward_of(log_belief, params.labels[t], config.reward)
     correct, _ = correct_and_margin(log_belief, params.labels[t])
     truncated = new_state.steps >= config.max_steps
-    return observe(new_state), new_state, reward, jnp.bool_(False), truncated, {"correct": correct}
+    return observe(new_state, params, config), new_state, reward, jnp.bool_(False), truncated, {"correct": correct}
 
 
 # ------------------------------------------------------------------------------------------ evaluation
-def accuracy_curve(key: jax.Array, params: EnvParams, config: EnvConfig, steps: int,
-                   select_action: Callable[[jax.Array, jax.Array], jax.Array]) -> jax.Array:
+def evaluate_policy(key: jax.Array, params: EnvParams, config: EnvConfig, steps: int,
+                    select_action: Callable[[jax.Array, EnvState], jax.Array]) -> dict[str, jax.Array]:
     """Sec. 4: accuracy of argmax of the fused belief after 0..steps moves, every frame a start state.
 
-    select_action(key, belief [C]) -> action. Returns float32 [steps + 1] (entry 0: the first frame alone)."""
+    select_action(key, state) -> action. Returns {"accuracy": float32 [steps + 1] (entry 0: the first
+    frame alone), "distinct_frames": float32 [steps + 1], the mean number of distinct frames seen}."""
 
     def rollout(key, track, frame):
         _, state = reset_to(params, config, track, frame)
 
         def move(state, key):
             k_act, k_step = jax.random.split(key)
-            action = select_action(k_act, observe(state))
+            action = select_action(k_act, state)
             _, state, _, _, _, info = step(k_step, state, action, params, config)
-            return state, info["correct"]
+            return state, (info["correct"], state.fused.sum())
 
         first = jnp.argmax(state.log_belief) == params.labels[track]
-        _, correct = jax.lax.scan(move, state, jax.random.split(key, steps))
-        return jnp.concatenate([first[None], correct])
+        _, (correct, distinct) = jax.lax.scan(move, state, jax.random.split(key, steps))
+        return jnp.concatenate([first[None], correct]), jnp.concatenate([jnp.ones(1, distinct.dtype), distinct])
 
     keys = jax.random.split(key, params.start_track.shape[0])
-    correct = jax.vmap(rollout)(keys, params.start_track, params.start_frame)
-    return correct.mean(axis=0, dtype=jnp.float32)
+    correct, distinct = jax.vmap(rollout)(keys, params.start_track, params.start_frame)
+    return {"accuracy": correct.mean(axis=0, dtype=jnp.float32),
+            "distinct_frames": distinct.mean(axis=0, dtype=jnp.float32)}
