@@ -17,8 +17,10 @@ target ("all the generated end states will be checked"). Starts are the labelled
 (difficulty <= 4). A start whose end state is itself is excluded from the tasks (nothing to do).
 
 All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped; the
-move taken at each (view, target, a_last) is tabulated first, and each walk keeps its visited views as a
-bit set (P * N / 8 bytes for P starts over N views: 4.5 MB for 12k starts over 3000 views).
+best and second best moves at every (view, target) are tabulated first, and each walk keeps its visited views as a
+bit set over the views of its start's connected component of the move graph (a walk cannot leave it):
+P * C / 8 bytes for P starts and components of at most C views (0.9 MB for 13k starts in AVD-sized scans
+of ~550 views, where a set over all N = 7548 views took 12.5 MB).
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
 
 from aodjax.actions import BACKWARD, INVERSE, NUM_MOVES
 from aodjax.graph import ViewGraph
@@ -59,57 +63,86 @@ class _Walk(NamedTuple):
     running: jax.Array     # [P] bool
     status: jax.Array      # [P]
     length: jax.Array      # [P] moves taken
-    visited: jax.Array     # uint32 [P, ceil(N / 32)]: bit v of row p set once walk p has been at view v
+    visited: jax.Array     # uint32 [P, ceil(C / 32)]: bit view_bit[v] of row p set once walk p was at v
 
 
-def _choices(scores: jax.Array) -> jax.Array:
-    """int32 [N, K, 7]: the move GMES takes at (view, target) after a_last = j - 1 (j = 0: None), or -1
-    where the walk stops there (the move is `backward`, or no move has a finite score).
+def _best_two_moves(scores: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Eq. 9's a_max and the second best move at every (view, target): int32 [N, K] each, -1 where there
+    is no such move with a finite score (ties: the lowest index first, as jnp.argmax).
 
-    Lines 6-9: the best move other than the inverse of a_last equals "the second best when a_max is the
-    inverse" (if a_max is not the inverse, excluding the inverse does not change it)."""
-    forbidden = jnp.concatenate([jnp.array([-1]), jnp.asarray(INVERSE)])                 # [7]
-    excluded = jnp.arange(NUM_MOVES) == forbidden[:, None]                               # [7, 6]
-    score = jnp.where(excluded, -jnp.inf, scores[:, :, None, :])                         # [N, K, 7, 6]
-    move = jnp.argmax(score, -1)
-    stop = ~jnp.isfinite(score).any(-1) | (move == BACKWARD)
-    return jnp.where(stop, -1, move).astype(jnp.int32)
-
-
-def _mark(visited: jax.Array, view: jax.Array, where: jax.Array) -> jax.Array:
-    """Set bit `view` of each row of the visited bit sets where `where` holds."""
-    rows = jnp.arange(view.shape[0])
-    word = visited[rows, view >> 5] | (jnp.uint32(1) << (view & 31).astype(jnp.uint32))
-    return visited.at[rows, jnp.where(where, view >> 5, visited.shape[1])].set(word, mode="drop")
+    Computed as a running pass over the six columns: elementwise and fused, where a (value, index)
+    argmax over a minor axis of 6 is a slow variadic reduction on the CPU."""
+    best = second = jnp.full(scores.shape[:-1], -jnp.inf)
+    best_move = second_move = jnp.full(scores.shape[:-1], -1, jnp.int32)
+    for move in range(NUM_MOVES):
+        score = scores[..., move]
+        new_best = score > best
+        new_second = ~new_best & (score > second)
+        second = jnp.where(new_best, best, jnp.where(new_second, score, second))
+        second_move = jnp.where(new_best, best_move, jnp.where(new_second, move, second_move))
+        best, best_move = jnp.where(new_best, score, best), jnp.where(new_best, move, best_move)
+    return best_move, second_move
 
 
-@functools.partial(jax.jit, static_argnames="max_moves")
+def component_bit_index(next_view: np.ndarray) -> tuple[np.ndarray, int]:
+    """The bit of each view in a walk's visited set: its index among the views of its (weakly) connected
+    component of the move graph, and the largest component's size. A walk never leaves its start's
+    component (one AVD scan, ~550 views), so its bit set needs that many bits, not N."""
+    num_views = next_view.shape[0]
+    source = np.repeat(np.arange(num_views), next_view.shape[1])
+    dest = next_view.ravel()
+    edges = dest >= 0
+    graph = scipy.sparse.csr_matrix((np.ones(edges.sum()), (source[edges], dest[edges])), (num_views, num_views))
+    _, component = scipy.sparse.csgraph.connected_components(graph, connection="weak")
+    sizes = np.bincount(component)
+    first = np.cumsum(sizes) - sizes
+    order = np.argsort(component, kind="stable")
+    bit = np.empty(num_views, np.int32)
+    bit[order] = np.arange(num_views) - np.repeat(first, sizes)
+    return bit, int(sizes.max())
+
+
+def _mark(visited: jax.Array, bit: jax.Array, where: jax.Array) -> jax.Array:
+    """Set bit `bit` of each row of the visited bit sets where `where` holds."""
+    rows = jnp.arange(bit.shape[0])
+    word = visited[rows, bit >> 5] | (jnp.uint32(1) << (bit & 31).astype(jnp.uint32))
+    return visited.at[rows, jnp.where(where, bit >> 5, visited.shape[1])].set(word, mode="drop")
+
+
+@functools.partial(jax.jit, static_argnames=("max_moves", "bits"))
 def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view: jax.Array,
-         target: jax.Array, max_moves: int = MAX_MOVES) -> tuple[jax.Array, jax.Array, jax.Array]:
+         target: jax.Array, view_bit: jax.Array, bits: int, max_moves: int = MAX_MOVES
+         ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Algorithm 2 from the P starts (start_view[p], target[p]) in lock-step.
 
-    next_view: int32 [N, 6]; scores: float32 [N, K, 6] (aodjax.views.view_scores); visible: bool [N, K].
-    Returns end view [P] (-1 none), moves taken [P] (up to the end state or the failure), status [P]."""
-    num_pairs, num_views = start_view.shape[0], next_view.shape[0]
+    next_view: int32 [N, 6]; scores: float32 [N, K, 6] (aodjax.views.view_scores); visible: bool [N, K];
+    view_bit: int32 [N] and bits, each view's bit in a walk's visited set and the set's size
+    (component_bit_index). Returns end view [P] (-1 none), moves taken [P] (up to the end state or the
+    failure), status [P]."""
+    num_pairs = start_view.shape[0]
     walk = _Walk(moves=jnp.zeros((), jnp.int32), view=start_view, last_move=jnp.full_like(start_view, -1),
                  running=jnp.ones(num_pairs, bool), status=jnp.full_like(start_view, OK),
                  length=jnp.zeros_like(start_view),
-                 visited=_mark(jnp.zeros((num_pairs, -(-num_views // 32)), jnp.uint32), start_view,
+                 visited=_mark(jnp.zeros((num_pairs, -(-bits // 32)), jnp.uint32), view_bit[start_view],
                                jnp.ones(num_pairs, bool)))
-    choice = _choices(scores)
+
+    best_move, second_move = _best_two_moves(scores)
 
     def decide(walk: _Walk) -> _Walk:
-        move = choice[walk.view, target, walk.last_move + 1]                # lines 6-9
-        stop_here = move < 0                                                # lines 13-14, or no move
+        move = best_move[walk.view, target]                                 # line 6, a_max by Eq. 9
+        inverse_of_last = jnp.where(walk.last_move >= 0, jnp.asarray(INVERSE)[walk.last_move], -1)
+        move = jnp.where(move == inverse_of_last, second_move[walk.view, target], move)  # lines 7-9
+        stop_here = (move < 0) | (move == BACKWARD)                         # lines 13-14, or no move
         capped = walk.running & ~stop_here & (walk.moves >= max_moves)
         moving = walk.running & ~stop_here & ~capped
         after = next_view[walk.view, move]                                  # line 12, s' = T(s, a)
-        word = walk.visited[jnp.arange(num_pairs), after >> 5]
-        revisit = moving & ((word >> (after & 31).astype(jnp.uint32)) & 1).astype(bool)
+        bit = view_bit[after]
+        word = walk.visited[jnp.arange(num_pairs), bit >> 5]
+        revisit = moving & ((word >> (bit & 31).astype(jnp.uint32)) & 1).astype(bool)
         status = jnp.where(capped, CAP, jnp.where(revisit, REVISIT, walk.status))
         return _Walk(moves=walk.moves + 1, view=jnp.where(moving, after, walk.view),
                      last_move=jnp.where(moving, move, walk.last_move), running=moving & ~revisit,
-                     status=status, length=walk.length + moving, visited=_mark(walk.visited, after, moving))
+                     status=status, length=walk.length + moving, visited=_mark(walk.visited, bit, moving))
 
     walk = jax.lax.while_loop(lambda w: w.running.any(), decide, walk)
     end = walk.view
@@ -119,9 +152,9 @@ def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view
     return jnp.where(has_end, end, -1), walk.length, status
 
 
-@functools.partial(jax.jit, static_argnames="max_moves")
-def _gmes_of_starts(next_view, scores, visible, start_view, target, max_moves):
-    end, length, status = walk(next_view, scores, visible, start_view, target, max_moves=max_moves)
+@functools.partial(jax.jit, static_argnames=("bits", "max_moves"))
+def _gmes_of_starts(next_view, scores, visible, start_view, target, view_bit, bits, max_moves):
+    end, length, status = walk(next_view, scores, visible, start_view, target, view_bit, bits, max_moves=max_moves)
     full = lambda fill, values: jnp.full(visible.shape, fill, jnp.int32).at[start_view, target].set(values)  # noqa: E731
     return GMESResult(end_view=full(-1, end), walk_length=full(0, length), status=full(NOT_LABELLED, status))
 
@@ -131,7 +164,8 @@ def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: np.
     """Algorithm 2 from every (view, target) pair where start[view, target] holds (a concrete bool
     [N, K], e.g. the labelled boxes); all those walks run at once in the jitted `walk`."""
     start_view, target = (np.asarray(i, np.int32) for i in np.nonzero(np.asarray(start, bool)))
-    return _gmes_of_starts(next_view, scores, visible, start_view, target, max_moves=max_moves)
+    view_bit, bits = component_bit_index(np.asarray(next_view))
+    return _gmes_of_starts(next_view, scores, visible, start_view, target, view_bit, bits=bits, max_moves=max_moves)
 
 
 def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES) -> GMESResult:

@@ -43,9 +43,11 @@ def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
     area, distance = box_area_and_centre_distance(boxes, image_size)           # [N, K]
     possible = next_view >= 0                                                   # [N, 6]
     after = jnp.where(possible, next_view, 0)                                   # s' = T(s, a), [N, 6]
-    area_after = area[after].transpose(0, 2, 1)                                 # Sb(s'), [N, K, 6]
-    distance_after = distance[after].transpose(0, 2, 1)                         # D(s'),  [N, K, 6]
-    visible_after = visible[after].transpose(0, 2, 1)
+    # one gather of (Sb, D, visible) of s' straight into the [N, K, 6] layout: three gathers and
+    # transposes took twice as long
+    per_view = jnp.stack([area, distance, visible.astype(jnp.float32)], -1)    # [N, K, 3]
+    at_after = per_view[after[:, None, :], jnp.arange(area.shape[1])[None, :, None]]  # [N, K, 6, 3]
+    area_after, distance_after, visible_after = at_after[..., 0], at_after[..., 1], at_after[..., 2] > 0
     area_now = jnp.maximum(area, EPS_PIXELS)[..., None]                         # guarded Sb(s)
     distance_now = jnp.maximum(distance, EPS_PIXELS)[..., None]                 # guarded D(s)
     score = ((area_after - area[..., None]) / area_now                          # Eq. 10, first term

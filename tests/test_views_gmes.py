@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
-from aodjax.gmes import CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, exclusion_counts, gmes, graph_gmes, task_pairs
+from aodjax.gmes import (CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, component_bit_index,
+                         exclusion_counts, gmes, graph_gmes, task_pairs)
 from aodjax.graph import ViewGraph
 from aodjax.views import best_moves, graph_view_scores
 from experiments.bench.env import random_graph
@@ -204,3 +205,58 @@ def test_gmes_matches_python_on_random_graphs(seed, rewire, max_moves):
         assert int(result.walk_length[view, target]) == moves
     counts = exclusion_counts(result)
     assert sum(counts.values()) == graph.visible.size and counts["not_labelled"] == (~start).sum()
+
+
+def ring_scans(seed, num_scans=3, views_per_scan=150, num_targets=2):
+    """Scans of views on a ring (forward = the next view) with random other moves inside the scan, view
+    indices shuffled over all scans, and random scores that favour forward (backward at a few views):
+    long walks, with revisits when a walk leaves the ring and comes back, caps where it follows the ring
+    for more than max_moves, end states where backward is best."""
+    rng = np.random.default_rng(seed)
+    num_views = num_scans * views_per_scan
+    scan, position = np.divmod(np.arange(num_views), views_per_scan)
+    next_view = scan[:, None] * views_per_scan + rng.integers(0, views_per_scan, (num_views, 6))
+    next_view[rng.random((num_views, 6)) < 0.3] = -1
+    next_view[:, FORWARD] = scan * views_per_scan + (position + 1) % views_per_scan
+    index = rng.permutation(num_views)                                  # new index of each view
+    next_view = np.where(next_view >= 0, index[np.maximum(next_view, 0)], -1)[np.argsort(index)]
+    favoured = np.where(rng.random((num_views, num_targets, 1)) < 0.97, np.eye(6)[FORWARD], 0)
+    favoured[rng.random(num_views) < 0.1] = 2 * np.eye(6)[BACKWARD]     # a few views where walks stop
+    scores = rng.random((num_views, num_targets, 6)) + favoured
+    scores = np.where(next_view[:, None, :] >= 0, scores, -np.inf).astype(np.float32)
+    visible = rng.random((num_views, num_targets)) < 0.9
+    return next_view.astype(np.int32), scores, visible
+
+
+def test_component_bit_index_numbers_the_views_of_each_scan():
+    next_view, _, _ = ring_scans(0)
+    bit, bits = component_bit_index(next_view)
+    assert bits == 150
+    seen = {}
+    for view in range(len(next_view)):                              # the scan of a view: its ring, walked
+        ring, v = set(), view
+        while v not in ring:
+            ring.add(v)
+            v = int(next_view[v, FORWARD])
+        seen.setdefault(frozenset(ring), []).append(int(bit[view]))
+    assert len(seen) == 3 and all(sorted(b) == list(range(150)) for b in seen.values())
+
+
+def test_gmes_matches_python_on_long_walks_over_shuffled_scans():
+    counts, longest = {}, 0
+    for seed in (0, 1):
+        next_view, scores, visible = ring_scans(seed)
+        start = np.ones(visible.shape, bool)
+        result = gmes(jnp.asarray(next_view), jnp.asarray(scores), jnp.asarray(visible), start, max_moves=100)
+        reasons = {"ok": OK, "cap": CAP, "revisit": REVISIT, "end_not_visible": END_NOT_VISIBLE}
+        for view, target in zip(*np.nonzero(start)):
+            end, moves, reason = python_gmes(next_view, scores, visible, view, target, 100)
+            code = START_IS_END if reason == "ok" and end == view else reasons[reason]
+            assert int(result.status[view, target]) == code, (seed, view, target)
+            assert int(result.end_view[view, target]) == (-1 if end is None else end)
+            assert int(result.walk_length[view, target]) == moves
+        for name, count in exclusion_counts(result).items():
+            counts[name] = counts.get(name, 0) + count
+        longest = max(longest, int(np.asarray(result.walk_length).max()))
+    assert all(counts[name] for name in ("ok", "revisit", "cap", "end_not_visible", "start_is_end")), counts
+    assert longest == 100                                                # walks up to the cap
