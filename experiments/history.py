@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import time
 from pathlib import Path
 
 import jax
@@ -34,7 +35,7 @@ from aodjax.bundle import load_avd_bundle
 from aodjax.config import check_keys, dataclass_from_table
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
-from aodjax.sweep import run_sweep, seeds_of_slice
+from aodjax.sweep import run_sweep, seeds_of_slice, stack_settings
 
 SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of the 14 train)
     1: ("Home_001_1", "Home_001_2", "Home_008_1"),
@@ -139,9 +140,18 @@ class SplitData:
                                   "scan": np.asarray(graph.scan_names)[graph.scan_of_view[views]],
                                   "optimal": distance[views, targets]}
 
-    def agent_data(self, scenes: str) -> dict:
-        tasks = self.tasks[scenes]
-        return history.make_data(self.env, self.maps, (tasks["views"], tasks["targets"]))
+    def eval_tasks(self, scenes: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.tasks[scenes]["views"], self.tasks[scenes]["targets"]
+
+    def train_tasks(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.env.task_view), np.asarray(self.env.task_target)
+
+
+def agent_data(splits: list[SplitData], scenes: str) -> dict:
+    """history.make_data with one task set per split (in `splits` order): the split's training tasks and
+    its `scenes` evaluation tasks. The graph's tables are the same in every split's env."""
+    return history.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
+                             [sd.train_tasks() for sd in splits])
 
 
 def load_bundle(data: DataSettings):
@@ -153,61 +163,76 @@ def load_bundle(data: DataSettings):
 
 
 # ---------------------------------------------------------------------------------- runs
-def _cache_key(s: Settings, split: int, method: str, bundle) -> str:
+def _cache_key(s: Settings, method: str, bundle) -> str:
     text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), s.seeds, s.base_seed,
-                       split, method, bundle.meta.get("files", {}).get("scores.npy", {}).get("sha256")],
+                       s.table.splits, method, bundle.meta.get("files", {}).get("scores.npy", {}).get("sha256")],
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def run_method(s: Settings, split_data: SplitData, split: int, method: str, cfg: dict) -> dict:
-    """Greedy test episodes of T = 16 moves: {scenes: scores [seeds, M, 17]} (target score after each move)."""
+def run_method(s: Settings, splits: dict[int, SplitData], method: str, cfg: dict) -> dict:
+    """Greedy test episodes of T = 16 moves: {"<split>-<scenes>": scores [seeds, M, 17]} (target score after
+    each move). A learned method trains every split and seed in one sweep (the split is HParams.task_set)."""
     _, test_env = history.env_configs(history.Config(**s.agent))
+    order = list(splits)
+    data = {scenes: agent_data([splits[k] for k in order], scenes) for scenes in ("known", "unknown")}
+    out = {}
     if method in baselines.BASELINES:
-        out = {}
+        keys = jax.vmap(lambda seed: jax.random.fold_in(jax.random.key(s.base_seed), seed))(jnp.asarray(s.seeds))
         for scenes in ("known", "unknown"):
-            data = split_data.agent_data(scenes)
-            env = data["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
-            run = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
-                baselines.BASELINES[method], key, env, test_env, data["eval_view"], data["eval_target"],
-                TABLE1_MOVES).views))
-            keys = jax.vmap(lambda seed: jax.random.fold_in(jax.random.key(s.base_seed), seed))(jnp.asarray(s.seeds))
-            views = np.asarray(run(keys))
-            out[scenes] = np.asarray(env.score)[views, data["eval_target"][None, :, None]]
+            env = data[scenes]["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+            for i, split in enumerate(order):
+                views, targets = splits[split].eval_tasks(scenes)
+                run = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
+                    baselines.BASELINES[method], key, env, test_env, views, targets, TABLE1_MOVES).views))
+                out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(run(keys)), targets[None, :, None]]
         return out
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
+    settings = [s.hparams.replace(task_set=i) for i in range(len(order))]
     checkpoint = cfg["run"].get("checkpoint_dir")
-    result = run_sweep(trainer, split_data.agent_data("unknown"), [s.hparams], s.seeds, base_seed=s.base_seed,
-                       checkpoint_dir=None if checkpoint is None else Path(checkpoint) / f"split{split}-{method}",
+    result = run_sweep(trainer, data["unknown"], settings, s.seeds, base_seed=s.base_seed,
+                       checkpoint_dir=None if checkpoint is None else Path(checkpoint) / method,
                        resume=bool(cfg["run"].get("resume")))
-    known = split_data.agent_data("known")
     evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
-    hparams = jax.tree.map(lambda x: jnp.full((len(s.seeds),), x), s.hparams)
-    return {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
-            "known": np.asarray(evaluate(result.state, hparams, known)["scores"])}
+    hparams = stack_settings(settings, result.runs)
+    scores = {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
+              "known": np.asarray(evaluate(result.state, hparams, data["known"])["scores"])}
+    for scenes, values in scores.items():                          # runs are setting-major: split, then seed
+        values = values.reshape((len(order), len(s.seeds)) + values.shape[1:])
+        for i, split in enumerate(order):
+            out[f"{split}-{scenes}"] = values[i, :, :int(data[scenes]["num_eval"][i])]
+    success = np.asarray(result.metrics["success"]).mean(-1)       # [runs, chunks]: mean over a chunk's updates
+    out["training_success"] = success.reshape(len(order), len(s.seeds), -1)
+    return out
 
 
-def all_runs(cfg: dict, out_dir: Path) -> tuple[Settings, dict, dict, object]:
-    """{(split, method): {scenes: scores [seeds, M, 17]}}, the SplitData of each split, and the bundle."""
+def all_runs(cfg: dict, out_dir: Path) -> tuple[Settings, dict, dict, object, dict]:
+    """{(split, method): {scenes: scores [seeds, M, 17]}}, the SplitData of each split, the bundle, and
+    {method: {"wall_s", "cpu_s"}} of the runs done now (a cached run keeps the timing it was made with)."""
     s = settings(cfg)
     bundle, maps = load_bundle(s.data)
     cache = Path(out_dir) / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    runs, splits = {}, {}
-    for split in s.table.splits:
-        splits[split] = SplitData(bundle, maps, split, s.data)
-        for method in s.table.methods:
-            path = cache / f"history-split{split}-{method}-{_cache_key(s, split, method, bundle)}.npz"
-            if path.is_file():
-                with np.load(path) as z:
-                    runs[split, method] = {k: z[k] for k in z.files}
-                continue
-            print(f"history: split {split}, {method}: {len(s.seeds)} seeds", flush=True)
-            runs[split, method] = run_method(s, splits[split], split, method, cfg)
+    splits = {split: SplitData(bundle, maps, split, s.data) for split in s.table.splits}
+    runs, timing = {}, {}
+    for method in s.table.methods:
+        path = cache / f"history-{method}-{_cache_key(s, method, bundle)}.npz"
+        if not path.is_file():
+            print(f"history: {method}: splits {list(s.table.splits)} x {len(s.seeds)} seeds", flush=True)
+            wall, cpu = time.perf_counter(), time.process_time()
+            out = run_method(s, splits, method, cfg)
+            out["timing"] = np.asarray([time.perf_counter() - wall, time.process_time() - cpu])
             tmp = path.with_suffix(".tmp.npz")
-            np.savez(tmp, **runs[split, method])
+            np.savez(tmp, **out)
             tmp.replace(path)
-    return s, runs, splits, bundle
+        with np.load(path) as z:
+            out = {k: z[k] for k in z.files}
+        timing[method] = {"wall_s": float(out["timing"][0]), "cpu_s": float(out["timing"][1])}
+        for split in s.table.splits:
+            runs[split, method] = {scenes: out[f"{split}-{scenes}"] for scenes in ("known", "unknown")}
+            if "training_success" in out:
+                runs[split, method]["training_success"] = out["training_success"][list(s.table.splits).index(split)]
+    return s, runs, splits, bundle, timing
 
 
 # ---------------------------------------------------------------------------------- metrics
@@ -222,8 +247,8 @@ def per_seed(fn, scores: np.ndarray, select=None) -> np.ndarray:
     return np.asarray([float(fn(seed_scores[select])) for seed_scores in scores])
 
 
-def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list) -> dict:
-    return {"paper": "history", "reproduces": reproduces,
+def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list, timing: dict) -> dict:
+    return {"timing": timing, "paper": "history", "reproduces": reproduces,
             "dataset": {"name": Path(s.data.bundle).name, "synthetic": "synthetic" in str(s.data.bundle),
                         "splits": {str(k): list(v) for k, v in SPLITS.items() if k in s.table.splits}},
             "backbone": {"name": "resnet18 conv1..layer2", "weights": bundle.meta["backbone"]["weights"]},
@@ -235,28 +260,32 @@ def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list) 
 
 def table1(cfg: dict, out_dir: Path) -> Path:
     """Table I: SR at T = 16 per test scan and on average, three splits, six methods."""
-    s, runs, splits, bundle = all_runs(cfg, out_dir)
+    s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
     rows = []
     for method in s.table.methods:
         averages = []
         for split in s.table.splits:
             scan_of_task = splits[split].tasks["unknown"]["scan"]
             scores = runs[split, method]["unknown"]
-            for scan in SPLITS[split]:
-                sr = per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), scores, scan_of_task == scan)
-                rows.append(row(method, "SR", sr, scan=scan, split=split))
-                averages.append(sr)
+            per_scan = [per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), scores, scan_of_task == scan)
+                        for scan in SPLITS[split]]
+            rows += [row(method, "SR", sr, scan=scan, split=split) for scan, sr in zip(SPLITS[split], per_scan)]
+            rows.append(row(method, "SR", np.mean(per_scan, 0), scan="split average", split=split))
+            averages += per_scan
         rows.append(row(method, "SR", np.mean(averages, 0), scan="average"))
+        if "training_success" in runs[s.table.splits[0], method]:      # learning curve: [seeds, chunks]
+            curve = np.mean([runs[split, method]["training_success"] for split in s.table.splits], 0)
+            rows += [row(method, "training_success", curve[:, c], chunk=c + 1) for c in range(curve.shape[1])]
     published = [{"method": m, "scan": scan, "metric": "SR", "value": values[METHODS.index(m)], "data": "real AVD"}
                  for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods]
     return write_experiment(cfg["run"].get("results_name", "history_table1"),
-                            _payload(s, bundle, "Table I", rows, published), out_dir)
+                            _payload(s, bundle, "Table I", rows, published, timing), out_dir)
 
 
 def table2(cfg: dict, out_dir: Path) -> Path:
     """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together);
     beyond the paper SR, SPL and the oracle's fewest moves to a good view."""
-    s, runs, splits, bundle = all_runs(cfg, out_dir)
+    s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
     rows = []
     for method in s.table.methods:
         for scenes in ("known", "unknown"):
@@ -275,7 +304,7 @@ def table2(cfg: dict, out_dir: Path) -> Path:
                  for i, (scenes, metric) in enumerate([("known", "APL"), ("known", "score"),
                                                        ("unknown", "APL"), ("unknown", "score")])]
     return write_experiment(cfg["run"].get("results_name", "history_table2"),
-                            _payload(s, bundle, "Table II", rows, published), out_dir)
+                            _payload(s, bundle, "Table II", rows, published, timing), out_dir)
 
 
 def fig3(cfg: dict, out_dir: Path) -> Path:
@@ -284,7 +313,7 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    s, runs, _, bundle = all_runs(cfg, out_dir)
+    s, runs, _, bundle, timing = all_runs(cfg, out_dir)
     rows = []
     name = cfg["run"].get("results_name", "history_fig3")
     figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
@@ -309,7 +338,7 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
     png = Path(out_dir) / f"{name}.png"
     figure.savefig(png, dpi=120)
     plt.close(figure)
-    payload = _payload(s, bundle, "Fig. 3", rows, [])
+    payload = _payload(s, bundle, "Fig. 3", rows, [], timing)
     payload["plot"] = png.name
     return write_experiment(name, payload, out_dir)
 

@@ -100,9 +100,9 @@ def test_greedy_evaluation_follows_the_env():
     views, scores = np.asarray(out["views"]), np.asarray(out["scores"])
     next_view = np.asarray(data["env"].next)
     score_table = np.asarray(data["env"].score)
-    target = np.asarray(data["eval_target"])
+    target = np.asarray(data["eval_target"][0])                             # task set 0
     assert views.shape == (target.size, config.eval_len + 1)
-    np.testing.assert_array_equal(views[:, 0], data["eval_view"])
+    np.testing.assert_array_equal(views[:, 0], data["eval_view"][0])
     for m in range(target.size):
         for t in range(config.eval_len):
             if scores[m, t] > 0.8:
@@ -226,7 +226,7 @@ def probe_data():
 def test_probe_task_is_learned(method):
     data = probe_data()
     config = hist.Config(method=method, conv_channels=(8, 8), lstm_size=8, embed_size=4, hidden_size=16,
-                         batch_episodes=16, updates_per_chunk=150, num_chunks=1, eval_len=3)
+                         batch_episodes=32, updates_per_chunk=300, num_chunks=1, eval_len=3)
     trainer = hist.make_train(config)
     hparams = hist.HParams(learning_rate=1e-2)
     state, metrics = jax.jit(trainer.train)(jax.random.key(0), hparams, data)

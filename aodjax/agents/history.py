@@ -104,6 +104,7 @@ class Config:
 class HParams:
     learning_rate: float = 1e-3   # Adam
     entropy_coef: float = 0.01
+    task_set: int = 0             # which of make_data's task sets (splits) this run trains and tests on
 
 
 class TrainState(NamedTuple):
@@ -263,12 +264,42 @@ def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float 
     return views.astype(np.int32), targets.astype(np.int32)
 
 
-def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks: tuple[np.ndarray, np.ndarray]) -> dict:
-    """The pytree every Trainer function takes: env params (training tasks), per-view feature maps,
-    the evaluation tasks."""
+def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None) -> dict:
+    """The pytree every Trainer function takes: env params (the graph's tables), per-view feature maps, and
+    task sets (one per split, so that one compiled program trains every split; HParams.task_set picks
+    one). eval_tasks and train_tasks are (views, targets) or lists of them, one per set; train_tasks
+    defaults to the env's tasks. Each set is padded to the longest with task (0, 0); num_train / num_eval
+    count its real tasks. Per set also the mean and standard deviation of each box coordinate over its
+    training tasks' start views: the network standardises the Eq. 5 box with them (raw, the width and
+    height vary by ~0.02, and the policy learnt to ignore the box)."""
+    eval_sets = eval_tasks if isinstance(eval_tasks, list) else [eval_tasks]
+    if train_tasks is None:
+        train_tasks = [(np.asarray(env_params.task_view), np.asarray(env_params.task_target))] * len(eval_sets)
+    train_sets = train_tasks if isinstance(train_tasks, list) else [train_tasks]
+    if len(train_sets) != len(eval_sets):
+        raise ValueError(f"make_data: {len(train_sets)} training task sets but {len(eval_sets)} evaluation sets")
+
+    def stack(sets):
+        size = max(len(views) for views, _ in sets)
+        pad = lambda a: np.pad(np.asarray(a, np.int32), (0, size - len(a)))  # noqa: E731
+        return (jnp.asarray(np.stack([pad(v) for v, _ in sets])), jnp.asarray(np.stack([pad(t) for _, t in sets])),
+                jnp.asarray([len(v) for v, _ in sets], jnp.int32))
+
+    boxes = [np.asarray(env_params.box)[np.asarray(v), np.asarray(t)] for v, t in train_sets]
+    train_view, train_target, num_train = stack(train_sets)
+    eval_view, eval_target, num_eval = stack(eval_sets)
     return {"env": env_params, "features": jnp.asarray(feature_maps),
-            "eval_view": jnp.asarray(eval_tasks[0], jnp.int32),
-            "eval_target": jnp.asarray(eval_tasks[1], jnp.int32)}
+            "train_view": train_view, "train_target": train_target, "num_train": num_train,
+            "eval_view": eval_view, "eval_target": eval_target, "num_eval": num_eval,
+            "box_mean": jnp.asarray(np.stack([b.mean(0) for b in boxes]), jnp.float32),
+            "box_std": jnp.asarray(np.stack([np.maximum(b.std(0), 1e-3) for b in boxes]), jnp.float32)}
+
+
+def task_set(data: dict, index: jax.Array) -> dict:
+    """`data` with the arrays of task set `index` in place of the stacked sets."""
+    per_set = ("train_view", "train_target", "num_train", "eval_view", "eval_target", "num_eval",
+               "box_mean", "box_std")
+    return {**data, **{name: data[name][index] for name in per_set}}
 
 
 # ---------------------------------------------------------------------------------- trainer
@@ -298,9 +329,10 @@ def make_train(config: Config) -> Trainer:
                             memory.moves.at[:h].set(moves))
         return memory
 
-    def move_scores(params, memory: Memory, t, embedding, box, mask) -> jax.Array:
+    def move_scores(params, data, memory: Memory, t, embedding, box, mask) -> jax.Array:
         """Eq. 6 at time t, the current view's embedding and the history read from the memory."""
         past_embeddings, past_moves = history_window(memory, t, h, config.filling)
+        box = (box - data["box_mean"]) / data["box_std"]
         return net.apply(params, past_embeddings, past_moves, embedding, box, mask)
 
     def policy(params, data, greedy: bool):
@@ -311,7 +343,7 @@ def make_train(config: Config) -> Trainer:
             slot = jnp.arange(memory.moves.shape[0])       # (selects, not scatters: fast under vmap)
             memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
                             jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
-            scores = move_scores(params, memory, t, embedding, obs.box, obs.mask)
+            scores = move_scores(params, data, memory, t, embedding, obs.box, obs.mask)
             if not greedy:
                 action = jax.random.categorical(key, scores)
             elif config.test_policy == "sample":
@@ -331,8 +363,8 @@ def make_train(config: Config) -> Trainer:
         prefix = begin(params, data, steps, views[0]).embeddings[:h]
         memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
         masks = data["env"].next[views[:steps]] >= 0
-        scores = jax.vmap(move_scores, (None, None, 0, 0, 0, 0))(
-            params, memory, jnp.arange(steps), embeddings, boxes, masks)
+        scores = jax.vmap(move_scores, (None, None, None, 0, 0, 0, 0))(
+            params, data, memory, jnp.arange(steps), embeddings, boxes, masks)
         log_pi = jax.nn.log_softmax(scores)
         entropy = -(jnp.exp(log_pi) * log_pi).sum(-1)
         return jnp.take_along_axis(log_pi, actions[:, None], -1)[:, 0], entropy
@@ -346,10 +378,13 @@ def make_train(config: Config) -> Trainer:
 
     def update(state: TrainState, hparams: HParams, data):
         """One policy-gradient step on a batch of sampled training episodes (Sec. IV-B, Eq. 7)."""
-        key, reset_key, run_key = jax.random.split(state.key, 3)
+        key, task_key, reset_key, run_key = jax.random.split(state.key, 4)
+        data = task_set(data, hparams.task_set)
         env = data["env"].replace(max_steps=jnp.asarray(config.episode_len, jnp.int32))
         batch, steps = config.batch_episodes, config.episode_len
-        obs, env_state = jax.vmap(aod.reset, (0, None, None))(jax.random.split(reset_key, batch), env, train_env)
+        tasks = jax.random.randint(task_key, (batch,), 0, data["num_train"])     # uniform over the set
+        obs, env_state = jax.vmap(aod.reset_to, (None, None, 0, 0, 0))(
+            env, train_env, data["train_view"][tasks], data["train_target"][tasks], jax.random.split(reset_key, batch))
         act = policy(state.params, data, greedy=False)
         run = lambda k, o, s: rollout(act, begin(state.params, data, steps, o.view), k, o, s,  # noqa: E731
                                       env, train_env, steps)
@@ -375,7 +410,9 @@ def make_train(config: Config) -> Trainer:
 
     def evaluate(state: TrainState, hparams: HParams, data) -> dict:
         """Greedy test episodes of eval_len moves from every evaluation task: the views visited and the
-        target's detector score there, [M, eval_len + 1] (frozen after success)."""
+        target's detector score there, [M, eval_len + 1] (frozen after success; M = the padded set's
+        size, the first num_eval are real)."""
+        data = task_set(data, hparams.task_set)
         env = data["env"].replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
         episodes = run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
                              data["eval_view"], data["eval_target"], config.eval_len,
