@@ -39,6 +39,8 @@ from aodjax.graph import ViewGraph
 from aodjax.views import graph_view_scores
 
 MAX_MOVES = 100
+STAGE_SHRINK = 8   # each stage of the walk keeps at most 1 / STAGE_SHRINK of the previous stage's walks
+MIN_STAGE = 64     # no stage smaller than this: below it an iteration's cost is its fixed overhead
 
 # status codes of each (start view, target) pair
 OK = 0               # end state found, different from the start: a task
@@ -63,7 +65,8 @@ class _Walk(NamedTuple):
     running: jax.Array     # [P] bool
     status: jax.Array      # [P]
     length: jax.Array      # [P] moves taken
-    visited: jax.Array     # uint32 [P, ceil(C / 32)]: bit view_bit[v] of row p set once walk p was at v
+    visited: jax.Array     # uint32 [P * ceil(C / 32)]: walk p's set in words p * ceil(C / 32) ...; bit
+                           # view_bit[v] set once the walk was at view v
 
 
 def _best_two_moves(scores: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -89,10 +92,10 @@ def component_bit_index(next_view: np.ndarray) -> tuple[np.ndarray, int]:
     component of the move graph, and the largest component's size. A walk never leaves its start's
     component (one AVD scan, ~550 views), so its bit set needs that many bits, not N."""
     num_views = next_view.shape[0]
-    source = np.repeat(np.arange(num_views), next_view.shape[1])
-    dest = next_view.ravel()
-    edges = dest >= 0
-    graph = scipy.sparse.csr_matrix((np.ones(edges.sum()), (source[edges], dest[edges])), (num_views, num_views))
+    possible = next_view >= 0
+    row_start = np.concatenate([[0], np.cumsum(possible.sum(1))])
+    graph = scipy.sparse.csr_matrix((np.ones(row_start[-1]), next_view[possible], row_start),  # float64:
+                                    (num_views, num_views))                                # no conversion
     _, component = scipy.sparse.csgraph.connected_components(graph, connection="weak")
     sizes = np.bincount(component)
     first = np.cumsum(sizes) - sizes
@@ -100,13 +103,6 @@ def component_bit_index(next_view: np.ndarray) -> tuple[np.ndarray, int]:
     bit = np.empty(num_views, np.int32)
     bit[order] = np.arange(num_views) - np.repeat(first, sizes)
     return bit, int(sizes.max())
-
-
-def _mark(visited: jax.Array, bit: jax.Array, where: jax.Array) -> jax.Array:
-    """Set bit `bit` of each row of the visited bit sets where `where` holds."""
-    rows = jnp.arange(bit.shape[0])
-    word = visited[rows, bit >> 5] | (jnp.uint32(1) << (bit & 31).astype(jnp.uint32))
-    return visited.at[rows, jnp.where(where, bit >> 5, visited.shape[1])].set(word, mode="drop")
 
 
 @functools.partial(jax.jit, static_argnames=("max_moves", "bits"))
@@ -119,43 +115,76 @@ def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view
     view_bit: int32 [N] and bits, each view's bit in a walk's visited set and the set's size
     (component_bit_index). Returns end view [P] (-1 none), moves taken [P] (up to the end state or the
     failure), status [P]."""
-    num_pairs = start_view.shape[0]
-    walk = _Walk(moves=jnp.zeros((), jnp.int32), view=start_view, last_move=jnp.full_like(start_view, -1),
-                 running=jnp.ones(num_pairs, bool), status=jnp.full_like(start_view, OK),
-                 length=jnp.zeros_like(start_view),
-                 visited=_mark(jnp.zeros((num_pairs, -(-bits // 32)), jnp.uint32), view_bit[start_view],
-                               jnp.ones(num_pairs, bool)))
+    num_pairs, num_targets = start_view.shape[0], visible.shape[1]
+    words = -(-bits // 32)
+    # gathers by flat index into flattened tables: a 2-D index costs a concatenation and clamps per lookup
+    best_move, second_move = (m.reshape(-1) for m in _best_two_moves(scores))   # [N * K]
+    next_flat = next_view.reshape(-1)                                           # [N * 6]
 
-    best_move, second_move = _best_two_moves(scores)
+    def mark(visited: jax.Array, bit: jax.Array, where: jax.Array) -> jax.Array:
+        """Set bit `bit`, still clear, of each walk's visited set where `where` holds: adding the bit is
+        setting it, and a scatter-add needs no read of the old words (with the read-modify-write scatter
+        XLA copied the whole bit set twice per iteration)."""
+        word = jnp.arange(bit.shape[0]) * words + (bit >> 5)
+        one_bit = jnp.uint32(1) << (bit & 31).astype(jnp.uint32)
+        return visited.at[jnp.where(where, word, visited.shape[0])].add(one_bit, mode="drop")
 
-    def decide(walk: _Walk) -> _Walk:
-        move = best_move[walk.view, target]                                 # line 6, a_max by Eq. 9
+    def decide(walk: _Walk, target: jax.Array) -> _Walk:
+        pair = walk.view * num_targets + target
+        move = best_move[pair]                                              # line 6, a_max by Eq. 9
         inverse_of_last = jnp.where(walk.last_move >= 0, jnp.asarray(INVERSE)[walk.last_move], -1)
-        move = jnp.where(move == inverse_of_last, second_move[walk.view, target], move)  # lines 7-9
+        move = jnp.where(move == inverse_of_last, second_move[pair], move)  # lines 7-9
         stop_here = (move < 0) | (move == BACKWARD)                         # lines 13-14, or no move
         capped = walk.running & ~stop_here & (walk.moves >= max_moves)
         moving = walk.running & ~stop_here & ~capped
-        after = next_view[walk.view, move]                                  # line 12, s' = T(s, a)
+        after = next_flat[walk.view * NUM_MOVES + jnp.maximum(move, 0)]     # line 12, s' = T(s, a)
         bit = view_bit[after]
-        word = walk.visited[jnp.arange(num_pairs), bit >> 5]
+        word = walk.visited[jnp.arange(bit.shape[0]) * words + (bit >> 5)]
         revisit = moving & ((word >> (bit & 31).astype(jnp.uint32)) & 1).astype(bool)
         status = jnp.where(capped, CAP, jnp.where(revisit, REVISIT, walk.status))
         return _Walk(moves=walk.moves + 1, view=jnp.where(moving, after, walk.view),
                      last_move=jnp.where(moving, move, walk.last_move), running=moving & ~revisit,
-                     status=status, length=walk.length + moving, visited=_mark(walk.visited, bit, moving))
+                     status=status, length=walk.length + moving,
+                     visited=mark(walk.visited, bit, moving & ~revisit))
 
-    walk = jax.lax.while_loop(lambda w: w.running.any(), decide, walk)
-    end = walk.view
-    status = jnp.where((walk.status == OK) & ~visible[end, target], END_NOT_VISIBLE, walk.status)
+    walk = _Walk(moves=jnp.zeros((), jnp.int32), view=start_view, last_move=jnp.full_like(start_view, -1),
+                 running=jnp.ones(num_pairs, bool), status=jnp.full_like(start_view, OK),
+                 length=jnp.zeros_like(start_view),
+                 visited=mark(jnp.zeros(num_pairs * words, jnp.uint32), view_bit[start_view],
+                              jnp.ones(num_pairs, bool)))
+    # Most walks are short (on the bundle: median 4 moves, longest 20) and lock-step runs every walk until
+    # the longest stops, so the walks still running are compacted into smaller sets in stages: each stage
+    # iterates until at most the next stage's size are running, then keeps only those.
+    stage_sizes = [num_pairs // STAGE_SHRINK ** i for i in range(1, 8) if num_pairs // STAGE_SHRINK ** i >= MIN_STAGE]
+    end, status, length = walk.view, walk.status, walk.length
+    index, stage_target = jnp.arange(num_pairs), target                   # of the walks in the current set
+    for next_size in stage_sizes + [0]:
+        walk = jax.lax.while_loop(lambda w, at_most=next_size: w.running.sum() > at_most,
+                                  functools.partial(decide, target=stage_target), walk)
+        end, status, length = (full.at[index].set(part, mode="drop") for full, part in
+                               ((end, walk.view), (status, walk.status), (length, walk.length)))
+        if next_size:
+            keep = jnp.nonzero(walk.running, size=next_size, fill_value=walk.running.shape[0])[0]
+
+            def take(x, padding=0):   # the kept walks; padding (past the running ones): stopped walks
+                return x.at[keep].get(mode="fill", fill_value=padding)
+            index, stage_target = take(index, padding=num_pairs), take(stage_target)
+            walk = _Walk(moves=walk.moves, view=take(walk.view), last_move=take(walk.last_move),
+                         running=take(walk.running, padding=False), status=take(walk.status),
+                         length=take(walk.length), visited=take(walk.visited.reshape(-1, words)).reshape(-1))
+    status = jnp.where((status == OK) & ~visible[end, target], END_NOT_VISIBLE, status)
     status = jnp.where((status == OK) & (end == start_view), START_IS_END, status)
     has_end = (status == OK) | (status == START_IS_END)
-    return jnp.where(has_end, end, -1), walk.length, status
+    return jnp.where(has_end, end, -1), length, status
 
 
 @functools.partial(jax.jit, static_argnames=("bits", "max_moves"))
-def _gmes_of_starts(next_view, scores, visible, start_view, target, view_bit, bits, max_moves):
+def _gmes_of_starts(next_view, scores, visible, start_pair, view_bit, bits, max_moves):
+    start_view, target = jnp.divmod(start_pair, visible.shape[1])
     end, length, status = walk(next_view, scores, visible, start_view, target, view_bit, bits, max_moves=max_moves)
-    full = lambda fill, values: jnp.full(visible.shape, fill, jnp.int32).at[start_view, target].set(values)  # noqa: E731
+
+    def full(fill, values):   # [N, K], `values` at the starts
+        return jnp.full(visible.size, fill, jnp.int32).at[start_pair].set(values).reshape(visible.shape)
     return GMESResult(end_view=full(-1, end), walk_length=full(0, length), status=full(NOT_LABELLED, status))
 
 
@@ -163,9 +192,9 @@ def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: np.
          max_moves: int = MAX_MOVES) -> GMESResult:
     """Algorithm 2 from every (view, target) pair where start[view, target] holds (a concrete bool
     [N, K], e.g. the labelled boxes); all those walks run at once in the jitted `walk`."""
-    start_view, target = (np.asarray(i, np.int32) for i in np.nonzero(np.asarray(start, bool)))
+    start_pair = np.flatnonzero(np.asarray(start, bool)).astype(np.int32)     # view * K + target
     view_bit, bits = component_bit_index(np.asarray(next_view))
-    return _gmes_of_starts(next_view, scores, visible, start_view, target, view_bit, bits=bits, max_moves=max_moves)
+    return _gmes_of_starts(next_view, scores, visible, start_pair, view_bit, bits=bits, max_moves=max_moves)
 
 
 def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES) -> GMESResult:

@@ -29,7 +29,8 @@ def box_area_and_centre_distance(boxes: jax.Array, image_size: tuple[int, int]) 
     width, height = image_size
     x0, y0, x1, y1 = jnp.moveaxis(boxes, -1, 0)
     area = (x1 - x0) * (y1 - y0)
-    distance = jnp.hypot((x0 + x1) / 2 - width / 2, (y0 + y1) / 2 - height / 2)
+    dx, dy = (x0 + x1) / 2 - width / 2, (y0 + y1) / 2 - height / 2
+    distance = jnp.sqrt(dx * dx + dy * dy)       # pixels: no overflow to guard against, as jnp.hypot does
     return area, distance
 
 
@@ -43,10 +44,11 @@ def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
     area, distance = box_area_and_centre_distance(boxes, image_size)           # [N, K]
     possible = next_view >= 0                                                   # [N, 6]
     after = jnp.where(possible, next_view, 0)                                   # s' = T(s, a), [N, 6]
-    # one gather of (Sb, D, visible) of s' straight into the [N, K, 6] layout: three gathers and
-    # transposes took twice as long
-    per_view = jnp.stack([area, distance, visible.astype(jnp.float32)], -1)    # [N, K, 3]
-    at_after = per_view[after[:, None, :], jnp.arange(area.shape[1])[None, :, None]]  # [N, K, 6, 3]
+    # one gather of (Sb, D, visible) of s' straight into the [N, K, 6] layout, by row of the flattened
+    # [N * K, 3] table: three gathers and transposes took twice as long
+    num_targets = area.shape[1]
+    per_pair = jnp.stack([area, distance, visible.astype(jnp.float32)], -1).reshape(-1, 3)   # [N * K, 3]
+    at_after = per_pair[after[:, None, :] * num_targets + jnp.arange(num_targets)[None, :, None]]  # [N, K, 6, 3]
     area_after, distance_after, visible_after = at_after[..., 0], at_after[..., 1], at_after[..., 2] > 0
     area_now = jnp.maximum(area, EPS_PIXELS)[..., None]                         # guarded Sb(s)
     distance_now = jnp.maximum(distance, EPS_PIXELS)[..., None]                 # guarded D(s)

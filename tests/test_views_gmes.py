@@ -243,9 +243,10 @@ def test_component_bit_index_numbers_the_views_of_each_scan():
 
 
 def test_gmes_matches_python_on_long_walks_over_shuffled_scans():
+    # 4500 starts: the lock-step walk compacts the running walks twice (gmes.STAGE_SHRINK, MIN_STAGE)
     counts, longest = {}, 0
     for seed in (0, 1):
-        next_view, scores, visible = ring_scans(seed)
+        next_view, scores, visible = ring_scans(seed, num_targets=10)
         start = np.ones(visible.shape, bool)
         result = gmes(jnp.asarray(next_view), jnp.asarray(scores), jnp.asarray(visible), start, max_moves=100)
         reasons = {"ok": OK, "cap": CAP, "revisit": REVISIT, "end_not_visible": END_NOT_VISIBLE}

@@ -290,31 +290,37 @@ def main(quick: bool = False) -> dict:
     repeats = 3 if quick else 7
 
     # (b) GMES: all pairs under jit (view scores included) vs plain Python over the labelled starts
-    scores_and_a_max = jax.jit(lambda *tables: (lambda s: (s, best_moves(s)))(view_scores(*tables, (width, height))))
+    scores_of = jax.jit(view_scores, static_argnums=3)
 
     def all_pairs(next_view, boxes, visible, start):
-        scores, a_max = scores_and_a_max(next_view, boxes, visible)
-        return a_max, gmes(next_view, scores, visible, start)
+        return gmes(next_view, scores_of(next_view, boxes, visible, (width, height)), visible, start)
 
     arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)] + [graph.labelled()]
-    jax.block_until_ready(all_pairs(*arrays))
-    jax_seconds, jax_cpu = _median_time(lambda: jax.block_until_ready(all_pairs(*arrays)), repeats)
-    a_max, result = all_pairs(*arrays)
+    on_host = lambda: jax.tree.map(np.asarray, all_pairs(*arrays))  # noqa: E731  (results transferred)
+    start = time.perf_counter()
+    on_host()
+    first_call = time.perf_counter() - start                         # tracing and compiling included
+    jax_seconds, jax_cpu = _median_time(on_host, repeats)
+    result = on_host()
+    a_max = best_moves(scores_of(*arrays[:3], (width, height)))     # for the env walk below
     starts = list(zip(*np.nonzero(graph.labelled())))
     python_starts = starts[: 2000] if quick else starts
     python_end = []
     python_seconds, python_cpu = _median_time(lambda: python_end.__setitem__(slice(None), [
-        python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts]), 1)
+        python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts]), 3)
     end_view = np.asarray(result.end_view)
     agree = np.mean([(e or None) == (names[end_view[v, k]] if end_view[v, k] >= 0 else None)
                      for (v, k), e in zip(python_starts, python_end)])
     gmes_ours, gmes_reference = len(starts) / jax_seconds, len(python_starts) / python_seconds
     cpu_ratio = (len(starts) / jax_cpu) / (len(python_starts) / python_cpu)
-    print(f"gmes: {len(starts)} starts, jax {jax_seconds * 1e3:.1f} ms (median of {repeats}), python "
-          f"{python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio {gmes_ours / gmes_reference:.0f}x "
-          f"wall, {cpu_ratio:.0f}x per CPU-second (agreement {agree:.4f})")
-    record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s", "plain-Python GMES over the annotations dict",
-                 50.0, views=graph.num_views, starts=len(starts), agreement=float(agree), ratio_cpu_time=cpu_ratio)
+    print(f"gmes: {len(starts)} starts, jax {jax_seconds * 1e3:.1f} ms (median of {repeats}; first call "
+          f"{first_call:.2f} s), python {python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio "
+          f"{gmes_ours / gmes_reference:.0f}x wall, {cpu_ratio:.0f}x per CPU-second (agreement {agree:.4f})")
+    record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s",
+                 "plain-Python GMES over the annotations dict; ours: view scores and GMES of all labelled "
+                 "starts under jit, results copied to host numpy, compile excluded (first_call_s)", 50.0,
+                 views=graph.num_views, starts=len(starts), agreement=float(agree), ratio_cpu_time=cpu_ratio,
+                 first_call_s=first_call)
 
     # (a) env steps: Python walk in this process, JAX on 1 and 2 devices in subprocesses
     task_view, task_target = task_pairs(result)
@@ -333,7 +339,12 @@ def main(quick: bool = False) -> dict:
               f"{rate['steps_per_cpu_s'] / python_cpu_rate:.0f}x per CPU-second")
     ratio = {n: rate["steps_per_s"] / python_rate for n, rate in jax_rates.items()}
     record_bench("env_step", jax_rates[1]["steps_per_s"], python_rate, "env steps / s",
-                 "plain Python walk over the annotations dict (moves by random)", 20.0,
+                 "plain Python walk over the annotations dict (moves by random; TAM reward, end state, box and "
+                 "move mask of the new view, a new task at the end of an episode); ours: aodjax.envs.aod."
+                 "auto_reset under jit(vmap) over num_envs envs, TAM config, steps_per_call steps per jitted "
+                 "lax.scan with the moves and per-env keys of the call drawn up front, observation and reward "
+                 "consumed each step, compile excluded", 20.0,
+                 first_call_s=jax_rates[1]["first_call_s"],
                  two_devices=jax_rates[2]["steps_per_s"], ratio_two_devices=ratio[2],
                  ratio_cpu_time=jax_rates[1]["steps_per_cpu_s"] / python_cpu_rate,
                  ratio_cpu_time_two_devices=jax_rates[2]["steps_per_cpu_s"] / python_cpu_rate,
