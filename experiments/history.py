@@ -390,9 +390,19 @@ def report_section(results_dir) -> str:
                 out.append(f"| {split} | {scan} | " + " | ".join(
                     f"{_cell(doc['rows'], method=m, scan=scan)} / {_published(doc, method=m, scan=scan)}"
                     for m in methods) + " |")
+        for split in SPLITS:
+            out.append(f"| {split} | split average | " + " | ".join(
+                _cell(doc["rows"], method=m, scan="split average", split=split) for m in methods) + " |")
         out.append("| | average | " + " | ".join(
             f"{_cell(doc['rows'], method=m, scan='average')} / {_published(doc, method=m, scan='average')}"
             for m in methods) + " |")
+        chunks = sorted({r["chunk"] for r in doc["rows"] if r["metric"] == "training_success"})
+        if chunks:
+            out += ["", "Training success (episodes of T = 5, the revisit rule; mean over the splits), after "
+                    "each chunk of updates: " + "; ".join(
+                        f"{m} " + ", ".join(_cell(doc["rows"], method=m, metric="training_success", chunk=c).split(" ")[0]
+                                             for c in chunks)
+                        for m in methods if _cell(doc["rows"], method=m, metric="training_success", chunk=chunks[0]))]
         out.append("")
     if "history_table2" in docs:
         doc = docs["history_table2"]
@@ -429,11 +439,26 @@ def _choices(doc: dict) -> str:
     data, agent, hp = st.get("data", {}), st.get("agent", {}), st.get("hparams", {})
     a = history.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()})
     updates = a.num_chunks * a.updates_per_chunk
+    timing = doc.get("timing", {})
+    learned = [m for m in timing if m in history.METHODS]
+    cost = ""
+    if timing:
+        wall, cpu = (sum(t[k] for t in timing.values()) for k in ("wall_s", "cpu_s"))
+        cost = (f" Measured cost of these runs (training, compilation and test episodes, all splits and seeds): "
+                f"{wall:.0f} s wall, {cpu:.0f} s CPU (the 2-core budget: 1200 s wall = 2400 s CPU; the wall "
+                f"time is inflated when other jobs share the cores); learned methods "
+                f"{sum(timing[m]['cpu_s'] for m in learned):.0f} s CPU.")
     return (f"Choices for the 20-minute 2-core budget: the stored ResNet-18 layer2 map (backbone weights "
-            f"{doc.get('backbone', {}).get('weights')}) average-pooled to {tuple(data.get('pooled_size', ()))}; "
-            f"conv widths {a.conv_channels}, LSTM {a.lstm_size}, FC {a.hidden_size}; {updates} REINFORCE "
-            f"updates of {a.batch_episodes} episodes (T = {a.episode_len}), Adam lr {hp.get('learning_rate')}, "
-            f"entropy bonus {hp.get('entropy_coef')}, baseline = leave-one-out batch mean; "
-            f"{data.get('max_eval_tasks')} test tasks per split and scene kind. The pooled map keeps the cost "
-            "of an encoding (two 5x5 convs) small enough that 5 seeds x 4 learned methods x 3 splits train in "
-            "the budget, while leaving a coarse layout of where things are in the view.")
+            f"{doc.get('backbone', {}).get('weights')}) average-pooled to {tuple(data.get('pooled_size', ()))} "
+            f"and standardised per channel; conv widths {a.conv_channels}, LSTM {a.lstm_size}, FC "
+            f"{a.hidden_size}; {updates} REINFORCE updates of {a.batch_episodes} episodes (T = {a.episode_len}), "
+            f"Adam lr {hp.get('learning_rate')}, entropy bonus {hp.get('entropy_coef')} (not in the paper), "
+            f"baseline = leave-one-out batch mean; test moves {a.test_policy!r} (\"argmax_unvisited\" is not in "
+            f"the paper: argmax over the moves that do not lead back into the observed history); "
+            f"{data.get('max_eval_tasks')} test tasks per split and scene kind. Why: an update costs about the "
+            "same with conv widths (8, 16) as with (16, 32) (measured: XLA's per-op work, not the convolutions, "
+            "dominates at a 4x4 map), so the budget went into episodes; the box (Eq. 5) is standardised with "
+            "the training tasks' statistics (not in the paper): raw, its width and height vary by ~0.02 and "
+            "the policy collapsed onto one move whatever the box (training success stayed at Random's ~0.29 "
+            "for 1400 updates); standardised, it learns to turn toward the target. All splits and seeds of a "
+            "method train in one compiled program (the split is a vmapped task-set index)." + cost)

@@ -263,3 +263,22 @@ def test_argmax_unvisited_skips_moves_back_into_the_history():
     obs = obs.replace(past_views=jnp.asarray([1, 2, 3]), mask=jnp.ones(6, bool))
     blocked = jnp.asarray([[1, 2, 3, 1, 2, 3]] + [[0] * 6] * 5, jnp.int32)
     assert int(hist.argmax_unvisited(scores, obs, blocked)) == BACKWARD  # all seen: plain argmax
+
+
+def test_task_sets_are_padded_and_selected():
+    """make_data stacks one task set per split (padded with task (0, 0)); task_set picks one, with the box
+    statistics of its own training tasks."""
+    graph, scores = random_graph(5)
+    views, targets = hist.aod_tasks(graph, scores, ["Home_001_1"])
+    env = aod.make_env_params(graph, scores, tasks=(views, targets))
+    maps = np.zeros((graph.num_views, 4, 4, 2), np.float16)
+    first, second = (views[:3], targets[:3]), (views[3:8], targets[3:8])
+    data = hist.make_data(env, maps, [first, second], [second, first])
+    np.testing.assert_array_equal(data["num_eval"], [3, 5])
+    np.testing.assert_array_equal(data["eval_view"][0], list(views[:3]) + [0, 0])
+    chosen = hist.task_set(data, jnp.asarray(1))
+    np.testing.assert_array_equal(chosen["eval_view"], views[3:8])
+    np.testing.assert_array_equal(chosen["train_target"][:int(chosen["num_train"])], targets[:3])
+    boxes = graph.normalised_boxes()[views[:3], targets[:3]]
+    np.testing.assert_allclose(chosen["box_mean"], boxes.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(chosen["box_std"], np.maximum(boxes.std(0), 1e-3), rtol=1e-5)

@@ -10,6 +10,7 @@ measured 8-seed rate, against the issue's 20-minute budget on 2 cores.
 from __future__ import annotations
 
 import time
+import tomllib
 from pathlib import Path
 
 import jax
@@ -22,12 +23,17 @@ from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
 
 BUNDLE = Path("data/bundles/synthetic-avd")
-POOLED = (4, 4)
-AGENT = dict(conv_channels=(16, 32), batch_episodes=20)   # experiments/configs/history_*.toml
-TABLE1_UPDATES = 12 * 25                                   # ... num_chunks x updates_per_chunk
+TABLE1_CONFIG = Path("experiments/configs/history_table1.toml")     # the agent, map size and updates of Table I
 
 
-def bench_data(views: int = 600):
+def table1_settings() -> tuple[dict, tuple[int, int], int]:
+    """([agent] of Table I's config, its pooled map size, its number of updates per run)."""
+    cfg = tomllib.loads(TABLE1_CONFIG.read_text())
+    agent = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["agent"].items()}
+    return agent, tuple(cfg["data"]["pooled_size"]), agent["num_chunks"] * agent["updates_per_chunk"]
+
+
+def bench_data(pooled: tuple[int, int], views: int = 600):
     if (BUNDLE / "meta.json").is_file():
         from aodjax.bundle import load_avd_bundle
         bundle = load_avd_bundle(BUNDLE)
@@ -49,7 +55,7 @@ def bench_data(views: int = 600):
         scans = ["Home_001_1"]
     tasks = history.aod_tasks(graph, scores, scans)
     env = aod.make_env_params(graph, scores, tasks=tasks)
-    return history.make_data(env, history.pool_feature_maps(maps, POOLED), (tasks[0][:8], tasks[1][:8]))
+    return history.make_data(env, history.pool_feature_maps(maps, pooled), (tasks[0][:8], tasks[1][:8]))
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -64,9 +70,10 @@ def _median_time(fn, repeats: int) -> float:
 def main(quick: bool = False) -> dict:
     updates = 2 if quick else 10
     repeats = 2 if quick else 3
-    config = history.Config(method="Ours3", updates_per_chunk=updates, **AGENT)
+    agent, pooled, table1_updates = table1_settings()
+    config = history.Config(**{**agent, "method": "Ours3", "updates_per_chunk": updates})
     trainer = history.make_train(config)
-    data = bench_data()
+    data = bench_data(pooled)
     hparams = history.HParams()
     episodes_per_chunk = updates * config.batch_episodes
 
@@ -87,7 +94,7 @@ def main(quick: bool = False) -> dict:
     loop_rate = 8 * episodes_per_chunk / _median_time(
         lambda: [chunk(s, hparams, data) for s in states], repeats)
 
-    table1_s = 3 * 4 * 5 * TABLE1_UPDATES * config.batch_episodes / rate_8
+    table1_s = 3 * 4 * 5 * table1_updates * config.batch_episodes / rate_8
     entry = record_bench("history_train", rate_8, loop_rate, "episodes/s",
                          "the same jitted single-seed training chunk called once per seed in a Python loop "
                          "(8 seeds, same run)", None, seeds_1=rate_1, seeds_8=rate_8,
