@@ -93,7 +93,7 @@ def accuracy_curves(cfg: dict) -> dict:
                             dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
     if cache_key in _CURVES:
         return _CURVES[cache_key]
-    curves, distinct, datasets, timings, cpu_timings = {}, {}, {}, {}, {}
+    curves, distinct, all_frames, datasets, timings, cpu_timings = {}, {}, {}, {}, {}, {}
     for arm in data_settings.arms:
         train_set, test_set, datasets[arm] = load_data(data_settings, arm)
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
@@ -114,6 +114,7 @@ def accuracy_curves(cfg: dict) -> dict:
                                                                              revisits),
             in_axes=(0, None)))(random_keys, data.test) for revisits in ("allowed", "masked"))
         sequential = germs_baselines.sequential_accuracy(data.test, config.eval_steps)
+        all_frames[arm] = float(germs_baselines.sequential_accuracy(data.test, int(test_set.lengths.max()) - 1)[-1])
         evaluation = {name: np.asarray(v[:, -1]) for name, v in result.evaluations.items()}
         curves[arm] = {"DQL": evaluation["accuracy"], "Random": np.asarray(random["accuracy"]),
                        "Random-new": np.asarray(random_new["accuracy"]),
@@ -123,7 +124,8 @@ def accuracy_curves(cfg: dict) -> dict:
                          "Random-new": np.asarray(random_new["distinct_frames"]),
                          "Sequential": np.arange(config.eval_steps + 1, dtype=np.float32)[None] + 1}
         curves[arm]["train_metrics"] = jax.tree.map(np.asarray, result.metrics)
-    _CURVES[cache_key] = {"curves": curves, "distinct_frames": distinct, "datasets": datasets, "config": config, "hparams": hparams,
+    _CURVES[cache_key] = {"curves": curves, "distinct_frames": distinct, "all_frames_accuracy": all_frames,
+                          "datasets": datasets, "config": config, "hparams": hparams,
                           "seeds": seeds, "data": data_settings, "train_seconds": timings,
                           "train_cpu_seconds": cpu_timings, "devices": jax.device_count()}
     return _CURVES[cache_key]
@@ -141,7 +143,8 @@ def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list)
                        "hparams": {k: float(v) for k, v in dataclasses.asdict(run["hparams"]).items()},
                        "range_rule": run["config"].range_rule, "reward": run["config"].reward},
             "train_seconds_per_arm": run["train_seconds"], "train_cpu_seconds_per_arm": run["train_cpu_seconds"],
-            "devices": run["devices"], "rows": rows, "published": published}
+            "devices": run["devices"], "all_frames_accuracy": run["all_frames_accuracy"],
+            "rows": rows, "published": published}
 
 
 def fig7(cfg: dict, out_dir: Path) -> Path:
@@ -218,65 +221,76 @@ def _fmt_steps(value) -> str:
     return "-" if value is None or not np.isfinite(value) else f"{value:.3g}"
 
 
+def _fig7_lines(doc: dict, image: str) -> list[str]:
+    """Markdown of one Fig. 7 result: accuracy and distinct frames at some steps, settings, timings, data."""
+    lines = []
+    data = "synthetic GERMS (rendered by this project)" if doc["dataset"]["synthetic"] else "GERMS"
+    steps_shown = (0, 1, 2, 3, 5, 10, 20, 30)
+    lines += [f"### {doc['reproduces']} on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
+              f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
+              f"`{doc['config']['reward']}`, DQL variant `{doc['config']['dql']['variant']}`)", "",
+              f"![Fig. 7]({image})", "",
+              "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
+              "|---|---|" + "---|" * len(steps_shown)]
+    cells = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"] if r["metric"] == "accuracy"}
+    frames = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"] if r["metric"] == "distinct_frames"}
+    for arm in doc["dataset"]["arms"]:
+        for method in METHODS:
+            values = []
+            for k in steps_shown:
+                r = cells.get((arm, method, k))
+                if r is None:
+                    values.append("")
+                elif np.isfinite(r["ci95"]):
+                    values.append(f"{100 * r['mean']:.1f} ± {100 * r['ci95']:.1f}")
+                else:
+                    values.append(f"{100 * r['mean']:.1f}")
+            lines.append(f"| {arm} | {method} | " + " | ".join(values) + " |")
+    if frames:
+        lines += ["", "Distinct frames fused after k steps (mean over start frames and seeds):", "",
+                  "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
+                  "|---|---|" + "---|" * len(steps_shown)]
+        lines += [f"| {arm} | {method} | " + " | ".join(f"{frames[(arm, method, k)]['mean']:.1f}"
+                                                       for k in steps_shown) + " |"
+                  for arm in doc["dataset"]["arms"] for method in METHODS if (arm, method, 0) in frames]
+    dql_config = doc["config"]["dql"]
+    defaults = {f.name: f.default for f in dataclasses.fields(dql.Config)}
+    departures = [f"`{key} = {value}` (default `{defaults[key]}`)" for key, value in dql_config.items()
+                  if key in defaults and key != "num_chunks" and value != defaults[key]]
+    hparams = {f.name: f.default for f in dataclasses.fields(dql.HParams)}
+    departures += [f"`{key} = {value:g}` (default `{hparams[key]:g}`)"
+                   for key, value in doc["config"]["hparams"].items() if value != hparams.get(key, value)]
+    lines += ["", "DQL settings that differ from the defaults of aodjax/agents/dql.py (the defaults are the "
+              "paper's, the width the public code's; the config file says why each differs): "
+              + (", ".join(departures) or "none") + "."]
+    if "all_frames_accuracy" in doc:
+        lines += ["", "Every frame of a test track fused (Sequential to the track's end, the most any policy "
+                  "sees): " + ", ".join(f"{arm} {100 * a:.1f}%" for arm, a in doc["all_frames_accuracy"].items())
+                  + "."]
+    cpu = doc.get("train_cpu_seconds_per_arm", {})
+    lines += ["", "Sequential is deterministic (one value per step). Step k = k wrist moves after the "
+              "first frame. Training time per arm (all seeds, one sweep over "
+              f"{doc.get('devices', 1)} XLA device(s), compilation included): "
+              + ", ".join(f"{a} {s} s wall / {cpu.get(a, float('nan')):.0f} s CPU"
+                          for a, s in doc["train_seconds_per_arm"].items()) + ".", ""]
+    single = doc["dataset"].get("single_frame_accuracy", {})
+    if single:
+        lines += [f"Data: {doc['dataset'].get('summary', '')}. Single-frame test accuracy of the beliefs "
+                  "(all frames / right family / frames with the mark in view / mark hidden): "
+                  + "; ".join(f"{arm} {100 * a['all']:.0f} / {100 * a['family']:.0f} / "
+                              f"{100 * a['mark_in_view']:.0f} / {100 * a['mark_hidden']:.0f}%"
+                              for arm in doc["dataset"]["arms"]
+                              for a in [single.get(f"test-{arm}")] if isinstance(a, dict)) + ".", ""]
+    return lines
+
+
 def report_section(results_dir) -> str:
     results_dir = Path(results_dir)
     lines = []
-    fig_path, table_path = results_dir / "germs_fig7.json", results_dir / "germs_table2.json"
-    if fig_path.is_file():
-        doc = json.loads(fig_path.read_text())
-        data = "synthetic GERMS (rendered by this project)" if doc["dataset"]["synthetic"] else "GERMS"
-        steps_shown = (0, 1, 2, 3, 5, 10, 20, 30)
-        lines += [f"### Fig. 7 on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
-                  f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
-                  f"`{doc['config']['reward']}`, DQL variant `{doc['config']['dql']['variant']}`)", "",
-                  f"![Fig. 7](germs_fig7.png)", "",
-                  "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
-                  "|---|---|" + "---|" * len(steps_shown)]
-        cells = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"] if r["metric"] == "accuracy"}
-        frames = {(r["arm"], r["method"], r["step"]): r for r in doc["rows"] if r["metric"] == "distinct_frames"}
-        for arm in doc["dataset"]["arms"]:
-            for method in METHODS:
-                values = []
-                for k in steps_shown:
-                    r = cells.get((arm, method, k))
-                    if r is None:
-                        values.append("")
-                    elif np.isfinite(r["ci95"]):
-                        values.append(f"{100 * r['mean']:.1f} ± {100 * r['ci95']:.1f}")
-                    else:
-                        values.append(f"{100 * r['mean']:.1f}")
-                lines.append(f"| {arm} | {method} | " + " | ".join(values) + " |")
-        if frames:
-            lines += ["", "Distinct frames fused after k steps (mean over start frames and seeds):", "",
-                      "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
-                      "|---|---|" + "---|" * len(steps_shown)]
-            lines += [f"| {arm} | {method} | " + " | ".join(f"{frames[(arm, method, k)]['mean']:.1f}"
-                                                           for k in steps_shown) + " |"
-                      for arm in doc["dataset"]["arms"] for method in METHODS if (arm, method, 0) in frames]
-        dql_config = doc["config"]["dql"]
-        defaults = {f.name: f.default for f in dataclasses.fields(dql.Config)}
-        departures = [f"`{key} = {value}` (default `{defaults[key]}`)" for key, value in dql_config.items()
-                      if key in defaults and key != "num_chunks" and value != defaults[key]]
-        hparams = {f.name: f.default for f in dataclasses.fields(dql.HParams)}
-        departures += [f"`{key} = {value:g}` (default `{hparams[key]:g}`)"
-                       for key, value in doc["config"]["hparams"].items() if value != hparams.get(key, value)]
-        lines += ["", "DQL settings that differ from the defaults of aodjax/agents/dql.py (the defaults are the "
-                  "paper's, the width the public code's; the config file says why each differs): "
-                  + ", ".join(departures) + "."]
-        cpu = doc.get("train_cpu_seconds_per_arm", {})
-        lines += ["", "Sequential is deterministic (one value per step). Step k = k wrist moves after the "
-                  "first frame. Training time per arm (all seeds, one sweep over "
-                  f"{doc.get('devices', 1)} XLA device(s), compilation included): "
-                  + ", ".join(f"{a} {s} s wall / {cpu.get(a, float('nan')):.0f} s CPU"
-                              for a, s in doc["train_seconds_per_arm"].items()) + ".", ""]
-        single = doc["dataset"].get("single_frame_accuracy", {})
-        if single:
-            lines += [f"Data: {doc['dataset'].get('summary', '')}. Single-frame test accuracy of the beliefs "
-                      "(all frames / right family / frames with the mark in view / mark hidden): "
-                      + "; ".join(f"{arm} {100 * a['all']:.0f} / {100 * a['family']:.0f} / "
-                                  f"{100 * a['mark_in_view']:.0f} / {100 * a['mark_hidden']:.0f}%"
-                                  for arm in doc["dataset"]["arms"]
-                                  for a in [single.get(f"test-{arm}")] if isinstance(a, dict)) + ".", ""]
+    table_path = results_dir / "germs_table2.json"
+    for name in ("germs_fig7", "germs_fig7_paper"):
+        if (results_dir / f"{name}.json").is_file():
+            lines += _fig7_lines(json.loads((results_dir / f"{name}.json").read_text()), f"{name}.png")
     if table_path.is_file():
         doc = json.loads(table_path.read_text())
         data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
