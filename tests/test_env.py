@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
-from aodjax.envs.aod import EnvConfig, EnvParams, auto_reset, make_env_params, observed_box, reset, reset_to, step
+from aodjax.envs.aod import (EnvConfig, EnvParams, _fold_in_first_word, auto_reset, make_env_params, observed_box, reset,
+                             reset_to, step)
 from test_views_gmes import corridor_graph, shuffled_random_graph
 
 step_jit = jax.jit(step, static_argnums=4)
@@ -288,3 +289,13 @@ def test_auto_reset_restarts_only_the_ended_envs():
             restarted += 1
         states = new_states
     assert restarted and continued
+
+
+def test_written_out_threefry_equals_jax_fold_in():
+    keys = jax.random.split(jax.random.key(11), 2000)
+    for data in (0, 1, 2, 12345, 2**32 - 1):
+        ours = jax.jit(jax.vmap(lambda key: _fold_in_first_word(key, data)))(keys)
+        expected = jax.vmap(lambda key: jax.random.key_data(jax.random.fold_in(key, data))[0])(keys)
+        np.testing.assert_array_equal(np.asarray(ours), np.asarray(expected))
+    rbg = jax.random.key(3, impl="rbg")                       # other implementations: jax's fold_in
+    assert int(_fold_in_first_word(rbg, 1)) == int(jax.random.key_data(jax.random.fold_in(rbg, 1)).reshape(-1)[0])

@@ -29,7 +29,9 @@ Options of the history paper's training strategy (apply to both rewards):
 - end_on_revisit: reaching a view already visited in the episode (the start view included; staying in
   place counts) terminates it. Visits are remembered in a ring of the last max_visited views.
 terminated (the task ended) and truncated (step count reached max_steps without termination) are apart.
-Sub-keys are derived with jax.random.fold_in (several times cheaper than split on the CPU).
+Keys: auto_reset's key gives fold_in 0 to the step's ODA draw, 1 to the task draw, 2 to the reset's ODA
+draw; reset's key gives 1 to the task draw and 0 to the ODA draw (fold_in is several times cheaper than
+split on the CPU).
 """
 
 from __future__ import annotations
@@ -167,19 +169,40 @@ def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.
     return _observe(key, state, params), state
 
 
-def _draw_task(task_key: jax.Array, params: EnvParams) -> jax.Array:
-    """A task index uniform over the M tasks: the first word of task_key (itself a threefry output)
-    modulo M, bias below M / 2^32. auto_reset draws one for every env at every step, and on the CPU each
-    threefry call under vmap is a rolled while loop of fixed cost (tens of microseconds per batch step);
-    jax.random.bits would hash once more, jax.random.randint four times."""
-    word = jax.random.key_data(task_key).reshape(-1)[0]
+def _draw_task(key: jax.Array, params: EnvParams) -> jax.Array:
+    """A task index uniform over the M tasks: the first word of fold_in(key, 1) (a threefry output)
+    modulo M, bias below M / 2^32 (jax.random.randint of a derived key would hash five times)."""
+    word = _fold_in_first_word(key, 1)
     return (word % jnp.uint32(params.task_view.shape[0])).astype(jnp.int32)
+
+
+THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))   # Threefry-2x32 (Salmon et al. 2011)
+THREEFRY_PARITY = 0x1BD11BDA
+
+
+def _fold_in_first_word(key: jax.Array, data: int) -> jax.Array:
+    """jax.random.key_data(jax.random.fold_in(key, data))[0], with the 20 Threefry-2x32 rounds of a
+    threefry key written out: XLA fuses them into one elementwise loop, where jax lowers threefry on the
+    CPU as a rolled while loop of fixed cost, about 50 us per call (40% of a 1024-env auto_reset step,
+    which draws a task for every env at every step). Keys of other PRNG implementations use fold_in."""
+    if not jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) or jax.random.key_impl(key) != "threefry2x32":
+        return jax.random.key_data(jax.random.fold_in(key, data)).reshape(-1)[0]
+    k0, k1 = jax.random.key_data(key)
+    schedule = (k0, k1, k0 ^ k1 ^ jnp.uint32(THREEFRY_PARITY))
+    x0, x1 = schedule[0], jnp.uint32(data) + schedule[1]        # counter (0, data), key injected
+    for group in range(5):                                        # 5 x 4 rounds, a key injection after each 4
+        for rotation in THREEFRY_ROTATIONS[group % 2]:
+            x0 = x0 + x1
+            x1 = ((x1 << rotation) | (x1 >> (32 - rotation))) ^ x0
+        x0 = x0 + schedule[(group + 1) % 3]
+        x1 = x1 + schedule[(group + 2) % 3] + jnp.uint32(group + 1)
+    return x0
 
 
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
     """Start a task drawn uniformly from params.task_view / task_target."""
-    task = _draw_task(jax.random.fold_in(key, 0), params)
-    return reset_to(params, config, params.task_view[task], params.task_target[task], jax.random.fold_in(key, 1))
+    task = _draw_task(key, params)
+    return reset_to(params, config, params.task_view[task], params.task_target[task], jax.random.fold_in(key, 0))
 
 
 def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
@@ -230,12 +253,12 @@ def auto_reset(key: jax.Array, state: EnvState, action: jax.Array, params: EnvPa
     step_key, obs_key = _noise_keys(key, params)
     obs, next_state, reward, terminated, truncated, info = step(step_key, state, action, params, config)
     done = terminated | truncated
-    task = _draw_task(jax.random.fold_in(key, 1), params)
-    # Envs that go on pass their own (view, target) through reset_to and discard the result: its gathers
-    # then read the rows the step has just read, and only the envs that start a task read random places of
-    # the large tables (cache misses that were the largest part of a step when every env read them).
-    reset_obs, reset_state = reset_to(params, config, jnp.where(done, params.task_view[task], next_state.view),
-                                      jnp.where(done, params.task_target[task], next_state.target), obs_key)
+    task = _draw_task(key, params)
+    # Envs that go on pass (view 0, target 0) through reset_to and discard the result: its gathers then
+    # all read the same few cache lines, and only the envs that start a task read random places of the
+    # large tables (cache misses that were the largest part of a step when every env read them).
+    reset_obs, reset_state = reset_to(params, config, jnp.where(done, params.task_view[task], 0),
+                                      jnp.where(done, params.task_target[task], 0), obs_key)
     pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
     info = {**info, "final_obs": obs}
     return (jax.tree.map(pick, reset_obs, obs), jax.tree.map(pick, reset_state, next_state),
