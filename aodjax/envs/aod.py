@@ -145,12 +145,6 @@ def observed_box(key: jax.Array, params: EnvParams, view: jax.Array, target: jax
     return jax.lax.cond(params.oda < 1, detect, lambda _: box, key)
 
 
-def _ring_set(ring: jax.Array, slot: jax.Array, value: jax.Array) -> jax.Array:
-    """ring.at[slot].set(value) as a select: under vmap, a scatter with one index per env is a serial
-    loop on the CPU, the select a fused vector operation."""
-    return jnp.where(jnp.arange(ring.shape[0]) == slot, value, ring)
-
-
 def _observe(key: jax.Array, state: EnvState, params: EnvParams) -> Obs:
     return Obs(view=state.view, box=observed_box(key, params, state.view, state.target),
                mask=params.next[state.view] >= 0, past_views=state.past_views, past_moves=state.past_moves)
@@ -165,7 +159,7 @@ def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.
                      initial_score=params.score[view, target], steps=jnp.zeros((), jnp.int32),
                      past_views=jnp.full((config.history_len,), -1, jnp.int32),
                      past_moves=jnp.full((config.history_len,), -1, jnp.int32),
-                     visited=_ring_set(jnp.full((config.max_visited,), -1, jnp.int32), 0, view))
+                     visited=jnp.full((config.max_visited,), -1, jnp.int32).at[0].set(view))
     return _observe(key, state, params), state
 
 
@@ -241,7 +235,7 @@ def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, 
         view=view, steps=steps,
         past_views=jnp.concatenate([state.past_views, state.view[None]])[1:],
         past_moves=jnp.concatenate([state.past_moves, action[None]])[1:],
-        visited=_ring_set(state.visited, steps % config.max_visited, view))
+        visited=state.visited.at[steps % config.max_visited].set(view))
     info = {"success": success, "moved": moved, "executed_action": action, "revisit": revisit, "score": score}
     return _observe(key, state, params), state, reward.astype(jnp.float32), terminated, truncated, info
 
