@@ -118,7 +118,9 @@ def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view
     num_pairs, num_targets = start_view.shape[0], visible.shape[1]
     words = -(-bits // 32)
     # gathers by flat index into flattened tables: a 2-D index costs a concatenation and clamps per lookup
-    best_move, second_move = (m.reshape(-1) for m in _best_two_moves(scores))   # [N * K]
+    # both moves of a (view, target) in one int8 row: one gather per iteration from a table of 2 N K bytes
+    # (two int32 tables of N K each missed the cache on most lookups)
+    best_two = jnp.stack(_best_two_moves(scores), -1).astype(jnp.int8).reshape(-1, 2)  # [N * K, 2]
     next_flat = next_view.reshape(-1)                                           # [N * 6]
 
     def mark(visited: jax.Array, bit: jax.Array, where: jax.Array) -> jax.Array:
@@ -130,10 +132,9 @@ def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view
         return visited.at[jnp.where(where, word, visited.shape[0])].add(one_bit, mode="drop")
 
     def decide(walk: _Walk, target: jax.Array) -> _Walk:
-        pair = walk.view * num_targets + target
-        move = best_move[pair]                                              # line 6, a_max by Eq. 9
+        best, second = best_two[walk.view * num_targets + target].astype(jnp.int32).T
         inverse_of_last = jnp.where(walk.last_move >= 0, jnp.asarray(INVERSE)[walk.last_move], -1)
-        move = jnp.where(move == inverse_of_last, second_move[pair], move)  # lines 7-9
+        move = jnp.where(best == inverse_of_last, second, best)             # line 6 (Eq. 9), lines 7-9
         stop_here = (move < 0) | (move == BACKWARD)                         # lines 13-14, or no move
         capped = walk.running & ~stop_here & (walk.moves >= max_moves)
         moving = walk.running & ~stop_here & ~capped
