@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
-from aodjax.envs.aod import (EnvConfig, EnvParams, _fold_in_first_word, auto_reset, make_env_params, observed_box, reset,
-                             reset_to, step)
+from aodjax.envs.aod import EnvConfig, EnvParams, auto_reset, make_env_params, observed_box, reset, reset_to, step
 from test_views_gmes import corridor_graph, shuffled_random_graph
 
 step_jit = jax.jit(step, static_argnums=4)
@@ -279,7 +278,8 @@ def test_auto_reset_restarts_only_the_ended_envs():
         stepped_obs, stepped, *_ = batched_step(keys, states, actions, params, config)
         jax.tree.map(np.testing.assert_array_equal, info["final_obs"], stepped_obs)
         for i in np.flatnonzero(~np.asarray(terminated | truncated)):
-            jax.tree.map(lambda a, b: np.testing.assert_array_equal(a[i], b[i]), (obs, new_states), (stepped_obs, stepped))
+            jax.tree.map(lambda a, b: np.testing.assert_array_equal(a[i], b[i]),
+                         (obs, new_states), (stepped_obs, stepped))
             continued += 1
         for i in np.flatnonzero(np.asarray(terminated | truncated)):
             view, target = int(new_states.view[i]), int(new_states.target[i])
@@ -291,11 +291,9 @@ def test_auto_reset_restarts_only_the_ended_envs():
     assert restarted and continued
 
 
-def test_written_out_threefry_equals_jax_fold_in():
-    keys = jax.random.split(jax.random.key(11), 2000)
-    for data in (0, 1, 2, 12345, 2**32 - 1):
-        ours = jax.jit(jax.vmap(lambda key: _fold_in_first_word(key, data)))(keys)
-        expected = jax.vmap(lambda key: jax.random.key_data(jax.random.fold_in(key, data))[0])(keys)
-        np.testing.assert_array_equal(np.asarray(ours), np.asarray(expected))
-    rbg = jax.random.key(3, impl="rbg")                       # other implementations: jax's fold_in
-    assert int(_fold_in_first_word(rbg, 1)) == int(jax.random.key_data(jax.random.fold_in(rbg, 1)).reshape(-1)[0])
+
+def test_reset_draws_each_task_equally_often():
+    params = corridor_params()                                      # 4 tasks with different start views
+    _, states = reset_batch(jax.random.split(jax.random.key(9), 4000), params, EnvConfig())
+    counts = np.bincount(np.asarray(states.view), minlength=4)[np.asarray(params.task_view)]
+    assert (np.abs(counts - 1000) < 5 * np.sqrt(4000 * 0.25 * 0.75)).all(), counts   # 5 binomial sigmas

@@ -165,32 +165,10 @@ def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.
 
 def _draw_task(key: jax.Array, params: EnvParams) -> jax.Array:
     """A task index uniform over the M tasks: the first word of fold_in(key, 1) (a threefry output)
-    modulo M, bias below M / 2^32 (jax.random.randint of a derived key would hash five times)."""
-    word = _fold_in_first_word(key, 1)
+    modulo M, bias below M / 2^32. auto_reset draws one for every env at every step, and under vmap on
+    the CPU each threefry call is a while loop of its own; jax.random.randint would add three."""
+    word = jax.random.key_data(jax.random.fold_in(key, 1)).reshape(-1)[0]
     return (word % jnp.uint32(params.task_view.shape[0])).astype(jnp.int32)
-
-
-THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))   # Threefry-2x32 (Salmon et al. 2011)
-THREEFRY_PARITY = 0x1BD11BDA
-
-
-def _fold_in_first_word(key: jax.Array, data: int) -> jax.Array:
-    """jax.random.key_data(jax.random.fold_in(key, data))[0], with the 20 Threefry-2x32 rounds of a
-    threefry key written out: XLA fuses them into one elementwise loop, where jax lowers threefry on the
-    CPU as a rolled while loop of fixed cost, about 50 us per call (40% of a 1024-env auto_reset step,
-    which draws a task for every env at every step). Keys of other PRNG implementations use fold_in."""
-    if not jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) or jax.random.key_impl(key) != "threefry2x32":
-        return jax.random.key_data(jax.random.fold_in(key, data)).reshape(-1)[0]
-    k0, k1 = jax.random.key_data(key)
-    schedule = (k0, k1, k0 ^ k1 ^ jnp.uint32(THREEFRY_PARITY))
-    x0, x1 = schedule[0], jnp.uint32(data) + schedule[1]        # counter (0, data), key injected
-    for group in range(5):                                        # 5 x 4 rounds, a key injection after each 4
-        for rotation in THREEFRY_ROTATIONS[group % 2]:
-            x0 = x0 + x1
-            x1 = ((x1 << rotation) | (x1 >> (32 - rotation))) ^ x0
-        x0 = x0 + schedule[(group + 1) % 3]
-        x1 = x1 + schedule[(group + 2) % 3] + jnp.uint32(group + 1)
-    return x0
 
 
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
