@@ -1,13 +1,16 @@
 """Benchmark: the pure AOD environment and vectorised GMES against plain-Python versions (issue 2).
 
 (a) env steps per second: jit(vmap(auto_reset)) over 1024 parallel envs with random moves drawn in JAX
-    (a lax.scan of STEPS_PER_CALL steps per call), on one and on two XLA CPU devices (each in its own
-    subprocess, JAX_NUM_CPU_DEVICES=1 / 2; with two, the env batch is sharded over a Mesh), against a
-    plain Python walk over the annotations dictionary (dict of dicts keyed by image name, as the public
-    AVD loaders step) with moves drawn by `random`, doing the same work per step (move, TAM reward,
-    end-state check, box and move mask of the new view, reset at the end of an episode). Target >= 20x.
-(b) GMES for all (start view, target) pairs (view scores included) against a plain-Python GMES over the
-    same annotations dictionary, in pairs per second. Target >= 50x.
+    (a lax.scan of STEPS_PER_CALL steps per call; the moves and per-env keys of a call drawn up front in
+    two batched calls; each step's observation and reward consumed), on one and on two XLA CPU devices
+    (each in its own subprocess, JAX_NUM_CPU_DEVICES=1 / 2; with two, the env batch is split over a
+    Mesh), against a plain Python walk over the annotations dictionary (dict of dicts keyed by image
+    name, as the public AVD loaders step) with moves drawn by `random`, doing the same work per step
+    (move, TAM reward, end-state check, box and move mask of the new view, reset at the end of an
+    episode). Compile time excluded, reported as first_call_s. Target >= 20x.
+(b) GMES for all (start view, target) pairs (view scores included, results copied to host numpy)
+    against a plain-Python GMES over the same annotations dictionary, in pairs per second; compile time
+    excluded, reported as first_call_s. Target >= 50x.
 The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() (~3000 views, 34 instances).
 """
 
