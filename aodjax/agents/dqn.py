@@ -67,7 +67,8 @@ from aodjax.trainer import Trainer
 
 MEMORY_NONE, MEMORY_LITERAL, MEMORY_PER_STATE = 0, 1, 2
 READINGS = {"literal": MEMORY_LITERAL, "per_state": MEMORY_PER_STATE}
-ENV_CONFIG = aod.EnvConfig(reward="tam")   # Eq. 8 reward, impossible move = stay with -1, no replacement
+ENV_CONFIG = aod.EnvConfig(reward="tam", max_visited=1)  # Eq. 8 reward, impossible move = stay with -1, no
+# replacement; TAM has no revisit rule, so the ring of visited views is one slot (unused)
 
 METHODS = {
     "DQN": dict(double=False, dueling=False, action_memory=MEMORY_NONE),
