@@ -138,15 +138,15 @@ def make_train(config: Config) -> Trainer:
         epsilon = jnp.maximum(hparams.epsilon_min, 1.0 - moves / hparams.anneal_moves)
         return alpha, epsilon
 
-    def allowed_q(q, env_state, env_params):
-        """Q with the rotations that `revisits` excludes at -inf."""
+    def permitted(env_state, env_params):
+        """bool [NUM_ACTIONS]: the rotations `revisits` lets the policy choose from."""
         if config.revisits == "allowed":
-            return q
+            return jnp.ones(germs.NUM_ACTIONS, bool)
         new = germs.moves_to_new_frames(env_state, env_params, env_config)
-        return jnp.where(new | ~new.any(), q, -jnp.inf)
+        return new | ~new.any()
 
     def select_action(key, q, hparams, epsilon):
-        """Alg. 1 line 11, Action-Selection(Q(B_c, a)) for one game play (q: allowed_q)."""
+        """Alg. 1 line 11, Action-Selection(Q(B_c, a)) for one game play (q: -inf at rotations not permitted)."""
         if not public:
             return jax.random.categorical(key, q / hparams.temperature)
         k_soft, k_explore, k_uniform = jax.random.split(key, 3)
@@ -173,8 +173,8 @@ def make_train(config: Config) -> Trainer:
     def observe(env_state, env_params):
         return jax.vmap(germs.observe, in_axes=(0, None, None))(env_state, env_params, env_config)
 
-    def batch_allowed_q(q, env_state, env_params):
-        return jax.vmap(allowed_q, in_axes=(0, 0, None))(q, env_state, env_params)
+    def batch_permitted(env_state, env_params):
+        return jax.vmap(permitted, in_axes=(0, None))(env_state, env_params)
 
     def iteration(carry, _, hparams, data):
         """One minibatch: game plays of config.game_length moves from batch_size start frames (Alg. 1 lines 4-18)."""
@@ -185,13 +185,13 @@ def make_train(config: Config) -> Trainer:
         lr = learning_rate(hparams, step_count)
 
         def move(carry, xs):
-            params, velocity, env_state = carry
+            params, velocity, env_state, allowed = carry          # allowed: permitted(env_state), carried
             key, move_index = xs
             moves = step_count * config.game_length + move_index
             alpha, epsilon = annealed(hparams, moves)
             beliefs = observe(env_state, data.train)                                  # B_c, line 9
             q = network.apply(params, beliefs)                                        # line 10
-            q_allowed = batch_allowed_q(q, env_state, data.train)
+            q_allowed = jnp.where(allowed, q, -jnp.inf)
             k_select, k_step = jax.random.split(key)
             actions = jax.vmap(select_action, in_axes=(0, 0, None, None))(
                 jax.random.split(k_select, config.batch_size), q_allowed, hparams, epsilon)  # line 11
@@ -199,17 +199,20 @@ def make_train(config: Config) -> Trainer:
             _, next_state, rewards, _, _, info = step(
                 jax.random.split(k_step, config.batch_size), env_state, actions, data.train, env_config)  # 12-14
             q_next = network.apply(params, observe(next_state, data.train))           # line 15
-            q_next = batch_allowed_q(q_next, next_state, data.train)
+            next_allowed = batch_permitted(next_state, data.train)
+            q_next = jnp.where(next_allowed, q_next, -jnp.inf)
             targets = rewards + hparams.gamma * q_next.max(axis=1)                    # Eq. 3
             if public:
                 q_taken = jnp.take_along_axis(q, actions[:, None], axis=1)[:, 0]
                 targets = alpha * targets + (1 - alpha) * q_taken
             loss, grads = jax.value_and_grad(td_loss)(params, beliefs, actions, jax.lax.stop_gradient(targets))
             params, velocity = sgd(params, velocity, grads, lr, hparams)              # line 16
-            return (params, velocity, next_state), (loss, rewards.mean(), info["correct"].mean())  # line 17
+            carry = (params, velocity, next_state, next_allowed)
+            return carry, (loss, rewards.mean(), info["correct"].mean())                 # line 17
 
         xs = (jax.random.split(k_moves, config.game_length), jnp.arange(config.game_length))
-        (params, velocity, _), (loss, reward, correct) = jax.lax.scan(move, (params, velocity, env_state), xs)
+        carry = (params, velocity, env_state, batch_permitted(env_state, data.train))
+        (params, velocity, _, _), (loss, reward, correct) = jax.lax.scan(move, carry, xs)
         return (params, velocity, step_count + 1, key), (loss.mean(), reward.mean(), correct.mean())
 
     def chunk(state, hparams, data):
@@ -227,7 +230,7 @@ def make_train(config: Config) -> Trainer:
 
         def policy(key, env_state):
             q = network.apply(state.params, germs.observe(env_state, data.test, env_config))
-            q = allowed_q(q, env_state, data.test)
+            q = jnp.where(permitted(env_state, data.test), q, -jnp.inf)
             return select_action(key, q, hparams, epsilon) if public else jnp.argmax(q)
 
         key = jax.random.fold_in(state.key, 1)

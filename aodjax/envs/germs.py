@@ -205,8 +205,14 @@ def next_frame(state: EnvState, action, params: EnvParams, config: EnvConfig) ->
 
 
 def moves_to_new_frames(state: EnvState, params: EnvParams, config: EnvConfig) -> jax.Array:
-    """bool [NUM_ACTIONS]: which rotations reach a frame not fused yet (the robot knows the poses it has seen)."""
-    frames = jax.vmap(next_frame, in_axes=(None, 0, None, None))(state, jnp.arange(NUM_ACTIONS), params, config)
+    """bool [NUM_ACTIONS]: which rotations reach a frame not fused yet (the robot knows the poses it has seen).
+
+    next_frame for all ten rotations at once: one gather of the track's poses, not one per rotation."""
+    t = state.track
+    poses = params.poses[t]
+    targets = target_pose(poses[state.frame], jnp.asarray(ACTION_TICKS), params.pose_min[t], params.pose_max[t],
+                          config.range_rule)
+    frames = jnp.argmin(jnp.abs(poses[None, :] - targets[:, None]), axis=1)
     return ~state.fused[frames]
 
 
