@@ -159,7 +159,7 @@ def fig7(cfg: dict, out_dir: Path) -> Path:
                                 arm=arm, step=step))
     name = cfg["run"].get("results_name", cfg["experiment"]["name"])
     plot_fig7(run, out_dir / f"{name}.png")
-    return write_experiment(name, _payload(cfg, run, "Fig. 7", rows, []), out_dir)
+    return write_experiment(name, _payload(cfg, run, cfg["experiment"].get("reproduces", "Fig. 7"), rows, []), out_dir)
 
 
 def plot_fig7(run: dict, path: Path) -> Path:
