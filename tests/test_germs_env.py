@@ -143,3 +143,17 @@ def test_evaluate_policy_counts_distinct_frames():
     starts = np.arange(10)
     want = [np.mean([len(set(min(s + j, 9) for j in range(k + 1))) for s in starts]) for k in range(5)]
     np.testing.assert_allclose(np.asarray(curves["distinct_frames"]), want, rtol=1e-6)
+
+
+def test_random_on_the_masked_action_set_always_reaches_a_new_frame():
+    """With at most four frames fused, some rotation always reaches a new one on this track, so Random-new
+    sees k + 1 distinct frames after k moves, where uniform Random sometimes stays or returns."""
+    from aodjax.agents import germs_baselines
+    params = germs.make_env_params(line_tracks())
+    config = germs.EnvConfig(fusion="new_frames")
+    masked = germs_baselines.random_curves(jax.random.key(0), params, config, 3, revisits="masked")
+    uniform = germs_baselines.random_curves(jax.random.key(0), params, config, 3)
+    np.testing.assert_allclose(np.asarray(masked["distinct_frames"]), [1, 2, 3, 4])
+    assert float(uniform["distinct_frames"][3]) < 4
+    with pytest.raises(ValueError, match="revisits"):
+        germs_baselines.random_curves(jax.random.key(0), params, config, 3, revisits="never")
