@@ -109,6 +109,8 @@ def settings(cfg: dict) -> Settings:
     if "method" in agent:
         raise ValueError(f"{where}: [agent] method is set per row of the table ([table] methods)")
     dataclass_from_table(history.Config, agent, f"{where}: [agent]")           # checks keys and types
+    if "task_set" in cfg.get("hparams", {}):
+        raise ValueError(f"{where}: [hparams] task_set is set per split of the table ([table] splits)")
     run = cfg["run"]
     return Settings(dataclass_from_table(DataSettings, cfg.get("data"), f"{where}: [data]"),
                     {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},

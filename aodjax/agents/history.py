@@ -29,6 +29,10 @@ Decisions (the paper leaves them open):
   move a of the paper's order (forward, left, right, backward, cw, ccw) with next[u, a] = v; where no
   move leads to v, (v, no move). "No move" is the all-zero one-hot, as are Ours1's missing moves.
 - An entropy bonus (hparams.entropy_coef, not in the paper) keeps the softmax from collapsing early.
+- The Eq. 5 box is standardised per coordinate with its training tasks' mean and deviation (make_data;
+  not in the paper): raw, the width and height vary by ~0.02 and the policy collapsed onto one move.
+- Task sets: make_data stacks one set of training and evaluation tasks per split and HParams.task_set
+  picks one, so every split and seed of a method trains in one compiled program.
 - Test (Tables I-II, Fig. 3): deterministic, impossible moves replaced as in training, no revisit ending,
   T = 16; Table II's T = 10 reads the same paths. Config.test_policy: "argmax" is Eq. 6; a memoryless
   argmax policy loops for ever once it revisits a view, so "argmax_unvisited" (the training's revisit rule
