@@ -43,6 +43,8 @@ import math
 import multiprocessing
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -351,12 +353,16 @@ def render(out: str | os.PathLike = "data/synthetic-germs", config: RenderConfig
     for spec in plan:
         spec["frames"], spec["file"] = config.frames, f"tracks/{spec['track']:05d}.npz"
     jobs = [(config, by_name[s["object"]], s, out / s["file"]) for s in plan]
-    pool = multiprocessing.get_context("spawn").Pool(workers)
-    for _ in tqdm(pool.imap_unordered(_render_one, jobs, chunksize=4), total=len(jobs),
-                  desc="render synthetic GERMS", unit="track"):
-        pass
-    pool.close()
-    pool.join()             # joined, not terminated: the workers' CPU time then counts in cpu_seconds()
+    # ProcessPoolExecutor, not multiprocessing.Pool: a worker that dies (killed, out of memory) raises here
+    # instead of leaving its tracks waiting for ever. Leaving the block joins the workers, so their CPU
+    # time counts in cpu_seconds().
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        try:
+            for _ in tqdm(pool.map(_render_one, jobs, chunksize=4), total=len(jobs),
+                          desc="render synthetic GERMS", unit="track"):
+                pass
+        except BrokenProcessPool:
+            raise ChildProcessError("synthetic GERMS: a rendering process died (killed, or out of memory?)") from None
     write_json_atomic(out / "objects.json", objects)
     write_json_atomic(out / "tracks.json", plan)
     write_json_atomic(out / "meta.json", {"format": "synthetic-germs", "version": 2, "config": asdict(config),
