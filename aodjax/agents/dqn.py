@@ -33,9 +33,8 @@ Test policy (Config.test_policy; the paper does not print one): "argmax" = greed
 "argmax_no_undo" (our default) = greedy over the possible moves (obs.mask) other than the inverse of the
 last move (baselines.no_undo_moves, GMES's own rule against reciprocating moves). The state (feature, box)
 is Markov and the plain greedy policy deterministic (ODA 1), so one impossible move (stay, same state) or
-one A -> B -> A pair repeats until the budget ends. Measured on the synthetic default (issue 5): these
-two loops are nearly all of plain argmax's failures, and a supervised a_max classifier on the same inputs
-(an upper bound of what the Q-network learns from them) is itself below Random under plain argmax.
+one A -> B -> A pair repeats until the budget ends. experiments/configs/tam_table3_argmax.toml runs
+Table 3 under plain argmax beside the floors, for the comparison.
 
 Action memory readings (papers.md): `literal` keeps action_list and continue_search for the whole
 episode as printed; `per_state` gives them to the current view: both are reset (list full, flag down)
