@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml
 	$(VENV)/bin/pip install -q -e '.[dev]'
 	touch $@
 
-# Optional: PyTorch (CPU) for the reference columns of `make bench`; without it those columns are empty.
+# Optional: PyTorch (torch 2.13.0; the references run on the CPU) for the reference columns of `make bench`; without it those columns are empty.
 setup-bench: setup
 	$(VENV)/bin/pip install -q -e '.[dev,bench]'
 
