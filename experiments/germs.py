@@ -226,9 +226,18 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
     lines = []
     data = "synthetic GERMS (rendered by this project)" if doc["dataset"]["synthetic"] else "GERMS"
     steps_shown = (0, 1, 2, 3, 5, 10, 20, 30)
+    dql_config = doc["config"]["dql"]
+    defaults = {f.name: f.default for f in dataclasses.fields(dql.Config)}
+    departures = [f"`{key} = {value}` (default `{defaults[key]}`)" for key, value in dql_config.items()
+                  if key in defaults and key != "num_chunks" and value != defaults[key]]
+    hparams = {f.name: f.default for f in dataclasses.fields(dql.HParams)}
+    departures += [f"`{key} = {value:g}` (default `{hparams[key]:g}`)"
+                   for key, value in doc["config"]["hparams"].items() if value != hparams.get(key, value)]
+    changed = (f", {len(departures)} setting{'s' if len(departures) > 1 else ''} changed (listed below)"
+               if departures else "")
     lines += [f"### {doc['reproduces']} on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
               f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
-              f"`{doc['config']['reward']}`, DQL variant `{doc['config']['dql']['variant']}`)", "",
+              f"`{doc['config']['reward']}`, DQL variant `{dql_config['variant']}`{changed})", "",
               f"![Fig. 7]({image})", "",
               "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
               "|---|---|" + "---|" * len(steps_shown)]
@@ -253,13 +262,6 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
         lines += [f"| {arm} | {method} | " + " | ".join(f"{frames[(arm, method, k)]['mean']:.1f}"
                                                        for k in steps_shown) + " |"
                   for arm in doc["dataset"]["arms"] for method in METHODS if (arm, method, 0) in frames]
-    dql_config = doc["config"]["dql"]
-    defaults = {f.name: f.default for f in dataclasses.fields(dql.Config)}
-    departures = [f"`{key} = {value}` (default `{defaults[key]}`)" for key, value in dql_config.items()
-                  if key in defaults and key != "num_chunks" and value != defaults[key]]
-    hparams = {f.name: f.default for f in dataclasses.fields(dql.HParams)}
-    departures += [f"`{key} = {value:g}` (default `{hparams[key]:g}`)"
-                   for key, value in doc["config"]["hparams"].items() if value != hparams.get(key, value)]
     lines += ["", "DQL settings that differ from the defaults of aodjax/agents/dql.py (the defaults are the "
               "paper's, the width the public code's; the config file says why each differs): "
               + (", ".join(departures) or "none") + "."]
