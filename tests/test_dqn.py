@@ -11,6 +11,7 @@ import pytest
 from aodjax.actions import BACKWARD, FORWARD, LEFT, NUM_MOVES, RIGHT, ROTATE_CW
 from aodjax.agents import baselines, dqn
 from aodjax.envs import aod
+from aodjax.replay import Transition
 
 GAMMA = 0.9
 PROBE_VIEWS = 4           # every probe has 4 views and 3 tasks, so one compiled program serves all
@@ -99,7 +100,8 @@ def test_double_q_and_plain_targets_by_hand():
 def test_dueling_head_by_hand():
     params = dqn.init_network(jax.random.key(3), 5, 8)
     feature, box = jnp.arange(5.0) / 5, jnp.array([0.5, 0.4, 0.1, 0.2])
-    hidden = np.maximum(np.concatenate([feature, box]) @ params["hidden"]["kernel"] + params["hidden"]["bias"], 0)
+    kernel = np.concatenate([params["hidden"]["feature_kernel"], params["hidden"]["box_kernel"]])
+    hidden = np.maximum(np.concatenate([feature, box]) @ kernel + params["hidden"]["bias"], 0)
     advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
     value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
     np.testing.assert_allclose(dqn.q_values(params, feature, box, False), advantage, rtol=1e-5)
@@ -259,7 +261,7 @@ def test_balanced_normalisation_gives_box_and_feature_equal_variance_from_traini
 def q_table_network(table: np.ndarray) -> dict:
     """Network parameters whose Q-values on one-hot view features are table[view] (hidden = the one-hot)."""
     views = table.shape[0]
-    return {"hidden": {"kernel": jnp.concatenate([jnp.eye(views), jnp.zeros((4, views))]), "bias": jnp.zeros(views)},
+    return {"hidden": {"feature_kernel": jnp.eye(views), "box_kernel": jnp.zeros((4, views)), "bias": jnp.zeros(views)},
             "advantage": {"kernel": jnp.asarray(table, jnp.float32), "bias": jnp.zeros(NUM_MOVES)},
             "value": {"kernel": jnp.zeros((views, 1)), "bias": jnp.zeros(1)}}
 
@@ -311,3 +313,86 @@ def test_no_undo_moves_and_its_random_floor_against_plain_python():
         expected = 600 * expected / expected.sum()
         assert (counts[expected == 0] == 0).all(), (mask, last, counts)
         assert (np.abs(counts - expected)[expected > 0] < 5 * np.sqrt(expected[expected > 0])).all(), counts
+
+
+# ------------------------------------------------------------------ the update's shortcuts (where_any)
+def test_where_any_matches_where_and_skips_fn_when_no_run_needs_it():
+    calls = []
+
+    def doubled(x):
+        jax.debug.callback(lambda: calls.append(1))
+        return 2 * x
+
+    x, otherwise = jnp.arange(6.0).reshape(3, 2), -jnp.ones((3, 2))
+    pick = jax.jit(jax.vmap(lambda p, x, o: dqn.where_any(p, doubled, (x,), o)))
+    for pred in ([True, False, True], [False, False, False]):
+        calls.clear()
+        got = jax.block_until_ready(pick(jnp.asarray(pred), x, otherwise))
+        np.testing.assert_array_equal(got, np.where(np.asarray(pred)[:, None], 2 * np.asarray(x), -1.0))
+        assert bool(calls) == any(pred)
+    single = jax.jit(lambda p: dqn.where_any(p, doubled, (x[0],), otherwise[0]))
+    np.testing.assert_array_equal(single(True), 2 * np.asarray(x[0]))
+    np.testing.assert_array_equal(single(False), [-1.0, -1.0])
+    shared = jax.jit(jax.vmap(lambda o: dqn.where_any(True, doubled, (x[1],), o)))   # only `otherwise` batched
+    np.testing.assert_array_equal(shared(otherwise), np.tile(2 * np.asarray(x[1]), (3, 1)))
+
+
+def minibatch_and_networks(key):
+    k_batch, k_online, k_target = jax.random.split(key, 3)
+    features = jax.random.normal(k_batch, (7, 5))
+    keys = jax.random.split(k_batch, 4)
+    batch = Transition(view=jax.random.randint(keys[0], (8,), 0, 7), box=jax.random.uniform(keys[1], (8, 4)),
+                       action=jax.random.randint(keys[2], (8,), 0, NUM_MOVES), reward=jnp.linspace(-1, 1, 8),
+                       next_view=jax.random.randint(keys[3], (8,), 0, 7), next_box=jax.random.uniform(keys[1], (8, 4)),
+                       terminated=jnp.arange(8) % 3 == 0)
+    env = env_params(-np.ones((7, NUM_MOVES)), np.zeros((7, 1)), -np.ones((7, 1)), [0])
+    return tam_data(env, features), batch, dqn.init_network(k_online, 5, 16), dqn.init_network(k_target, 5, 16)
+
+
+def test_minibatch_targets_skip_the_online_forward_only_where_it_is_not_used():
+    data, batch, online, target = minibatch_and_networks(jax.random.key(5))
+    q_next = {name: np.asarray(dqn.q_values(p, data.features[batch.next_view], batch.next_box, False))
+              for name, p in (("online", online), ("target", target))}
+    reward, alive = np.asarray(batch.reward), 1.0 - np.asarray(batch.terminated)
+    rows = np.arange(8)
+    expected = {False: reward + GAMMA * alive * q_next["target"].max(-1),                          # DQN
+                True: reward + GAMMA * alive * q_next["target"][rows, q_next["online"].argmax(-1)]}  # DDQN
+    targets = jax.jit(jax.vmap(dqn.minibatch_targets, in_axes=(None, None, None, None, 0)))
+    for methods in (("DQN", "DQN"), ("DQN", "DDQN"), ("DDQN", "DDQN")):
+        hparams = jax.tree.map(lambda *x: jnp.stack(x), *[dqn.hparams_for(m, gamma=GAMMA) for m in methods])
+        got = targets(online, target, batch, data, hparams)
+        for row, method in enumerate(methods):
+            np.testing.assert_allclose(got[row], expected[method == "DDQN"], rtol=1e-5, atol=1e-6)
+    single = jax.jit(dqn.minibatch_targets)(online, target, batch, data, dqn.hparams_for("DQN", gamma=GAMMA))
+    np.testing.assert_allclose(single, expected[False], rtol=1e-5, atol=1e-6)
+
+
+def test_feature_layer_gradient_equals_the_plain_matmul_gradient():
+    data, batch, online, _ = minibatch_and_networks(jax.random.key(6))
+    x = data.features[batch.view]
+    kernel = online["hidden"]["feature_kernel"]
+    weights = jax.random.normal(jax.random.key(1), (8, 16))
+    ours = jax.grad(lambda k: jnp.sum(weights * jnp.tanh(dqn.feature_layer(k, x))))(kernel)
+    x_np, kernel_np = np.asarray(x), np.asarray(kernel)
+    by_hand = x_np.T @ (np.asarray(weights) * (1 - np.tanh(x_np @ kernel_np) ** 2))   # chain rule through tanh
+    np.testing.assert_allclose(ours, by_hand, rtol=1e-4, atol=1e-5)
+    square_sum = jax.vmap(jax.grad(lambda k, x: jnp.sum(dqn.feature_layer(k, x) ** 2)))
+    batched = square_sum(jnp.stack([kernel, -kernel]), jnp.stack([x, 2 * x]))
+    for i, (k, xi) in enumerate(((kernel_np, x_np), (-kernel_np, 2 * x_np))):
+        np.testing.assert_allclose(batched[i], 2 * xi.T @ (xi @ k), rtol=1e-4, atol=1e-5)
+
+
+def test_target_network_synced_per_run_at_its_own_step_count():
+    # two runs at N_s = 3 and 4 with target_sync 2: only the second copies theta_e (line 39-40)
+    config = dqn.Config(memory_size=16, batch_size=4, random_steps=0, learning_starts=4, target_sync=2,
+                        num_test_groups=1)
+    data = trace_data()
+    hparams = dqn.hparams_for("TAM")
+    init = jax.vmap(dqn.make_train(config).init, in_axes=(0, None, None))
+    state = init(jax.random.split(jax.random.key(0), 2), hparams, data)
+    state = state.replace(env_steps=jnp.asarray([3, 4], jnp.int32))
+    after, _ = jax.jit(jax.vmap(lambda s: dqn.learn(s, hparams, data, config)))(state)
+    for leaf_after, leaf_target_before, leaf_target_after in zip(
+            jax.tree.leaves(after.params), jax.tree.leaves(state.target_params), jax.tree.leaves(after.target_params)):
+        np.testing.assert_array_equal(leaf_target_after[0], leaf_target_before[0])   # N_s = 3: kept
+        np.testing.assert_array_equal(leaf_target_after[1], leaf_after[1])           # N_s = 4: theta_t <- theta_e

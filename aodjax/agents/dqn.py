@@ -215,22 +215,46 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
 
 # ------------------------------------------------------------------------------------------- network
 def init_network(key: jax.Array, feature_dim: int, hidden: int) -> dict:
-    """LeCun-normal weights (flax's Dense default), zero biases; the hidden layer acts on concat(feature, box)."""
+    """LeCun-normal weights (flax's Dense default), zero biases. The hidden layer's kernel is drawn for
+    concat(feature, box) and kept as its two row blocks, concat(f, b) @ W = f @ W_feature + b @ W_box, so
+    that neither the forward nor the gradient slices or concatenates the large feature block."""
     k_hidden, k_advantage, k_value = jax.random.split(key, 3)
     dense = jax.nn.initializers.lecun_normal()
-    return {"hidden": {"kernel": dense(k_hidden, (feature_dim + 4, hidden)), "bias": jnp.zeros(hidden)},
+    kernel = dense(k_hidden, (feature_dim + 4, hidden))
+    return {"hidden": {"feature_kernel": kernel[:-4], "box_kernel": kernel[-4:], "bias": jnp.zeros(hidden)},
             "advantage": {"kernel": dense(k_advantage, (hidden, NUM_MOVES)), "bias": jnp.zeros(NUM_MOVES)},
             "value": {"kernel": dense(k_value, (hidden, 1)), "bias": jnp.zeros(1)}}
 
 
+@jax.custom_vjp
+def feature_layer(kernel: jax.Array, features: jax.Array) -> jax.Array:
+    """features [..., D] @ kernel [D, hidden]; differentiable in the kernel only (the CNN is frozen)."""
+    return features @ kernel
+
+
+def _feature_layer_forward(kernel, features):
+    # The kernel's gradient is features^T @ d_hidden. XLA folds a transpose into the dot's dimension
+    # numbers, and on the CPU a batched dot that contracts its left operand's row dimension runs at about
+    # half the speed of one on a row-major copy, so the transposed minibatch [D, B] is materialised here
+    # (the barrier keeps XLA from folding it back).
+    return features @ kernel, jax.lax.optimization_barrier(jnp.swapaxes(features, -1, -2))
+
+
+def _feature_layer_backward(features_transposed, d_hidden):
+    return features_transposed @ d_hidden, None
+
+
+feature_layer.defvjp(_feature_layer_forward, _feature_layer_backward)
+
+
 def embed_views(params: dict, features: jax.Array) -> jax.Array:
-    """The feature part of the hidden layer, features [..., D] -> [..., hidden] (concat(f, b) @ W = f @ W_f + b @ W_b)."""
-    return features @ params["hidden"]["kernel"][:-4]
+    """The feature part of the hidden layer, features [..., D] -> [..., hidden]."""
+    return feature_layer(params["hidden"]["feature_kernel"], features)
 
 
 def q_head(params: dict, embedded: jax.Array, box: jax.Array, dueling) -> jax.Array:
     """Q-values [..., 6] from embed_views(...) and the normalised box [..., 4] (network_box)."""
-    hidden = jax.nn.relu(embedded + box @ params["hidden"]["kernel"][-4:] + params["hidden"]["bias"])
+    hidden = jax.nn.relu(embedded + box @ params["hidden"]["box_kernel"] + params["hidden"]["bias"])
     advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
     value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
     return jnp.where(dueling, value + advantage - advantage.mean(-1, keepdims=True), advantage)
@@ -245,6 +269,32 @@ def network_box(data: TamData, box: jax.Array) -> jax.Array:
     return (box - data.box_shift) * data.box_scale
 
 
+def where_any(pred, fn: Callable, operands: tuple, otherwise):
+    """jnp.where(pred, fn(*operands), otherwise) leaf by leaf, with fn computed only where some run needs
+    it: a lax.cond on pred for one run; under vmap (pred a flag per run), fn runs for every run when any
+    run's flag is set and not at all otherwise (a lax.cond on a batched flag would compute both sides
+    for every run at every step). fn and otherwise must not close over traced values (pass them in
+    operands)."""
+
+    @jax.custom_batching.custom_vmap
+    def pick(pred, operands, otherwise):
+        return jax.lax.cond(pred, lambda: fn(*operands), lambda: otherwise)
+
+    @pick.def_vmap
+    def pick_batched(axis_size, in_batched, pred, operands, otherwise):
+        pred_batched, operands_batched, otherwise_batched = in_batched
+        stack = lambda x, batched: x if batched else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x))  # noqa: E731
+        axes = lambda batched: jax.tree.map(lambda b: 0 if b else None, batched)  # noqa: E731
+        per_run = jax.vmap(lambda p, ops, other: jax.tree.map(lambda a, b: jnp.where(p, a, b), fn(*ops), other),
+                           in_axes=(axes(pred_batched), axes(operands_batched), axes(otherwise_batched)),
+                           axis_size=axis_size)
+        result = jax.lax.cond(jnp.any(pred), lambda: per_run(pred, operands, otherwise),
+                              lambda: jax.tree.map(stack, otherwise, otherwise_batched))
+        return result, jax.tree.map(lambda _: True, result)
+
+    return pick(pred, operands, otherwise)
+
+
 def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -> jax.Array:
     """y = r + gamma * Q_t(s', a') (no bootstrap after the end state); a' = argmax_a Q_t(s', a), or with the
     double-Q target argmax_a Q_e(s', a)."""
@@ -253,14 +303,21 @@ def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -
     return reward + gamma * (1.0 - terminated) * bootstrap
 
 
-def td_loss(params, target_params, batch: Transition, data: TamData, hparams: HParams):
-    q = q_values(params, data.features[batch.view], network_box(data, batch.box), hparams.dueling)
+def minibatch_targets(params, target_params, batch: Transition, data: TamData, hparams: HParams) -> jax.Array:
+    """td_target of the minibatch; the evaluation network's forward on s' only runs for double-Q
+    (where_any: a run or a vmapped batch of runs without the double-Q target skips it)."""
     next_features, next_box = data.features[batch.next_view], network_box(data, batch.next_box)
-    q_next_online = jax.lax.stop_gradient(q_values(params, next_features, next_box, hparams.dueling))
     q_next_target = q_values(target_params, next_features, next_box, hparams.dueling)
-    target = td_target(batch.reward, batch.terminated, q_next_target, q_next_online, hparams.gamma, hparams.double)
+    q_next_online = where_any(hparams.double, q_values, (params, next_features, next_box, hparams.dueling),
+                              q_next_target)
+    return td_target(batch.reward, batch.terminated, q_next_target, q_next_online, hparams.gamma, hparams.double)
+
+
+def td_loss(params, batch: Transition, target, data: TamData, hparams: HParams):
+    """Mean squared TD error of the minibatch against its fixed targets (minibatch_targets)."""
+    q = q_values(params, data.features[batch.view], network_box(data, batch.box), hparams.dueling)
     q_taken = jnp.take_along_axis(q, batch.action[:, None], -1)[:, 0]
-    return jnp.mean(jnp.square(q_taken - jax.lax.stop_gradient(target)))
+    return jnp.mean(jnp.square(q_taken - target))
 
 
 OPTIMIZER = optax.scale_by_rms(decay=0.9, eps=1e-8)   # RMSProp; the learning rate (a leaf) is applied after
@@ -331,11 +388,12 @@ def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
     """One minibatch update (lines 32-35) and the target sync (lines 39-41)."""
     key, k_batch = jax.random.split(state.key)
     batch = replay_sample(state.replay, k_batch, config.batch_size)                  # line 33
-    loss, grads = jax.value_and_grad(td_loss)(state.params, state.target_params, batch, data, hparams)
+    target = minibatch_targets(state.params, state.target_params, batch, data, hparams)
+    loss, grads = jax.value_and_grad(td_loss)(state.params, batch, target, data, hparams)
     scaled, opt_state = OPTIMIZER.update(grads, state.opt_state)                     # line 34, RMSProp
     params = jax.tree.map(lambda p, u: p - hparams.lr * u, state.params, scaled)
     sync = state.env_steps % config.target_sync == 0                                 # line 39
-    target_params = jax.tree.map(lambda e, t: jnp.where(sync, e, t), params, state.target_params)  # line 40
+    target_params = where_any(sync, lambda p: p, (params,), state.target_params)    # line 40
     state = state.replace(params=params, target_params=target_params, opt_state=opt_state, key=key)
     return state, {"loss": loss, "batch_positives": jnp.sum(batch.reward > 0).astype(jnp.int32)}
 
