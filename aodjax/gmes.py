@@ -36,7 +36,7 @@ import scipy.sparse.csgraph
 
 from aodjax.actions import BACKWARD, INVERSE, NUM_MOVES
 from aodjax.graph import ViewGraph
-from aodjax.views import graph_view_scores
+from aodjax.views import visible_pair_scores
 
 MAX_MOVES = 100
 STAGE_SHRINK = 8   # each stage of the walk keeps at most 1 / STAGE_SHRINK of the previous stage's walks
@@ -106,21 +106,19 @@ def component_bit_index(next_view: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 @functools.partial(jax.jit, static_argnames=("max_moves", "bits"))
-def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view: jax.Array,
+def walk(next_view: jax.Array, best_two: jax.Array, visible: jax.Array, start_view: jax.Array,
          target: jax.Array, view_bit: jax.Array, bits: int, max_moves: int = MAX_MOVES
          ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Algorithm 2 from the P starts (start_view[p], target[p]) in lock-step.
 
-    next_view: int32 [N, 6]; scores: float32 [N, K, 6] (aodjax.views.view_scores); visible: bool [N, K];
+    next_view: int32 [N, 6]; best_two: int8 [N * K, 2], a_max and the second best move of each (view,
+    target) pair, row view * K + target (_best_two_moves, -1 none); visible: bool [N, K];
     view_bit: int32 [N] and bits, each view's bit in a walk's visited set and the set's size
     (component_bit_index). Returns end view [P] (-1 none), moves taken [P] (up to the end state or the
     failure), status [P]."""
     num_pairs, num_targets = start_view.shape[0], visible.shape[1]
     words = -(-bits // 32)
     # gathers by flat index into flattened tables: a 2-D index costs a concatenation and clamps per lookup
-    # both moves of a (view, target) in one int8 row: one gather per iteration from a table of 2 N K bytes
-    # (two int32 tables of N K each missed the cache on most lookups)
-    best_two = jnp.stack(_best_two_moves(scores), -1).astype(jnp.int8).reshape(-1, 2)  # [N * K, 2]
     next_flat = next_view.reshape(-1)                                           # [N * 6]
 
     def mark(visited: jax.Array, bit: jax.Array, where: jax.Array) -> jax.Array:
@@ -179,10 +177,24 @@ def walk(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start_view
     return jnp.where(has_end, end, -1), length, status
 
 
+def _best_two_table(scores: jax.Array) -> jax.Array:
+    """Both moves of each (view, target) in one int8 row, the walk's one gather per iteration from a
+    table of 2 N K bytes (two int32 tables of N K each missed the cache on most lookups)."""
+    return jnp.stack(_best_two_moves(scores), -1).astype(jnp.int8).reshape(-1, 2)
+
+
+@functools.partial(jax.jit, static_argnames=("image_size",))
+def _visible_best_two(next_view, boxes, image_size, pair):
+    """_best_two_table of the view scores, computed at the pairs `pair` only (aodjax.views.
+    visible_pair_scores); the other rows -1, as their scores are all -inf."""
+    best_two = _best_two_table(visible_pair_scores(next_view, boxes, image_size, pair))
+    return jnp.full((boxes.shape[0] * boxes.shape[1], 2), -1, jnp.int8).at[pair].set(best_two)
+
+
 @functools.partial(jax.jit, static_argnames=("bits", "max_moves"))
-def _gmes_of_starts(next_view, scores, visible, start_pair, view_bit, bits, max_moves):
+def _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits, max_moves):
     start_view, target = jnp.divmod(start_pair, visible.shape[1])
-    end, length, status = walk(next_view, scores, visible, start_view, target, view_bit, bits, max_moves=max_moves)
+    end, length, status = walk(next_view, best_two, visible, start_view, target, view_bit, bits, max_moves=max_moves)
 
     def full(fill, values):   # [N, K], `values` at the starts
         return jnp.full(visible.size, fill, jnp.int32).at[start_pair].set(values).reshape(visible.shape)
@@ -192,16 +204,30 @@ def _gmes_of_starts(next_view, scores, visible, start_pair, view_bit, bits, max_
 def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: np.ndarray,
          max_moves: int = MAX_MOVES) -> GMESResult:
     """Algorithm 2 from every (view, target) pair where start[view, target] holds (a concrete bool
-    [N, K], e.g. the labelled boxes); all those walks run at once in the jitted `walk`."""
+    [N, K], e.g. the labelled boxes), with the scores [N, K, 6] of any source; all those walks run at
+    once in the jitted `walk`."""
+    return _gmes_from_table(next_view, jax.jit(_best_two_table)(scores), visible, start, max_moves)
+
+
+def box_gmes(next_view: jax.Array, boxes: jax.Array, visible: jax.Array, image_size: tuple[int, int],
+             start: np.ndarray, max_moves: int = MAX_MOVES) -> GMESResult:
+    """gmes with the view scores (Eq. 10) of the pixel boxes [N, K, 4], computed only where the target
+    is visible: a move to a view where it is not scores -inf, so no walk reaches another pair."""
+    pair = np.flatnonzero(np.asarray(visible, bool)).astype(np.int32)          # view * K + target
+    return _gmes_from_table(next_view, _visible_best_two(next_view, boxes, tuple(image_size), pair),
+                            visible, start, max_moves)
+
+
+def _gmes_from_table(next_view, best_two, visible, start, max_moves):
     start_pair = np.flatnonzero(np.asarray(start, bool)).astype(np.int32)     # view * K + target
     view_bit, bits = component_bit_index(np.asarray(next_view))
-    return _gmes_of_starts(next_view, scores, visible, start_pair, view_bit, bits=bits, max_moves=max_moves)
+    return _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits=bits, max_moves=max_moves)
 
 
 def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES) -> GMESResult:
     """GMES over a ViewGraph: starts are its labelled boxes (difficulty <= max_difficulty)."""
-    return gmes(jnp.asarray(graph.next), graph_view_scores(graph), jnp.asarray(graph.visible),
-                graph.labelled(max_difficulty), max_moves)
+    return box_gmes(jnp.asarray(graph.next), jnp.asarray(graph.boxes), jnp.asarray(graph.visible),
+                    tuple(graph.image_size), graph.labelled(max_difficulty), max_moves)
 
 
 def exclusion_counts(result: GMESResult) -> dict[str, int]:

@@ -34,6 +34,16 @@ def box_area_and_centre_distance(boxes: jax.Array, image_size: tuple[int, int]) 
     return area, distance
 
 
+def _eq10(area: jax.Array, distance: jax.Array, area_after: jax.Array, distance_after: jax.Array,
+          finite: jax.Array) -> jax.Array:
+    """Eq. 10 from Sb, D of s ([...]) and of s' ([..., 6]); -inf where not `finite`."""
+    area_now = jnp.maximum(area, EPS_PIXELS)[..., None]                         # guarded Sb(s)
+    distance_now = jnp.maximum(distance, EPS_PIXELS)[..., None]                 # guarded D(s)
+    score = ((area_after - area[..., None]) / area_now                          # Eq. 10, first term
+             + (distance[..., None] - distance_after) / distance_now)           # Eq. 10, second term
+    return jnp.where(finite, score, -jnp.inf)
+
+
 def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
                 image_size: tuple[int, int]) -> jax.Array:
     """Eq. 10 for all views, targets and moves: float32 [N, K, 6], -inf where the move is impossible or
@@ -49,13 +59,26 @@ def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
     num_targets = area.shape[1]
     per_pair = jnp.stack([area, distance, visible.astype(jnp.float32)], -1).reshape(-1, 3)   # [N * K, 3]
     at_after = per_pair[after[:, None, :] * num_targets + jnp.arange(num_targets)[None, :, None]]  # [N, K, 6, 3]
-    area_after, distance_after, visible_after = at_after[..., 0], at_after[..., 1], at_after[..., 2] > 0
-    area_now = jnp.maximum(area, EPS_PIXELS)[..., None]                         # guarded Sb(s)
-    distance_now = jnp.maximum(distance, EPS_PIXELS)[..., None]                 # guarded D(s)
-    score = ((area_after - area[..., None]) / area_now                          # Eq. 10, first term
-             + (distance[..., None] - distance_after) / distance_now)           # Eq. 10, second term
-    finite = possible[:, None, :] & visible[..., None] & visible_after
-    return jnp.where(finite, score, -jnp.inf)
+    finite = possible[:, None, :] & visible[..., None] & (at_after[..., 2] > 0)
+    return _eq10(area, distance, at_after[..., 0], at_after[..., 1], finite)
+
+
+def visible_pair_scores(next_view: jax.Array, boxes: jax.Array, image_size: tuple[int, int],
+                        pair: jax.Array) -> jax.Array:
+    """view_scores at the (view, target) pairs where the target is visible, `pair` = view * K + target
+    (all of them, any order): float32 [P, 6], the same values as view_scores there. A move to a view
+    where the target is not visible scores -inf, so these pairs are all that GMES walks reach; the
+    table of (Sb, D) is kept to them (P ~ 6% of N K on the bundle) and a move's s' is found in it."""
+    num_views, num_targets = boxes.shape[:2]
+    view, target = jnp.divmod(pair, num_targets)
+    area, distance = box_area_and_centre_distance(jnp.asarray(boxes, jnp.float32).reshape(-1, 4)[pair],
+                                                  image_size)                  # [P]
+    # position of each visible pair in `pair`, -1 for the others
+    position = jnp.full(num_views * num_targets, -1, jnp.int32).at[pair].set(jnp.arange(pair.shape[0]))
+    possible = next_view[view] >= 0                                             # [P, 6]
+    after = position[jnp.where(possible, next_view[view], 0) * num_targets + target[:, None]]   # [P, 6]
+    finite = possible & (after >= 0)
+    return _eq10(area, distance, area[after], distance[after], finite)
 
 
 def best_moves(scores: jax.Array) -> jax.Array:

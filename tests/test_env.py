@@ -297,3 +297,55 @@ def test_reset_draws_each_task_equally_often():
     _, states = reset_batch(jax.random.split(jax.random.key(9), 4000), params, EnvConfig())
     counts = np.bincount(np.asarray(states.view), minlength=4)[np.asarray(params.task_view)]
     assert (np.abs(counts - 1000) < 5 * np.sqrt(4000 * 0.25 * 0.75)).all(), counts   # 5 binomial sigmas
+
+
+def python_threefry_first_word(key_words, counter):
+    """Threefry-2x32 with 20 rounds (Salmon et al. 2011) of the counter pair (0, counter) under the key
+    (k0, k1), plain Python: its first output word, which is jax.random.fold_in(key, counter)'s first."""
+    mask = 0xFFFFFFFF
+    k0, k1 = (int(w) for w in key_words)
+    schedule = (k0, k1, k0 ^ k1 ^ 0x1BD11BDA)
+    x0, x1 = k0, (counter + k1) & mask
+    for group in range(5):
+        for rotation in ((13, 15, 26, 6), (17, 29, 16, 24))[group % 2]:
+            x0 = (x0 + x1) & mask
+            x1 = (((x1 << rotation) | (x1 >> (32 - rotation))) & mask) ^ x0
+        x0 = (x0 + schedule[(group + 1) % 3]) & mask
+        x1 = (x1 + schedule[(group + 2) % 3] + group + 1) & mask
+    return x0
+
+
+def test_auto_reset_random_streams_follow_the_documented_keys():
+    """The streams the committed results were made with: over 150 steps of 16 envs, a restarted env's task
+    is task number (first word of fold_in(key, 1)) mod M, and with oda < 1 the observed box is drawn from
+    uniform(fold_in(key, 0), (3,)) after a step and from uniform(fold_in(key, 2), (3,)) after a reset."""
+    oda = 0.6
+    params = with_leaves(random_params(), max_steps=4, oda=oda)
+    config = EnvConfig(reward="tam", max_visited=1)
+    batch = 16
+    _, states = reset_batch(jax.random.split(jax.random.key(3), batch), params, config)
+    batched_auto_reset = jax.jit(jax.vmap(auto_reset, in_axes=(0, 0, 0, None, None)), static_argnums=4)
+    uniform_draws = jax.jit(jax.vmap(lambda key, data: jax.random.uniform(jax.random.fold_in(key, data), (3,))))
+    p = jax.tree.map(np.asarray, params)
+    num_tasks = p.task_view.shape[0]
+    restarts = corrupted = 0
+    for t in range(150):
+        keys = jax.random.split(jax.random.key(1000 + t), batch)
+        actions = jax.random.randint(jax.random.key(2000 + t), (batch,), 0, 6)
+        obs, states, _, terminated, truncated, _ = batched_auto_reset(keys, states, actions, params, config)
+        done = np.asarray(terminated | truncated)
+        draws = np.asarray(uniform_draws(keys, jnp.where(done, 2, 0)))
+        key_words = np.asarray(jax.random.key_data(keys))
+        views, targets, boxes = np.asarray(states.view), np.asarray(states.target), np.asarray(obs.box)
+        for i in range(batch):
+            if done[i]:
+                task = python_threefry_first_word(key_words[i], 1) % num_tasks
+                assert (views[i], targets[i]) == (p.task_view[task], p.task_target[task])
+                restarts += 1
+            true_box = p.box[views[i], targets[i]]
+            wrong = draws[i, 0] >= oda and p.visible[views[i], targets[i]]
+            size = true_box[2:]
+            expected = np.concatenate([size / 2 + draws[i, 1:] * (1 - size), size]) if wrong else true_box
+            np.testing.assert_allclose(boxes[i], expected, rtol=1e-6, atol=1e-7)
+            corrupted += wrong
+    assert restarts > 100 and corrupted > 100

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
-from aodjax.gmes import (CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, component_bit_index,
-                         exclusion_counts, gmes, graph_gmes, task_pairs)
+from aodjax.gmes import (CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, box_gmes,
+                         component_bit_index, exclusion_counts, gmes, graph_gmes, task_pairs)
 from aodjax.graph import ViewGraph
-from aodjax.views import best_moves, graph_view_scores
+from aodjax.views import best_moves, graph_view_scores, visible_pair_scores
 from experiments.bench.env import random_graph
 
 IMAGE = (100, 80)
@@ -139,6 +139,19 @@ def test_scores_match_python_on_random_graphs(seed):
     np.testing.assert_array_equal(np.asarray(best_moves(jnp.asarray(ours)))[clear], ref_best[clear])
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_visible_pair_scores_match_python_at_the_visible_pairs(seed):
+    graph = shuffled_random_graph(seed)
+    pair = np.flatnonzero(graph.visible).astype(np.int32)
+    ours = np.asarray(visible_pair_scores(jnp.asarray(graph.next), jnp.asarray(graph.boxes), graph.image_size,
+                                          jnp.asarray(pair)))
+    ref = python_scores(graph).reshape(-1, 6)[pair]
+    np.testing.assert_array_equal(np.isfinite(ours), np.isfinite(ref))
+    finite = np.isfinite(ref)
+    assert finite.any(-1).mean() > 0.5                                # most visible pairs have a move
+    np.testing.assert_allclose(ours[finite], ref[finite], rtol=1e-4, atol=1e-4)
+
+
 # ---------------------------------------------------------------- GMES
 def test_gmes_corridor_ends_at_the_last_view():
     result = graph_gmes(corridor_graph())
@@ -205,6 +218,21 @@ def test_gmes_matches_python_on_random_graphs(seed, rewire, max_moves):
         assert int(result.walk_length[view, target]) == moves
     counts = exclusion_counts(result)
     assert sum(counts.values()) == graph.visible.size and counts["not_labelled"] == (~start).sum()
+
+
+@pytest.mark.parametrize("seed, rewire", [(0, 0.0), (1, 0.3), (2, 0.6), (3, 0.3)])
+def test_box_gmes_equals_gmes_of_the_dense_view_scores(seed, rewire):
+    """box_gmes scores only the visible pairs; the walks, end states and statuses are those of gmes on
+    view_scores of every pair (float32 scores can differ in the last bit between the two programs: a
+    walk could only change at a near-tie of two moves)."""
+    graph = shuffled_random_graph(seed, num_positions=60, rewire=rewire)
+    start = graph.labelled()
+    arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)]
+    dense = gmes(arrays[0], graph_view_scores(graph), arrays[2], start)
+    sparse = box_gmes(*arrays, graph.image_size, start)
+    for ours, expected in zip(sparse, dense):
+        np.testing.assert_array_equal(np.asarray(ours), np.asarray(expected))
+    assert exclusion_counts(sparse)["ok"] > 0 and exclusion_counts(sparse)["not_labelled"] > 0
 
 
 def ring_scans(seed, num_scans=3, views_per_scan=150, num_targets=2):

@@ -1,6 +1,7 @@
 """Benchmark: the pure AOD environment and vectorised GMES against plain-Python versions (issue 2).
 
-(a) env steps per second: jit(vmap(auto_reset)) over 1024 parallel envs with random moves drawn in JAX
+(a) env steps per second: jit(vmap(auto_reset)) over 1024 parallel envs with random moves drawn in JAX,
+    in the TAM agents' configuration (aodjax.agents.dqn.ENV_CONFIG)
     (a lax.scan of STEPS_PER_CALL steps per call; the moves and per-env keys of a call drawn up front in
     two batched calls; each step's observation and reward consumed), on one and on two XLA CPU devices
     (each in its own subprocess, JAX_NUM_CPU_DEVICES=1 / 2; with two, the env batch is split over a
@@ -8,7 +9,8 @@
     name, as the public AVD loaders step) with moves drawn by `random`, doing the same work per step
     (move, TAM reward, end-state check, box and move mask of the new view, reset at the end of an
     episode). Compile time excluded, reported as first_call_s. Target >= 20x.
-(b) GMES for all (start view, target) pairs (view scores included, results copied to host numpy)
+(b) GMES for all (start view, target) pairs (aodjax.gmes.box_gmes: view scores included, computed at
+    the pairs where the target is visible, the only ones a walk reaches; results copied to host numpy)
     against a plain-Python GMES over the same annotations dictionary, in pairs per second; compile time
     excluded, reported as first_call_s. Target >= 50x.
 The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() (~3000 views, 34 instances).
@@ -225,9 +227,9 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
     import jax.numpy as jnp
     from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
-    from aodjax.envs.aod import EnvConfig, auto_reset, make_env_params, reset
+    from aodjax.agents.dqn import ENV_CONFIG as config   # the TAM agents' env (reward "tam", no revisit ring)
+    from aodjax.envs.aod import auto_reset, make_env_params, reset
 
-    config = EnvConfig(reward="tam")
     params = make_env_params(graph, max_steps=MAX_STEPS)
     devices = jax.devices()
     mesh = jax.make_mesh((len(devices),), ("env",), axis_types=(AxisType.Auto,))
@@ -282,7 +284,7 @@ def main(quick: bool = False) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from aodjax.gmes import gmes, task_pairs
+    from aodjax.gmes import box_gmes, task_pairs
     from aodjax.results import record_bench
     from aodjax.views import best_moves, view_scores
 
@@ -294,18 +296,15 @@ def main(quick: bool = False) -> dict:
 
     # (b) GMES: all pairs under jit (view scores included) vs plain Python over the labelled starts
     scores_of = jax.jit(view_scores, static_argnums=3)
-
-    def all_pairs(next_view, boxes, visible, start):
-        return gmes(next_view, scores_of(next_view, boxes, visible, (width, height)), visible, start)
-
-    arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)] + [graph.labelled()]
-    on_host = lambda: jax.tree.map(np.asarray, all_pairs(*arrays))  # noqa: E731  (results transferred)
+    arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)]
+    on_host = lambda: jax.tree.map(  # noqa: E731  (results transferred)
+        np.asarray, box_gmes(*arrays, (width, height), graph.labelled()))
     start = time.perf_counter()
     on_host()
     first_call = time.perf_counter() - start                         # tracing and compiling included
     jax_seconds, jax_cpu = _median_time(on_host, repeats)
     result = on_host()
-    a_max = best_moves(scores_of(*arrays[:3], (width, height)))     # for the env walk below
+    a_max = best_moves(scores_of(*arrays, (width, height)))         # for the env walk below
     starts = list(zip(*np.nonzero(graph.labelled())))
     python_starts = starts[: 2000] if quick else starts
     python_end = []
@@ -320,8 +319,9 @@ def main(quick: bool = False) -> dict:
           f"{first_call:.2f} s), python {python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio "
           f"{gmes_ours / gmes_reference:.0f}x wall, {cpu_ratio:.0f}x per CPU-second (agreement {agree:.4f})")
     record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s",
-                 "plain-Python GMES over the annotations dict; ours: view scores and GMES of all labelled "
-                 "starts under jit, results copied to host numpy, compile excluded (first_call_s)", 50.0,
+                 "plain-Python GMES over the annotations dict; ours: aodjax.gmes.box_gmes, the view scores "
+                 "(at the visible pairs) and GMES of all labelled starts under jit, results copied to host "
+                 "numpy, compile excluded (first_call_s)", 50.0,
                  views=graph.num_views, starts=len(starts), agreement=float(agree), ratio_cpu_time=cpu_ratio,
                  first_call_s=first_call)
 
@@ -344,7 +344,8 @@ def main(quick: bool = False) -> dict:
     record_bench("env_step", jax_rates[1]["steps_per_s"], python_rate, "env steps / s",
                  "plain Python walk over the annotations dict (moves by random; TAM reward, end state, box and "
                  "move mask of the new view, a new task at the end of an episode); ours: aodjax.envs.aod."
-                 "auto_reset under jit(vmap) over num_envs envs, TAM config, steps_per_call steps per jitted "
+                 "auto_reset under jit(vmap) over num_envs envs, the TAM agents' config (aodjax.agents.dqn."
+                 "ENV_CONFIG), steps_per_call steps per jitted "
                  "lax.scan with the moves and per-env keys of the call drawn up front, observation and reward "
                  "consumed each step, compile excluded", 20.0,
                  first_call_s=jax_rates[1]["first_call_s"],
