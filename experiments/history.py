@@ -45,6 +45,9 @@ SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of th
 METHODS = ("Random", "Forward") + history.METHODS
 SUCCESS_SCORE = 0.8      # Sec. IV-C: a detection task succeeds when the classifier's score passes 0.8
 TABLE1_MOVES, TABLE2_MOVES = 16, 10
+# Per chunk of training, mean over its updates: success of the sampled episodes (T = 5, revisit rule) and
+# the policy's mean entropy (nats; log 6 = 1.79 is uniform), Trainer metrics "success" and "entropy".
+TRAINING_CURVES = ("training_success", "training_entropy")
 
 # Published numbers (real AVD), Table I: SR at T = 16 per test scan, in METHODS order.
 PUBLISHED_TABLE1 = {
@@ -203,8 +206,9 @@ def run_method(s: Settings, splits: dict[int, SplitData], method: str, cfg: dict
         values = values.reshape((len(order), len(s.seeds)) + values.shape[1:])
         for i, split in enumerate(order):
             out[f"{split}-{scenes}"] = values[i, :, :int(data[scenes]["num_eval"][i])]
-    success = np.asarray(result.metrics["success"]).mean(-1)       # [runs, chunks]: mean over a chunk's updates
-    out["training_success"] = success.reshape(len(order), len(s.seeds), -1)
+    for name in TRAINING_CURVES:                                   # [runs, chunks]: mean over a chunk's updates
+        curve = np.asarray(result.metrics[name.removeprefix("training_")]).mean(-1)
+        out[name] = curve.reshape(len(order), len(s.seeds), -1)
     return out
 
 
@@ -232,8 +236,9 @@ def all_runs(cfg: dict, out_dir: Path) -> tuple[Settings, dict, dict, object, di
         timing[method] = {"wall_s": float(out["timing"][0]), "cpu_s": float(out["timing"][1])}
         for split in s.table.splits:
             runs[split, method] = {scenes: out[f"{split}-{scenes}"] for scenes in ("known", "unknown")}
-            if "training_success" in out:
-                runs[split, method]["training_success"] = out["training_success"][list(s.table.splits).index(split)]
+            for name in TRAINING_CURVES:
+                if name in out:
+                    runs[split, method][name] = out[name][list(s.table.splits).index(split)]
     return s, runs, splits, bundle, timing
 
 
@@ -275,9 +280,10 @@ def table1(cfg: dict, out_dir: Path) -> Path:
             rows.append(row(method, "SR", np.mean(per_scan, 0), scan="split average", split=split))
             averages += per_scan
         rows.append(row(method, "SR", np.mean(averages, 0), scan="average"))
-        if "training_success" in runs[s.table.splits[0], method]:      # learning curve: [seeds, chunks]
-            curve = np.mean([runs[split, method]["training_success"] for split in s.table.splits], 0)
-            rows += [row(method, "training_success", curve[:, c], chunk=c + 1) for c in range(curve.shape[1])]
+        for name in TRAINING_CURVES:                                   # learning curves: [seeds, chunks]
+            if name in runs[s.table.splits[0], method]:
+                curve = np.mean([runs[split, method][name] for split in s.table.splits], 0)
+                rows += [row(method, name, curve[:, c], chunk=c + 1) for c in range(curve.shape[1])]
     published = [{"method": m, "scan": scan, "metric": "SR", "value": values[METHODS.index(m)], "data": "real AVD"}
                  for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods]
     return write_experiment(cfg["run"].get("results_name", "history_table1"),
@@ -398,13 +404,14 @@ def report_section(results_dir) -> str:
         out.append("| | average | " + " | ".join(
             f"{_cell(doc['rows'], method=m, scan='average')} / {_published(doc, method=m, scan='average')}"
             for m in methods) + " |")
-        chunks = sorted({r["chunk"] for r in doc["rows"] if r["metric"] == "training_success"})
-        if chunks:
-            out += ["", "Training success (episodes of T = 5, the revisit rule; mean over the splits), after "
-                    "each chunk of updates: " + "; ".join(
-                        f"{m} " + ", ".join(_cell(doc["rows"], method=m, metric="training_success", chunk=c).split(" ")[0]
-                                             for c in chunks)
-                        for m in methods if _cell(doc["rows"], method=m, metric="training_success", chunk=chunks[0]))]
+        for metric, what in (("training_success", "Training success (episodes of T = 5, the revisit rule"),
+                             ("training_entropy", "Policy entropy in training (nats, uniform = 1.79")):
+            chunks = sorted({r["chunk"] for r in doc["rows"] if r["metric"] == metric})
+            if chunks:
+                out += ["", f"{what}; mean over the splits and seeds), after each chunk of updates: " + "; ".join(
+                    f"{m} " + ", ".join(_cell(doc["rows"], method=m, metric=metric, chunk=c).split(" ")[0]
+                                         for c in chunks)
+                    for m in methods if _cell(doc["rows"], method=m, metric=metric, chunk=chunks[0]))]
         out.append("")
     if "history_table2" in docs:
         doc = docs["history_table2"]
@@ -454,13 +461,27 @@ def _choices(doc: dict) -> str:
             f"{doc.get('backbone', {}).get('weights')}) average-pooled to {tuple(data.get('pooled_size', ()))} "
             f"and standardised per channel; conv widths {a.conv_channels}, LSTM {a.lstm_size}, FC "
             f"{a.hidden_size}; {updates} REINFORCE updates of {a.batch_episodes} episodes (T = {a.episode_len}), "
-            f"Adam lr {hp.get('learning_rate')}, entropy bonus {hp.get('entropy_coef')} (not in the paper), "
-            f"baseline = leave-one-out batch mean; test moves {a.test_policy!r} (\"argmax_unvisited\" is not in "
+            f"Adam lr {hp.get('learning_rate')}{_lr_schedule(hp)}, entropy bonus {hp.get('entropy_coef')} (not in "
+            f"the paper), baseline = leave-one-out batch mean"
+            f"{', advantages divided by their batch deviation' if hp.get('standardise_advantage') else ''}; test moves {a.test_policy!r} (\"argmax_unvisited\" is not in "
             f"the paper: argmax over the moves that do not lead back into the observed history); "
             f"{data.get('max_eval_tasks')} test tasks per split and scene kind. Why: at a 4x4 map XLA's per-op "
             "work, not the convolutions, sets the cost of an update, so narrower convs save little and the "
             "budget went into episodes; the box (Eq. 5) is standardised with the training tasks' statistics "
             "(not in the paper): raw, its width and height vary little from task to task and the policy "
             "learnt to ignore the box, collapsing onto one move; standardised, it learns to turn toward the "
-            "target (the training-success curves in the results show the learning). All splits and seeds of a "
-            "method train in one compiled program (the split is a vmapped task-set index)." + cost)
+            "target (the training-success curves in the results show the learning). The entropy bonus is set "
+            "against the collapse of the softmax: at 0.03 the policy's entropy fell to about a third of the "
+            "uniform 1.79 nats within the first 150 updates and the seeds locked into different greedy "
+            "policies (a wide spread of SR, Ours3's interval reaching Random's); with a larger bonus it stays "
+            "near 1.3-1.5 nats (the training-entropy curves in the results) and the greedy test policy is "
+            "better and less seed-dependent. Chosen on validation scans held out of split 1's training scans, "
+            "not on any split's test results (the paper's setting is entropy_coef = 0, and "
+            "final_lr_fraction = 1, standardise_advantage = false are the paper's constant-step Eq. 7). All "
+            "splits and seeds of a method train in one compiled program (the split is a vmapped task-set "
+            "index)." + cost)
+
+
+def _lr_schedule(hp: dict) -> str:
+    fraction = hp.get("final_lr_fraction", 1.0)
+    return "" if fraction == 1.0 else f" falling linearly to {fraction}x over the updates (not in the paper)"

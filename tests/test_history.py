@@ -196,6 +196,28 @@ def test_reinforce_loss_matches_hand_computation():
     np.testing.assert_allclose(grad, [[-0.45, -0.45], [0.45, 0.0]], rtol=1e-6)
 
 
+def test_standardised_advantage_divides_by_the_batch_spread():
+    log_probs = jnp.log(jnp.asarray([[0.5, 0.25], [0.2, 0.9], [0.4, 0.3]]))
+    alive = jnp.asarray([[True, True], [True, False], [True, True]])
+    returns = np.asarray([0.9, 0.0, 0.6])
+    advantage = returns - (returns.sum() - returns) / 2          # leave-one-out baselines
+    advantage = advantage / (advantage.std() + 1e-6)
+    taken = np.asarray([np.log(0.5) + np.log(0.25), np.log(0.2), np.log(0.4) + np.log(0.3)])
+    expected = -(advantage * taken).mean()
+    got = hist.reinforce_loss(log_probs, alive, jnp.asarray(returns), standardise=True)
+    assert float(got) == pytest.approx(expected, rel=1e-5)
+    plain = hist.reinforce_loss(log_probs, alive, jnp.asarray(returns), standardise=False)
+    assert float(plain) != pytest.approx(expected, rel=1e-3)
+
+
+def test_learning_rate_falls_linearly_to_its_final_fraction():
+    hparams = hist.HParams(learning_rate=0.01, final_lr_fraction=0.2)
+    rates = [float(hist.learning_rate_at(hparams, jnp.asarray(u), 4)) for u in range(4)]
+    np.testing.assert_allclose(rates, [0.01, 0.008, 0.006, 0.004], rtol=1e-6)
+    constant = hist.HParams(learning_rate=0.01)
+    assert float(hist.learning_rate_at(constant, jnp.asarray(3), 4)) == pytest.approx(0.01)
+
+
 # ----------------------------------------------------------------------------------- learning
 def probe_data():
     """Start views 0..5 each see the target badly; from start s exactly one move leads to a good view

@@ -28,7 +28,10 @@ Decisions (the paper leaves them open):
   are (current view, no move). Ours2: going back from view v, the fictional pair is (u, a) for the first
   move a of the paper's order (forward, left, right, backward, cw, ccw) with next[u, a] = v; where no
   move leads to v, (v, no move). "No move" is the all-zero one-hot, as are Ours1's missing moves.
-- An entropy bonus (hparams.entropy_coef, not in the paper) keeps the softmax from collapsing early.
+- An entropy bonus (hparams.entropy_coef, not in the paper; 0 = Eq. 7) keeps the softmax from collapsing
+  early: with a small bonus the entropy fell fast and each seed locked into its own greedy policy.
+  Also offered, not in the paper and off by default: a linear decay of Adam's step size
+  (final_lr_fraction) and advantages divided by their batch deviation (standardise_advantage).
 - The Eq. 5 box is standardised per coordinate with its training tasks' mean and deviation (make_data;
   not in the paper): raw, the width and height vary by ~0.02 and the policy collapsed onto one move.
 - Task sets: make_data stacks one set of training and evaluation tasks per split and HParams.task_set
@@ -107,7 +110,12 @@ class Config:
 @struct.dataclass
 class HParams:
     learning_rate: float = 1e-3   # Adam
+    # The step size falls linearly from learning_rate to final_lr_fraction * learning_rate over the run's
+    # updates; 1.0 = constant (the paper's plain Adam).
+    final_lr_fraction: float = 1.0
     entropy_coef: float = 0.01
+    # Divide the advantages by their batch standard deviation (not in the paper; False = Eq. 7 as is).
+    standardise_advantage: bool = False
     task_set: int = 0             # which of make_data's task sets (splits) this run trains and tests on
 
 
@@ -229,13 +237,22 @@ def argmax_unvisited(scores: jax.Array, obs: aod.Obs, next_view: jax.Array) -> j
 
 
 # ---------------------------------------------------------------------------------- policy gradient
-def reinforce_loss(log_probs: jax.Array, alive: jax.Array, returns: jax.Array) -> jax.Array:
-    """Eq. 7 by REINFORCE: -(1/B) sum_b (R_b - baseline_b) sum_t log pi(a_bt), over the moves taken;
-    baseline_b = mean return of the batch's other episodes. log_probs, alive [B, T]; returns [B]."""
+def reinforce_loss(log_probs: jax.Array, alive: jax.Array, returns: jax.Array,
+                   standardise: jax.Array | bool = False) -> jax.Array:
+    """Eq. 7 by REINFORCE: -(1/B) sum_b A_b sum_t log pi(a_bt), over the moves taken, A_b = R_b - baseline_b;
+    baseline_b = mean return of the batch's other episodes. standardise: A_b / (std_b A + 1e-6), so that
+    the step does not shrink with the batch's spread of returns. log_probs, alive [B, T]; returns [B]."""
     batch = returns.shape[0]
     baseline = (returns.sum() - returns) / (batch - 1)
-    advantage = jax.lax.stop_gradient(returns - baseline)
+    advantage = returns - baseline
+    advantage = jax.lax.stop_gradient(jnp.where(standardise, advantage / (advantage.std() + 1e-6), advantage))
     return -jnp.mean(advantage * jnp.where(alive, log_probs, 0.0).sum(-1))
+
+
+def learning_rate_at(hparams: HParams, update: jax.Array, total_updates: int) -> jax.Array:
+    """Adam's step size at update 0 .. total-1: linear from learning_rate down toward
+    final_lr_fraction * learning_rate (reached one update after the last)."""
+    return hparams.learning_rate * (1.0 - (1.0 - hparams.final_lr_fraction) * update / total_updates)
 
 
 # ---------------------------------------------------------------------------------- data
@@ -319,6 +336,7 @@ def make_train(config: Config) -> Trainer:
     optimizer = optax.scale_by_adam()
     train_env, test_env = env_configs(config)
     h = config.history_len
+    total_updates = config.num_chunks * config.updates_per_chunk
 
     def encode(params, feature_maps):
         return net.apply(params, feature_maps, method=AODNetwork.encode)
@@ -400,14 +418,16 @@ def make_train(config: Config) -> Trainer:
             log_probs, entropy = jax.vmap(episode_log_probs, (None, None, 0, 0, 0, 0))(
                 params, data, memory, episodes.views, actions, boxes)
             mean_entropy = jnp.where(episodes.alive, entropy, 0.0).sum() / episodes.alive.sum()
-            return reinforce_loss(log_probs, episodes.alive, returns) - hparams.entropy_coef * mean_entropy
+            return (reinforce_loss(log_probs, episodes.alive, returns, hparams.standardise_advantage)
+                    - hparams.entropy_coef * mean_entropy), mean_entropy
 
-        loss, grads = jax.value_and_grad(loss_fn)(state.params)
+        (loss, entropy), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        step_size = learning_rate_at(hparams, state.opt_state.count, total_updates)
         direction, opt_state = optimizer.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, jax.tree.map(lambda d: -hparams.learning_rate * d, direction))
+        params = optax.apply_updates(state.params, jax.tree.map(lambda d: -step_size * d, direction))
         success = (env.score[episodes.views, env_state.target[:, None]] > env.success_score).any(-1)
         return TrainState(params, opt_state, key), {"loss": loss, "return": returns.mean(),
-                                                     "success": success.mean()}
+                                                     "success": success.mean(), "entropy": entropy}
 
     def chunk(state: TrainState, hparams: HParams, data):
         return jax.lax.scan(lambda s, _: update(s, hparams, data), state, None, config.updates_per_chunk)
