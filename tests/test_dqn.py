@@ -357,13 +357,15 @@ def test_minibatch_targets_skip_the_online_forward_only_where_it_is_not_used():
     rows = np.arange(8)
     expected = {False: reward + GAMMA * alive * q_next["target"].max(-1),                          # DQN
                 True: reward + GAMMA * alive * q_next["target"][rows, q_next["online"].argmax(-1)]}  # DDQN
-    targets = jax.jit(jax.vmap(dqn.minibatch_targets, in_axes=(None, None, None, None, 0)))
+    target_embedded = dqn.embed_views(target, data.features)
+    targets = jax.jit(jax.vmap(dqn.minibatch_targets, in_axes=(None, None, None, None, None, 0)))
     for methods in (("DQN", "DQN"), ("DQN", "DDQN"), ("DDQN", "DDQN")):
         hparams = jax.tree.map(lambda *x: jnp.stack(x), *[dqn.hparams_for(m, gamma=GAMMA) for m in methods])
-        got = targets(online, target, batch, data, hparams)
+        got = targets(online, target, target_embedded, batch, data, hparams)
         for row, method in enumerate(methods):
             np.testing.assert_allclose(got[row], expected[method == "DDQN"], rtol=1e-5, atol=1e-6)
-    single = jax.jit(dqn.minibatch_targets)(online, target, batch, data, dqn.hparams_for("DQN", gamma=GAMMA))
+    single = jax.jit(dqn.minibatch_targets)(online, target, target_embedded, batch, data,
+                                            dqn.hparams_for("DQN", gamma=GAMMA))
     np.testing.assert_allclose(single, expected[False], rtol=1e-5, atol=1e-6)
 
 
@@ -396,3 +398,6 @@ def test_target_network_synced_per_run_at_its_own_step_count():
             jax.tree.leaves(after.params), jax.tree.leaves(state.target_params), jax.tree.leaves(after.target_params)):
         np.testing.assert_array_equal(leaf_target_after[0], leaf_target_before[0])   # N_s = 3: kept
         np.testing.assert_array_equal(leaf_target_after[1], leaf_after[1])           # N_s = 4: theta_t <- theta_e
+    np.testing.assert_array_equal(after.target_embedded[0], state.target_embedded[0])
+    np.testing.assert_allclose(after.target_embedded[1], np.asarray(data.features) @ np.asarray(
+        after.params["hidden"]["feature_kernel"][1]), rtol=1e-5, atol=1e-6)    # every view, the new theta_t

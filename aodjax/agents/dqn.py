@@ -21,6 +21,10 @@ and precomputed (`data.features`: rgb, depth or both concatenated, one row per v
 Targets: y = r + gamma * Q_t(s', a') with no bootstrap after the end state (a truncated episode still
 bootstraps); a' = argmax Q_t(s') (DQN) or argmax Q_e(s') (double Q-learning, van Hasselt et al. 2016).
 Loss: mean squared TD error over the minibatch; optimiser RMSProp (decay 0.9, optax's defaults).
+How the update is computed (the same numbers as the direct formulation, tests/test_dqn.py): Q_t(s') reads
+the target network's feature layer from a per-view table made at each sync (TrainState.target_embedded);
+the evaluation network's forward on s' runs only when some run is double-Q and the sync only when some run
+syncs (where_any); the feature layer's gradient uses a row-major transposed minibatch (feature_layer).
 
 Schedule (Algorithm 1, N_s counting environment steps as papers.md decides): random actions while
 N_s <= 200, then epsilon-greedy; one minibatch update per step once N_s > 2000; the target network
@@ -303,11 +307,13 @@ def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -
     return reward + gamma * (1.0 - terminated) * bootstrap
 
 
-def minibatch_targets(params, target_params, batch: Transition, data: TamData, hparams: HParams) -> jax.Array:
-    """td_target of the minibatch; the evaluation network's forward on s' only runs for double-Q
-    (where_any: a run or a vmapped batch of runs without the double-Q target skips it)."""
+def minibatch_targets(params, target_params, target_embedded, batch: Transition, data: TamData, hparams: HParams
+                      ) -> jax.Array:
+    """td_target of the minibatch. Q_t(s') from target_embedded = embed_views(target_params, data.features)
+    (TrainState); the evaluation network's forward on s' only runs for double-Q (where_any: a run or a
+    vmapped batch of runs without the double-Q target skips it)."""
     next_features, next_box = data.features[batch.next_view], network_box(data, batch.next_box)
-    q_next_target = q_values(target_params, next_features, next_box, hparams.dueling)
+    q_next_target = q_head(target_params, target_embedded[batch.next_view], next_box, hparams.dueling)
     q_next_online = where_any(hparams.double, q_values, (params, next_features, next_box, hparams.dueling),
                               q_next_target)
     return td_target(batch.reward, batch.terminated, q_next_target, q_next_online, hparams.gamma, hparams.double)
@@ -328,6 +334,9 @@ OPTIMIZER = optax.scale_by_rms(decay=0.9, eps=1e-8)   # RMSProp; the learning ra
 class TrainState:
     params: dict                  # theta_e, the evaluation network
     target_params: dict           # theta_t
+    target_embedded: jax.Array    # [N, hidden]: embed_views(theta_t, data.features), the feature part of the
+    # target network's hidden layer for every view. theta_t changes only at a sync (every 2000 steps), so
+    # embedding all N views then replaces a minibatch forward of the feature layer at every step
     opt_state: Any
     replay: Replay                # the storage S
     env_state: aod.EnvState
@@ -388,14 +397,21 @@ def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
     """One minibatch update (lines 32-35) and the target sync (lines 39-41)."""
     key, k_batch = jax.random.split(state.key)
     batch = replay_sample(state.replay, k_batch, config.batch_size)                  # line 33
-    target = minibatch_targets(state.params, state.target_params, batch, data, hparams)
+    target = minibatch_targets(state.params, state.target_params, state.target_embedded, batch, data, hparams)
     loss, grads = jax.value_and_grad(td_loss)(state.params, batch, target, data, hparams)
     scaled, opt_state = OPTIMIZER.update(grads, state.opt_state)                     # line 34, RMSProp
     params = jax.tree.map(lambda p, u: p - hparams.lr * u, state.params, scaled)
-    sync = state.env_steps % config.target_sync == 0                                 # line 39
-    target_params = where_any(sync, lambda p: p, (params,), state.target_params)    # line 40
-    state = state.replace(params=params, target_params=target_params, opt_state=opt_state, key=key)
+    state = state.replace(params=params, opt_state=opt_state, key=key)
+    state = sync_target(state, state.env_steps % config.target_sync == 0, data)     # lines 39-41
     return state, {"loss": loss, "batch_positives": jnp.sum(batch.reward > 0).astype(jnp.int32)}
+
+
+def sync_target(state: TrainState, sync, data: TamData) -> TrainState:
+    """theta_t <- theta_e where `sync` (line 40), with the target embedding of every view."""
+    target_params, target_embedded = where_any(
+        sync, lambda p, features: (p, embed_views(p, features)), (state.params, data.features),
+        (state.target_params, state.target_embedded))
+    return state.replace(target_params=target_params, target_embedded=target_embedded)
 
 
 def make_train(config: Config = Config()) -> Trainer:
@@ -410,7 +426,8 @@ def make_train(config: Config = Config()) -> Trainer:
         k_params, k_env, key = jax.random.split(key, 3)
         params = init_network(k_params, data.features.shape[-1], config.hidden)
         obs, env_state = aod.reset(k_env, training_env(hparams, data), ENV_CONFIG)
-        state = TrainState(params=params, target_params=params, opt_state=OPTIMIZER.init(params),
+        state = TrainState(params=params, target_params=params,
+                           target_embedded=embed_views(params, data.features), opt_state=OPTIMIZER.init(params),
                            replay=replay_init(config.memory_size), env_state=env_state, obs=obs,
                            action_list=jnp.ones(NUM_MOVES, bool), continue_search=jnp.zeros((), bool),
                            env_steps=jnp.zeros((), jnp.int32), key=key)

@@ -95,7 +95,12 @@ def worker(quick: bool) -> dict:
         init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=sharding)
         return init(keys, hparams, data), hparams
 
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)))
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
+    # The target sync (Algorithm 1 lines 39-41: theta_t <- theta_e and the target embedding of every view)
+    # runs once per target_sync steps, beyond the timed chunks: timed alone, added pro rata.
+    sync = jax.jit(jax.vmap(lambda s, d: dqn.sync_target(s, jnp.asarray(True), d), in_axes=(0, None)),
+                   donate_argnums=0)
+    out["sync_seconds"] = {}
     for seeds in SEED_COUNTS:
         if seeds % devices:
             out["throughput"][str(seeds)] = None        # one seed cannot be split over two devices
@@ -106,22 +111,30 @@ def worker(quick: bool) -> dict:
         def run():
             holder["state"], metrics = chunk(holder["state"], hparams, data)
             jax.block_until_ready(metrics)
-        out["throughput"][str(seeds)] = seeds * chunk_steps / _median_time(run, repeats)
+
+        def run_sync():
+            holder["state"] = sync(holder["state"], data)
+            jax.block_until_ready(holder["state"].target_embedded)
+        chunk_seconds = _median_time(run, repeats)
+        sync_seconds = _median_time(run_sync, repeats)
+        out["sync_seconds"][str(seeds)] = sync_seconds
+        out["throughput"][str(seeds)] = seeds * chunk_steps / (chunk_seconds
+                                                               + sync_seconds * chunk_steps / config.target_sync)
 
     # (b) the update alone: learn steps over many seeds, replay filled by init
     updates = 20 if quick else 50
 
     def updates_only(state, hparams, data):
         return jax.lax.scan(lambda s, _: dqn.learn(s, hparams, data, config), state, None, updates)[0]
-    update = jax.jit(jax.vmap(updates_only, in_axes=(0, 0, None)))
+    update = jax.jit(jax.vmap(updates_only, in_axes=(0, 0, None)), donate_argnums=0)
     one_update = jax.jit(jax.vmap(lambda s, h, d: dqn.learn(s, h, d, config)[0], in_axes=(0, 0, None)))
-    flops = update_flops(features.shape[1])
+    flops = update_flops(features.shape[1], double=False)     # the benchmarked method, TAM, is not double-Q
     out["update"] = []
     for seeds in (32, 128):
         state, hparams = sharded_run(seeds)
         cost = one_update.lower(state, hparams, data).compile().cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-        holder = {"state": state}
+        holder = {"state": jax.tree.map(lambda x: x.copy(), state)}
 
         def run_updates():
             holder["state"] = update(holder["state"], hparams, data)
@@ -129,7 +142,8 @@ def worker(quick: bool) -> dict:
         seconds = _median_time(run_updates, repeats)
         out["update"].append({"seeds": seeds, "updates": updates, "seconds": seconds,
                               "flops_per_update_analytic": flops,
-                              # a sharded program's cost analysis counts one device's share
+                              # a sharded program's cost analysis counts one device's share; it adds
+                              # both sides of the lax.conds (the skipped forward on s', the sync)
                               "flops_per_update_xla": float(cost["flops"]) * devices / seeds if cost else None,
                               "flop_per_s": seeds * updates * flops / seconds})
 
@@ -141,13 +155,15 @@ def worker(quick: bool) -> dict:
     return out
 
 
-def update_flops(feature_dim: int, batch: int = BATCH, hidden: int = HIDDEN, moves: int = 6) -> float:
-    """Multiply-adds x 2 of one update: forward on s with the evaluation net, on s' with the evaluation
-    and the target net (double-Q flag), backward (dW1 = X^T dH, dW2 = H^T dQ, dH = dQ W2^T)."""
+def update_flops(feature_dim: int, double: bool, batch: int = BATCH, hidden: int = HIDDEN, moves: int = 6) -> float:
+    """Multiply-adds x 2 of one minibatch update as dqn.learn computes it between target syncs: forward on
+    s with the evaluation net, on s' with the evaluation net only for double-Q, the target net's on s' from
+    its per-view embedding (box part and heads only), backward (dW1 = X^T dH, dW2 = H^T dQ, dH = dQ W2^T)."""
     inputs, outputs = feature_dim + 4, moves + 1                 # box appended; advantage + value heads
     forward = 2 * batch * (inputs * hidden + hidden * outputs)
+    target_forward = 2 * batch * (4 * hidden + hidden * outputs)
     backward = 2 * batch * (inputs * hidden + 2 * hidden * outputs)
-    return 3 * forward + backward
+    return (2 if double else 1) * forward + target_forward + backward
 
 
 # -------------------------------------------------------------------------------------- reference
