@@ -111,8 +111,8 @@ def walk(next_view: jax.Array, best_two: jax.Array, visible: jax.Array, start_vi
          ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Algorithm 2 from the P starts (start_view[p], target[p]) in lock-step.
 
-    next_view: int32 [N, 6]; best_two: int8 [N * K, 2], a_max and the second best move of each (view,
-    target) pair, row view * K + target (_best_two_moves, -1 none); visible: bool [N, K];
+    next_view: int32 [N, 6]; best_two: uint8 [N * K], a_max and the second best move of each (view,
+    target) pair view * K + target in one byte (_best_two_table); visible: bool [N, K];
     view_bit: int32 [N] and bits, each view's bit in a walk's visited set and the set's size
     (component_bit_index). Returns end view [P] (-1 none), moves taken [P] (up to the end state or the
     failure), status [P]."""
@@ -130,7 +130,7 @@ def walk(next_view: jax.Array, best_two: jax.Array, visible: jax.Array, start_vi
         return visited.at[jnp.where(where, word, visited.shape[0])].add(one_bit, mode="drop")
 
     def decide(walk: _Walk, target: jax.Array) -> _Walk:
-        best, second = best_two[walk.view * num_targets + target].astype(jnp.int32).T
+        best, second = _unpack_best_two(best_two[walk.view * num_targets + target])
         inverse_of_last = jnp.where(walk.last_move >= 0, jnp.asarray(INVERSE)[walk.last_move], -1)
         move = jnp.where(best == inverse_of_last, second, best)             # line 6 (Eq. 9), lines 7-9
         stop_here = (move < 0) | (move == BACKWARD)                         # lines 13-14, or no move
@@ -178,17 +178,25 @@ def walk(next_view: jax.Array, best_two: jax.Array, visible: jax.Array, start_vi
 
 
 def _best_two_table(scores: jax.Array) -> jax.Array:
-    """Both moves of each (view, target) in one int8 row, the walk's one gather per iteration from a
-    table of 2 N K bytes (two int32 tables of N K each missed the cache on most lookups)."""
-    return jnp.stack(_best_two_moves(scores), -1).astype(jnp.int8).reshape(-1, 2)
+    """Both moves of each (view, target) packed in one byte, (a_max + 1) * 8 + (second + 1): the walk's
+    one gather per iteration is of one element from a table of N K bytes (two int32 tables of N K each
+    missed the cache on most lookups; an int8 row of two took the largest part of an iteration, as XLA's
+    CPU gather of a row costs several single-element ones)."""
+    best, second = _best_two_moves(scores)
+    return ((best + 1) * 8 + second + 1).astype(jnp.uint8).reshape(-1)
+
+
+def _unpack_best_two(code: jax.Array) -> tuple[jax.Array, jax.Array]:
+    code = code.astype(jnp.int32)
+    return (code >> 3) - 1, (code & 7) - 1
 
 
 @functools.partial(jax.jit, static_argnames=("image_size",))
 def _visible_best_two(next_view, boxes, image_size, pair):
     """_best_two_table of the view scores, computed at the pairs `pair` only (aodjax.views.
-    visible_pair_scores); the other rows -1, as their scores are all -inf."""
+    visible_pair_scores); the other pairs 0 (neither move), as their scores are all -inf."""
     best_two = _best_two_table(visible_pair_scores(next_view, boxes, image_size, pair))
-    return jnp.full((boxes.shape[0] * boxes.shape[1], 2), -1, jnp.int8).at[pair].set(best_two)
+    return jnp.zeros(boxes.shape[0] * boxes.shape[1], jnp.uint8).at[pair].set(best_two)
 
 
 @functools.partial(jax.jit, static_argnames=("bits", "max_moves"))

@@ -37,6 +37,7 @@ split on the CPU).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Literal
 
 import jax
@@ -130,16 +131,30 @@ def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
         success_score=jnp.asarray(success_score, jnp.float32))
 
 
+def _lookup(table: jax.Array, view: jax.Array, target: jax.Array | None = None) -> jax.Array:
+    """table[view] of a [N, ...] table, or table[view, target] of a [N, K, ...] one, gathered one element
+    at a time from the flattened table: on the CPU XLA's gather of a short row (a box of 4, the 6 moves)
+    took about twice as long as one single-element gather per entry of the row, and the 2-D index
+    costs a clamp per coordinate. The lookups are most of an auto_reset step under vmap."""
+    index = view if target is None else view * table.shape[1] + target
+    row_shape = table.shape[1 if target is None else 2:]
+    row_size = math.prod(row_shape)
+    flat = table.reshape(-1)
+    if row_size == 1:
+        return flat[index].reshape(row_shape)
+    return jnp.stack([flat[index * row_size + i] for i in range(row_size)], -1).reshape(row_shape)
+
+
 def observed_box(key: jax.Array, params: EnvParams, view: jax.Array, target: jax.Array) -> jax.Array:
     """The target box seen by a detector of accuracy params.oda (module docstring)."""
-    box = params.box[view, target]
+    box = _lookup(params.box, view, target)
 
     def detect(key):
         draw = jax.random.uniform(key, (3,))
         wrong = draw[0] >= params.oda                            # probability 1 - oda
         size = box[2:]
         wrong_box = jnp.concatenate([size / 2 + draw[1:] * (1 - size), size])
-        return jnp.where(wrong & params.visible[view, target], wrong_box, box)
+        return jnp.where(wrong & _lookup(params.visible, view, target), wrong_box, box)
 
     # oda = 1 never corrupts: skip the draws (a real branch unless oda itself is vmapped)
     return jax.lax.cond(params.oda < 1, detect, lambda _: box, key)
@@ -147,7 +162,7 @@ def observed_box(key: jax.Array, params: EnvParams, view: jax.Array, target: jax
 
 def _observe(key: jax.Array, state: EnvState, params: EnvParams) -> Obs:
     return Obs(view=state.view, box=observed_box(key, params, state.view, state.target),
-               mask=params.next[state.view] >= 0, past_views=state.past_views, past_moves=state.past_moves)
+               mask=_lookup(params.next, state.view) >= 0, past_views=state.past_views, past_moves=state.past_moves)
 
 
 def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.Array,
@@ -155,8 +170,8 @@ def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.
     """Start the task (view, target); key draws the ODA noise of the first observation."""
     view = jnp.asarray(view, jnp.int32)
     target = jnp.asarray(target, jnp.int32)
-    state = EnvState(view=view, target=target, end_view=params.end_view[view, target],
-                     initial_score=params.score[view, target], steps=jnp.zeros((), jnp.int32),
+    state = EnvState(view=view, target=target, end_view=_lookup(params.end_view, view, target),
+                     initial_score=_lookup(params.score, view, target), steps=jnp.zeros((), jnp.int32),
                      past_views=jnp.full((config.history_len,), -1, jnp.int32),
                      past_moves=jnp.full((config.history_len,), -1, jnp.int32),
                      visited=jnp.full((config.max_visited,), -1, jnp.int32).at[0].set(view))
@@ -184,21 +199,22 @@ def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, 
     executed_action (after replacement), revisit (the new view was visited before), score (detector
     score of the target in the new view)."""
     action = jnp.asarray(action, jnp.int32)
-    possible = params.next[state.view] >= 0
     if config.replace_impossible:
+        possible = _lookup(params.next, state.view) >= 0
         order = jnp.asarray(REPLACEMENT_ORDER)
         first_possible = order[jnp.argmax(possible[order])]
         action = jnp.where(possible[action] | ~possible.any(), action, first_possible)
-    moved = possible[action]
-    view = jnp.where(moved, params.next[state.view, action], state.view)   # impossible: stay (Alg. 1 l. 22)
+    after = _lookup(params.next, state.view, action)                      # -1: impossible
+    moved = after >= 0
+    view = jnp.where(moved, after, state.view)                            # impossible: stay (Alg. 1 l. 22)
     steps = state.steps + 1
     revisit = (state.visited == view).any()
     ends_on_revisit = revisit & config.end_on_revisit
-    score = params.score[view, state.target]
+    score = _lookup(params.score, view, state.target)
 
     if config.reward == "tam":
         success = moved & (view == state.end_view)                            # Alg. 1 line 24
-        on_a_max = action == params.a_max[state.view, state.target]          # Eq. 8 with Eq. 9
+        on_a_max = action == _lookup(params.a_max, state.view, state.target)          # Eq. 8 with Eq. 9
         reward = jnp.where(~moved, -1.0, jnp.where(success | on_a_max, 1.0, -1.0))
     elif config.reward == "history":
         success = score > params.success_score
@@ -213,7 +229,7 @@ def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, 
         view=view, steps=steps,
         past_views=jnp.concatenate([state.past_views, state.view[None]])[1:],
         past_moves=jnp.concatenate([state.past_moves, action[None]])[1:],
-        visited=state.visited.at[steps % config.max_visited].set(view))
+        visited=jnp.where(jnp.arange(config.max_visited) == steps % config.max_visited, view, state.visited))
     info = {"success": success, "moved": moved, "executed_action": action, "revisit": revisit, "score": score}
     return _observe(key, state, params), state, reward.astype(jnp.float32), terminated, truncated, info
 
@@ -222,19 +238,22 @@ def auto_reset(key: jax.Array, state: EnvState, action: jax.Array, params: EnvPa
                ) -> tuple[Obs, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
     """step, then (as gymnax) a fresh task from reset where the episode ended; the observation before
     the reset is info["final_obs"] (for bootstrapping a truncated episode)."""
-    step_key, obs_key = _noise_keys(key, params)
-    obs, next_state, reward, terminated, truncated, info = step(step_key, state, action, params, config)
+    step_key, reset_key = _noise_keys(key, params)
+    final_obs, next_state, reward, terminated, truncated, info = step(step_key, state, action, params, config)
     done = terminated | truncated
     task = _draw_task(key, params)
     # Envs that go on pass (view 0, target 0) through reset_to and discard the result: its gathers then
     # all read the same few cache lines, and only the envs that start a task read random places of the
     # large tables (cache misses that were the largest part of a step when every env read them).
-    reset_obs, reset_state = reset_to(params, config, jnp.where(done, params.task_view[task], 0),
-                                      jnp.where(done, params.task_target[task], 0), obs_key)
+    _, reset_state = reset_to(params, config, jnp.where(done, params.task_view[task], 0),
+                              jnp.where(done, params.task_target[task], 0), reset_key)
     pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
-    info = {**info, "final_obs": obs}
-    return (jax.tree.map(pick, reset_obs, obs), jax.tree.map(pick, reset_state, next_state),
-            reward, terminated, truncated, info)
+    state = jax.tree.map(pick, reset_state, next_state)
+    # the observation of the state kept, with the key its own step or reset would have used: the same
+    # values as picking between the two observations, for one set of lookups instead of two (final_obs
+    # is left to XLA to drop where the caller does not read it)
+    obs = _observe(pick(reset_key, step_key), state, params)
+    return obs, state, reward, terminated, truncated, {**info, "final_obs": final_obs}
 
 
 def _noise_keys(key: jax.Array, params: EnvParams) -> tuple[jax.Array, jax.Array]:
