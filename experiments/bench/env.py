@@ -8,7 +8,9 @@
     Mesh), against a plain Python walk over the annotations dictionary (dict of dicts keyed by image
     name, as the public AVD loaders step) with moves drawn by `random`, doing the same work per step
     (move, TAM reward, end-state check, box and move mask of the new view, reset at the end of an
-    episode). Compile time excluded, reported as first_call_s. Target >= 20x.
+    episode). Compile time excluded, reported as first_call_s. Target >= 20x. Also reported: one device
+    with XLA's CPU parallel task assigner switched off (NO_PARALLEL_TASKS), which otherwise splits each
+    lookup into a large table over two threads.
 (b) GMES for all (start view, target) pairs (aodjax.gmes.box_gmes: view scores included, computed at
     the pairs where the target is visible, the only ones a walk reaches; results copied to host numpy)
     against a plain-Python GMES over the same annotations dictionary, in pairs per second; compile time
@@ -272,8 +274,16 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
             "first_call_s": compile_seconds}
 
 
-def _env_rate_in_subprocess(num_devices: int, repeats: int) -> dict:
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(num_devices)}
+# XLA's CPU compiler splits each lookup into a table of ~1 MB or more (box, score, a_max, end_view) over
+# two threads; for the 1024 lookups of a step the hand-over costs more than it saves (measured side by
+# side on the 2-core machine under load: 7.1-8.4 ms vs 10.9-17.2 ms per call of 128 x 1024 steps). Reported as an extra field, with the pass
+# that does the splitting switched off; the entry's own numbers keep XLA's defaults, as the agents run.
+NO_PARALLEL_TASKS = "--xla_disable_hlo_passes=cpu-parallel-task-assigner"
+
+
+def _env_rate_in_subprocess(num_devices: int, repeats: int, xla_flags: str = "") -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(num_devices),
+           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()}
     out = subprocess.run([sys.executable, "-m", "experiments.bench.env", "--jax-env-rate", str(repeats)],
                          env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -336,6 +346,7 @@ def main(quick: bool = False) -> dict:
         lambda: python_walk(annotations, tasks, a_max_of, end_of, python_steps, width, height), repeats)
     python_rate, python_cpu_rate = python_steps / python_seconds, python_steps / python_cpu
     jax_rates = {n: _env_rate_in_subprocess(n, repeats) for n in (1, 2)}
+    no_parallel_tasks = _env_rate_in_subprocess(1, repeats, NO_PARALLEL_TASKS)
     for n, rate in jax_rates.items():
         print(f"env_step: {n} device(s): jax {rate['steps_per_s']:,.0f} steps/s, python {python_rate:,.0f} "
               f"steps/s; ratio {rate['steps_per_s'] / python_rate:.0f}x wall, "
@@ -352,8 +363,14 @@ def main(quick: bool = False) -> dict:
                  two_devices=jax_rates[2]["steps_per_s"], ratio_two_devices=ratio[2],
                  ratio_cpu_time=jax_rates[1]["steps_per_cpu_s"] / python_cpu_rate,
                  ratio_cpu_time_two_devices=jax_rates[2]["steps_per_cpu_s"] / python_cpu_rate,
+                 one_device_no_parallel_tasks=no_parallel_tasks["steps_per_s"],
+                 ratio_no_parallel_tasks=no_parallel_tasks["steps_per_s"] / python_rate,
+                 no_parallel_tasks_xla_flags=NO_PARALLEL_TASKS,
                  num_envs=NUM_ENVS, steps_per_call=STEPS_PER_CALL, views=graph.num_views, tasks=len(tasks))
-    return {"gmes": gmes_ours / gmes_reference, "env_step": ratio[1], "env_step_two_devices": ratio[2]}
+    print(f"env_step: 1 device, {NO_PARALLEL_TASKS}: jax {no_parallel_tasks['steps_per_s']:,.0f} steps/s; "
+          f"ratio {no_parallel_tasks['steps_per_s'] / python_rate:.0f}x wall")
+    return {"gmes": gmes_ours / gmes_reference, "env_step": ratio[1], "env_step_two_devices": ratio[2],
+            "env_step_no_parallel_tasks": no_parallel_tasks["steps_per_s"] / python_rate}
 
 
 if __name__ == "__main__":
