@@ -17,10 +17,11 @@ target ("all the generated end states will be checked"). Starts are the labelled
 (difficulty <= 4). A start whose end state is itself is excluded from the tasks (nothing to do).
 
 All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped; the
-best and second best moves at every (view, target) are tabulated first, and each walk keeps its visited views as a
-bit set over the views of its start's connected component of the move graph (a walk cannot leave it):
-P * C / 8 bytes for P starts and components of at most C views (0.9 MB for 13k starts in AVD-sized scans
-of ~550 views, where a set over all N = 7548 views took 12.5 MB).
+best and second best moves at every (view, target) are tabulated first (box_gmes, used by graph_gmes,
+scores only the pairs where the target is visible, the only ones a walk can be at), and each walk
+keeps its visited views as a bit set over the views of its start's connected component of the move
+graph (a walk cannot leave it): P * C / 8 bytes for P starts and components of at most C views (0.9 MB
+for 13k starts in AVD-sized scans of ~550 views, where a set over all N = 7548 views took 12.5 MB).
 """
 
 from __future__ import annotations

@@ -66,9 +66,10 @@ def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
 def visible_pair_scores(next_view: jax.Array, boxes: jax.Array, image_size: tuple[int, int],
                         pair: jax.Array) -> jax.Array:
     """view_scores at the (view, target) pairs where the target is visible, `pair` = view * K + target
-    (all of them, any order): float32 [P, 6], the same values as view_scores there. A move to a view
-    where the target is not visible scores -inf, so these pairs are all that GMES walks reach; the
-    table of (Sb, D) is kept to them (P ~ 6% of N K on the bundle) and a move's s' is found in it."""
+    (all of them, any order): float32 [P, 6], Eq. 10 by the same expression (XLA compiles the two
+    programs apart, so a score may differ from view_scores' in the last bit). A move to a view where the
+    target is not visible scores -inf, so these pairs are all that GMES walks reach; the table of
+    (Sb, D) is kept to them (P ~ 6% of N K on the bundle) and a move's s' is found in it."""
     num_views, num_targets = boxes.shape[:2]
     view, target = jnp.divmod(pair, num_targets)
     area, distance = box_area_and_centre_distance(jnp.asarray(boxes, jnp.float32).reshape(-1, 4)[pair],
