@@ -312,10 +312,11 @@ def minibatch_targets(params, target_params, target_embedded, batch: Transition,
     """td_target of the minibatch. Q_t(s') from target_embedded = embed_views(target_params, data.features)
     (TrainState); the evaluation network's forward on s' only runs for double-Q (where_any: a run or a
     vmapped batch of runs without the double-Q target skips it)."""
-    next_features, next_box = data.features[batch.next_view], network_box(data, batch.next_box)
+    next_box = network_box(data, batch.next_box)
     q_next_target = q_head(target_params, target_embedded[batch.next_view], next_box, hparams.dueling)
-    q_next_online = where_any(hparams.double, q_values, (params, next_features, next_box, hparams.dueling),
-                              q_next_target)
+    q_next_online = where_any(hparams.double, lambda p, features, view, box, dueling: q_values(
+        p, features[view], box, dueling), (params, data.features, batch.next_view, next_box, hparams.dueling),
+        q_next_target)
     return td_target(batch.reward, batch.terminated, q_next_target, q_next_online, hparams.gamma, hparams.double)
 
 
