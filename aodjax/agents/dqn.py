@@ -238,9 +238,9 @@ def feature_layer(kernel: jax.Array, features: jax.Array) -> jax.Array:
 
 def _feature_layer_forward(kernel, features):
     # The kernel's gradient is features^T @ d_hidden. XLA folds a transpose into the dot's dimension
-    # numbers, and on the CPU a batched dot that contracts its left operand's row dimension runs at about
-    # half the speed of one on a row-major copy, so the transposed minibatch [D, B] is materialised here
-    # (the barrier keeps XLA from folding it back).
+    # numbers, and on the CPU a batched dot that contracts its left operand's row dimension runs markedly
+    # slower than one on a row-major copy (profiled at 32 seeds), so the transposed minibatch [D, B] is
+    # materialised here (the barrier keeps XLA from folding it back).
     return features @ kernel, jax.lax.optimization_barrier(jnp.swapaxes(features, -1, -2))
 
 

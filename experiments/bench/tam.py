@@ -7,11 +7,14 @@
     against straightforward reference DQN loops, PyTorch (when importable: the reference of the target)
     and NumPy (always run, the fallback reference), with the same network
     (concat(feature, box) -> 64 ReLU -> 6), the same replay memory of view indices, minibatch 64,
-    RMSProp, the same environment tables, one seed at a time in a Python loop.
-    Target: >= 10x the reference at 32 seeds (512-d features, two XLA devices).
+    RMSProp, the same environment tables, one seed at a time in a Python loop. The method is TAM (Table 2
+    settings, not double-Q). The target sync (every target_sync = 2000 steps, beyond the timed chunks) is
+    timed alone and added pro rata. Target: >= 10x the reference at 32 seeds (512-d features, two XLA
+    devices).
 (b) The achieved FLOP/s of the update alone (jit(vmap(learn)) over many seeds, FLOPs counted
-    analytically and cross-checked with XLA's cost analysis) against a dense float32 matmul on the same
-    machine. Target: >= 50% of the matmul's FLOP/s.
+    analytically as dqn.learn computes them, update_flops, and cross-checked with XLA's cost analysis,
+    which adds both sides of the lax.conds) against a dense float32 matmul on the same machine.
+    Target: >= 50% of the matmul's FLOP/s.
 Data: the bundle's graph (data/bundles/synthetic-avd) if present, else experiments.bench.env.random_graph;
 the features are the bundle's when they are 512-d, else seeded random 512-d features (the throughput
 depends on their width, not their values).
@@ -85,7 +88,7 @@ def worker(quick: bool) -> dict:
     per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
     data = jax.device_put(tam_data, NamedSharding(mesh, PartitionSpec()))
     repeats = 2 if quick else 5
-    out = {"devices": devices, "chunk_steps": chunk_steps, "throughput": {}}
+    out = {"devices": devices, "chunk_steps": chunk_steps, "target_sync": config.target_sync, "throughput": {}}
 
     def sharded_run(seeds):
         keys = jax.random.split(jax.random.key(0), seeds)
@@ -360,10 +363,16 @@ def main(quick: bool = False) -> dict:
     matmul = max(r["matmul"]["flop_per_s"] for r in results.values())
     print(f"update: {update['flop_per_s'] / 1e9:.2f} GFLOP/s ({update['seeds']} seeds; "
           f"{update['flops_per_update_analytic'] / 1e6:.1f} MFLOP per update analytic, XLA cost analysis "
-          f"{(update['flops_per_update_xla'] or float('nan')) / 1e6:.1f}); dense matmul {matmul / 1e9:.2f} GFLOP/s")
+          f"{(update['flops_per_update_xla'] or float('nan')) / 1e6:.1f} with both sides of the lax.conds); "
+          f"dense matmul {matmul / 1e9:.2f} GFLOP/s")
+    sync = results[2]["sync_seconds"].get("32")
+    print(f"target sync alone (32 seeds, 2 devices; added pro rata, once per {results[2]['target_sync']} steps): "
+          f"{sync:.3f} s")
     throughput = {f"{d}_devices": r["throughput"] for d, r in results.items()}
     record_bench("tam_train_32_seeds", best, reference, "agent steps/s", reference_is, 10,
-                 throughput=throughput, references=references, data=source, feature_dim=FEATURE_DIM, quick=quick)
+                 throughput=throughput, references=references, data=source, feature_dim=FEATURE_DIM,
+                 sync_seconds={f"{d}_devices": r["sync_seconds"] for d, r in results.items()},
+                 target_sync=results[2]["target_sync"], quick=quick)
     record_bench("tam_update_flops", update["flop_per_s"], matmul, "FLOP/s",
                  f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices", 0.5,
                  update=update, matmul={d: r["matmul"] for d, r in results.items()}, quick=quick)
