@@ -470,16 +470,17 @@ def _choices(doc: dict) -> str:
             "budget went into episodes; the box (Eq. 5) is standardised with the training tasks' statistics "
             "(not in the paper): raw, its width and height vary little from task to task and the policy "
             "learnt to ignore the box, collapsing onto one move; standardised, it learns to turn toward the "
-            "target (the training-success curves in the results show the learning). The entropy bonus is set "
-            "against the collapse of the softmax: at 0.03 the policy's entropy fell to about a third of the "
-            "uniform 1.79 nats within the first 150 updates and the seeds locked into different greedy "
-            "policies (a wide spread of SR, Ours3's interval reaching Random's); with a larger bonus it stays "
-            "near 1.3-1.5 nats (the training-entropy curves in the results) and the greedy test policy is "
-            "better and less seed-dependent. Chosen on validation scans held out of split 1's training scans, "
-            "not on any split's test results (the paper's setting is entropy_coef = 0, and "
-            "final_lr_fraction = 1, standardise_advantage = false are the paper's constant-step Eq. 7). All "
-            "splits and seeds of a method train in one compiled program (the split is a vmapped task-set "
-            "index)." + cost)
+            "target (the training-success curves in the results show the learning). The entropy bonus and the "
+            "step size are set against the collapse of the softmax: with the earlier bonus 0.03 at lr 0.002 the "
+            "policy's entropy fell far below the uniform 1.79 nats within the first chunks and the seeds locked "
+            "into different greedy policies (a wide spread of SR; Ours3's interval reached Random's); a larger "
+            "bonus at a smaller step keeps it high (the training-entropy curves below) and the greedy test "
+            "policy is better and less seed-dependent. Step-size decay and standardised advantages (offered, "
+            "off) did not help: standardising sped the collapse. Chosen with RM and Ours3 trained on split 1's "
+            "training scans less two held out for validation (Home_002_1, Home_014_2; every scan is some "
+            "split's test scan, these are split 3's), not on any test result; the paper's settings remain available "
+            "(entropy_coef = 0, final_lr_fraction = 1, standardise_advantage = false). All splits and seeds "
+            "of a method train in one compiled program (the split is a vmapped task-set index)." + cost)
 
 
 def _lr_schedule(hp: dict) -> str:
