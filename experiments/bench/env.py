@@ -8,7 +8,8 @@
     Mesh), against a plain Python walk over the annotations dictionary (dict of dicts keyed by image
     name, as the public AVD loaders step) with moves drawn by `random`, doing the same work per step
     (move, TAM reward, end-state check, box and move mask of the new view, reset at the end of an
-    episode). Compile time excluded, reported as first_call_s. Target >= 20x. Also reported: one device
+    episode). Compile time excluded, reported as first_call_s. Target >= 20x, on two devices (the
+    project's default: the Makefile exports JAX_NUM_CPU_DEVICES=2) in the entry's headline. Also reported: one device
     with XLA's CPU parallel task assigner switched off (NO_PARALLEL_TASKS), which otherwise splits each
     lookup into a large table over two threads.
 (b) GMES for all (start view, target) pairs (aodjax.gmes.box_gmes: view scores included, computed at
@@ -31,6 +32,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -40,6 +42,7 @@ from aodjax.graph import ViewGraph
 BUNDLE = Path("data/bundles/synthetic-avd/graph.npz")
 NUM_ENVS = 1024
 STEPS_PER_CALL = 128
+CALLS_PER_ROUND = 5        # JAX calls timed per round of env_step (their median)
 MAX_STEPS = 100
 ANNOTATION_KEYS = ("rotate_cw", "rotate_ccw", "left", "right", "forward", "backward")  # annotations.json names
 
@@ -219,12 +222,26 @@ def _median_time(fn, repeats: int) -> tuple[float, float]:
     return statistics.median(wall), statistics.median(cpu)
 
 
-def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
-    """Env steps per second of jit(vmap(auto_reset)) on all visible XLA devices: each call scans
-    STEPS_PER_CALL steps of NUM_ENVS envs; the random moves and the per-env step keys of the whole call
-    are drawn up front in two batched calls (as an agent would draw its own), and each step consumes its
-    observation (visible target and a possible move, as python_walk counts) and its reward, so that XLA
-    cannot drop the work of observing. With several devices the env batch is split over them."""
+def walk_tables(graph: ViewGraph, params) -> tuple[dict, list, dict, dict]:
+    """python_walk's inputs from the graph and the env's own tables (a_max, GMES end views, tasks):
+    (annotations, tasks, a_max by (image, target), end image by task)."""
+    names = graph.image_names
+    a_max, end_view = np.asarray(params.a_max), np.asarray(params.end_view)
+    tasks = [(names[v], int(k)) for v, k in zip(np.asarray(params.task_view), np.asarray(params.task_target))]
+    a_max_of = {(names[v], k): int(a_max[v, k]) for v, k in zip(*np.nonzero(graph.visible))}
+    end_of = {(names[v], k): names[end_view[v, k]] for v, k in zip(*np.nonzero(end_view >= 0))}
+    return annotations_dict(graph), tasks, a_max_of, {task: end_of[task] for task in tasks}
+
+
+def serve_env_timings(graph: ViewGraph) -> None:
+    """The JAX side of env_step, in a subprocess with its own XLA device count: compiles the rollout,
+    prints {"first_call_s"} and then, for each line "time" read from stdin, the wall and CPU seconds of
+    one JAX call in its steady state (the median of CALLS_PER_ROUND back-to-back calls after one untimed
+    call), one JSON line each. Each call scans STEPS_PER_CALL steps of NUM_ENVS envs; the random moves and
+    the per-env step keys of the whole call are drawn up front in two batched calls (as an agent would
+    draw its own), and each step consumes its observation (visible target and a possible move, as
+    python_walk counts) and its reward, so that XLA cannot drop the work of observing. With several
+    devices the env batch is split over them."""
     import jax
     import jax.numpy as jnp
     from jax.sharding import AxisType, NamedSharding, PartitionSpec
@@ -268,10 +285,46 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
     start = time.perf_counter()
     call()
     compile_seconds = time.perf_counter() - start
-    seconds, cpu_seconds = _median_time(call, repeats)
+    print(json.dumps({"first_call_s": compile_seconds}), flush=True)
+    for _ in sys.stdin:
+        call()
+        seconds, cpu_seconds = _median_time(call, CALLS_PER_ROUND)
+        print(json.dumps({"seconds": seconds, "cpu_seconds": cpu_seconds}), flush=True)
+
+
+def paired_env_rates(num_devices: int, walk: Callable[[], object], python_steps: int, repeats: int,
+                     xla_flags: str = "") -> dict:
+    """Env steps per second of the JAX env (serve_env_timings in a subprocess on num_devices XLA
+    devices) and of python_walk in this process, timed in `repeats` rounds of one walk and then one JAX
+    timing, so that both see the same machine (a shared machine's speed drifts within seconds); the JAX
+    process waits on its stdin while the walk runs. Medians of the rates and of the per-round ratios."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(num_devices),
+           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()}
+    server = subprocess.Popen([sys.executable, "-m", "experiments.bench.env", "--serve-env-timings"], env=env,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        first_call_s = json.loads(server.stdout.readline())["first_call_s"]
+        rounds = []
+        for _ in range(repeats):
+            time.sleep(0.2)   # the JAX process's threads spin a while after a call: let them stop first
+            python = _median_time(walk, 1)
+            server.stdin.write("time\n")
+            server.stdin.flush()
+            ours = json.loads(server.stdout.readline())
+            rounds.append((python, (ours["seconds"], ours["cpu_seconds"])))
+    finally:
+        server.stdin.close()
+        if server.wait(timeout=60) != 0:
+            raise RuntimeError(f"experiments.bench.env: the JAX env process on {num_devices} device(s) failed")
     steps = NUM_ENVS * STEPS_PER_CALL
-    return {"devices": len(devices), "steps_per_s": steps / seconds, "steps_per_cpu_s": steps / cpu_seconds,
-            "first_call_s": compile_seconds}
+    median = lambda values: float(statistics.median(values))  # noqa: E731
+    return {"devices": num_devices, "first_call_s": first_call_s, "rounds": repeats,
+            "steps_per_s": median([steps / ours[0] for _, ours in rounds]),
+            "steps_per_cpu_s": median([steps / ours[1] for _, ours in rounds]),
+            "python_steps_per_s": median([python_steps / py[0] for py, _ in rounds]),
+            "python_steps_per_cpu_s": median([python_steps / py[1] for py, _ in rounds]),
+            "ratio": median([(steps / ours[0]) / (python_steps / py[0]) for py, ours in rounds]),
+            "ratio_cpu_time": median([(steps / ours[1]) / (python_steps / py[1]) for py, ours in rounds])}
 
 
 # XLA's CPU compiler splits each lookup into a table of ~1 MB or more (box, score, a_max, end_view) over
@@ -281,22 +334,14 @@ def jax_env_rate(graph: ViewGraph, repeats: int) -> dict:
 NO_PARALLEL_TASKS = "--xla_disable_hlo_passes=cpu-parallel-task-assigner"
 
 
-def _env_rate_in_subprocess(num_devices: int, repeats: int, xla_flags: str = "") -> dict:
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(num_devices),
-           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()}
-    out = subprocess.run([sys.executable, "-m", "experiments.bench.env", "--jax-env-rate", str(repeats)],
-                         env=env, capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 # ------------------------------------------------------------------ main
 def main(quick: bool = False) -> dict:
     import jax
     import jax.numpy as jnp
 
+    from aodjax.envs.aod import make_env_params
     from aodjax.gmes import box_gmes, task_pairs
     from aodjax.results import record_bench
-    from aodjax.views import best_moves, view_scores
 
     graph = benchmark_graph()
     width, height = graph.image_size
@@ -305,80 +350,82 @@ def main(quick: bool = False) -> dict:
     repeats = 3 if quick else 7
 
     # (b) GMES: all pairs under jit (view scores included) vs plain Python over the labelled starts
-    scores_of = jax.jit(view_scores, static_argnums=3)
     arrays = [jnp.asarray(x) for x in (graph.next, graph.boxes, graph.visible)]
     on_host = lambda: jax.tree.map(  # noqa: E731  (results transferred)
         np.asarray, box_gmes(*arrays, (width, height), graph.labelled()))
     start = time.perf_counter()
     on_host()
     first_call = time.perf_counter() - start                         # tracing and compiling included
-    jax_seconds, jax_cpu = _median_time(on_host, repeats)
     result = on_host()
-    a_max = best_moves(scores_of(*arrays, (width, height)))         # for the env walk below
     starts = list(zip(*np.nonzero(graph.labelled())))
     python_starts = starts[: 2000] if quick else starts
     python_end = []
-    python_seconds, python_cpu = _median_time(lambda: python_end.__setitem__(slice(None), [
-        python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts]), 3)
+    python_pass = lambda: python_end.__setitem__(slice(None), [  # noqa: E731
+        python_gmes(annotations, names[v], int(k), width, height) for v, k in python_starts])
+    rounds = []
+    for _ in range(repeats):   # one Python pass, then JAX calls, back to back: both see the same machine
+        time.sleep(0.2)        # XLA's threads spin a while after a call: let them stop first
+        python = _median_time(python_pass, 1)
+        rounds.append((python, _median_time(on_host, CALLS_PER_ROUND)))
+    median = lambda values: float(statistics.median(values))  # noqa: E731
+    jax_seconds, jax_cpu = median([ours[0] for _, ours in rounds]), median([ours[1] for _, ours in rounds])
+    python_seconds = median([py[0] for py, _ in rounds])
+    ratio = median([(len(starts) / ours[0]) / (len(python_starts) / py[0]) for py, ours in rounds])
+    cpu_ratio = median([(len(starts) / ours[1]) / (len(python_starts) / py[1]) for py, ours in rounds])
     end_view = np.asarray(result.end_view)
     agree = np.mean([(e or None) == (names[end_view[v, k]] if end_view[v, k] >= 0 else None)
                      for (v, k), e in zip(python_starts, python_end)])
     gmes_ours, gmes_reference = len(starts) / jax_seconds, len(python_starts) / python_seconds
-    cpu_ratio = (len(starts) / jax_cpu) / (len(python_starts) / python_cpu)
     print(f"gmes: {len(starts)} starts, jax {jax_seconds * 1e3:.1f} ms (median of {repeats}; first call "
           f"{first_call:.2f} s), python {python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio "
-          f"{gmes_ours / gmes_reference:.0f}x wall, {cpu_ratio:.0f}x per CPU-second (agreement {agree:.4f})")
+          f"{ratio:.0f}x wall, {cpu_ratio:.0f}x per CPU-second (medians of {repeats} paired rounds; "
+          f"agreement {agree:.4f})")
     record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s",
                  "plain-Python GMES over the annotations dict; ours: aodjax.gmes.box_gmes, the view scores "
                  "(at the visible pairs) and GMES of all labelled starts under jit, results copied to host "
-                 "numpy, compile excluded (first_call_s)", 50.0,
+                 "numpy, compile excluded (first_call_s); ratio = median over rounds of a Python pass and JAX "
+                 "calls timed back to back", 50.0, ratio=ratio, rounds=repeats,
                  views=graph.num_views, starts=len(starts), agreement=float(agree), ratio_cpu_time=cpu_ratio,
                  first_call_s=first_call)
 
-    # (a) env steps: Python walk in this process, JAX on 1 and 2 devices in subprocesses
-    task_view, task_target = task_pairs(result)
-    tasks = [(names[v], int(k)) for v, k in zip(task_view, task_target)]
-    a_max = np.asarray(a_max)
-    a_max_of = {(names[v], k): int(a_max[v, k]) for v, k in zip(*np.nonzero(graph.visible))}
-    end_of = {task: names[end_view[v, k]] for task, v, k in zip(tasks, task_view, task_target)}
+    # (a) env steps: each device count in its own subprocess, the Python walk paired with the JAX calls there
     python_steps = 20_000 if quick else 100_000
-    python_seconds, python_cpu = _median_time(
-        lambda: python_walk(annotations, tasks, a_max_of, end_of, python_steps, width, height), repeats)
-    python_rate, python_cpu_rate = python_steps / python_seconds, python_steps / python_cpu
-    jax_rates = {n: _env_rate_in_subprocess(n, repeats) for n in (1, 2)}
-    no_parallel_tasks = _env_rate_in_subprocess(1, repeats, NO_PARALLEL_TASKS)
-    for n, rate in jax_rates.items():
-        print(f"env_step: {n} device(s): jax {rate['steps_per_s']:,.0f} steps/s, python {python_rate:,.0f} "
-              f"steps/s; ratio {rate['steps_per_s'] / python_rate:.0f}x wall, "
-              f"{rate['steps_per_cpu_s'] / python_cpu_rate:.0f}x per CPU-second")
-    ratio = {n: rate["steps_per_s"] / python_rate for n, rate in jax_rates.items()}
-    record_bench("env_step", jax_rates[1]["steps_per_s"], python_rate, "env steps / s",
+    walk_inputs = walk_tables(graph, make_env_params(graph, max_steps=MAX_STEPS))
+    walk = lambda: python_walk(*walk_inputs, python_steps, width, height)  # noqa: E731
+    rates = {n: paired_env_rates(n, walk, python_steps, repeats) for n in (1, 2)}
+    no_parallel_tasks = paired_env_rates(1, walk, python_steps, repeats, NO_PARALLEL_TASKS)
+    for label, rate in [("1 device", rates[1]), ("2 devices", rates[2]),
+                        (f"1 device, {NO_PARALLEL_TASKS}", no_parallel_tasks)]:
+        print(f"env_step: {label}: jax {rate['steps_per_s']:,.0f} steps/s, python {rate['python_steps_per_s']:,.0f} "
+              f"steps/s; ratio {rate['ratio']:.1f}x wall, {rate['ratio_cpu_time']:.1f}x per CPU-second "
+              f"(medians of {rate['rounds']} paired rounds)")
+    # The entry's headline is two devices, the project's default (the Makefile exports JAX_NUM_CPU_DEVICES=2).
+    record_bench("env_step", rates[2]["steps_per_s"], rates[2]["python_steps_per_s"], "env steps / s",
                  "plain Python walk over the annotations dict (moves by random; TAM reward, end state, box and "
                  "move mask of the new view, a new task at the end of an episode); ours: aodjax.envs.aod."
                  "auto_reset under jit(vmap) over num_envs envs, the TAM agents' config (aodjax.agents.dqn."
-                 "ENV_CONFIG), steps_per_call steps per jitted "
-                 "lax.scan with the moves and per-env keys of the call drawn up front, observation and reward "
-                 "consumed each step, compile excluded", 20.0,
-                 first_call_s=jax_rates[1]["first_call_s"],
-                 two_devices=jax_rates[2]["steps_per_s"], ratio_two_devices=ratio[2],
-                 ratio_cpu_time=jax_rates[1]["steps_per_cpu_s"] / python_cpu_rate,
-                 ratio_cpu_time_two_devices=jax_rates[2]["steps_per_cpu_s"] / python_cpu_rate,
+                 "ENV_CONFIG), steps_per_call steps per jitted lax.scan with the moves and per-env keys of the "
+                 "call drawn up front, observation and reward consumed each step, compile excluded; ours on two "
+                 "XLA CPU devices (one_device: on one); ratio = median over rounds of a Python walk and JAX "
+                 "calls timed back to back", 20.0,
+                 ratio=rates[2]["ratio"], first_call_s=rates[2]["first_call_s"], rounds=repeats,
+                 python_steps=python_steps, ratio_cpu_time=rates[2]["ratio_cpu_time"],
+                 one_device=rates[1]["steps_per_s"], ratio_one_device=rates[1]["ratio"],
+                 ratio_cpu_time_one_device=rates[1]["ratio_cpu_time"],
                  one_device_no_parallel_tasks=no_parallel_tasks["steps_per_s"],
-                 ratio_no_parallel_tasks=no_parallel_tasks["steps_per_s"] / python_rate,
-                 no_parallel_tasks_xla_flags=NO_PARALLEL_TASKS,
-                 num_envs=NUM_ENVS, steps_per_call=STEPS_PER_CALL, views=graph.num_views, tasks=len(tasks))
-    print(f"env_step: 1 device, {NO_PARALLEL_TASKS}: jax {no_parallel_tasks['steps_per_s']:,.0f} steps/s; "
-          f"ratio {no_parallel_tasks['steps_per_s'] / python_rate:.0f}x wall")
-    return {"gmes": gmes_ours / gmes_reference, "env_step": ratio[1], "env_step_two_devices": ratio[2],
-            "env_step_no_parallel_tasks": no_parallel_tasks["steps_per_s"] / python_rate}
+                 ratio_no_parallel_tasks=no_parallel_tasks["ratio"], no_parallel_tasks_xla_flags=NO_PARALLEL_TASKS,
+                 num_envs=NUM_ENVS, steps_per_call=STEPS_PER_CALL, views=graph.num_views,
+                 tasks=len(task_pairs(result)[0]))
+    return {"gmes": gmes_ours / gmes_reference, "env_step": rates[2]["ratio"],
+            "env_step_one_device": rates[1]["ratio"], "env_step_no_parallel_tasks": no_parallel_tasks["ratio"]}
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--jax-env-rate", type=int, metavar="REPEATS", help="internal: measure the JAX env here")
+    parser.add_argument("--serve-env-timings", action="store_true", help="internal: the JAX env's timings")
     args = parser.parse_args()
-    if args.jax_env_rate:
-        print(json.dumps(jax_env_rate(benchmark_graph(), args.jax_env_rate)))
+    if args.serve_env_timings:
+        serve_env_timings(benchmark_graph())
     else:
         main(quick=args.quick)
