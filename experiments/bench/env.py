@@ -292,6 +292,20 @@ def serve_env_timings(graph: ViewGraph) -> None:
         print(json.dumps({"seconds": seconds, "cpu_seconds": cpu_seconds}), flush=True)
 
 
+def paired_rates(rounds: list, ours_items: int, reference_items: int) -> dict:
+    """Medians over rounds of ((reference wall s, reference CPU s), (ours wall s, ours CPU s)) timed back to
+    back: items per second of each side, per wall and per CPU second, and of the per-round ratios."""
+    median = lambda values: float(statistics.median(values))  # noqa: E731
+    rate = lambda items, seconds: items / seconds  # noqa: E731
+    out = {}
+    for clock, suffix in ((0, "per_s"), (1, "per_cpu_s")):
+        out[f"ours_{suffix}"] = median([rate(ours_items, ours[clock]) for _, ours in rounds])
+        out[f"reference_{suffix}"] = median([rate(reference_items, ref[clock]) for ref, _ in rounds])
+        out["ratio" if clock == 0 else "ratio_cpu_time"] = median(
+            [rate(ours_items, ours[clock]) / rate(reference_items, ref[clock]) for ref, ours in rounds])
+    return out
+
+
 def paired_env_rates(num_devices: int, walk: Callable[[], object], python_steps: int, repeats: int,
                      xla_flags: str = "") -> dict:
     """Env steps per second of the JAX env (serve_env_timings in a subprocess on num_devices XLA
@@ -316,21 +330,14 @@ def paired_env_rates(num_devices: int, walk: Callable[[], object], python_steps:
         server.stdin.close()
         if server.wait(timeout=60) != 0:
             raise RuntimeError(f"experiments.bench.env: the JAX env process on {num_devices} device(s) failed")
-    steps = NUM_ENVS * STEPS_PER_CALL
-    median = lambda values: float(statistics.median(values))  # noqa: E731
     return {"devices": num_devices, "first_call_s": first_call_s, "rounds": repeats,
-            "steps_per_s": median([steps / ours[0] for _, ours in rounds]),
-            "steps_per_cpu_s": median([steps / ours[1] for _, ours in rounds]),
-            "python_steps_per_s": median([python_steps / py[0] for py, _ in rounds]),
-            "python_steps_per_cpu_s": median([python_steps / py[1] for py, _ in rounds]),
-            "ratio": median([(steps / ours[0]) / (python_steps / py[0]) for py, ours in rounds]),
-            "ratio_cpu_time": median([(steps / ours[1]) / (python_steps / py[1]) for py, ours in rounds])}
+            **paired_rates(rounds, NUM_ENVS * STEPS_PER_CALL, python_steps)}
 
 
 # XLA's CPU compiler splits each lookup into a table of ~1 MB or more (box, score, a_max, end_view) over
-# two threads; for the 1024 lookups of a step the hand-over costs more than it saves (measured side by
-# side on the 2-core machine under load: 7.1-8.4 ms vs 10.9-17.2 ms per call of 128 x 1024 steps). Reported as an extra field, with the pass
-# that does the splitting switched off; the entry's own numbers keep XLA's defaults, as the agents run.
+# two threads; for the 1024 lookups of a step the hand-over can cost more than it saves. The entry's
+# one_device_no_parallel_tasks field measures one device with the pass that does the splitting switched
+# off; the entry's own numbers keep XLA's defaults, as the agents run.
 NO_PARALLEL_TASKS = "--xla_disable_hlo_passes=cpu-parallel-task-assigner"
 
 
@@ -367,28 +374,24 @@ def main(quick: bool = False) -> dict:
         time.sleep(0.2)        # XLA's threads spin a while after a call: let them stop first
         python = _median_time(python_pass, 1)
         rounds.append((python, _median_time(on_host, CALLS_PER_ROUND)))
-    median = lambda values: float(statistics.median(values))  # noqa: E731
-    jax_seconds, jax_cpu = median([ours[0] for _, ours in rounds]), median([ours[1] for _, ours in rounds])
-    python_seconds = median([py[0] for py, _ in rounds])
-    ratio = median([(len(starts) / ours[0]) / (len(python_starts) / py[0]) for py, ours in rounds])
-    cpu_ratio = median([(len(starts) / ours[1]) / (len(python_starts) / py[1]) for py, ours in rounds])
+    gmes_rates = paired_rates(rounds, len(starts), len(python_starts))
     end_view = np.asarray(result.end_view)
     agree = np.mean([(e or None) == (names[end_view[v, k]] if end_view[v, k] >= 0 else None)
                      for (v, k), e in zip(python_starts, python_end)])
-    gmes_ours, gmes_reference = len(starts) / jax_seconds, len(python_starts) / python_seconds
-    print(f"gmes: {len(starts)} starts, jax {jax_seconds * 1e3:.1f} ms (median of {repeats}; first call "
-          f"{first_call:.2f} s), python {python_seconds / len(python_starts) * 1e6:.1f} us/start; ratio "
-          f"{ratio:.0f}x wall, {cpu_ratio:.0f}x per CPU-second (medians of {repeats} paired rounds; "
-          f"agreement {agree:.4f})")
-    record_bench("gmes", gmes_ours, gmes_reference, "start pairs / s",
+    print(f"gmes: {len(starts)} starts, jax {len(starts) / gmes_rates['ours_per_s'] * 1e3:.1f} ms (first call "
+          f"{first_call:.2f} s), python {1e6 / gmes_rates['reference_per_s']:.1f} us/start; ratio "
+          f"{gmes_rates['ratio']:.0f}x wall, {gmes_rates['ratio_cpu_time']:.0f}x per CPU-second (medians of {repeats} "
+          f"paired rounds; agreement {agree:.4f})")
+    record_bench("gmes", gmes_rates["ours_per_s"], gmes_rates["reference_per_s"], "start pairs / s",
                  "plain-Python GMES over the annotations dict; ours: aodjax.gmes.box_gmes, the view scores "
                  "(at the visible pairs) and GMES of all labelled starts under jit, results copied to host "
                  "numpy, compile excluded (first_call_s); ratio = median over rounds of a Python pass and JAX "
-                 "calls timed back to back", 50.0, ratio=ratio, rounds=repeats,
-                 views=graph.num_views, starts=len(starts), agreement=float(agree), ratio_cpu_time=cpu_ratio,
+                 "calls timed back to back", 50.0, ratio=gmes_rates["ratio"], rounds=repeats,
+                 views=graph.num_views, starts=len(starts), agreement=float(agree),
+                 ratio_cpu_time=gmes_rates["ratio_cpu_time"],
                  first_call_s=first_call)
 
-    # (a) env steps: each device count in its own subprocess, the Python walk paired with the JAX calls there
+    # (a) env steps: the Python walk here, paired round by round with the JAX env in a subprocess per device count
     python_steps = 20_000 if quick else 100_000
     walk_inputs = walk_tables(graph, make_env_params(graph, max_steps=MAX_STEPS))
     walk = lambda: python_walk(*walk_inputs, python_steps, width, height)  # noqa: E731
@@ -396,11 +399,11 @@ def main(quick: bool = False) -> dict:
     no_parallel_tasks = paired_env_rates(1, walk, python_steps, repeats, NO_PARALLEL_TASKS)
     for label, rate in [("1 device", rates[1]), ("2 devices", rates[2]),
                         (f"1 device, {NO_PARALLEL_TASKS}", no_parallel_tasks)]:
-        print(f"env_step: {label}: jax {rate['steps_per_s']:,.0f} steps/s, python {rate['python_steps_per_s']:,.0f} "
+        print(f"env_step: {label}: jax {rate['ours_per_s']:,.0f} steps/s, python {rate['reference_per_s']:,.0f} "
               f"steps/s; ratio {rate['ratio']:.1f}x wall, {rate['ratio_cpu_time']:.1f}x per CPU-second "
               f"(medians of {rate['rounds']} paired rounds)")
     # The entry's headline is two devices, the project's default (the Makefile exports JAX_NUM_CPU_DEVICES=2).
-    record_bench("env_step", rates[2]["steps_per_s"], rates[2]["python_steps_per_s"], "env steps / s",
+    record_bench("env_step", rates[2]["ours_per_s"], rates[2]["reference_per_s"], "env steps / s",
                  "plain Python walk over the annotations dict (moves by random; TAM reward, end state, box and "
                  "move mask of the new view, a new task at the end of an episode); ours: aodjax.envs.aod."
                  "auto_reset under jit(vmap) over num_envs envs, the TAM agents' config (aodjax.agents.dqn."
@@ -410,13 +413,13 @@ def main(quick: bool = False) -> dict:
                  "calls timed back to back", 20.0,
                  ratio=rates[2]["ratio"], first_call_s=rates[2]["first_call_s"], rounds=repeats,
                  python_steps=python_steps, ratio_cpu_time=rates[2]["ratio_cpu_time"],
-                 one_device=rates[1]["steps_per_s"], ratio_one_device=rates[1]["ratio"],
+                 one_device=rates[1]["ours_per_s"], ratio_one_device=rates[1]["ratio"],
                  ratio_cpu_time_one_device=rates[1]["ratio_cpu_time"],
-                 one_device_no_parallel_tasks=no_parallel_tasks["steps_per_s"],
+                 one_device_no_parallel_tasks=no_parallel_tasks["ours_per_s"],
                  ratio_no_parallel_tasks=no_parallel_tasks["ratio"], no_parallel_tasks_xla_flags=NO_PARALLEL_TASKS,
                  num_envs=NUM_ENVS, steps_per_call=STEPS_PER_CALL, views=graph.num_views,
                  tasks=len(task_pairs(result)[0]))
-    return {"gmes": gmes_ours / gmes_reference, "env_step": rates[2]["ratio"],
+    return {"gmes": gmes_rates["ratio"], "env_step": rates[2]["ratio"],
             "env_step_one_device": rates[1]["ratio"], "env_step_no_parallel_tasks": no_parallel_tasks["ratio"]}
 
 
