@@ -30,6 +30,10 @@ from jax.sharding import AxisType, NamedSharding, PartitionSpec
 RUN_AXIS = "runs"
 
 
+class CheckpointMismatch(ValueError):
+    """A checkpoint that does not fit the run's training state (another code version or config)."""
+
+
 class TrainingDiverged(RuntimeError):
     """A loss became NaN; the message names the run (seed, hyperparameters) and the step."""
 
@@ -203,7 +207,13 @@ def _restore(manager, state, metrics, evaluations):
     step = manager.latest_step()
     template = {"state": _to_storable(state), "metrics": metrics, "evaluations": evaluations}
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
-    restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    try:
+        restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except (ValueError, KeyError, TypeError) as e:
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise CheckpointMismatch(
+            f"{manager.directory}: checkpoint of chunk {step} does not fit this run's training state, written by "
+            f"another version of the code or another config ({reason}); rerun without --resume") from None
     # Re-wrap raw key data as typed keys where the live state has keys.
     new_state = jax.tree.map(
         lambda live, stored: jax.random.wrap_key_data(stored, impl=jax.random.key_impl(live))

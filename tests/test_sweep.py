@@ -115,3 +115,24 @@ def test_a_fresh_run_replaces_stale_checkpoints(tmp_path):
     single, _ = single_run(trainer, other[0], 0)
     np.testing.assert_allclose(again.state["w"][0], single["w"], rtol=1e-5)
     assert not np.allclose(first.state["w"], again.state["w"])
+
+
+@pytest.mark.parametrize("change", ["shape", "structure"])
+def test_resuming_from_a_checkpoint_of_another_state_is_a_one_line_error(tmp_path, change):
+    sweep.run_sweep(make_toy_trainer(num_chunks=2), toy_data(), SETTINGS[:1], seeds=[0],
+                    checkpoint_dir=tmp_path / "ckpt")
+    if change == "shape":   # another config: a wider regression
+        x = jax.random.normal(jax.random.key(1), (64, 4))
+        trainer, data = make_toy_trainer(num_chunks=4), {"x": x, "y": x @ jnp.ones(4)}
+    else:                   # another code version: the state gained a leaf
+        toy = make_toy_trainer(num_chunks=4)
+        grown = lambda state: {**state, "extra": jnp.zeros(2)}  # noqa: E731
+        trainer = toy._replace(init=lambda k, h, d: grown(toy.init(k, h, d)),
+                               chunk=lambda s, h, d: (lambda out: (grown(out[0]), out[1]))(
+                                   toy.chunk({"w": s["w"], "key": s["key"]}, h, d)))
+        data = toy_data()
+    with pytest.raises(sweep.CheckpointMismatch) as error:
+        sweep.run_sweep(trainer, data, SETTINGS[:1], seeds=[0], checkpoint_dir=tmp_path / "ckpt", resume=True)
+    message = str(error.value)
+    assert len(message.splitlines()) == 1
+    assert str(tmp_path / "ckpt") in message and "rerun without --resume" in message
