@@ -1,3 +1,4 @@
+import gc
 import json
 import os
 import subprocess
@@ -117,6 +118,8 @@ def test_a_fresh_run_replaces_stale_checkpoints(tmp_path):
     assert not np.allclose(first.state["w"], again.state["w"])
 
 
+# orbax leaves the failed restore's read coroutines unawaited; they are collected (and warn) inside this test
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 @pytest.mark.parametrize("change", ["shape", "structure"])
 def test_resuming_from_a_checkpoint_of_another_state_is_a_one_line_error(tmp_path, change):
     sweep.run_sweep(make_toy_trainer(num_chunks=2), toy_data(), SETTINGS[:1], seeds=[0],
@@ -134,5 +137,7 @@ def test_resuming_from_a_checkpoint_of_another_state_is_a_one_line_error(tmp_pat
     with pytest.raises(sweep.CheckpointMismatch) as error:
         sweep.run_sweep(trainer, data, SETTINGS[:1], seeds=[0], checkpoint_dir=tmp_path / "ckpt", resume=True)
     message = str(error.value)
+    del error
+    gc.collect()
     assert len(message.splitlines()) == 1
     assert str(tmp_path / "ckpt") in message and "rerun without --resume" in message
