@@ -161,8 +161,10 @@ def target_pose(pose, offset, pose_min, pose_max, rule: str):
 
 
 def nearest_frame(poses: jax.Array, target) -> jax.Array:
-    """Frame of the track whose pose is nearest to target (first of ties); padding poses never win."""
-    return jnp.argmin(jnp.abs(poses - target)).astype(jnp.int32)
+    """Frame of the track whose pose is nearest to target (first of ties), for a target of any shape;
+    padding poses never win."""
+    target = jnp.asarray(target)
+    return jnp.argmin(jnp.abs(poses - target[..., None]), axis=-1).astype(jnp.int32)
 
 
 def correct_and_margin(log_belief: jax.Array, label) -> tuple[jax.Array, jax.Array]:
@@ -197,23 +199,18 @@ def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[jax.Arr
 
 
 def next_frame(state: EnvState, action, params: EnvParams, config: EnvConfig) -> jax.Array:
-    """Alg. 1 line 12, Next-Image: the frame nearest to the wrist pose after rotating by ACTION_TICKS[action]."""
+    """Alg. 1 line 12, Next-Image: the frame nearest to the wrist pose after rotating by ACTION_TICKS[action]
+    (an action or an array of them: the track's poses are gathered once)."""
     t = state.track
-    pose = target_pose(params.poses[t, state.frame], jnp.asarray(ACTION_TICKS)[action],
+    poses = params.poses[t]
+    pose = target_pose(poses[state.frame], jnp.asarray(ACTION_TICKS)[action],
                        params.pose_min[t], params.pose_max[t], config.range_rule)
-    return nearest_frame(params.poses[t], pose)
+    return nearest_frame(poses, pose)
 
 
 def moves_to_new_frames(state: EnvState, params: EnvParams, config: EnvConfig) -> jax.Array:
-    """bool [NUM_ACTIONS]: which rotations reach a frame not fused yet (the robot knows the poses it has seen).
-
-    next_frame for all ten rotations at once: one gather of the track's poses, not one per rotation."""
-    t = state.track
-    poses = params.poses[t]
-    targets = target_pose(poses[state.frame], jnp.asarray(ACTION_TICKS), params.pose_min[t], params.pose_max[t],
-                          config.range_rule)
-    frames = jnp.argmin(jnp.abs(poses[None, :] - targets[:, None]), axis=1)
-    return ~state.fused[frames]
+    """bool [NUM_ACTIONS]: which rotations reach a frame not fused yet (the robot knows the poses it has seen)."""
+    return ~state.fused[next_frame(state, jnp.arange(NUM_ACTIONS), params, config)]
 
 
 def step(key: jax.Array, state: EnvState, action, params: EnvParams, config: EnvConfig):
