@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from aodjax.graph import ViewGraph
 
@@ -85,6 +86,16 @@ def visible_pair_scores(next_view: jax.Array, boxes: jax.Array, image_size: tupl
 def best_moves(scores: jax.Array) -> jax.Array:
     """Eq. 9: a_max [N, K] int32, -1 where no move has a finite score."""
     return jnp.where(jnp.isfinite(scores).any(-1), jnp.argmax(scores, -1), -1).astype(jnp.int32)
+
+
+def graph_best_moves(graph: ViewGraph) -> jax.Array:
+    """a_max [N, K] (Eq. 9) of a ViewGraph from visible_pair_scores, the scores GMES walks by
+    (aodjax.gmes.box_gmes), so that the env's a_max and GMES agree to the last bit; -1 where the target
+    is not visible or no move scores."""
+    pair = np.flatnonzero(np.asarray(graph.visible, bool)).astype(np.int32)
+    scores = jax.jit(visible_pair_scores, static_argnums=2)(
+        jnp.asarray(graph.next), jnp.asarray(graph.boxes), tuple(graph.image_size), jnp.asarray(pair))
+    return jnp.full(graph.visible.size, -1, jnp.int32).at[pair].set(best_moves(scores)).reshape(graph.visible.shape)
 
 
 def graph_view_scores(graph: ViewGraph) -> jax.Array:

@@ -10,7 +10,7 @@ from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, 
 from aodjax.gmes import (CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, box_gmes,
                          component_bit_index, exclusion_counts, gmes, graph_gmes, task_pairs)
 from aodjax.graph import ViewGraph
-from aodjax.views import best_moves, graph_view_scores, visible_pair_scores
+from aodjax.views import best_moves, graph_best_moves, graph_view_scores, visible_pair_scores
 from experiments.bench.env import random_graph
 
 IMAGE = (100, 80)
@@ -137,6 +137,8 @@ def test_scores_match_python_on_random_graphs(seed):
     top2 = np.sort(np.where(finite, ref, -1e9), -1)[..., -2:]
     clear = (top2[..., 1] - top2[..., 0]) > 1e-3                      # no near-tie between float32 and float64
     np.testing.assert_array_equal(np.asarray(best_moves(jnp.asarray(ours)))[clear], ref_best[clear])
+    np.testing.assert_array_equal(np.asarray(graph_best_moves(graph))[clear], ref_best[clear])
+    assert (np.asarray(graph_best_moves(graph))[~graph.visible] == -1).all()
 
 
 @pytest.mark.parametrize("seed", [0, 1])

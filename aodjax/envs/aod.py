@@ -48,7 +48,7 @@ from flax import struct
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax.gmes import MAX_MOVES, graph_gmes, task_pairs
 from aodjax.graph import ViewGraph
-from aodjax.views import best_moves, graph_view_scores
+from aodjax.views import graph_best_moves
 
 REPLACEMENT_ORDER = np.array([FORWARD, LEFT, RIGHT, BACKWARD, ROTATE_CW, ROTATE_CCW], np.int32)
 
@@ -108,7 +108,6 @@ def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
     reward is always 0). tasks: "gmes" = the labelled pairs with a GMES end state other than the start
     (TAM), "labelled" = every labelled (view, target) pair, difficulty <= max_difficulty (history paper),
     or explicit (views [M], targets [M])."""
-    scores_all = graph_view_scores(graph)
     result = graph_gmes(graph, max_difficulty)
     if isinstance(tasks, str):
         if tasks == "gmes":
@@ -125,7 +124,7 @@ def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
     return EnvParams(
         next=jnp.asarray(graph.next, jnp.int32), box=jnp.asarray(graph.normalised_boxes()),
         visible=jnp.asarray(graph.visible), score=jnp.asarray(scores, jnp.float32),
-        a_max=best_moves(scores_all), end_view=result.end_view,
+        a_max=graph_best_moves(graph), end_view=result.end_view,
         task_view=jnp.asarray(task_view), task_target=jnp.asarray(task_target),
         max_steps=jnp.asarray(max_steps, jnp.int32), oda=jnp.asarray(oda, jnp.float32),
         success_score=jnp.asarray(success_score, jnp.float32))
