@@ -12,8 +12,8 @@
     timed alone and added pro rata. Target: >= 10x the reference at 32 seeds (512-d features, two XLA
     devices).
 (b) The achieved FLOP/s of the update alone (jit(vmap(learn)) over many seeds, FLOPs counted
-    analytically as dqn.learn computes them, update_flops, and cross-checked with XLA's cost analysis,
-    which adds both sides of the lax.conds) against a dense float32 matmul on the same machine.
+    analytically as dqn.learn computes them, update_flops; XLA's cost analysis is recorded beside it but
+    adds both sides of the lax.conds, so it is no check) against a dense float32 matmul on the same machine.
     Target: >= 50% of the matmul's FLOP/s.
 Data: the bundle's graph (data/bundles/synthetic-avd) if present, else experiments.bench.env.random_graph;
 the features are the bundle's when they are 512-d, else seeded random 512-d features (the throughput
