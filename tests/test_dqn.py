@@ -100,7 +100,7 @@ def test_double_q_and_plain_targets_by_hand():
 def test_dueling_head_by_hand():
     params = dqn.init_network(jax.random.key(3), 5, 8)
     feature, box = jnp.arange(5.0) / 5, jnp.array([0.5, 0.4, 0.1, 0.2])
-    kernel = np.concatenate([params["hidden"]["feature_kernel"], params["hidden"]["box_kernel"]])
+    kernel = np.concatenate([params["hidden"]["feature_kernel"].T, params["hidden"]["box_kernel"]])
     hidden = np.maximum(np.concatenate([feature, box]) @ kernel + params["hidden"]["bias"], 0)
     advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
     value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
@@ -369,19 +369,26 @@ def test_minibatch_targets_skip_the_online_forward_only_where_it_is_not_used():
     np.testing.assert_allclose(single, expected[False], rtol=1e-5, atol=1e-6)
 
 
-def test_feature_layer_gradient_equals_the_plain_matmul_gradient():
+def test_td_loss_gradient_by_hand():
+    # the chain rule through Q = relu(f K^T + box B + b) A + a (no dueling) in NumPy, every parameter
     data, batch, online, _ = minibatch_and_networks(jax.random.key(6))
-    x = data.features[batch.view]
-    kernel = online["hidden"]["feature_kernel"]
-    weights = jax.random.normal(jax.random.key(1), (8, 16))
-    ours = jax.grad(lambda k: jnp.sum(weights * jnp.tanh(dqn.feature_layer(k, x))))(kernel)
-    x_np, kernel_np = np.asarray(x), np.asarray(kernel)
-    by_hand = x_np.T @ (np.asarray(weights) * (1 - np.tanh(x_np @ kernel_np) ** 2))   # chain rule through tanh
-    np.testing.assert_allclose(ours, by_hand, rtol=1e-4, atol=1e-5)
-    square_sum = jax.vmap(jax.grad(lambda k, x: jnp.sum(dqn.feature_layer(k, x) ** 2)))
-    batched = square_sum(jnp.stack([kernel, -kernel]), jnp.stack([x, 2 * x]))
-    for i, (k, xi) in enumerate(((kernel_np, x_np), (-kernel_np, 2 * x_np))):
-        np.testing.assert_allclose(batched[i], 2 * xi.T @ (xi @ k), rtol=1e-4, atol=1e-5)
+    target = jnp.linspace(-0.5, 0.5, 8)
+    ours = jax.grad(dqn.td_loss)(online, batch, target, data, dqn.hparams_for("DQN"))
+    f, box = np.asarray(data.features)[np.asarray(batch.view)], np.asarray(batch.box)
+    hidden_params = {k: np.asarray(v) for k, v in online["hidden"].items()}
+    head, head_bias = np.asarray(online["advantage"]["kernel"]), np.asarray(online["advantage"]["bias"])
+    pre = f @ hidden_params["feature_kernel"].T + box @ hidden_params["box_kernel"] + hidden_params["bias"]
+    hidden = np.maximum(pre, 0)
+    rows, action = np.arange(8), np.asarray(batch.action)
+    d_q = np.zeros((8, NUM_MOVES))
+    d_q[rows, action] = 2 * ((hidden @ head + head_bias)[rows, action] - np.asarray(target)) / 8
+    d_pre = (d_q @ head.T) * (pre > 0)
+    expected = {"hidden": {"feature_kernel": d_pre.T @ f, "box_kernel": box.T @ d_pre, "bias": d_pre.sum(0)},
+                "advantage": {"kernel": hidden.T @ d_q, "bias": d_q.sum(0)}}
+    for layer, grads in expected.items():
+        for name, value in grads.items():
+            np.testing.assert_allclose(ours[layer][name], value, rtol=1e-4, atol=1e-6, err_msg=f"{layer}/{name}")
+    np.testing.assert_array_equal(ours["value"]["kernel"], 0.0)        # no dueling: the value head is unused
 
 
 def test_target_network_synced_per_run_at_its_own_step_count():
@@ -400,4 +407,4 @@ def test_target_network_synced_per_run_at_its_own_step_count():
         np.testing.assert_array_equal(leaf_target_after[1], leaf_after[1])           # N_s = 4: theta_t <- theta_e
     np.testing.assert_array_equal(after.target_embedded[0], state.target_embedded[0])
     np.testing.assert_allclose(after.target_embedded[1], np.asarray(data.features) @ np.asarray(
-        after.params["hidden"]["feature_kernel"][1]), rtol=1e-5, atol=1e-6)    # every view, the new theta_t
+        after.params["hidden"]["feature_kernel"][1]).T, rtol=1e-5, atol=1e-6)    # every view, the new theta_t

@@ -24,7 +24,7 @@ Loss: mean squared TD error over the minibatch; optimiser RMSProp (decay 0.9, op
 How the update is computed (the same numbers as the direct formulation, tests/test_dqn.py): Q_t(s') reads
 the target network's feature layer from a per-view table made at each sync (TrainState.target_embedded);
 the evaluation network's forward on s' runs only when some run is double-Q and the sync only when some run
-syncs (where_any); the feature layer's gradient uses a row-major transposed minibatch (feature_layer).
+syncs (where_any); the feature layer's kernel is stored as [hidden, D] (init_network).
 
 Schedule (Algorithm 1, N_s counting environment steps as papers.md decides): random actions while
 N_s <= 200, then epsilon-greedy; one minibatch update per step once N_s > 2000; the target network
@@ -221,39 +221,20 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
 def init_network(key: jax.Array, feature_dim: int, hidden: int) -> dict:
     """LeCun-normal weights (flax's Dense default), zero biases. The hidden layer's kernel is drawn for
     concat(feature, box) and kept as its two row blocks, concat(f, b) @ W = f @ W_feature + b @ W_box, so
-    that neither the forward nor the gradient slices or concatenates the large feature block."""
+    that neither the forward nor the gradient slices or concatenates the large feature block. The feature
+    block is stored transposed, [hidden, D]: its gradient d_hidden^T @ features is then a dot over the
+    minibatch's rows as they are gathered (no transposed copy), measured the fastest layout on the CPU."""
     k_hidden, k_advantage, k_value = jax.random.split(key, 3)
     dense = jax.nn.initializers.lecun_normal()
     kernel = dense(k_hidden, (feature_dim + 4, hidden))
-    return {"hidden": {"feature_kernel": kernel[:-4], "box_kernel": kernel[-4:], "bias": jnp.zeros(hidden)},
+    return {"hidden": {"feature_kernel": kernel[:-4].T, "box_kernel": kernel[-4:], "bias": jnp.zeros(hidden)},
             "advantage": {"kernel": dense(k_advantage, (hidden, NUM_MOVES)), "bias": jnp.zeros(NUM_MOVES)},
             "value": {"kernel": dense(k_value, (hidden, 1)), "bias": jnp.zeros(1)}}
 
 
-@jax.custom_vjp
-def feature_layer(kernel: jax.Array, features: jax.Array) -> jax.Array:
-    """features [..., D] @ kernel [D, hidden]; differentiable in the kernel only (the CNN is frozen)."""
-    return features @ kernel
-
-
-def _feature_layer_forward(kernel, features):
-    # The kernel's gradient is features^T @ d_hidden. XLA folds a transpose into the dot's dimension
-    # numbers, and on the CPU a batched dot that contracts its left operand's row dimension runs markedly
-    # slower than one on a row-major copy (profiled at 32 seeds), so the transposed minibatch [D, B] is
-    # materialised here (the barrier keeps XLA from folding it back).
-    return features @ kernel, jax.lax.optimization_barrier(jnp.swapaxes(features, -1, -2))
-
-
-def _feature_layer_backward(features_transposed, d_hidden):
-    return features_transposed @ d_hidden, None
-
-
-feature_layer.defvjp(_feature_layer_forward, _feature_layer_backward)
-
-
 def embed_views(params: dict, features: jax.Array) -> jax.Array:
     """The feature part of the hidden layer, features [..., D] -> [..., hidden]."""
-    return feature_layer(params["hidden"]["feature_kernel"], features)
+    return features @ params["hidden"]["feature_kernel"].T
 
 
 def q_head(params: dict, embedded: jax.Array, box: jax.Array, dueling) -> jax.Array:
