@@ -30,6 +30,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -221,6 +222,29 @@ def _reference_env_step(t, buf, slot: int, view: int, goal: int, action: int) ->
     return after, done
 
 
+def _reference_loop(t, buf, capacity: int, rng, greedy: Callable, learn: Callable, quick: bool) -> float:
+    """The agent loop both references share: random actions for the first BATCH steps and with
+    probability 0.1 after, else greedy(view, goal); one env step; learn(minibatch indices, N_s) once the
+    memory holds BATCH transitions. Returns agent steps per second after a 200-step warm-up."""
+    def reset():
+        i = rng.integers(len(t["task_view"]))
+        return int(t["task_view"][i]), int(t["task_target"][i]), 0
+
+    view, goal, steps = reset()
+    writes, total, start = 0, 200 + (300 if quick else 1500), None
+    for n_s in range(1, total + 1):
+        if n_s == 201:
+            start = time.perf_counter()
+        action = int(rng.integers(6)) if n_s <= BATCH or rng.random() < 0.1 else greedy(view, goal)
+        view, done = _reference_env_step(t, buf, writes % capacity, view, goal, action)
+        writes, steps = writes + 1, steps + 1
+        if done or steps >= 100:
+            view, goal, steps = reset()
+        if n_s > BATCH:
+            learn(rng.integers(0, min(writes, capacity), BATCH), n_s)
+    return (total - 200) / (time.perf_counter() - start)
+
+
 def _numpy_reference(quick: bool) -> float:
     t, features = _reference_tables()
     rng = np.random.default_rng(0)
@@ -242,44 +266,27 @@ def _numpy_reference(quick: bool) -> float:
         h = np.maximum(x @ p["w1"] + p["b1"], 0)
         return h, h @ p["w2"] + p["b2"]
 
-    def reset():
-        i = rng.integers(len(t["task_view"]))
-        return int(t["task_view"][i]), int(t["task_target"][i]), 0
+    def greedy(view, goal):
+        return int(np.argmax(forward(params, state_input([view], [goal]))[1][0]))
 
-    view, goal, steps = reset()
-    writes = 0
-    total = 200 + (300 if quick else 1500)
-    start = None
-    for n_s in range(1, total + 1):
-        if n_s == 201:
-            start = time.perf_counter()
-        if n_s <= BATCH or rng.random() < 0.1:
-            action = int(rng.integers(6))
-        else:
-            action = int(np.argmax(forward(params, state_input([view], [goal]))[1][0]))
-        after, done = _reference_env_step(t, buf, writes % capacity, view, goal, action)
-        writes += 1
-        steps += 1
-        view = after
-        if done or steps >= 100:
-            view, goal, steps = reset()
-        if n_s > BATCH:
-            i = rng.integers(0, min(writes, capacity), BATCH)
-            x = state_input(buf["view"][i], buf["target"][i])
-            x_next = state_input(buf["next"][i], buf["target"][i])
-            h, q = forward(params, x)
-            _, q_next = forward(target, x_next)
-            y = buf["reward"][i] + gamma * (1 - buf["done"][i]) * q_next.max(1)
-            dq = np.zeros_like(q)
-            dq[np.arange(BATCH), buf["action"][i]] = 2 * (q[np.arange(BATCH), buf["action"][i]] - y) / BATCH
-            dh = (dq @ params["w2"].T) * (h > 0)
-            grads = {"w2": h.T @ dq, "b2": dq.sum(0), "w1": x.T @ dh, "b1": dh.sum(0)}
-            for k, g in grads.items():
-                nu[k] = 0.9 * nu[k] + 0.1 * g * g
-                params[k] -= lr * g / (np.sqrt(nu[k]) + 1e-8)
-            if n_s % 2000 == 0:
-                target = {k: v.copy() for k, v in params.items()}
-    return (total - 200) / (time.perf_counter() - start)
+    def learn(i, n_s):
+        nonlocal target
+        x = state_input(buf["view"][i], buf["target"][i])
+        x_next = state_input(buf["next"][i], buf["target"][i])
+        h, q = forward(params, x)
+        _, q_next = forward(target, x_next)
+        y = buf["reward"][i] + gamma * (1 - buf["done"][i]) * q_next.max(1)
+        dq = np.zeros_like(q)
+        dq[np.arange(BATCH), buf["action"][i]] = 2 * (q[np.arange(BATCH), buf["action"][i]] - y) / BATCH
+        dh = (dq @ params["w2"].T) * (h > 0)
+        grads = {"w2": h.T @ dq, "b2": dq.sum(0), "w1": x.T @ dh, "b1": dh.sum(0)}
+        for k, g in grads.items():
+            nu[k] = 0.9 * nu[k] + 0.1 * g * g
+            params[k] -= lr * g / (np.sqrt(nu[k]) + 1e-8)
+        if n_s % 2000 == 0:
+            target = {k: v.copy() for k, v in params.items()}
+
+    return _reference_loop(t, buf, capacity, rng, greedy, learn, quick)
 
 
 def _torch_reference(quick: bool) -> float:
@@ -288,7 +295,7 @@ def _torch_reference(quick: bool) -> float:
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     feats = torch.as_tensor(features)
-    boxes = torch.as_tensor(t["box"])
+    boxes = torch.from_numpy(t["box"].copy())      # device_get gives a read-only array
     net = torch.nn.Sequential(torch.nn.Linear(features.shape[1] + 4, HIDDEN), torch.nn.ReLU(),
                               torch.nn.Linear(HIDDEN, 6))
     target = torch.nn.Sequential(torch.nn.Linear(features.shape[1] + 4, HIDDEN), torch.nn.ReLU(),
@@ -299,38 +306,25 @@ def _torch_reference(quick: bool) -> float:
     buf = {k: torch.zeros(capacity, dtype=torch.long) for k in ("view", "target", "action", "next")}
     buf.update(reward=torch.zeros(capacity), done=torch.zeros(capacity))
 
-    def reset():
-        i = rng.integers(len(t["task_view"]))
-        return int(t["task_view"][i]), int(t["task_target"][i]), 0
+    def greedy(view, goal):
+        with torch.no_grad():
+            return int(net(torch.cat([feats[view], boxes[view, goal]])[None]).argmax())
 
-    view, goal, steps = reset()
-    writes, total, start = 0, 200 + (300 if quick else 1500), None
-    for n_s in range(1, total + 1):
-        if n_s == 201:
-            start = time.perf_counter()
-        if n_s <= BATCH or rng.random() < 0.1:
-            action = int(rng.integers(6))
-        else:
-            with torch.no_grad():
-                action = int(net(torch.cat([feats[view], boxes[view, goal]])[None]).argmax())
-        after, done = _reference_env_step(t, buf, writes % capacity, view, goal, action)
-        writes, steps, view = writes + 1, steps + 1, after
-        if done or steps >= 100:
-            view, goal, steps = reset()
-        if n_s > BATCH:
-            i = torch.as_tensor(rng.integers(0, min(writes, capacity), BATCH))
-            x = torch.cat([feats[buf["view"][i]], boxes[buf["view"][i], buf["target"][i]]], -1)
-            x_next = torch.cat([feats[buf["next"][i]], boxes[buf["next"][i], buf["target"][i]]], -1)
-            with torch.no_grad():
-                y = buf["reward"][i] + 0.9 * (1 - buf["done"][i]) * target(x_next).max(1).values
-            q = net(x).gather(1, buf["action"][i][:, None])[:, 0]
-            loss = torch.mean((q - y) ** 2)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            if n_s % 2000 == 0:
-                target.load_state_dict(net.state_dict())
-    return (total - 200) / (time.perf_counter() - start)
+    def learn(i, n_s):
+        i = torch.as_tensor(i)
+        x = torch.cat([feats[buf["view"][i]], boxes[buf["view"][i], buf["target"][i]]], -1)
+        x_next = torch.cat([feats[buf["next"][i]], boxes[buf["next"][i], buf["target"][i]]], -1)
+        with torch.no_grad():
+            y = buf["reward"][i] + 0.9 * (1 - buf["done"][i]) * target(x_next).max(1).values
+        q = net(x).gather(1, buf["action"][i][:, None])[:, 0]
+        loss = torch.mean((q - y) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if n_s % 2000 == 0:
+            target.load_state_dict(net.state_dict())
+
+    return _reference_loop(t, buf, capacity, rng, greedy, learn, quick)
 
 
 # ------------------------------------------------------------------------------------------- main
