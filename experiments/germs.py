@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from aodjax.agents import dql, germs_baselines
-from aodjax.config import dataclass_from_table
+from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.envs import germs
 from aodjax.results import mean_ci95, row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
@@ -43,7 +43,9 @@ PAPER_THRESHOLDS = (0.48, 0.53, 0.55, 0.58, 0.62)
 @dataclasses.dataclass(frozen=True)
 class DataSettings:
     beliefs: str = "data/germs-beliefs/synthetic-germs"   # folder of {split}-{arm}.pickle
-    synthetic: bool = True                                 # render + precompute the folder when missing
+    # true: render + precompute the synthetic beliefs into `beliefs` unless built there already; a folder
+    # holding belief files no synthetic build wrote (the real GERMS ones) is an error, never overwritten
+    synthetic: bool = True
     frames: str = "data/synthetic-germs"                   # where the synthetic frames go
     arms: tuple[str, ...] = ("left", "right")
 
@@ -54,17 +56,23 @@ class Table2Settings:
     fractions: tuple[float, ...] = (0.8, 0.9, 0.95, 0.99)  # of each arm's best mean accuracy
 
 
-def load_data(settings: DataSettings, arm: str):
-    """(train TrackSet, test TrackSet, dataset description) of one arm, building synthetic beliefs if asked."""
+def load_data(settings: DataSettings, arm: str, where: str):
+    """(train TrackSet, test TrackSet, dataset description) of one arm, building synthetic beliefs if asked.
+
+    where: the config's [data] table, named in the error when `beliefs` holds another origin's files."""
     from precompute.germs_io import pickle_name, read_germs
     root = Path(settings.beliefs)
     if settings.synthetic and not (root / "meta.json").is_file():
-        from precompute.synth.germs_render import render_and_precompute
-        render_and_precompute(frames_root=settings.frames, beliefs_root=root)
+        from precompute.synth.germs_render import NotASyntheticFolder, render_and_precompute
+        try:
+            render_and_precompute(frames_root=settings.frames, beliefs_root=root)
+        except NotASyntheticFolder:
+            raise ConfigError(f"{where}: beliefs = {settings.beliefs!r} holds belief files that no synthetic build "
+                              "wrote; set synthetic = false to read them (they are left untouched)") from None
     sets = read_germs(root, arm, splits=("train", "test"))
     meta_path = root / "meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-    dataset = {"name": root.name, "synthetic": settings.synthetic, "beliefs": str(root),
+    dataset = {"name": root.name, "synthetic": bool(meta.get("synthetic", False)), "beliefs": str(root),
                "files": [pickle_name(s, arm) for s in ("train", "test")],
                "backbone": meta.get("backbone", {"name": "unknown (given belief files)"}),
                "summary": meta.get("summary", "given belief files"),
@@ -95,7 +103,7 @@ def accuracy_curves(cfg: dict) -> dict:
         return _CURVES[cache_key]
     curves, distinct, all_frames, datasets, timings, cpu_timings = {}, {}, {}, {}, {}, {}
     for arm in data_settings.arms:
-        train_set, test_set, datasets[arm] = load_data(data_settings, arm)
+        train_set, test_set, datasets[arm] = load_data(data_settings, arm, f"{path}: [data]")
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
         start, cpu_start = time.perf_counter(), time.process_time()
         checkpoints = run.get("checkpoint_dir")
@@ -133,7 +141,7 @@ def accuracy_curves(cfg: dict) -> dict:
 
 def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list) -> dict:
     arms = run["data"].arms
-    dataset = {"name": run["datasets"][arms[0]]["name"], "synthetic": run["data"].synthetic,
+    dataset = {"name": run["datasets"][arms[0]]["name"], "synthetic": run["datasets"][arms[0]]["synthetic"],
                "beliefs": run["data"].beliefs, "arms": list(arms),
                "summary": run["datasets"][arms[0]]["summary"],
                "single_frame_accuracy": run["datasets"][arms[0]]["single_frame_accuracy"]}

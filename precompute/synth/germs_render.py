@@ -30,7 +30,8 @@ PCA fitted on the training frames, and a softmax classifier trained on the train
 training frame also pasted on fresh backgrounds (so that the classifier cannot tell objects apart by
 the clutter behind them); its L2 penalty chosen and its temperature fitted on the validation tracks.
 `render_and_precompute` does both (each only when its output is missing) and is what `aodjax
-precompute` calls.
+precompute` calls. A beliefs folder is claimed (BUILD_MARKER) before the first pickle is written, and a
+folder holding belief files no synthetic build claimed (the real GERMS files) is never written to.
 
     python -m precompute.synth.germs_render [--out data] [--seed 0] [--workers 2]
 """
@@ -374,6 +375,27 @@ def render(out: str | os.PathLike = "data/synthetic-germs", config: RenderConfig
 
 
 # ------------------------------------------------------------------------------------------ beliefs
+# Written into a beliefs folder before its first pickle: the folder is a synthetic build, which a rebuild
+# may overwrite. meta.json, written last, says the build is complete.
+BUILD_MARKER = "synthetic-build.json"
+
+
+class NotASyntheticFolder(ValueError):
+    """A beliefs folder that holds belief files no synthetic build wrote (e.g. the real GERMS ones)."""
+
+
+def claim_beliefs_folder(out: Path) -> None:
+    """Mark `out` as a synthetic build; refuse, before anything is written, a folder whose belief files
+    are someone else's (real data would otherwise be replaced by synthetic files of the same names)."""
+    belief_files = sorted(p.name for p in out.glob("*.pickle")) if out.is_dir() else []
+    meta = out / "meta.json"
+    claimed = (out / BUILD_MARKER).is_file() or (meta.is_file() and json.loads(meta.read_text()).get("synthetic"))
+    if belief_files and not claimed:
+        raise NotASyntheticFolder(f"{out}: holds belief files ({belief_files[0]}, ...) that no synthetic build "
+                                  f"wrote (no {BUILD_MARKER}); refusing to overwrite them")
+    write_json_atomic(out / BUILD_MARKER, {"format": "germs-beliefs", "synthetic": True})
+
+
 @dataclass(frozen=True)
 class BeliefConfig:
     augment: int = 2                    # extra copies of every training frame, each on a fresh background
@@ -487,6 +509,7 @@ def precompute_beliefs(frames_root: str | os.PathLike = "data/synthetic-germs",
     from precompute.backbones import load_backbone
 
     frames_root, out = Path(frames_root), Path(out)
+    claim_beliefs_folder(out)
     (out / "meta.json").unlink(missing_ok=True)
     meta = json.loads((frames_root / "meta.json").read_text())
     config = RenderConfig(**meta["config"])
@@ -581,10 +604,13 @@ def render_and_precompute(frames_root: str | os.PathLike = "data/synthetic-germs
                           beliefs_root: str | os.PathLike = "data/germs-beliefs/synthetic-germs",
                           workers: int = 2, seed: int = 0, weights: str | None = None) -> dict:
     """Render the frames if absent, then the beliefs if absent (a folder counts once its meta.json is
-    written); returns what was done, the wall and CPU seconds of both stages, and the beliefs' meta.json."""
+    written); returns what was done, the wall and CPU seconds of both stages, and the beliefs' meta.json.
+    NotASyntheticFolder, before any rendering, when beliefs_root holds belief files of another origin."""
     frames_root, beliefs_root = Path(frames_root), Path(beliefs_root)
     stats = {"frames_root": str(frames_root), "beliefs_root": str(beliefs_root), "rendered": False,
              "precomputed": False}
+    if not (beliefs_root / "meta.json").is_file():
+        claim_beliefs_folder(beliefs_root)
     if not (frames_root / "meta.json").is_file():
         render(frames_root, RenderConfig(seed=seed), workers=workers)
         stats["rendered"] = True
