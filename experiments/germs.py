@@ -95,6 +95,10 @@ def accuracy_curves(cfg: dict) -> dict:
     data_settings = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
     config = dataclass_from_table(dql.Config, cfg.get("dql"), f"{path}: [dql]")
     hparams = dataclass_from_table(dql.HParams, cfg.get("hparams"), f"{path}: [hparams]")
+    try:
+        dql.check_hparams(hparams)
+    except ValueError as e:
+        raise ConfigError(f"{path}: [hparams]: {e}") from None
     run = cfg["run"]
     seeds = seeds_of_slice(run["seeds"], run.get("slice"))
     cache_key = json.dumps([dataclasses.asdict(data_settings), dataclasses.asdict(config),

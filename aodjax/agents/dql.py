@@ -56,6 +56,9 @@ class Config:
     revisits: Literal["allowed", "masked"] = "allowed"
 
     def __post_init__(self):
+        for name in ("hidden", "batch_size", "game_length", "iterations", "num_chunks", "eval_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} = {getattr(self, name)} must be at least 1")
         if self.iterations % self.num_chunks:
             raise ValueError(f"iterations ({self.iterations}) must be a multiple of num_chunks ({self.num_chunks})")
 
@@ -86,6 +89,27 @@ class HParams:
 
 def public_code_hparams(**overrides) -> HParams:
     return HParams(**{"lr_floor": 1e-4, "momentum": 0.9, "weight_decay": 5e-4, **overrides})
+
+
+# The range of each HParams value outside which training is undefined or diverges: (low, low included,
+# high, high included). gamma 1 sums rewards without end over games that never terminate; lr_decay_every 0
+# divides by zero in learning_rate; temperature 0 divides Q by zero.
+HPARAM_RANGES = {"lr": (0.0, False, float("inf"), False), "lr_decay": (0.0, False, 1.0, True),
+                 "lr_decay_every": (0.0, False, float("inf"), False), "lr_floor": (0.0, True, float("inf"), False),
+                 "gamma": (0.0, True, 1.0, False), "temperature": (0.0, False, float("inf"), False),
+                 "momentum": (0.0, True, 1.0, False), "weight_decay": (0.0, True, float("inf"), False),
+                 "anneal_moves": (0.0, False, float("inf"), False), "epsilon_min": (0.0, True, 1.0, True)}
+
+
+def check_hparams(hparams: HParams) -> HParams:
+    """ValueError naming the first value outside HPARAM_RANGES. A function, not __post_init__: jit and vmap
+    rebuild HParams from tracers, which cannot be compared."""
+    for name, (low, low_ok, high, high_ok) in HPARAM_RANGES.items():
+        value = float(getattr(hparams, name))
+        if not (low < value or (low_ok and value == low)) or not (value < high or (high_ok and value == high)):
+            interval = f"{'[' if low_ok else '('}{low:g}, {high:g}{']' if high_ok else ')'}"
+            raise ValueError(f"{name} = {value:g} must lie in {interval}")
+    return hparams
 
 
 class QNetwork(nn.Module):
