@@ -53,11 +53,26 @@ def read_germs_pickle(path: str | os.PathLike, arm: str | None = None,
     arm: "left" | "right" (default: from the file name). obj2label: the train split's dictionary; the
     file's labels are remapped to it by object name (DataLoader.adapt_labels of the public code)."""
     path = Path(path)
+    return _track_set(path, _load_tuple(path), arm, obj2label)
+
+
+def _label_dict(names: dict, fail, entry: str) -> dict[str, int]:
+    """{name: label} with str names (Python 2 pickles: bytes) and integer labels."""
+    labels = {}
+    for key, value in names.items():
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            fail(f"{entry}[{_text(key)!r}]", f"label {value!r} is not an integer")
+        labels[_text(key)] = int(value)
+    return labels
+
+
+def _track_set(path: Path, data, arm: str | None, obj2label: dict | None) -> TrackSet:
+    """read_germs_pickle on the unpickled 5-tuple of `path` (named in the errors)."""
     if arm is None:
         arm = path.stem.rsplit("-", 1)[-1]
     if arm not in ARMS:
         raise GermsFormatError(f"{path}: arm must be one of {ARMS}, not {arm!r}")
-    x, p, y, t, file_dict = _load_tuple(path)
+    x, p, y, t, file_dict = data
 
     def fail(entry: str, message: str):
         raise GermsFormatError(f"{path}: {entry}: {message}")
@@ -66,6 +81,10 @@ def read_germs_pickle(path: str | os.PathLike, arm: str | None = None,
     if x.ndim != 2 or not np.issubdtype(x.dtype, np.number):
         fail("x", f"expected a numeric [N, C] array, got shape {x.shape} dtype {x.dtype}")
     n, num_classes = x.shape
+    if n == 0:
+        fail("x", "no frames (0 rows)")
+    if num_classes < 2:   # one class leaves nothing to recognise (and no second belief for the margin)
+        fail("x", f"expected a belief over at least 2 objects per row, got {num_classes} column(s)")
     arrays = {}
     for name, value in (("p", p), ("y", y), ("t", t)):
         value = np.asarray(value)
@@ -83,7 +102,7 @@ def read_germs_pickle(path: str | os.PathLike, arm: str | None = None,
         fail("obj2label", f"expected a non-empty dict name -> label, got {type(file_dict).__name__}")
 
     # obj2label: names (bytes keys in Python 2 pickles) to labels 0..C-1, one name per label
-    names = {_text(k): int(v) for k, v in file_dict.items()}
+    names = _label_dict(file_dict, fail, "obj2label")
     labels_seen = sorted(names.values())
     if len(set(labels_seen)) != len(labels_seen):
         fail("obj2label", "two names share a label")
@@ -98,7 +117,7 @@ def read_germs_pickle(path: str | os.PathLike, arm: str | None = None,
         i = int(np.flatnonzero(unknown)[0])
         fail(f"y[{i}]", f"label {y[i]} is not in obj2label")
 
-    reference = names if obj2label is None else {_text(k): int(v) for k, v in obj2label.items()}
+    reference = names if obj2label is None else _label_dict(obj2label, fail, "the train split's obj2label")
     missing = sorted(set(names) - set(reference))
     if missing:
         fail("obj2label", f"object {missing[0]!r} is not in the train split's dictionary")
@@ -151,11 +170,11 @@ def read_germs_pickle(path: str | os.PathLike, arm: str | None = None,
 def read_germs(root: str | os.PathLike, arm: str, splits=SPLITS) -> dict[str, TrackSet]:
     """The splits of one arm from a folder of belief files, labels remapped to train-{arm}.pickle's dictionary."""
     root = Path(root)
-    train_dict = _load_tuple(root / pickle_name("train", arm))[4]
-    if not isinstance(train_dict, dict):
-        raise GermsFormatError(f"{root / pickle_name('train', arm)}: obj2label: expected a dict")
-    return {split: read_germs_pickle(root / pickle_name(split, arm), arm, obj2label=train_dict)
-            for split in splits}
+    train_path = root / pickle_name("train", arm)
+    train_data = _load_tuple(train_path)                      # unpickled once, also when train is not asked
+    train = _track_set(train_path, train_data, arm, obj2label=None)   # validates its obj2label
+    return {split: train if split == "train" else
+            read_germs_pickle(root / pickle_name(split, arm), arm, obj2label=train_data[4]) for split in splits}
 
 
 def read_belief_files(root: str | os.PathLike) -> dict[str, dict[str, TrackSet]]:

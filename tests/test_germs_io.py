@@ -2,6 +2,7 @@
 
 import pickle
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,3 +88,35 @@ def test_unknown_object_and_missing_file(tmp_path):
     (tmp_path / "bad-left.pickle").write_bytes(b"not a pickle")
     with pytest.raises(GermsFormatError, match="not a readable pickle"):
         read_germs_pickle(tmp_path / "bad-left.pickle")
+
+
+@pytest.mark.parametrize("corrupt, message", [
+    (lambda d: (d[0][:0], d[1][:0], d[2][:0], d[3][:0], d[4]), "x: no frames (0 rows)"),
+    (lambda d: (d[0][:, :1] / d[0][:, :1], *d[1:4], {"amoeba": 0}), "x: expected a belief over at least 2 objects"),
+    (lambda d: (*d[:4], {"amoeba": "zero", "bacterium": 1, "cancer": 2, "dust": 3}),
+     "obj2label['amoeba']: label 'zero' is not an integer"),
+    (lambda d: (*d[:4], {b"amoeba": 0, b"bacterium": 1.5, b"cancer": 2, b"dust": 3}),
+     "obj2label['bacterium']: label 1.5 is not an integer"),
+])
+def test_degenerate_files_name_file_and_entry(tmp_path, corrupt, message):
+    rng = np.random.default_rng(4)
+    x, p, y, t = small_split(rng, tracks=((0, 4),))
+    path = tmp_path / "test-right.pickle"
+    with open(path, "wb") as f:
+        pickle.dump(corrupt((x, p, y, t, {"amoeba": 0, "bacterium": 1, "cancer": 2, "dust": 3})), f, protocol=2)
+    with pytest.raises(GermsFormatError, match=re.escape(f"{path}: {message}")) as err:
+        read_germs_pickle(path)
+    assert "\n" not in str(err.value)
+
+
+def test_read_germs_unpickles_each_file_once(tmp_path, monkeypatch):
+    rng = np.random.default_rng(5)
+    names = {"amoeba": 0, "bacterium": 1, "cancer": 2, "dust": 3}
+    for split in ("train", "test"):
+        write_germs_pickle(tmp_path / f"{split}-left.pickle", *small_split(rng), names)
+    opened = []
+    real_load = pickle.load
+    monkeypatch.setattr(pickle, "load", lambda f, **kw: opened.append(Path(f.name).name) or real_load(f, **kw))
+    sets = read_germs(tmp_path, "left", splits=("train", "test"))
+    assert sorted(opened) == ["test-left.pickle", "train-left.pickle"]
+    assert list(sets["train"].labels) == [0, 1, 2] == list(sets["test"].labels)
