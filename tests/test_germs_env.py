@@ -83,6 +83,27 @@ def test_step_follows_track_and_rewards():
         assert int(state.frame) == 2 and float(reward) == -10.0
 
 
+def test_margin_reward_off_a_tie_against_hand_values():
+    """From frame 1 (pose 100, class 1 at 0.8) a +32 rotation reaches pose 132, nearest frame 1 again, which
+    every_move fuses a second time: P proportional to (0.1^2, 0.8^2, 0.1^2), top-2 margin 0.63 / 0.66."""
+    poses = np.arange(10, dtype=np.int32)[None] * 100
+    beliefs = np.full((1, 10, 3), 0.1, np.float32)
+    beliefs[0, np.arange(10), np.arange(10) % 3] = 0.8
+    tracks = germs.TrackSet(beliefs=beliefs, poses=poses, lengths=np.array([10], np.int32),
+                            labels=np.array([1], np.int32), arms=np.zeros(1, np.int8),
+                            track_ids=np.zeros(1, np.int64), rows=np.arange(10)[None], class_names=("a", "b", "c"))
+    params = germs.make_env_params(tracks)
+    fused = np.array([0.01, 0.64, 0.01]) / 0.66                   # frame 1 fused twice, normalised
+    for label, reward in ((1, 10 * 0.63 / 0.66), (0, -10.0)):   # right: 10 x margin; wrong: -10
+        params = params.replace(labels=jnp.array([label], jnp.int32))
+        config = germs.EnvConfig(reward="margin")
+        _, state = germs.reset_to(params, config, 0, 1)
+        _, state, got, *_ = germs.step(jax.random.key(0), state, 5, params, config)   # +32: pose 132 -> frame 1
+        assert int(state.frame) == 1
+        np.testing.assert_allclose(np.exp(state.log_belief), fused, rtol=1e-5)
+        assert float(got) == pytest.approx(reward, rel=1e-5)
+
+
 def line_tracks(num_frames=10, classes=3):
     """One track, poses 0, 100, ..., frame k believes class k % classes most."""
     poses = np.arange(num_frames, dtype=np.int32)[None] * 100

@@ -139,6 +139,70 @@ class TrainState:
     key: jax.Array
 
 
+# ------------------------------------------------------------------------------------------ rules
+def learning_rate(hparams: HParams, iteration) -> jax.Array:
+    """lr 0.01 x 0.1 every 1000 iterations (Sec. 3.2), floored at lr_floor (the public code's 1e-4)."""
+    decays = jnp.floor(iteration / hparams.lr_decay_every)
+    return jnp.maximum(hparams.lr * hparams.lr_decay ** decays, hparams.lr_floor)
+
+
+def annealed(hparams: HParams, moves) -> tuple[jax.Array, jax.Array]:
+    """The public code's alpha and epsilon, both 1 - moves / 20000 (epsilon floored at 0.1)."""
+    alpha = jnp.maximum(0.0, 1.0 - moves / hparams.anneal_moves)
+    epsilon = jnp.maximum(hparams.epsilon_min, 1.0 - moves / hparams.anneal_moves)
+    return alpha, epsilon
+
+
+def public_action_probabilities(q: jax.Array, epsilon) -> jax.Array:
+    """DQL.py's selection over the permitted rotations (q: -inf elsewhere): with probability epsilon
+    uniform, else "soft", in proportion to Q - min Q (uniform when every Q is equal)."""
+    allowed = jnp.isfinite(q)
+    shifted = jnp.where(allowed, q - jnp.min(jnp.where(allowed, q, jnp.inf)), 0.0)
+    uniform = allowed / allowed.sum()
+    soft = jnp.where(shifted.sum() > 0, shifted / jnp.maximum(shifted.sum(), 1e-30), uniform)
+    return (1 - epsilon) * soft + epsilon * uniform
+
+
+def q_targets(rewards, q_next, q_taken, alpha, hparams: HParams, public: bool) -> jax.Array:
+    """Eq. 3's target R + gamma max_a Q(B_{t+1}, a) (q_next: -inf at rotations not permitted); the public
+    code blends it with the current value, alpha (R + gamma max Q') + (1 - alpha) Q(B_t, a_t)."""
+    targets = rewards + hparams.gamma * q_next.max(axis=-1)
+    return alpha * targets + (1 - alpha) * q_taken if public else targets
+
+
+def sgd(params, velocity, grads, lr, hparams: HParams):
+    """W <- W - lambda g (Eq. 3); the public variant adds weight decay to g and momentum:
+    v <- momentum v + g + weight_decay W, W <- W - lambda v."""
+    velocity = jax.tree.map(lambda v, g, w: hparams.momentum * v + g + hparams.weight_decay * w,
+                            velocity, grads, params)
+    params = jax.tree.map(lambda w, v: w - lr * v, params, velocity)
+    return params, velocity
+
+
+def td_loss(params, network: QNetwork, config: Config, beliefs, actions, targets) -> jax.Array:
+    """Eq. 3's squared TD error of the games' taken rotations, summed or averaged (batch_gradient); the
+    public code: the RMSE over the minibatch."""
+    q_taken = jnp.take_along_axis(network.apply(params, beliefs), actions[:, None], axis=1)[:, 0]
+    if config.variant == "public":
+        return jnp.sqrt(jnp.mean((q_taken - targets) ** 2))
+    squared = 0.5 * (q_taken - targets) ** 2
+    return jnp.sum(squared) if config.batch_gradient == "sum" else jnp.mean(squared)
+
+
+def learn(network: QNetwork, config: Config, hparams: HParams, params, velocity, beliefs, actions, rewards,
+          next_beliefs, next_allowed, lr, alpha):
+    """Alg. 1 lines 15-16 for one move of every game in the minibatch: targets from the network before the
+    update, one gradient step on td_loss. Returns (loss, params, velocity)."""
+    q = network.apply(params, beliefs)
+    q_next = jnp.where(next_allowed, network.apply(params, next_beliefs), -jnp.inf)
+    q_taken = jnp.take_along_axis(q, actions[:, None], axis=1)[:, 0]
+    targets = jax.lax.stop_gradient(q_targets(rewards, q_next, q_taken, alpha, hparams, config.variant == "public"))
+    loss, grads = jax.value_and_grad(td_loss)(params, network, config, beliefs, actions, targets)
+    params, velocity = sgd(params, velocity, grads, lr, hparams)
+    return loss, params, velocity
+
+
+# ------------------------------------------------------------------------------------------ training
 def make_train(config: Config) -> Trainer:
     network = QNetwork(config.hidden)
     env_config = config.env
@@ -151,17 +215,6 @@ def make_train(config: Config) -> Trainer:
         return TrainState(params=params, velocity=jax.tree.map(jnp.zeros_like, params),
                           iteration=jnp.int32(0), key=k_run)
 
-    def learning_rate(hparams, iteration):
-        """lr 0.01 x 0.1 every 1000 iterations (Sec. 3.2), floored for the public variant."""
-        decays = jnp.floor(iteration / hparams.lr_decay_every)
-        return jnp.maximum(hparams.lr * hparams.lr_decay ** decays, hparams.lr_floor)
-
-    def annealed(hparams, moves):
-        """The public code's alpha and epsilon, both 1 - moves / 20000 (epsilon floored at 0.1)."""
-        alpha = jnp.maximum(0.0, 1.0 - moves / hparams.anneal_moves)
-        epsilon = jnp.maximum(hparams.epsilon_min, 1.0 - moves / hparams.anneal_moves)
-        return alpha, epsilon
-
     def permitted(env_state, env_params):
         """bool [NUM_ACTIONS]: the rotations `revisits` lets the policy choose from."""
         if config.revisits == "allowed":
@@ -171,28 +224,9 @@ def make_train(config: Config) -> Trainer:
 
     def select_action(key, q, hparams, epsilon):
         """Alg. 1 line 11, Action-Selection(Q(B_c, a)) for one game play (q: -inf at rotations not permitted)."""
-        if not public:
-            return jax.random.categorical(key, q / hparams.temperature)
-        k_soft, k_explore, k_uniform = jax.random.split(key, 3)
-        allowed = jnp.isfinite(q)
-        shifted = jnp.where(allowed, q - jnp.min(jnp.where(allowed, q, jnp.inf)), 0.0)
-        soft = jax.random.categorical(k_soft, jnp.log(jnp.where(shifted.sum() > 0, shifted, allowed)))
-        uniform = jax.random.categorical(k_uniform, jnp.where(allowed, 0.0, -jnp.inf))
-        return jnp.where(jax.random.uniform(k_explore) < epsilon, uniform, soft)
-
-    def td_loss(params, beliefs, actions, targets):
-        q_taken = jnp.take_along_axis(network.apply(params, beliefs), actions[:, None], axis=1)[:, 0]
         if public:
-            return jnp.sqrt(jnp.mean((q_taken - targets) ** 2))          # DQL.py: RMSE over the minibatch
-        squared = 0.5 * (q_taken - targets) ** 2                         # Eq. 3 for each game
-        return jnp.sum(squared) if config.batch_gradient == "sum" else jnp.mean(squared)
-
-    def sgd(params, velocity, grads, lr, hparams):
-        """W <- W - lambda g (Eq. 3); the public variant adds weight decay and momentum to g."""
-        velocity = jax.tree.map(lambda v, g, w: hparams.momentum * v + g + hparams.weight_decay * w,
-                                velocity, grads, params)
-        params = jax.tree.map(lambda w, v: w - lr * v, params, velocity)
-        return params, velocity
+            return jax.random.categorical(key, jnp.log(public_action_probabilities(q, epsilon)))
+        return jax.random.categorical(key, q / hparams.temperature)
 
     def observe(env_state, env_params):
         return jax.vmap(germs.observe, in_axes=(0, None, None))(env_state, env_params, env_config)
@@ -222,15 +256,9 @@ def make_train(config: Config) -> Trainer:
             step = jax.vmap(germs.step, in_axes=(0, 0, 0, None, None))
             _, next_state, rewards, _, _, info = step(
                 jax.random.split(k_step, config.batch_size), env_state, actions, data.train, env_config)  # 12-14
-            q_next = network.apply(params, observe(next_state, data.train))           # line 15
             next_allowed = batch_permitted(next_state, data.train)
-            q_next = jnp.where(next_allowed, q_next, -jnp.inf)
-            targets = rewards + hparams.gamma * q_next.max(axis=1)                    # Eq. 3
-            if public:
-                q_taken = jnp.take_along_axis(q, actions[:, None], axis=1)[:, 0]
-                targets = alpha * targets + (1 - alpha) * q_taken
-            loss, grads = jax.value_and_grad(td_loss)(params, beliefs, actions, jax.lax.stop_gradient(targets))
-            params, velocity = sgd(params, velocity, grads, lr, hparams)              # line 16
+            loss, params, velocity = learn(network, config, hparams, params, velocity, beliefs, actions, rewards,
+                                           observe(next_state, data.train), next_allowed, lr, alpha)  # 15-16
             carry = (params, velocity, next_state, next_allowed)
             return carry, (loss, rewards.mean(), info["correct"].mean())                 # line 17
 
