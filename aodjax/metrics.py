@@ -27,11 +27,16 @@ def average_path_length(success, steps, max_steps) -> jnp.ndarray:
     return jnp.mean(jnp.where(jnp.asarray(success), jnp.asarray(steps, jnp.float32), jnp.float32(max_steps)))
 
 
-def spl(success, optimal, steps) -> jnp.ndarray:
+def spl_terms(success, optimal, steps) -> jnp.ndarray:
+    """Each episode's term of SPL, success * optimal / max(steps, optimal), with the edge cases above."""
     optimal = jnp.asarray(optimal, jnp.float32)
     longest = jnp.maximum(jnp.asarray(steps, jnp.float32), optimal)
     ratio = jnp.where(longest > 0, optimal / jnp.maximum(longest, 1.0), 1.0)
-    return jnp.mean(jnp.where(jnp.asarray(success) & (optimal >= 0), ratio, 0.0))
+    return jnp.where(jnp.asarray(success) & (optimal >= 0), ratio, 0.0)
+
+
+def spl(success, optimal, steps) -> jnp.ndarray:
+    return jnp.mean(spl_terms(success, optimal, steps))
 
 
 def episode_metrics(success, steps, max_steps, optimal=None) -> dict[str, jnp.ndarray]:

@@ -1,9 +1,7 @@
 """Replay memory: a ring buffer of transitions that stores view indices, not features.
 
 Features are gathered at sample time (`features[batch.view]`), so a 2000-transition memory is a few
-tens of kilobytes per seed and vmaps over hundreds of seeds. A write is gated without branching:
-under `vmap`, `lax.cond` with a per-seed predicate runs both branches over the whole buffer, so a
-write that must not happen is sent to an out-of-bounds slot and dropped (`mode="drop"`).
+tens of kilobytes per seed and vmaps over hundreds of seeds.
 """
 
 from __future__ import annotations
@@ -47,11 +45,11 @@ def replay_init(capacity: int) -> Replay:
     return Replay(data=data, writes=jnp.zeros((), jnp.int32))
 
 
-def replay_add(replay: Replay, transition: Transition, write=True) -> Replay:
-    """Write one transition at the ring position, overwriting the oldest; `write=False` drops it."""
-    slot = jnp.where(write, replay.writes % replay.capacity, replay.capacity)  # capacity = out of bounds
-    data = jax.tree.map(lambda buf, x: buf.at[slot].set(x, mode="drop"), replay.data, transition)
-    return Replay(data=data, writes=replay.writes + jnp.asarray(write, jnp.int32))
+def replay_add(replay: Replay, transition: Transition) -> Replay:
+    """Write one transition at the ring position, overwriting the oldest."""
+    slot = replay.writes % replay.capacity
+    data = jax.tree.map(lambda buf, x: buf.at[slot].set(x), replay.data, transition)
+    return Replay(data=data, writes=replay.writes + 1)
 
 
 def replay_sample(replay: Replay, key: jax.Array, batch_size: int) -> Transition:

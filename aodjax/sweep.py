@@ -1,8 +1,10 @@
 """Seeds x hyperparameters under one `jit(vmap(...))`, sharded over every XLA device, checkpointed.
 
 A sweep is a flat list of runs, one (hyperparameter setting, seed) pair each. Every run's key is
-`fold_in(key(base_seed), seed)`, so a run computes the same thing whether it trains alone, beside
-others, on one device or on many, or in a seed slice (`--slice i/n`) of a job spread over machines.
+`fold_in(key(base_seed), seed)`, so a run draws the same random numbers whether it trains alone, beside
+others, on one device or on many, or in a seed slice (`--slice i/n`) of a job spread over machines. Its
+float results agree up to the reassociation of batched matmuls, which depends on the batch around it
+and which long training can amplify: compare such runs as samples, not bit for bit.
 
 The host loop calls `Trainer.chunk` (a compiled `lax.scan` over agent steps) once per chunk and
 keeps the reduced metrics of each chunk; between chunks it can checkpoint with orbax and, with

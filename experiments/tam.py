@@ -2,14 +2,20 @@
 readings of the action memory beside the Random and Forward floors.
 
 Every experiment trains its methods x seeds in one sweep (aodjax.sweep: one `jit(vmap(...))` over runs,
-sharded over the XLA devices), evaluates greedily from every test task (aodjax.agents.dqn) and writes
+sharded over the XLA devices), tests them from every test task with the configured test policy
+(aodjax.agents.dqn.TEST_POLICIES, test network and detector accuracy) and writes
 results/<name>.json (../shared/docs/results.md) with the paper's numbers beside ours in `published`.
 The paper's numbers come from the real AVD; on the synthetic bundle they are a reference only, and every
 title says which data ours come from.
 
 Config tables (experiments/configs/tam_*.toml): [data] (DataSettings), [agent] (dqn.Config), [hparams]
-(dqn.HParams scalars shared by every method: lr, gamma, epsilon, oda) and [sweep] (SweepSettings: the
-methods, and the ODA values, state spaces or floors the experiment varies).
+(dqn.HParams scalars shared by every method: lr, gamma, epsilon, oda, test_oda) and [sweep] (SweepSettings:
+the methods, and the ODA values, state spaces or floors the experiment varies; a key the runner does not
+use is an error).
+
+Runs of the same setting and seed in two experiments (TAM in Table 3 and in Table 7, say) draw the same
+random numbers, but their float results can differ in the last bits with what they are batched with (the
+batched matmuls reassociate), and training amplifies that: such rows agree as samples, not digit for digit.
 """
 
 from __future__ import annotations
@@ -31,8 +37,11 @@ from aodjax.sweep import run_sweep, seeds_of_slice
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
                    "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2")
 TAM_TEST_SCANS = ("Home_001_2", "Home_005_2")
-HPARAM_KEYS = ("lr", "gamma", "epsilon", "oda")
+HPARAM_RANGES = {"lr": (0.0, None), "gamma": (0.0, 1.0), "epsilon": (0.0, 1.0), "oda": (0.0, 1.0),
+                 "test_oda": (0.0, 1.0)}   # lr > 0; the others in [0, 1]
 DEFAULT_BUDGET = 100
+ODA_READINGS = ("test", "train_and_test")  # Table 5: boxes drawn at the ODA at test only (the paper's words:
+# "our model was tested with different ODAs"; one model trained at [hparams] oda), or in training and test
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,12 +63,21 @@ class DataSettings:
 @dataclasses.dataclass(frozen=True)
 class SweepSettings:
     methods: tuple[str, ...] = ("TAM",)
-    oda: tuple[float, ...] = ()            # Table 5: one setting per (method, ODA)
+    oda: tuple[float, ...] = ()            # Table 5: one setting per (method, ODA, reading)
+    oda_readings: tuple[str, ...] = ODA_READINGS   # Table 5: ODA_READINGS
     state_spaces: tuple[str, ...] = ()     # Table 6: one sweep per state space
     floors: tuple[str, ...] = ()           # "Random", "Forward": evaluated, not trained
     evaluate_every: int = 0                # chunks between test evaluations (Fig. 8); 0 = at the end
 
     def __post_init__(self):
+        if not self.methods:
+            raise ValueError("methods is empty")
+        for value in self.oda:
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"oda {value!r} is not in [0, 1]")
+        for reading in self.oda_readings:
+            if reading not in ODA_READINGS:
+                raise ValueError(f"oda reading {reading!r} is not one of {', '.join(ODA_READINGS)}")
         for method in self.methods:
             if method not in dqn.METHODS:
                 raise ValueError(f"method {method!r} is not one of {', '.join(dqn.METHODS)}")
@@ -89,15 +107,25 @@ PUBLISHED = {
 
 # ------------------------------------------------------------------------------------------ settings
 def _settings(cfg: dict):
+    """The config's tables, checked; [sweep] may hold only the keys its runner uses (RUNNER_SWEEP_KEYS)."""
     path = cfg.get("_path", "config")
+    sweep_keys, required = RUNNER_SWEEP_KEYS[cfg["experiment"]["runner"]]
     check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "_path"}, path)
     data = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
+    check_keys(cfg.get("sweep", {}), sweep_keys, f"{path}: [sweep] ({cfg['experiment']['runner']} runner)")
     sweep = dataclass_from_table(SweepSettings, cfg.get("sweep"), f"{path}: [sweep]")
+    for key in required:
+        if not cfg.get("sweep", {}).get(key):
+            raise ConfigError(f"{path}: [sweep] {key} is missing or empty ({cfg['experiment']['runner']} runner)")
     hparams = dict(cfg.get("hparams", {}))
-    check_keys(hparams, HPARAM_KEYS, f"{path}: [hparams]")
+    check_keys(hparams, HPARAM_RANGES, f"{path}: [hparams]")
     for key, value in hparams.items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise ConfigError(f"{path}: [hparams] {key} = {value!r} is not a number")
+        low, high = HPARAM_RANGES[key]
+        if not (value > low if key == "lr" else low <= value <= high):
+            raise ConfigError(f"{path}: [hparams] {key} = {value!r} is out of range "
+                              f"({'> 0' if key == 'lr' else f'[{low:g}, {high:g}]'})")
     agent_table = {"num_test_groups": len(data.test_scans), **cfg.get("agent", {})}
     agent = dataclass_from_table(dqn.Config, agent_table, f"{path}: [agent]")
     if agent.num_test_groups != len(data.test_scans):
@@ -107,8 +135,13 @@ def _settings(cfg: dict):
 
 def _load(data: DataSettings, state_space: str | None = None):
     bundle = load_avd_bundle(data.bundle)
+    state_space = state_space or data.state_space
+    missing = [m for m in dqn.STATE_SPACES[state_space] if m not in bundle.features]
+    if missing:
+        raise ConfigError(f"{data.bundle}: state space {state_space!r} needs {missing[0]!r} features; the bundle "
+                          f"has {', '.join(sorted(bundle.features)) or 'none'}")
     tam_data, summary = dqn.make_data(
-        bundle.graph, bundle.features, state_space or data.state_space, data.train_scans, data.test_scans,
+        bundle.graph, bundle.features, state_space, data.train_scans, data.test_scans,
         scores=bundle.scores, train_episode_steps=data.train_episode_steps,
         normalisation=data.normalisation)
     return bundle, tam_data, summary
@@ -195,7 +228,8 @@ def _payload(reproduces: str, bundle, data: DataSettings, agent: dqn.Config, see
                         "scans_test": list(data.test_scans), "state_space": data.state_space,
                         "normalisation": data.normalisation, "tasks": summary},
             "backbone": {"name": bundle.backbone, "weights": bundle.weights},
-            "test_policy": agent.test_policy, "seeds": len(seeds), "rows": rows, "published": published,
+            "test_policy": agent.test_policy, "test_network": agent.test_network,
+            "budget": _default_budget(agent.budgets), "seeds": len(seeds), "rows": rows, "published": published,
             "train_seconds": seconds, **extra}
 
 
@@ -227,15 +261,19 @@ def methods_table(cfg: dict, out_dir: Path) -> Path:
 
 
 def table5_oda(cfg: dict, out_dir: Path) -> Path:
-    """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in training and test."""
+    """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in both ODA_READINGS: at test
+    only (trained at [hparams] oda) and in training and test. The test-only runs of one seed train the same
+    model (the same key and training settings) and differ in their test boxes."""
     data, agent, sweep, shared = _settings(cfg)
     bundle, tam_data, summary = _load(data)
-    grid = [(m, oda) for m in sweep.methods for oda in sweep.oda]
-    settings = [_hparams(m, shared, oda=oda) for m, oda in grid]
+    grid = [(m, reading, oda) for m in sweep.methods for reading in sweep.oda_readings for oda in sweep.oda]
+    settings = [_hparams(m, shared, test_oda=oda) if reading == "test" else _hparams(m, shared, oda=oda, test_oda=oda)
+                for m, reading, oda in grid]
     result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "oda")
     final = _final(result)
-    rows = [r for i, (m, oda) in enumerate(grid)
-            for r in test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda)]
+    rows = [r for i, (m, reading, oda) in enumerate(grid)
+            for r in test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda,
+                               oda_reading=reading)]
     payload = _payload("Table 5", bundle, data, agent, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
                        summary, seconds)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
@@ -253,8 +291,8 @@ def table6_state(cfg: dict, out_dir: Path) -> Path:
         final = _final(result)
         rows += [r for i, m in enumerate(sweep.methods) for r in
                  test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, state_space=space)]
-    payload = _payload("Table 6", bundle, data, agent, seeds, rows,
-                       published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
+    payload = _payload("Table 6", bundle, dataclasses.replace(data, state_space=", ".join(sweep.state_spaces)), agent,
+                       seeds, rows, published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
 
 
@@ -313,7 +351,7 @@ def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dict, s
     """The floors (aodjax.agents.baselines.BASELINES) from every test task, one evaluation per seed."""
     rows = []
     keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(base_seed), s))(np.asarray(seeds))
-    env = tam_data.env.replace(oda=np.float32(shared.get("oda", 1.0)))
+    env = tam_data.env.replace(oda=np.float32(shared.get("test_oda", shared.get("oda", 1.0))))
     for name in floors:
         act = baselines.BASELINES[name]
 
@@ -404,7 +442,7 @@ def _published_cell(published, **where) -> str:
 def _methods_table(doc, label_key: str, labels, extra: dict | None = None) -> list[str]:
     rows, published = doc["rows"], doc.get("published", [])
     scans = doc["dataset"]["scans_test"]
-    budget = DEFAULT_BUDGET
+    budget = doc.get("budget", DEFAULT_BUDGET)
     other_budgets = sorted({r["budget"] for r in rows if r["metric"] == "SR" and "budget" in r} - {budget})
     head = ([f"SR {s}" for s in scans] + ["SR average"] + [f"SR@{b} average" for b in other_budgets]
             + [f"AS {s}" for s in scans] + ["AS average", "SPL average", "optimal AS average"])
@@ -444,8 +482,8 @@ def _caption(doc) -> str:
     return (f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features "
             f"({doc['backbone']['weights']}), inputs normalised {d.get('normalisation', 'per_dimension')!r} "
             f"(aodjax.agents.dqn.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
-            f"(aodjax.agents.dqn.TEST_POLICIES); {tasks.get('train_tasks', '?')} training tasks, test tasks "
-            f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {DEFAULT_BUDGET} moves "
+            f"(aodjax.agents.dqn.TEST_POLICIES) of the {doc.get('test_network', 'online')} network; {tasks.get('train_tasks', '?')} training tasks, test tasks "
+            f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {doc.get('budget', DEFAULT_BUDGET)} moves "
             f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s.")
 
 
@@ -469,7 +507,11 @@ def report_section(results_dir) -> str:
         reproduces = doc.get("reproduces", "")
         if name == "tam_table5_oda":
             labels = sorted({r["oda"] for r in rows if "oda" in r})
-            table = _methods_table(doc, "oda", labels)
+            table = []
+            for method in methods:
+                for reading in dict.fromkeys(r["oda_reading"] for r in rows if "oda_reading" in r):
+                    table += [f"{method}, ODA {'at test only' if reading == 'test' else 'in training and test'}:", ""]
+                    table += _methods_table(doc, "oda", labels, {"method": method, "oda_reading": reading}) + [""]
         elif name == "tam_table6_state":
             labels = list(dict.fromkeys(r["state_space"] for r in rows if "state_space" in r))
             table = _methods_table(doc, "state_space", labels)
@@ -495,5 +537,10 @@ def report_section(results_dir) -> str:
     return "\n".join(out)
 
 
+RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be given and non-empty)
+    "table3": (("methods", "floors"), ()), "readings": (("methods", "floors"), ()),
+    "table5_oda": (("methods", "oda", "oda_readings"), ("oda",)),
+    "table6_state": (("methods", "state_spaces"), ("state_spaces",)),
+    "table7_fig8": (("methods", "evaluate_every"), ()), "fig7": (("methods",), ())}
 EXPERIMENTS = {"table3": methods_table, "readings": methods_table, "table5_oda": table5_oda,
                "table6_state": table6_state, "table7_fig8": table7_fig8, "fig7": fig7}

@@ -1,6 +1,7 @@
 """The DQN family and TAM (aodjax/agents/dqn.py) on probe environments with known optimal Q-values,
 against hand-computed targets, and against a plain-Python trace of Algorithm 1."""
 
+import dataclasses
 import functools
 
 import jax
@@ -151,7 +152,7 @@ TRACE_MAX_STEPS = 12
 @functools.cache
 def trace_functions():
     trainer = dqn.make_train(TRACE_CONFIG)
-    step = jax.jit(lambda s, h, d: dqn.interact(s, h, d, TRACE_CONFIG)[0])
+    step = jax.jit(lambda s, h, d: dqn.interact(s, h, d, TRACE_CONFIG))
     return jax.jit(trainer.init), step, jax.jit(trainer.evaluate)
 
 
@@ -408,3 +409,48 @@ def test_target_network_synced_per_run_at_its_own_step_count():
     np.testing.assert_array_equal(after.target_embedded[0], state.target_embedded[0])
     np.testing.assert_allclose(after.target_embedded[1], np.asarray(data.features) @ np.asarray(
         after.params["hidden"]["feature_kernel"][1]).T, rtol=1e-5, atol=1e-6)    # every view, the new theta_t
+
+
+# ------------------------------------------------------------------ schedule and test settings
+def test_random_actions_while_n_s_at_most_random_steps_then_greedy():
+    config = dqn.Config(random_steps=50, learning_starts=1, memory_size=64, num_test_groups=1)
+    data, hparams = trace_data(), dqn.hparams_for("DQN", epsilon=0.0)
+    state = jax.jit(dqn.make_train(config).init)(jax.random.key(0), hparams, data)
+    greedy = int(jnp.argmax(dqn.q_values(state.params, data.features[state.obs.view], state.obs.box, False)))
+    select = jax.jit(jax.vmap(lambda key, n_s: dqn.select_action(key, state.replace(env_steps=n_s), hparams,
+                                                                  data, config), in_axes=(0, None)))
+    keys = jax.random.split(jax.random.key(1), 300)
+    at_50, at_51 = np.asarray(select(keys, 50)), np.asarray(select(keys, 51))
+    assert set(at_50.tolist()) == set(range(NUM_MOVES))          # line 11: random while N_s <= 200 (here 50)
+    assert (at_51 == greedy).all()                                # then greedy (epsilon 0)
+
+
+def test_nothing_is_learnt_until_n_s_exceeds_learning_starts():
+    config = dqn.Config(random_steps=10, learning_starts=40, memory_size=64, chunk_steps=1, num_test_groups=1)
+    data, hparams = trace_data(), dqn.hparams_for("TAM")
+    trainer = dqn.make_train(config)
+    key = jax.random.key(3)
+    state = jax.jit(trainer.init)(key, hparams, data)
+    initial = dqn.init_network(jax.random.split(key, 3)[0], data.features.shape[1], config.hidden)
+    assert int(state.env_steps) == 40 and int(state.replay.writes) == 40      # N_s = 1..40 only fill S
+    jax.tree.map(np.testing.assert_array_equal, state.params, initial)
+    after, _ = jax.jit(trainer.chunk)(state, hparams, data)                   # N_s = 41: one update
+    assert not np.array_equal(after.params["hidden"]["feature_kernel"], initial["hidden"]["feature_kernel"])
+
+
+def test_evaluation_tests_the_configured_network_at_the_test_oda():
+    data = trace_data()
+    hparams = dqn.hparams_for("DQN")
+    assert float(hparams.test_oda) == 1.0 and float(dqn.hparams_for("DQN", oda=0.7).test_oda) == np.float32(0.7)
+    init, _, evaluate = trace_functions()
+    state = init(jax.random.key(0), hparams, data)
+    other = dqn.init_network(jax.random.key(9), data.features.shape[1], TRACE_CONFIG.hidden)
+    target_config = dataclasses.replace(TRACE_CONFIG, test_network="target")
+    by_target = jax.jit(dqn.make_train(target_config).evaluate)(state.replace(target_params=other), hparams, data)
+    by_online = evaluate(state.replace(params=other), hparams, data)
+    jax.tree.map(np.testing.assert_array_equal, by_target, by_online)
+    # the training ODA does not reach the test, test_oda does: with ODA 0 the observed box is never the true one
+    trained_noisy = evaluate(state, dqn.hparams_for("DQN", oda=0.0, test_oda=1.0), data)
+    jax.tree.map(np.testing.assert_array_equal, trained_noisy, evaluate(state, hparams, data))
+    with pytest.raises(ValueError, match="test_network"):
+        dqn.Config(test_network="both")

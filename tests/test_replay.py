@@ -23,16 +23,13 @@ def test_ring_overwrites_the_oldest():
     np.testing.assert_array_equal(replay.data.terminated, [True, False, True, False])
 
 
-def test_gated_write_is_dropped_under_vmap():
+def test_vmapped_writes_fill_each_seeds_ring():
     add = jax.jit(jax.vmap(replay_add))
     replays = jax.vmap(lambda _: replay_init(3))(jnp.arange(2))
-    for i, gate in enumerate([(True, False), (True, True), (False, True)]):
-        step = jax.vmap(lambda _: transition(i + 1))(jnp.arange(2))
-        replays = add(replays, step, jnp.asarray(gate))
-    np.testing.assert_array_equal(replays.writes, [2, 2])
-    np.testing.assert_array_equal(replays.data.view[0], [1, 2, 0])  # seed 0 wrote steps 1, 2
-    np.testing.assert_array_equal(replays.data.view[1], [2, 3, 0])  # seed 1 wrote steps 2, 3
-    np.testing.assert_array_equal(replays.data.reward[1], [2, 3, 0])
+    for i in range(4):
+        replays = add(replays, jax.vmap(lambda seed: transition(10 * seed + i))(jnp.arange(2)))
+    np.testing.assert_array_equal(replays.writes, [4, 4])
+    np.testing.assert_array_equal(replays.data.view, [[3, 1, 2], [13, 11, 12]])   # slot 0 overwritten by step 3
 
 
 def test_sample_only_from_written_slots():

@@ -40,6 +40,11 @@ is Markov and the plain greedy policy deterministic (ODA 1), so one impossible m
 one A -> B -> A pair repeats until the budget ends. experiments/configs/tam_table3_argmax.toml runs
 Table 3 under plain argmax beside the floors, for the comparison.
 
+Test network (Config.test_network): Algorithm 1 line 44 returns Q_t(theta_t), but Fig. 8 tests every 465
+learning steps and its curves move between the 2000-step target syncs, which a test of theta_t would not,
+so "online" (theta_e, our default) is tested; "target" tests theta_t. Detector accuracy: HParams.oda
+draws the boxes the agent learns from, test_oda those it is tested with (Table 5 reports both readings).
+
 Action memory readings (papers.md): `literal` keeps action_list and continue_search for the whole
 episode as printed; `per_state` gives them to the current view: both are reset (list full, flag down)
 whenever the view changes, so only the moves already tried from this view without leaving it (the
@@ -63,6 +68,7 @@ from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import no_undo_moves
 from aodjax.envs import aod
 from aodjax.gmes import exclusion_counts, graph_gmes
+from aodjax.metrics import spl_terms
 from aodjax.graph import ViewGraph
 from aodjax.oracle import optimal_steps
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
@@ -84,6 +90,7 @@ METHODS = {
     "TAM_literal": dict(double=False, dueling=False, action_memory=MEMORY_LITERAL),
 }
 TEST_POLICIES = ("argmax", "argmax_no_undo")
+TEST_NETWORKS = ("online", "target")
 STATE_SPACES = {"rgb+box": ("rgb",), "depth+box": ("depth",), "rgb+depth+box": ("rgb", "depth")}
 
 
@@ -101,6 +108,7 @@ class Config:
     budgets: tuple[int, ...] = (25, 50, 100)  # test move budgets; SR/AS/SPL reported at each
     num_test_groups: int = 2         # test scans (Home_001_2, Home_005_2), rows of the test metrics
     test_policy: str = "argmax_no_undo"   # TEST_POLICIES (module docstring); "argmax" = plain greedy
+    test_network: str = "online"     # TEST_NETWORKS: the network tested (module docstring)
 
     def __post_init__(self):
         if min(self.hidden, self.batch_size, self.memory_size, self.chunk_steps, self.num_chunks) < 1:
@@ -109,6 +117,8 @@ class Config:
             raise ValueError("learning_starts and target_sync must be >= 1 and budgets not empty")
         if self.test_policy not in TEST_POLICIES:
             raise ValueError(f"test_policy {self.test_policy!r}, expected one of {', '.join(TEST_POLICIES)}")
+        if self.test_network not in TEST_NETWORKS:
+            raise ValueError(f"test_network {self.test_network!r}, expected one of {', '.join(TEST_NETWORKS)}")
 
 
 @struct.dataclass
@@ -117,7 +127,8 @@ class HParams:
     lr: Any = 0.001                   # Table 2
     gamma: Any = 0.9                  # Table 2 "reward decay"
     epsilon: Any = 0.1                # probability of a random action after N_s > 200 (Table 2 has none)
-    oda: Any = 1.0                    # detector accuracy (Table 5), training and test
+    oda: Any = 1.0                    # detector accuracy (Table 5) in training
+    test_oda: Any = 1.0               # detector accuracy at test; hparams_for makes it oda unless given
     double: Any = False               # double-Q target (DDQN, D3QN)
     dueling: Any = False              # dueling head (DQN_dueling, D3QN)
     action_memory: Any = MEMORY_NONE  # MEMORY_NONE (RTA and the baselines), MEMORY_LITERAL, MEMORY_PER_STATE
@@ -128,6 +139,7 @@ def hparams_for(method: str, **overrides) -> HParams:
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
     values = {**METHODS[method], **overrides}
+    values.setdefault("test_oda", values.get("oda", HParams.oda))
     defaults = HParams()
     leaves = {f.name: values.get(f.name, getattr(defaults, f.name)) for f in dataclasses.fields(HParams)}
     dtypes = {"double": bool, "dueling": bool, "action_memory": np.int32}
@@ -355,7 +367,7 @@ def update_action_memory(state: TrainState, action, obs_after: aod.Obs, terminat
     return jnp.where(fresh, True, action_list), jnp.where(fresh, False, continue_search)
 
 
-def interact(state: TrainState, hparams: HParams, data: TamData, config: Config):
+def interact(state: TrainState, hparams: HParams, data: TamData, config: Config) -> TrainState:
     """One environment step, Algorithm 1 lines 4 and 11-31, 36-38."""
     key, k_action, k_env = jax.random.split(state.key, 3)
     env_steps = state.env_steps + 1                                                  # line 4
@@ -371,8 +383,7 @@ def interact(state: TrainState, hparams: HParams, data: TamData, config: Config)
         state, action, after, terminated, terminated | truncated, hparams)
     state = state.replace(replay=replay, env_state=env_state, obs=obs, action_list=action_list,  # line 31
                           continue_search=continue_search, key=key)
-    return state, {"reward": reward, "terminated": terminated, "episode_over": terminated | truncated,
-                   "impossible": ~info["moved"]}
+    return state
 
 
 def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
@@ -399,9 +410,7 @@ def sync_target(state: TrainState, sync, data: TamData) -> TrainState:
 def make_train(config: Config = Config()) -> Trainer:
 
     def agent_step(state, hparams, data):
-        state, step_info = interact(state, hparams, data, config)
-        state, learn_info = learn(state, hparams, data, config)
-        return state, {**step_info, **learn_info}
+        return learn(interact(state, hparams, data, config), hparams, data, config)
 
     def init(key, hparams: HParams, data: TamData) -> TrainState:
         """Line 1-2 (networks, N_s = 0), then N_s = 1..learning_starts: steps that only fill the memory."""
@@ -413,40 +422,34 @@ def make_train(config: Config = Config()) -> Trainer:
                            replay=replay_init(config.memory_size), env_state=env_state, obs=obs,
                            action_list=jnp.ones(NUM_MOVES, bool), continue_search=jnp.zeros((), bool),
                            env_steps=jnp.zeros((), jnp.int32), key=key)
-        fill = lambda s, _: interact(s, hparams, data, config)  # noqa: E731
+        fill = lambda s, _: (interact(s, hparams, data, config), None)  # noqa: E731
         state, _ = jax.lax.scan(fill, state, None, config.learning_starts)
         return state
 
     def chunk(state: TrainState, hparams: HParams, data: TamData):
         state, log = jax.lax.scan(lambda s, _: agent_step(s, hparams, data), state, None, config.chunk_steps)
-        metrics = {"loss": log["loss"].mean(), "reward": log["reward"].mean(),
-                   "episodes": log["episode_over"].sum(), "successes": log["terminated"].sum(),
-                   "impossible": log["impossible"].mean(),
-                   "memory_positive_fraction": positive_fraction(state.replay),
+        metrics = {"loss": log["loss"].mean(),                  # the sweep stops on a non-finite loss
                    "batch_positives": log["batch_positives"]}   # Numb(PT_t) per learning step (Eq. 13-14)
         return state, metrics
 
     def evaluate(state: TrainState, hparams: HParams, data: TamData) -> dict:
-        """Config.test_policy from every test task; SR, AS, SPL per test scan and budget, optimal AS per scan."""
-        embedded = embed_views(state.params, data.features)       # the feature part once per view
+        """Config.test_policy of Config.test_network from every test task, boxes at hparams.test_oda; SR, AS,
+        SPL per test scan and budget, optimal AS per scan."""
+        params = state.params if config.test_network == "online" else state.target_params
+        embedded = embed_views(params, data.features)             # the feature part once per view
 
         def greedy(key, obs):
-            q = q_head(state.params, embedded[obs.view], network_box(data, obs.box), hparams.dueling)
+            q = q_head(params, embedded[obs.view], network_box(data, obs.box), hparams.dueling)
             if config.test_policy == "argmax_no_undo":
                 q = jnp.where(no_undo_moves(obs), q, -jnp.inf)
             return jnp.argmax(q)
 
         key = jax.random.fold_in(state.key, 0x7e57)
-        steps = steps_to_end(greedy, key, training_env(hparams, data), data.test_view, data.test_target,
-                             max(config.budgets))
+        test_env = data.env.replace(oda=jnp.asarray(hparams.test_oda, jnp.float32))
+        steps = steps_to_end(greedy, key, test_env, data.test_view, data.test_target, max(config.budgets))
         return evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups, config.budgets)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
-
-
-def positive_fraction(replay: Replay) -> jax.Array:
-    written = jnp.arange(replay.capacity) < replay.size
-    return jnp.sum((replay.data.reward > 0) & written) / jnp.maximum(replay.size, 1)
 
 
 # ---------------------------------------------------------------------------------------- evaluation
@@ -475,7 +478,7 @@ def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, views, target
 
 def evaluation_metrics(steps, optimal, group, num_groups: int, budgets: tuple[int, ...]) -> dict:
     """Per test group g and budget b (leaves [G, len(budgets)]): SR = successes / tasks, AS = mean moves of
-    the successes (NaN with none), SPL = mean of success * optimal / max(moves, optimal); optimal_AS [G] =
+    the successes (NaN with none), SPL = mean of metrics.spl_terms; optimal_AS [G] =
     mean shortest path over the group's tasks."""
     per_group = lambda x: jax.ops.segment_sum(x, group, num_groups)  # noqa: E731
     tasks = per_group(jnp.ones_like(steps, jnp.float32))
@@ -485,6 +488,6 @@ def evaluation_metrics(steps, optimal, group, num_groups: int, budgets: tuple[in
         successes = per_group(success)
         sr.append(successes / tasks)
         as_.append(jnp.where(successes > 0, per_group(success * steps) / jnp.maximum(successes, 1), jnp.nan))
-        spl.append(per_group(success * optimal / jnp.maximum(steps, optimal)) / tasks)
+        spl.append(per_group(spl_terms(steps <= budget, optimal, steps)) / tasks)
     return {"SR": jnp.stack(sr, -1), "AS": jnp.stack(as_, -1), "SPL": jnp.stack(spl, -1),
             "optimal_AS": per_group(optimal.astype(jnp.float32)) / tasks}
