@@ -500,7 +500,9 @@ def report_section(results_dir) -> str:
     if not docs:
         return "_No TAM results yet: run `aodjax train experiments/configs/tam_*.toml`._\n"
     out = ["Published numbers are from the paper on the real AVD and are a reference only: ours are on the "
-           "data named in each title.", ""]
+           "data named in each title. The same method, setting and seeds in two tables (TAM in Table 3 and "
+           "Table 7, say) can differ: the runs draw the same random numbers, but batched with other runs their "
+           "matmuls round differently in the last bits, and training amplifies that.", ""]
     for name, doc in docs.items():
         words, rows = _data_words(doc), doc["rows"]
         methods = list(dict.fromkeys(r["method"] for r in rows))
