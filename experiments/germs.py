@@ -30,6 +30,10 @@ from aodjax.sweep import run_sweep, seeds_of_slice
 METHODS = ("DQL", "Random", "Sequential", "Random-new")
 # Random-new: uniform over the rotations that reach a frame not fused yet: Random on DQL's action set when
 # [dql] revisits = "masked" (beyond the paper, which compares with Random and Sequential only).
+RANDOM_NEW = ("Random-new = uniformly random over the rotations that reach a frame not fused yet (any rotation "
+              "when none does): Random on DQL's action set under `revisits = \"masked\"`; not in the paper")
+# results metric -> key of dql's Trainer.chunk metrics (one value per chunk)
+TRAINING_METRICS = {"train_loss": "loss", "train_accuracy": "train_accuracy"}
 # The paper's Table 2 (real GERMS; germs-format.md): steps to reach each accuracy, None = not within 30.
 PAPER_TABLE2 = {
     ("right", "Sequential"): (18, 30, None, None, None), ("right", "Random"): (2, 4, 6, 10, None),
@@ -105,7 +109,7 @@ def accuracy_curves(cfg: dict) -> dict:
                             dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
     if cache_key in _CURVES:
         return _CURVES[cache_key]
-    curves, distinct, all_frames, datasets, timings, cpu_timings = {}, {}, {}, {}, {}, {}
+    curves, distinct, all_frames, datasets, timings, cpu_timings, training = {}, {}, {}, {}, {}, {}, {}
     for arm in data_settings.arms:
         train_set, test_set, datasets[arm] = load_data(data_settings, arm, f"{path}: [data]")
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
@@ -135,12 +139,23 @@ def accuracy_curves(cfg: dict) -> dict:
         distinct[arm] = {"DQL": evaluation["distinct_frames"], "Random": np.asarray(random["distinct_frames"]),
                          "Random-new": np.asarray(random_new["distinct_frames"]),
                          "Sequential": np.arange(config.eval_steps + 1, dtype=np.float32)[None] + 1}
-        curves[arm]["train_metrics"] = jax.tree.map(np.asarray, result.metrics)
+        training[arm] = {metric: np.asarray(result.metrics[key])                      # [seeds, chunks]
+                         for metric, key in TRAINING_METRICS.items()}
     _CURVES[cache_key] = {"curves": curves, "distinct_frames": distinct, "all_frames_accuracy": all_frames,
+                          "training": training,
                           "datasets": datasets, "config": config, "hparams": hparams,
                           "seeds": seeds, "data": data_settings, "train_seconds": timings,
                           "train_cpu_seconds": cpu_timings, "devices": jax.device_count()}
     return _CURVES[cache_key]
+
+
+def training_rows(run: dict) -> list[dict]:
+    """DQL's training loss and training accuracy (fused prediction right, over the moves of the chunk's
+    games) per arm and chunk, over seeds; `iterations` = minibatches done at the chunk's end."""
+    per_chunk = run["config"].iterations // run["config"].num_chunks
+    return [{**row("DQL", metric, values[:, c], arm=arm, chunk=c + 1), "iterations": (c + 1) * per_chunk}
+            for arm, metrics in run["training"].items() for metric, values in metrics.items()
+            for c in range(values.shape[1])]
 
 
 def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list) -> dict:
@@ -156,7 +171,7 @@ def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list)
                        "range_rule": run["config"].range_rule, "reward": run["config"].reward},
             "train_seconds_per_arm": run["train_seconds"], "train_cpu_seconds_per_arm": run["train_cpu_seconds"],
             "devices": run["devices"], "all_frames_accuracy": run["all_frames_accuracy"],
-            "rows": rows, "published": published}
+            "eval_steps": run["config"].eval_steps, "rows": rows + training_rows(run), "published": published}
 
 
 def fig7(cfg: dict, out_dir: Path) -> Path:
@@ -170,11 +185,12 @@ def fig7(cfg: dict, out_dir: Path) -> Path:
                 rows.append(row(method, "distinct_frames", run["distinct_frames"][arm][method][:, step],
                                 arm=arm, step=step))
     name = cfg["run"].get("results_name", cfg["experiment"]["name"])
-    plot_fig7(run, out_dir / f"{name}.png")
-    return write_experiment(name, _payload(cfg, run, cfg["experiment"].get("reproduces", "Fig. 7"), rows, []), out_dir)
+    reproduces = cfg["experiment"].get("reproduces", "Fig. 7")
+    plot_fig7(run, out_dir / f"{name}.png", reproduces)
+    return write_experiment(name, _payload(cfg, run, reproduces, rows, []), out_dir)
 
 
-def plot_fig7(run: dict, path: Path) -> Path:
+def plot_fig7(run: dict, path: Path, title: str) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -193,8 +209,8 @@ def plot_fig7(run: dict, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("test accuracy (%)")
     axes[0][0].legend()
-    data = "synthetic GERMS" if run["data"].synthetic else "GERMS"
-    fig.suptitle(f"Fig. 7 on {data}: mean and 95% interval over {len(run['seeds'])} seeds")
+    data = "synthetic GERMS" if run["datasets"][arms[0]]["synthetic"] else "GERMS"
+    fig.suptitle(f"{title} on {data}: mean and 95% interval over {len(run['seeds'])} seeds")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -233,11 +249,15 @@ def _fmt_steps(value) -> str:
     return "-" if value is None or not np.isfinite(value) else f"{value:.3g}"
 
 
+def _fmt_ci(r: dict, scale: float) -> str:
+    return f"{scale * r['mean']:.3g} ± {scale * r['ci95']:.2g}" if np.isfinite(r["ci95"]) else f"{scale * r['mean']:.3g}"
+
+
 def _fig7_lines(doc: dict, image: str) -> list[str]:
     """Markdown of one Fig. 7 result: accuracy and distinct frames at some steps, settings, timings, data."""
     lines = []
     data = "synthetic GERMS (rendered by this project)" if doc["dataset"]["synthetic"] else "GERMS"
-    steps_shown = (0, 1, 2, 3, 5, 10, 20, 30)
+    steps_shown = tuple(k for k in (0, 1, 2, 3, 5, 10, 20, 30) if k <= doc["eval_steps"])
     dql_config = doc["config"]["dql"]
     defaults = {f.name: f.default for f in dataclasses.fields(dql.Config)}
     departures = [f"`{key} = {value}` (default `{defaults[key]}`)" for key, value in dql_config.items()
@@ -281,9 +301,21 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
         lines += ["", "Every frame of a test track fused (Sequential to the track's end, the most any policy "
                   "sees): " + ", ".join(f"{arm} {100 * a:.1f}%" for arm, a in doc["all_frames_accuracy"].items())
                   + "."]
+    training = [r for r in doc["rows"] if r["metric"] in TRAINING_METRICS]
+    if training:
+        final = max(r["chunk"] for r in training)
+        last = {(r["arm"], r["metric"]): r for r in training if r["chunk"] == final}
+        lines += ["", "DQL training, last chunk (mean ± 95% interval over seeds; training accuracy = fused "
+                  "prediction right, over the moves of that chunk's training games): "
+                  + "; ".join(f"{arm} loss {_fmt_ci(last[(arm, 'train_loss')], 1)}, training accuracy "
+                              f"{_fmt_ci(last[(arm, 'train_accuracy')], 100)}%" for arm in doc["dataset"]["arms"])
+                  + "."]
     cpu = doc.get("train_cpu_seconds_per_arm", {})
-    lines += ["", "Sequential is deterministic (one value per step). Step k = k wrist moves after the "
-              "first frame. Training time per arm (all seeds, one sweep over "
+    lines += ["", RANDOM_NEW + ".", "",
+              "Sequential is deterministic (one value per step) and, as in the paper and the public code, starts "
+              "from each track's first frame in pose order, where the other methods start from every test frame: "
+              "hence its different k=0. Step k = k wrist moves after the first frame. Training time per arm "
+              "(all seeds, one sweep over "
               f"{doc.get('devices', 1)} XLA device(s), compilation included): "
               + ", ".join(f"{a} {s} s wall / {cpu.get(a, float('nan')):.0f} s CPU"
                           for a, s in doc["train_seconds_per_arm"].items()) + ".", ""]
@@ -308,30 +340,32 @@ def report_section(results_dir) -> str:
     if table_path.is_file():
         doc = json.loads(table_path.read_text())
         data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
-        rows = [r for r in doc["rows"] if r["target"] == "accuracy"]
+        rows = [r for r in doc["rows"] if r.get("target") == "accuracy"]
         levels = sorted({r["level"] for r in rows})
         head = "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in levels) + " |"
         rule = "|---|---|" + "---|" * len(levels)
         lines += [f"### Table 2 on {data}: steps to reach an accuracy (mean curve over {doc['seeds']} seeds; "
-                  "- = not within 30 steps)", "", head, rule]
+                  f"- = not within {doc['eval_steps']} steps)", "", head, rule]
         for arm in doc["dataset"]["arms"]:
             for method in METHODS:
                 cells = {r["level"]: r for r in rows if r["arm"] == arm and r["method"] == method}
                 lines.append(f"| {arm} | {method} | " + " | ".join(
                     _fmt_steps(cells[l]["steps_of_mean_curve"]) for l in levels) + " |")
-        fractions = [r for r in doc["rows"] if r["target"] == "fraction_of_best"]
+        fractions = [r for r in doc["rows"] if r.get("target") == "fraction_of_best"]
         levels = sorted({r["level"] for r in fractions})
         lines += ["", f"### Table 2 on {data}, relative: steps to reach a fraction of each arm's best mean "
-                  "accuracy (mean curve; per-seed mean ± 95% interval over the seeds that reach it, n reached)", "",
+                  "accuracy (mean curve; in brackets the per-seed mean ± 95% interval over the seeds that reach "
+                  "it, and how many of the seeds do; Sequential is deterministic: one value)", "",
                   "| arm | method | " + " | ".join(f"{100 * l:g}% of best" for l in levels) + " |",
                   "|---|---|" + "---|" * len(levels)]
         for arm in doc["dataset"]["arms"]:
             for method in METHODS:
                 cells = {r["level"]: r for r in fractions if r["arm"] == arm and r["method"] == method}
                 lines.append(f"| {arm} | {method} | " + " | ".join(
+                    _fmt_steps(cells[l]["steps_of_mean_curve"]) if method == "Sequential" else
                     f"{_fmt_steps(cells[l]['steps_of_mean_curve'])} ({_fmt_steps(cells[l]['mean'])}"
                     + (f" ± {cells[l]['ci95']:.1f}" if np.isfinite(cells[l]["ci95"]) else "")
-                    + f", n={cells[l]['reached']})" for l in levels) + " |")
+                    + f", {cells[l]['reached']} of {len(cells[l]['per_seed'])} seeds)" for l in levels) + " |")
         lines += ["", "### Table 2 as published (real GERMS, 136 objects, VGG/AlexNet beliefs; not comparable "
                   "to the synthetic numbers above)", "",
                   "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in PAPER_THRESHOLDS) + " |",
