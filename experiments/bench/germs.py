@@ -10,7 +10,13 @@ sharded), compiled once (timed apart), its 20-seed time = 20 x the median time o
 (the machine is shared, so CPU time is the steadier number). Both train the settings of
 experiments/configs/germs_fig7.toml on the right arm's beliefs (data/germs-beliefs/synthetic-germs
 when present, else seeded random beliefs of the same shape: the time depends on shapes, not values).
-Recorded as `germs_train` in results/bench.json, as rates (seed-trainings per second).
+Recorded as `germs_train` in results/bench.json: ours and reference as rates (seed-trainings per second,
+compilation excluded on both sides), ratio = ours / reference as results.md defines it. The issue sets no
+target for that ratio (target = null); its target is a budget, 20 seeds per arm in under 2 minutes, which
+`within_budget` checks on the sweep's whole wall time (`sweep_total_seconds`: all of run_sweep, compilation,
+every chunk and the evaluation included), the span that `train_seconds_per_arm` of results/germs_*.json
+times. Both depend on the machine's load: CPU seconds over wall seconds below the device count mean the
+cores were shared.
 """
 
 from __future__ import annotations
@@ -84,10 +90,11 @@ def worker(quick: bool) -> dict:
 
     # ours: the sweep, one lap per chunk (the first includes compilation, the last the evaluation)
     laps = []
-    clock = Clock()
+    whole, clock = Clock(), Clock()
     result = run_sweep(trainer, data, [hparams], list(range(SEEDS)),
                        on_chunk=lambda done, total: laps.append(clock.lap()) if done else clock.lap())
     jax.block_until_ready(result.state.params)
+    sweep_total = whole.lap()              # the span experiments/germs.py times: all of run_sweep
     steady = laps[1:-1] or laps[-1:]
     sweep_wall = statistics.median(w for w, _ in steady)
     sweep_cpu = statistics.median(c for _, c in steady)
@@ -109,6 +116,7 @@ def worker(quick: bool) -> dict:
         per_seed.append(clock.lap())
     return {
         "source": source, "devices": jax.device_count(), "iterations": config.iterations,
+        "sweep_total_seconds": sweep_total[0], "sweep_total_cpu_seconds": sweep_total[1],
         "hidden": config.hidden, "batch_size": config.batch_size, "num_chunks": trainer.num_chunks,
         "sweep_seconds": trainer.num_chunks * sweep_wall, "sweep_cpu_seconds": trainer.num_chunks * sweep_cpu,
         "sweep_compile_seconds": laps[0][0] - sweep_wall, "sweep_chunk_seconds": [round(w, 3) for w, _ in laps],
@@ -118,30 +126,39 @@ def worker(quick: bool) -> dict:
         "reference_seed_seconds": [round(w, 3) for w, _ in per_seed]}
 
 
-def main(quick: bool = False) -> dict:
+def record(r: dict, quick: bool, results_dir=None) -> dict:
+    """The germs_train entry of bench.json from the worker's measurements `r` (module docstring)."""
     from aodjax.results import record_bench
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(DEVICES)}
-    cmd = [sys.executable, "-m", "experiments.bench.germs", "--worker"] + (["--quick"] if quick else [])
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        raise RuntimeError(f"germs_train bench worker failed:\n{done.stderr[-2000:]}")
-    r = json.loads(done.stdout.strip().splitlines()[-1])
     seconds = r["sweep_seconds"]
-    entry = record_bench(
+    return record_bench(
         "germs_train", ours=SEEDS / seconds, reference=SEEDS / r["reference_seconds"], unit="seed-trainings/s",
         reference_is=f"the same jitted single-seed Trainer.chunk run seed by seed in a Python loop "
                      f"({SEEDS} x median of {len(r['reference_seed_seconds'])} seeds; compilation excluded)",
-        target=SEEDS / BUDGET_SECONDS, seconds_20_seeds=round(seconds, 2),
+        target=None, results_dir=results_dir, seconds_20_seeds=round(seconds, 2),
         cpu_seconds_20_seeds=round(r["sweep_cpu_seconds"], 2),
         compile_seconds=round(r["sweep_compile_seconds"], 2),
         reference_seconds_20_seeds=round(r["reference_seconds"], 2),
         reference_cpu_seconds_20_seeds=round(r["reference_cpu_seconds"], 2),
         reference_compile_seconds=round(r["reference_compile_seconds"], 2),
         sweep_chunk_seconds=r["sweep_chunk_seconds"], reference_seed_seconds=r["reference_seed_seconds"],
-        budget_seconds=BUDGET_SECONDS, within_budget=seconds < BUDGET_SECONDS, devices=r["devices"],
+        sweep_total_seconds=round(r["sweep_total_seconds"], 2),
+        sweep_total_cpu_seconds=round(r["sweep_total_cpu_seconds"], 2), budget_seconds=BUDGET_SECONDS,
+        within_budget=r["sweep_total_seconds"] < BUDGET_SECONDS, devices=r["devices"],
         iterations=r["iterations"], hidden=r["hidden"], batch_size=r["batch_size"], data=r["source"],
         quick=quick)
-    print(f"germs_train: {SEEDS} seeds in {seconds:.1f} s wall / {r['sweep_cpu_seconds']:.1f} s CPU after "
+
+
+def main(quick: bool = False) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(DEVICES)}
+    cmd = [sys.executable, "-m", "experiments.bench.germs", "--worker"] + (["--quick"] if quick else [])
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"germs_train bench worker failed:\n{done.stderr[-2000:]}")
+    r = json.loads(done.stdout.strip().splitlines()[-1])
+    entry = record(r, quick)
+    seconds = r["sweep_seconds"]
+    print(f"germs_train: {SEEDS} seeds in {r['sweep_total_seconds']:.1f} s wall all told; "
+          f"{seconds:.1f} s wall / {r['sweep_cpu_seconds']:.1f} s CPU after "
           f"{r['sweep_compile_seconds']:.1f} s compilation (sweep, {r['devices']} devices) vs "
           f"{r['reference_seconds']:.1f} s wall / {r['reference_cpu_seconds']:.1f} s CPU seed by seed "
           f"(x{entry['ratio']:.2f}); budget {BUDGET_SECONDS:.0f} s")
