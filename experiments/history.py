@@ -6,8 +6,10 @@ trained policies then run greedy test episodes of T = 16 moves from the split's 
 scenes) and from its training tasks (known scenes). Table I reads SR at 16 moves per test scan, Table II
 APL and final score at 10 moves, Fig. 3 SR after each number of moves. Random and Forward
 (aodjax.agents.baselines) run the same episodes. The per-task results of a (split, method) are cached in
-<out_dir>/cache/ under a hash of everything that produced them, so the second and third experiment
-reuse the first one's training. Beyond the paper: the oracle's fewest moves to a good view
+<out_dir>/cache/ under a hash of everything that produced them (the settings, the sha256 of the bundle's
+scores, graph and spatial map, and the source of RESULT_SOURCES), so the second and third experiment
+reuse the first one's training; `make clean-results` removes the cache. Beyond the paper: the oracle's
+fewest moves to a good view
 (aodjax.oracle, BFS) and SPL.
 
 The paper's numbers are from the real AVD; on the synthetic bundle they are a reference only, and every
@@ -32,7 +34,7 @@ import numpy as np
 from aodjax import metrics, oracle
 from aodjax.agents import baselines, history
 from aodjax.bundle import load_avd_bundle
-from aodjax.config import check_keys, dataclass_from_table
+from aodjax.config import ConfigError, check_keys, dataclass_from_table
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice, stack_settings
@@ -45,6 +47,8 @@ SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of th
 METHODS = ("Random", "Forward") + history.METHODS
 SUCCESS_SCORE = 0.8      # Sec. IV-C: a detection task succeeds when the classifier's score passes 0.8
 TABLE1_MOVES, TABLE2_MOVES = 16, 10
+# The code whose source decides the cached per-task results: a change to any of them is a new cache key.
+RESULT_SOURCES = (Path(history.__file__), Path(aod.__file__), Path(baselines.__file__), Path(__file__))
 # Per chunk of training, mean over its updates: success of the sampled episodes (T = 5, revisit rule) and
 # the policy's mean entropy (nats; log 6 = 1.79 is uniform), Trainer metrics "success" and "entropy".
 TRAINING_CURVES = ("training_success", "training_entropy")
@@ -110,10 +114,13 @@ def settings(cfg: dict) -> Settings:
     check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "table", "_path"}, where)
     agent = dict(cfg.get("agent", {}))
     if "method" in agent:
-        raise ValueError(f"{where}: [agent] method is set per row of the table ([table] methods)")
+        raise ConfigError(f"{where}: [agent] method is set per row of the table ([table] methods)")
+    if "eval_len" in agent:
+        raise ConfigError(f"{where}: [agent] eval_len is fixed by the tables (T = {TABLE1_MOVES} test moves; "
+                          f"Table II reads the first {TABLE2_MOVES})")
     dataclass_from_table(history.Config, agent, f"{where}: [agent]")           # checks keys and types
     if "task_set" in cfg.get("hparams", {}):
-        raise ValueError(f"{where}: [hparams] task_set is set per split of the table ([table] splits)")
+        raise ConfigError(f"{where}: [hparams] task_set is set per split of the table ([table] splits)")
     run = cfg["run"]
     return Settings(dataclass_from_table(DataSettings, cfg.get("data"), f"{where}: [data]"),
                     {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},
@@ -124,8 +131,9 @@ def settings(cfg: dict) -> Settings:
 
 # ---------------------------------------------------------------------------------- data
 class SplitData:
-    """A bundle's arrays for one split: env params over the training tasks, pooled maps, and the known-
-    and unknown-scene evaluation tasks with their scans and oracle distances."""
+    """A bundle's arrays for one split: env params over the training tasks, pooled maps and the training
+    scans' views (they standardise the maps), and the known- and unknown-scene evaluation tasks with
+    their scans and oracle distances."""
 
     def __init__(self, bundle, maps: np.ndarray, split: int, data: DataSettings):
         graph, scores = bundle.graph, bundle.scores
@@ -134,6 +142,8 @@ class SplitData:
         train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
         self.env = aod.make_env_params(graph, scores, tasks=train_tasks, success_score=SUCCESS_SCORE)
         self.maps = maps
+        self.train_views = np.flatnonzero(np.isin(graph.scan_of_view,
+                                                  [graph.scan_names.index(s) for s in train_scans]))
         distance = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)     # [N, K] BFS moves
         rng = np.random.default_rng(split)
         self.tasks = {}
@@ -156,7 +166,7 @@ def agent_data(splits: list[SplitData], scenes: str) -> dict:
     """history.make_data with one task set per split (in `splits` order): the split's training tasks and
     its `scenes` evaluation tasks. The graph's tables are the same in every split's env."""
     return history.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
-                             [sd.train_tasks() for sd in splits])
+                             [sd.train_tasks() for sd in splits], [sd.train_views for sd in splits])
 
 
 def load_bundle(data: DataSettings):
@@ -169,9 +179,14 @@ def load_bundle(data: DataSettings):
 
 # ---------------------------------------------------------------------------------- runs
 def _cache_key(s: Settings, method: str, bundle) -> str:
+    """A hash of what decides a (method)'s cached results: settings, bundle files (meta.json's sha256 of
+    the scores, the graph and the spatial map used) and the source of RESULT_SOURCES."""
+    files = bundle.meta.get("files", {})
+    bundle_hashes = [files.get(name, {}).get("sha256")
+                     for name in ("scores.npy", "graph.npz", bundle.meta.get("spatial"))]
+    source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
     text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), s.seeds, s.base_seed,
-                       s.table.splits, method, bundle.meta.get("files", {}).get("scores.npy", {}).get("sha256")],
-                      sort_keys=True, default=str)
+                       s.table.splits, method, bundle_hashes, source], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -291,8 +306,11 @@ def table1(cfg: dict, out_dir: Path) -> Path:
 
 
 def table2(cfg: dict, out_dir: Path) -> Path:
-    """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together);
-    beyond the paper SR, SPL and the oracle's fewest moves to a good view."""
+    """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together).
+    The paper does not define its score; its Random 0.928 is out of reach of a mean over all tasks (a
+    failed task ends at 0.8 or below, and Random fails most), so "score_given_success" (mean final
+    score of the successful episodes) stands beside it and "score_all_tasks" is kept. Beyond the paper
+    SR, SPL and the oracle's fewest moves to a good view (one value: the oracle is deterministic)."""
     s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
     rows = []
     for method in s.table.methods:
@@ -300,12 +318,14 @@ def table2(cfg: dict, out_dir: Path) -> Path:
             scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
             optimal = np.concatenate([splits[split].tasks[scenes]["optimal"] for split in s.table.splits])
             success, steps = success_steps(scores, TABLE2_MOVES)
+            final = scores[..., TABLE2_MOVES]                   # frozen after success: the good view's score
             for metric, values in (
                     ("APL", [metrics.average_path_length(a, b, TABLE2_MOVES) for a, b in zip(success, steps)]),
-                    ("score", scores[..., TABLE2_MOVES].mean(-1)),
+                    ("score_given_success", [f[a].mean() if a.any() else np.nan for f, a in zip(final, success)]),
+                    ("score_all_tasks", final.mean(-1)),
                     ("SR", success.mean(-1)),
                     ("SPL", [metrics.spl(a, optimal, b) for a, b in zip(success, steps)]),
-                    ("optimal_AS", [np.mean(optimal[optimal >= 0])] * len(scores))):
+                    ("optimal_AS", [np.mean(optimal[optimal >= 0])])):
                 rows.append(row(method, metric, np.asarray(values, np.float64), scenes=scenes))
     published = [{"method": m, "scenes": scenes, "metric": metric, "value": values[i], "data": "real AVD"}
                  for m, values in PUBLISHED_TABLE2.items() if m in s.table.methods
@@ -344,8 +364,10 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
     figure.suptitle("Fig. 3 reproduced on synthetic AVD: SR against the number of moves")
     figure.tight_layout()
     png = Path(out_dir) / f"{name}.png"
-    figure.savefig(png, dpi=120)
+    partial = png.with_suffix(".tmp.png")                       # atomic: a reader never sees half a plot
+    figure.savefig(partial, dpi=120)
     plt.close(figure)
+    partial.replace(png)
     payload = _payload(s, bundle, "Fig. 3", rows, [], timing)
     payload["plot"] = png.name
     return write_experiment(name, payload, out_dir)
@@ -417,16 +439,27 @@ def report_section(results_dir) -> str:
         doc = docs["history_table2"]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
         out += [f"**Table II (synthetic AVD): APL and final score at T = 10, {doc['seeds']} seeds** "
-                "(ours / published real-AVD; SR, SPL and the oracle's fewest moves are beyond the paper)", "",
-                "| method | APL known | score known | APL unknown | score unknown | SR unknown | SPL unknown |",
-                "|---|---|---|---|---|---|---|"]
+                "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
+                "beyond the paper)", "",
+                "The paper does not say what its score averages; we read it as the mean final score of the "
+                "successful episodes (a mean over all tasks could not reach Random's 0.928, as a failed "
+                "task ends at 0.8 or below) and give the mean over all tasks beside it.", "",
+                "| method | APL known | score given success, known | APL unknown | score given success, unknown "
+                "| score all tasks, known | score all tasks, unknown | SR unknown | SPL unknown |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for m in methods:
             cells = [f"{_cell(doc['rows'], method=m, scenes=sc, metric=me)} / "
-                     f"{_published(doc, method=m, scenes=sc, metric=me)}"
-                     for sc, me in (("known", "APL"), ("known", "score"), ("unknown", "APL"), ("unknown", "score"))]
-            cells += [_cell(doc["rows"], method=m, scenes="unknown", metric=me) for me in ("SR", "SPL")]
+                     f"{_published(doc, method=m, scenes=sc, metric=paper_metric)}"
+                     for sc, me, paper_metric in (("known", "APL", "APL"),
+                                                  ("known", "score_given_success", "score"),
+                                                  ("unknown", "APL", "APL"),
+                                                  ("unknown", "score_given_success", "score"))]
+            cells += [_cell(doc["rows"], method=m, scenes=sc, metric=me)
+                      for sc, me in (("known", "score_all_tasks"), ("unknown", "score_all_tasks"),
+                                     ("unknown", "SR"), ("unknown", "SPL"))]
             out.append(f"| {m} | " + " | ".join(cells) + " |")
-        out += ["", "Oracle (BFS) fewest moves to a good view, mean over the test tasks that have one: known "
+        out += ["", "Oracle (BFS) fewest moves to a good view, mean over the evaluation tasks that have one: "
+                "known "
                 f"{_cell(doc['rows'], method=methods[0], scenes='known', metric='optimal_AS')}, unknown "
                 f"{_cell(doc['rows'], method=methods[0], scenes='unknown', metric='optimal_AS')}.", ""]
     if "history_fig3" in docs:
@@ -466,14 +499,13 @@ def _choices(doc: dict) -> str:
             f"{', advantages divided by their batch deviation' if hp.get('standardise_advantage') else ''}; test moves {a.test_policy!r} (\"argmax_unvisited\" is not in "
             f"the paper: argmax over the moves that do not lead back into the observed history); "
             f"{data.get('max_eval_tasks')} test tasks per split and scene kind. Why: the budget went into "
-            "episodes and updates at a 4x4 map and narrow convs; the box (Eq. 5) is standardised with the training tasks' statistics "
-            "(not in the paper): raw, its width and height vary little from task to task and the policy "
-            "learnt to ignore the box, collapsing onto one move; standardised, it learns to turn toward the "
-            "target (the training-success curves in the results show the learning). The entropy bonus and the "
-            "step size are set against an early collapse of the softmax, which locks each seed into its own "
-            "greedy policy (the training-entropy curves below show how far from the uniform 1.79 nats it "
-            "stays). They were chosen in a one-off study (not a project command) with RM and Ours3 trained on "
-            "split 1's training scans less two held out for validation (Home_002_1, Home_014_2; every scan is "
+            "episodes and updates at a 4x4 map and narrow convs; the box (Eq. 5, per coordinate) and the "
+            "pooled maps (per channel) are standardised with statistics of the split's training data only "
+            "(its training tasks, its training scans' views; not in the paper), so that each input reaches "
+            "the network at unit scale. The entropy bonus and the step size work against an early collapse "
+            "of the softmax onto one move (the training-entropy curves below show how far from the uniform "
+            "1.79 nats it stays). They were chosen in a one-off study (not a project command) with RM and "
+            "Ours3 trained on split 1's training scans less two held out for validation (Home_002_1, Home_014_2; every scan is "
             "some split's test scan, these are split 3's), not on any test result; step-size decay and "
             "standardised advantages are offered and off. The paper's settings remain available "
             "(entropy_coef = 0, final_lr_fraction = 1, standardise_advantage = false). All splits and seeds "

@@ -1,5 +1,7 @@
 """The history AOD agent (aodjax/agents/history.py) and the baselines it is compared with."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,8 +11,10 @@ from jax.flatten_util import ravel_pytree
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax.agents import history as hist
 from aodjax.agents.baselines import forward_policy, random_policy
+from aodjax.config import ConfigError, load_config
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
+from experiments import history as history_experiments
 
 
 def make_graph(next_view: np.ndarray, visible: np.ndarray) -> ViewGraph:
@@ -78,16 +82,56 @@ def test_fictional_history_prefers_forward_and_walks_back():
     next_view[1, FORWARD], next_view[2, BACKWARD] = 2, 1
     next_view[1, LEFT], next_view[2, RIGHT] = 2, 1          # forward must win over left
     next_view[3, ROTATE_CW], next_view[0, ROTATE_CCW] = 0, 3
-    views, moves = hist.fictional_history(jnp.asarray(next_view), 2, 3)
+    predecessor = jnp.asarray(hist.predecessor_table(next_view))
+    views, moves = hist.fictional_history(predecessor, 2, 3)
     # oldest first: 1 -backward-> 0 -forward-> 1 -forward-> 2 (backward comes before rotate_cw in the order)
     np.testing.assert_array_equal(views, [1, 0, 1])
     np.testing.assert_array_equal(moves, [BACKWARD, FORWARD, FORWARD])
-    views, moves = hist.fictional_history(jnp.asarray(next_view), 0, 2)
+    views, moves = hist.fictional_history(predecessor, 0, 2)
     np.testing.assert_array_equal(views, [0, 1])             # 0 -forward-> 1 -backward-> 0
     np.testing.assert_array_equal(moves, [FORWARD, BACKWARD])
-    views, moves = hist.fictional_history(jnp.asarray(next_view), 4, 3)
+    views, moves = hist.fictional_history(predecessor, 4, 3)
     np.testing.assert_array_equal(views, [4, 4, 4])          # nothing leads to 4: it stood still
     np.testing.assert_array_equal(moves, [-1, -1, -1])
+
+
+def plain_python_fictional_history(next_view, view, history_len):
+    """Ours2's rule written out: step back over the first move of the paper's order that some view (the
+    lowest-numbered) turns into the current one."""
+    order = [FORWARD, LEFT, RIGHT, BACKWARD, ROTATE_CW, ROTATE_CCW]
+    pairs = []
+    for _ in range(history_len):
+        found = next(((u, a) for a in order for u in range(len(next_view)) if next_view[u][a] == view), None)
+        view, move = found if found is not None else (view, -1)
+        pairs.append((view, move))
+    return [v for v, _ in reversed(pairs)], [m for _, m in reversed(pairs)]
+
+
+def test_fictional_history_follows_one_way_edges():
+    # 3 -forward-> 0 is one way (0 has no backward move to 3), as real AVD has; 1 -left-> 0 has its inverse
+    # 0 -right-> 1. Forward comes first in the order, so the one-way edge wins. 2 and 4 both go right into 5:
+    # the lower view, 2, is the predecessor.
+    next_view = np.full((6, 6), -1, np.int32)
+    next_view[3, FORWARD] = 0
+    next_view[1, LEFT], next_view[0, RIGHT] = 0, 1
+    next_view[2, ROTATE_CW], next_view[1, ROTATE_CCW] = 1, 2
+    next_view[2, RIGHT] = next_view[4, RIGHT] = 5
+    predecessor = hist.predecessor_table(next_view)
+    expected = np.full((6, 6), -1)
+    for u in range(6):
+        for a in range(6):
+            v = next_view[u, a]
+            if v >= 0 and expected[v, a] < 0:
+                expected[v, a] = u
+    np.testing.assert_array_equal(predecessor, expected)
+    assert predecessor[0, FORWARD] == 3 and predecessor[5, RIGHT] == 2
+    for view in range(6):
+        views, moves = hist.fictional_history(jnp.asarray(predecessor), view, 4)
+        want_views, want_moves = plain_python_fictional_history(next_view, view, 4)
+        np.testing.assert_array_equal(views, want_views)
+        np.testing.assert_array_equal(moves, want_moves)
+    views, moves = hist.fictional_history(jnp.asarray(predecessor), 0, 1)
+    assert (int(views[0]), int(moves[0])) == (3, FORWARD)
 
 
 def test_greedy_evaluation_follows_the_env():
@@ -276,6 +320,20 @@ def test_vmap_over_two_seeds_equals_two_single_runs():
     assert not np.allclose(first[0], first[1])              # different keys, different parameters
 
 
+@pytest.mark.parametrize("method", hist.METHODS)
+def test_gradient_pass_log_probs_equal_the_rollouts(method):
+    """The gradient pass (memory rebuilt in batch) gives every drawn move the log_softmax(scores)[move]
+    the sampling rollout drew it with (the act step records it); the update's log_prob_gap is the largest
+    difference over the moves taken."""
+    data = small_data(2)
+    trainer = hist.make_train(hist.Config(method=method, **SMALL))
+    hparams = hist.HParams()
+    _, metrics = jax.jit(trainer.train)(jax.random.key(3), hparams, data)
+    gaps = np.asarray(metrics["log_prob_gap"])
+    assert gaps.shape == (SMALL["num_chunks"], SMALL["updates_per_chunk"])
+    assert np.isfinite(gaps).all() and gaps.max() < 1e-5, gaps
+
+
 def test_argmax_unvisited_skips_moves_back_into_the_history():
     next_view = jnp.asarray([[1, 2, 3, 4, 5, -1]] + [[0] * 6] * 5, jnp.int32)
     scores = jnp.asarray([0.0, 1.0, 2.0, 3.0, 4.0, 9.0])                 # best: backward (impossible: stays)
@@ -304,3 +362,40 @@ def test_task_sets_are_padded_and_selected():
     boxes = graph.normalised_boxes()[views[:3], targets[:3]]
     np.testing.assert_allclose(chosen["box_mean"], boxes.mean(0), rtol=1e-6)
     np.testing.assert_allclose(chosen["box_std"], np.maximum(boxes.std(0), 1e-3), rtol=1e-5)
+
+
+def test_feature_maps_are_standardised_with_the_training_views_only():
+    """Per set, the channel mean and deviation of the maps come from that set's training views: changing
+    the other (test) views' maps leaves them as they are, and they match NumPy over the training views."""
+    graph, scores = random_graph(6)
+    views, targets = hist.aod_tasks(graph, scores, ["Home_001_1"])
+    env = aod.make_env_params(graph, scores, tasks=(views, targets))
+    rng = np.random.default_rng(0)
+    raw = rng.standard_normal((graph.num_views, 8, 6, 3)) * [1.0, 2.0, 5.0] + [3.0, -1.0, 10.0]
+    maps = hist.pool_feature_maps(raw, (4, 4))
+    np.testing.assert_allclose(maps[:, 0, 0], raw[:, :2, :2].mean((1, 2)), rtol=1e-5)   # bins of 2 x 2
+    train_views = [np.arange(0, 20), np.arange(10, 40)]
+    tasks = [(views, targets)] * 2
+    data = hist.make_data(env, maps, tasks, tasks, train_views)
+    for index, chosen in enumerate(train_views):
+        picked = hist.task_set(data, jnp.asarray(index))
+        channels = maps[chosen].reshape(-1, 3)
+        np.testing.assert_allclose(picked["feature_mean"], channels.mean(0), rtol=1e-5)
+        np.testing.assert_allclose(picked["feature_std"], channels.std(0), rtol=1e-5)
+    others = maps.copy()
+    others[20:] += 100.0                                      # not a training view of set 0
+    changed = hist.make_data(env, others, tasks, tasks, train_views)
+    np.testing.assert_array_equal(changed["feature_mean"][0], data["feature_mean"][0])
+    np.testing.assert_array_equal(changed["feature_std"][0], data["feature_std"][0])
+    assert not np.allclose(changed["feature_mean"][1], data["feature_mean"][1])
+
+
+@pytest.mark.parametrize("line, key", [("eval_len = 10", "eval_len"), ('method = "RM"', "method")])
+def test_history_config_rejects_keys_the_tables_set(tmp_path, line, key):
+    text = Path("experiments/configs/history_table2.toml").read_text()
+    text = text.replace("\n[agent]", f"\n[agent]\n{line}", 1)
+    path = tmp_path / "history_bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=rf"history_bad\.toml: \[agent\] {key} ") as err:
+        history_experiments.settings(load_config(path))
+    assert "\n" not in str(err.value)

@@ -26,14 +26,18 @@ Decisions (the paper leaves them open):
   of the environment. The history records the move executed (the env's past_moves).
 - Ours3 at t = 0: the closest time step is the current one; its move is not taken yet, so the copies
   are (current view, no move). Ours2: going back from view v, the fictional pair is (u, a) for the first
-  move a of the paper's order (forward, left, right, backward, cw, ccw) with next[u, a] = v; where no
+  move a of the paper's order (forward, left, right, backward, cw, ccw) for which some view u has
+  next[u, a] = v (the lowest-numbered such u, one-way edges included: `predecessor_table`); where no
   move leads to v, (v, no move). "No move" is the all-zero one-hot, as are Ours1's missing moves.
-- An entropy bonus (hparams.entropy_coef, not in the paper; 0 = Eq. 7) keeps the softmax from collapsing
-  early: with a small bonus the entropy fell fast and each seed locked into its own greedy policy.
-  Also offered, not in the paper and off by default: a linear decay of Adam's step size
+- An entropy bonus (hparams.entropy_coef, not in the paper; 0 = Eq. 7) works against an early collapse
+  of the softmax onto one move, after which the sampled episodes hold nothing else to learn from; the
+  trainer's "entropy" metric records how far from uniform the policy stays. Also offered, not in the
+  paper and off by default: a linear decay of Adam's step size
   (final_lr_fraction) and advantages divided by their batch deviation (standardise_advantage).
-- The Eq. 5 box is standardised per coordinate with its training tasks' mean and deviation (make_data;
-  not in the paper): raw, the width and height vary by ~0.02 and the policy collapsed onto one move.
+- Inputs standardised with statistics of the training data only (make_data; not in the paper), so that
+  each reaches the network at unit scale whatever its spread: the Eq. 5 box per coordinate over the
+  training tasks' start views, the pooled feature maps per channel over the training scans' views (the
+  frozen layer2 activations are all positive, and their shared mean would swamp the first conv).
 - Task sets: make_data stacks one set of training and evaluation tasks per split and HParams.task_set
   picks one, so every split and seed of a method trains in one compiled program.
 - Test (Tables I-II, Fig. 3): deterministic, impossible moves replaced as in training, no revisit ending,
@@ -61,7 +65,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from aodjax.actions import INVERSE, NUM_MOVES
+from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import rollout, run_tasks
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
@@ -209,18 +213,31 @@ def history_window(memory: Memory, t: jax.Array, history_len: int, filling: str 
     return pick @ memory.embeddings, jnp.where(known, memory.moves[slots], -1)
 
 
-def fictional_history(next_view: jax.Array, view: jax.Array, history_len: int):
+def predecessor_table(next_view: np.ndarray) -> np.ndarray:
+    """int32 [N, 6]: predecessor[v, a] = the lowest-numbered view u with next[u, a] = v, -1 where move a
+    leads to v from nowhere. A search over all views, not the inverse move from v: real AVD has one-way
+    edges (u -a-> v without v -inverse(a)-> u)."""
+    next_view = np.asarray(next_view)
+    views, moves = next_view.shape
+    none = np.iinfo(np.int32).max
+    predecessor = np.full((views, moves), none, np.int64)
+    for move in range(moves):
+        leads = next_view[:, move] >= 0
+        # minimum.at, not fancy assignment: several u may lead to the same v, and the lowest must win.
+        np.minimum.at(predecessor[:, move], next_view[leads, move], np.flatnonzero(leads))
+    return np.where(predecessor == none, -1, predecessor).astype(np.int32)
+
+
+def fictional_history(predecessor: jax.Array, view: jax.Array, history_len: int):
     """Ours2: H fictional (view, move) pairs that lead to `view`, oldest first. From v, the pair before is
-    (u, a) for the first a in REPLACEMENT_ORDER (forward first) with u = next[v, INVERSE[a]] and
-    next[u, a] = v; where no move leads to v, (v, -1): the robot stood still."""
+    (u, a) for the first a in REPLACEMENT_ORDER (forward first) that some view u = predecessor[v, a]
+    turns into v; where no move leads to v, (v, -1): the robot stood still."""
     order = jnp.asarray(aod.REPLACEMENT_ORDER)
-    inverse = jnp.asarray(INVERSE)[order]
 
     def back(v, _):
-        u = next_view[v, inverse]                                              # [6] candidate predecessors
-        leads = (u >= 0) & (next_view[jnp.maximum(u, 0), order] == v)
-        found = leads.any()
-        first = jnp.argmax(leads)
+        u = predecessor[v, order]                                    # [6] predecessors, in the paper's order
+        found = (u >= 0).any()
+        first = jnp.argmax(u >= 0)
         u, a = jnp.where(found, u[first], v), jnp.where(found, order[first], -1)
         return u, (u, a)
 
@@ -230,8 +247,10 @@ def fictional_history(next_view: jax.Array, view: jax.Array, history_len: int):
 
 def argmax_unvisited(scores: jax.Array, obs: aod.Obs, next_view: jax.Array) -> jax.Array:
     """The best-scoring move that does not lead back to the current view or a view of the observed
-    history (the training's revisit rule carried to test); plain argmax when every move does."""
-    after = jnp.where(obs.mask, next_view[obs.view], obs.view)        # an impossible move stays
+    history (the training's revisit rule carried to test); plain argmax when every move does. An
+    impossible move is skipped too: the env would replace it by a possible move, and each possible move
+    is a candidate of its own."""
+    after = jnp.where(obs.mask, next_view[obs.view], obs.view)        # impossible: counted as the current view
     seen = (after[:, None] == jnp.append(obs.past_views, obs.view)[None]).any(-1)
     return jnp.argmax(jnp.where(seen & ~seen.all(), -jnp.inf, scores))
 
@@ -257,9 +276,8 @@ def learning_rate_at(hparams: HParams, update: jax.Array, total_updates: int) ->
 
 # ---------------------------------------------------------------------------------- data
 def pool_feature_maps(maps: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Average-pool spatial maps [N, h, w, C] to [N, size[0], size[1], C] over near-equal bins, then
-    standardise each channel (zero mean, unit variance over all views and positions; the frozen
-    layer2 activations are all positive, and their shared mean would swamp the first conv); float16."""
+    """Average-pool spatial maps [N, h, w, C] to float32 [N, size[0], size[1], C] over near-equal bins
+    (make_data adds the per-channel statistics that standardise them)."""
     maps = np.asarray(maps)
     rows = np.array_split(np.arange(maps.shape[1]), size[0])
     cols = np.array_split(np.arange(maps.shape[2]), size[1])
@@ -267,8 +285,7 @@ def pool_feature_maps(maps: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     for i, r in enumerate(rows):
         for j, c in enumerate(cols):
             out[:, i, j] = maps[:, r[0]:r[-1] + 1, c[0]:c[-1] + 1].astype(np.float32).mean((1, 2))
-    mean, std = out.mean((0, 1, 2)), out.std((0, 1, 2))
-    return ((out - mean) / np.maximum(std, 1e-6)).astype(np.float16)
+    return out
 
 
 def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float = 0.8,
@@ -285,20 +302,25 @@ def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float 
     return views.astype(np.int32), targets.astype(np.int32)
 
 
-def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None) -> dict:
-    """The pytree every Trainer function takes: env params (the graph's tables), per-view feature maps, and
-    task sets (one per split, so that one compiled program trains every split; HParams.task_set picks
-    one). eval_tasks and train_tasks are (views, targets) or lists of them, one per set; train_tasks
-    defaults to the env's tasks. Each set is padded to the longest with task (0, 0); num_train / num_eval
-    count its real tasks. Per set also the mean and standard deviation of each box coordinate over its
-    training tasks' start views: the network standardises the Eq. 5 box with them (raw, the width and
-    height vary by ~0.02, and the policy learnt to ignore the box)."""
+def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None, train_views=None) -> dict:
+    """The pytree every Trainer function takes: env params (the graph's tables) with Ours2's
+    predecessor_table, per-view feature maps [N, h, w, C], and task sets (one per split, so that one
+    compiled program trains every split; HParams.task_set picks one). eval_tasks and train_tasks are
+    (views, targets) or lists of them, one per set; train_tasks defaults to the env's tasks. Each set is
+    padded to the longest with task (0, 0); num_train / num_eval count its real tasks. Per set also the
+    statistics the network standardises its inputs with: the mean and deviation of each box coordinate
+    over its training tasks' start views, and of each feature channel over the views train_views (one
+    array of view indices per set: the split's training scans; default every view)."""
     eval_sets = eval_tasks if isinstance(eval_tasks, list) else [eval_tasks]
     if train_tasks is None:
         train_tasks = [(np.asarray(env_params.task_view), np.asarray(env_params.task_target))] * len(eval_sets)
     train_sets = train_tasks if isinstance(train_tasks, list) else [train_tasks]
-    if len(train_sets) != len(eval_sets):
-        raise ValueError(f"make_data: {len(train_sets)} training task sets but {len(eval_sets)} evaluation sets")
+    feature_maps = np.asarray(feature_maps)
+    if train_views is None:
+        train_views = [np.arange(feature_maps.shape[0])] * len(eval_sets)
+    if not len(train_sets) == len(train_views) == len(eval_sets):
+        raise ValueError(f"make_data: {len(train_sets)} training task sets, {len(train_views)} training view "
+                         f"sets and {len(eval_sets)} evaluation sets")
 
     def stack(sets):
         size = max(len(views) for views, _ in sets)
@@ -307,19 +329,24 @@ def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=N
                 jnp.asarray([len(v) for v, _ in sets], jnp.int32))
 
     boxes = [np.asarray(env_params.box)[np.asarray(v), np.asarray(t)] for v, t in train_sets]
+    channels = [feature_maps[np.asarray(views)].astype(np.float64).reshape(-1, feature_maps.shape[-1])
+                for views in train_views]
     train_view, train_target, num_train = stack(train_sets)
     eval_view, eval_target, num_eval = stack(eval_sets)
-    return {"env": env_params, "features": jnp.asarray(feature_maps),
+    return {"env": env_params, "predecessor": jnp.asarray(predecessor_table(env_params.next)),
+            "features": jnp.asarray(feature_maps),
             "train_view": train_view, "train_target": train_target, "num_train": num_train,
             "eval_view": eval_view, "eval_target": eval_target, "num_eval": num_eval,
             "box_mean": jnp.asarray(np.stack([b.mean(0) for b in boxes]), jnp.float32),
-            "box_std": jnp.asarray(np.stack([np.maximum(b.std(0), 1e-3) for b in boxes]), jnp.float32)}
+            "box_std": jnp.asarray(np.stack([np.maximum(b.std(0), 1e-3) for b in boxes]), jnp.float32),
+            "feature_mean": jnp.asarray(np.stack([c.mean(0) for c in channels]), jnp.float32),
+            "feature_std": jnp.asarray(np.stack([np.maximum(c.std(0), 1e-6) for c in channels]), jnp.float32)}
 
 
 def task_set(data: dict, index: jax.Array) -> dict:
     """`data` with the arrays of task set `index` in place of the stacked sets."""
     per_set = ("train_view", "train_target", "num_train", "eval_view", "eval_target", "num_eval",
-               "box_mean", "box_std")
+               "box_mean", "box_std", "feature_mean", "feature_std")
     return {**data, **{name: data[name][index] for name in per_set}}
 
 
@@ -341,13 +368,17 @@ def make_train(config: Config) -> Trainer:
     def encode(params, feature_maps):
         return net.apply(params, feature_maps, method=AODNetwork.encode)
 
+    def standardised_maps(data, views):
+        """The feature maps of `views`, standardised per channel with the task set's statistics."""
+        return (data["features"][views] - data["feature_mean"]) / data["feature_std"]
+
     def begin(params, data, num_moves, start_view) -> Memory:
         """An episode's empty memory; Ours2 fills its prefix with the encoded fictional history."""
         size = jax.eval_shape(encode, params, data["features"][:1]).shape[-1]
         memory = Memory(jnp.zeros((h + num_moves, size)), jnp.full((h + num_moves,), -1, jnp.int32))
         if config.filling == "forward":
-            views, moves = fictional_history(data["env"].next, start_view, h)
-            memory = Memory(memory.embeddings.at[:h].set(encode(params, data["features"][views])),
+            views, moves = fictional_history(data["predecessor"], start_view, h)
+            memory = Memory(memory.embeddings.at[:h].set(encode(params, standardised_maps(data, views))),
                             memory.moves.at[:h].set(moves))
         return memory
 
@@ -359,9 +390,10 @@ def make_train(config: Config) -> Trainer:
 
     def policy(params, data, greedy: bool):
         """aodjax.agents.baselines.Policy of the network: each view encoded once, its embedding cached in
-        the memory; extras = the observed box (the one input the env draws at random, ODA)."""
+        the memory; extras = (the move drawn, the observed box: the one input the env draws at random, ODA,
+        and log pi of the move drawn: update checks the gradient pass against it)."""
         def act(memory: Memory, key, obs: aod.Obs, t):
-            embedding = encode(params, data["features"][obs.view][None])[0]
+            embedding = encode(params, standardised_maps(data, obs.view[None]))[0]
             slot = jnp.arange(memory.moves.shape[0])       # (selects, not scatters: fast under vmap)
             memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
                             jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
@@ -374,14 +406,14 @@ def make_train(config: Config) -> Trainer:
                 action = argmax_unvisited(scores, obs, data["env"].next)
             else:
                 action = jnp.argmax(scores)
-            return memory, action, (action, obs.box)
+            return memory, action, (action, obs.box, jax.nn.log_softmax(scores)[action])
         return act
 
     def episode_log_probs(params, data, memory: Memory, views, actions, boxes):
         """log pi(a_t) and the entropy of pi at every time step of a recorded episode, recomputed with
         gradients in one batch: the T views encoded together, the memory rebuilt from those embeddings."""
         steps = actions.shape[0]
-        embeddings = encode(params, data["features"][views[:steps]])
+        embeddings = encode(params, standardised_maps(data, views[:steps]))
         prefix = begin(params, data, steps, views[0]).embeddings[:h]
         memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
         masks = data["env"].next[views[:steps]] >= 0
@@ -411,7 +443,7 @@ def make_train(config: Config) -> Trainer:
         run = lambda k, o, s: rollout(act, begin(state.params, data, steps, o.view), k, o, s,  # noqa: E731
                                       env, train_env, steps)
         memory, episodes = jax.vmap(run)(jax.random.split(run_key, batch), obs, env_state)
-        actions, boxes = episodes.extras
+        actions, boxes, rollout_log_probs = episodes.extras
         returns = episodes.rewards.sum(-1)
 
         def loss_fn(params):
@@ -419,15 +451,19 @@ def make_train(config: Config) -> Trainer:
                 params, data, memory, episodes.views, actions, boxes)
             mean_entropy = jnp.where(episodes.alive, entropy, 0.0).sum() / episodes.alive.sum()
             return (reinforce_loss(log_probs, episodes.alive, returns, hparams.standardise_advantage)
-                    - hparams.entropy_coef * mean_entropy), mean_entropy
+                    - hparams.entropy_coef * mean_entropy), (mean_entropy, log_probs)
 
-        (loss, entropy), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        (loss, (entropy, log_probs)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        # The gradient pass rebuilds the memory in batch; it must score the drawn moves as the rollout
+        # did, or Eq. 7's gradient would be that of another policy.
+        log_prob_gap = jnp.where(episodes.alive, jnp.abs(log_probs - rollout_log_probs), 0.0).max()
         step_size = learning_rate_at(hparams, state.opt_state.count, total_updates)
         direction, opt_state = optimizer.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, jax.tree.map(lambda d: -step_size * d, direction))
         success = (env.score[episodes.views, env_state.target[:, None]] > env.success_score).any(-1)
         return TrainState(params, opt_state, key), {"loss": loss, "return": returns.mean(),
-                                                     "success": success.mean(), "entropy": entropy}
+                                                     "success": success.mean(), "entropy": entropy,
+                                                     "log_prob_gap": log_prob_gap}
 
     def chunk(state: TrainState, hparams: HParams, data):
         return jax.lax.scan(lambda s, _: update(s, hparams, data), state, None, config.updates_per_chunk)
