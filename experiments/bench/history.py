@@ -3,8 +3,10 @@
 Ours: `jit(vmap(Trainer.chunk))` over 1 and over 8 seeds. Reference, measured in the same run: the same
 policy and chunk, jitted for one seed, called once per seed in a Python loop (how seeds are run without
 vmap). Both on the synthetic bundle's pooled maps when it exists, else on a random graph of the same
-feature shape. Also an estimate of Table I's training time (3 splits x 4 learned methods x 5 seeds) at the
-measured 8-seed rate, against the issue's 20-minute budget on 2 cores.
+feature shape. Also Table I's updates (3 splits x 4 learned methods x 5 seeds) timed at the measured
+Ours3 8-seed rate: not Table I's training time, since each method trains at its own rate (RM has no
+LSTM, Ours2 encodes its fictional views again in the gradient pass) and compilation and test episodes
+come on top; the issue's budget (20 minutes on 2 cores) is beside it.
 """
 
 from __future__ import annotations
@@ -94,15 +96,15 @@ def main(quick: bool = False) -> dict:
     loop_rate = 8 * episodes_per_chunk / _median_time(
         lambda: [chunk(s, hparams, data) for s in states], repeats)
 
-    table1_s = 3 * 4 * 5 * table1_updates * config.batch_episodes / rate_8
+    table1_at_ours3_rate_s = 3 * 4 * 5 * table1_updates * config.batch_episodes / rate_8
     entry = record_bench("history_train", rate_8, loop_rate, "episodes/s",
                          "the same jitted single-seed training chunk called once per seed in a Python loop "
                          "(8 seeds, same run)", None, seeds_1=rate_1, seeds_8=rate_8,
-                         table1_train_estimate_s=table1_s, table1_budget_s=1200.0,
+                         table1_updates_at_ours3_rate_s=table1_at_ours3_rate_s, table1_budget_s=1200.0,
                          data="synthetic-avd bundle" if (BUNDLE / "meta.json").is_file() else "random graph")
     print(f"history_train: 1 seed {rate_1:.0f} episodes/s, 8 seeds vmapped {rate_8:.0f} episodes/s, "
           f"8 seeds in a Python loop {loop_rate:.0f} episodes/s (ratio {entry['ratio']:.2f}); "
-          f"Table I training estimate {table1_s:.0f} s (budget 1200 s)")
+          f"Table I's updates at Ours3's rate {table1_at_ours3_rate_s:.0f} s (budget 1200 s)")
     return entry
 
 
