@@ -35,3 +35,8 @@ bench: setup
 
 report: setup
 	$(PY) -m aodjax.cli report
+
+# Generated results only: the per-task cache of the experiments (results/cache); results/bench.json and the
+# committed results files stay.
+clean-results:
+	rm -rf results/cache
