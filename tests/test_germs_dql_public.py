@@ -2,7 +2,6 @@
 the alpha-blended target, RMSE loss, momentum with weight decay, the lr floor and the annealing), and
 vmap over seeds equal to single runs."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
