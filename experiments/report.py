@@ -93,6 +93,10 @@ def bench_table(doc: dict) -> str:
         target = e.get("target")
         ratio = e.get("ratio")
         met = "" if ratio is None or target is None else (" (met)" if ratio >= target else " (not met)")
+        target_cell = fmt(target)
+        if "budget_seconds" in e and "sweep_total_seconds" in e:   # a time budget, not a ratio target
+            target_cell = (f"budget {e['budget_seconds']:.0f} s: {e['sweep_total_seconds']:.1f} s "
+                           f"({'met' if e.get('within_budget') else 'not met'})")
         lines.append(f"| {e['name']} | {fmt(e.get('ours'))} | {fmt(e.get('reference'))} | {e.get('unit', '')} | "
-                     f"{e.get('reference_is', '')} | {fmt(ratio)}{met} | {fmt(target)} |")
+                     f"{e.get('reference_is', '')} | {fmt(ratio)}{met} | {target_cell} |")
     return "\n".join(lines)
