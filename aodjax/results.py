@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 from pathlib import Path
@@ -53,6 +54,16 @@ def write_experiment(name: str, payload: dict, results_dir: str | os.PathLike | 
     return out
 
 
+def read_experiment(path: str | os.PathLike) -> dict:
+    """A results/<experiment>.json as written, with the rows' nulls (non-finite statistics,
+    write_json_atomic) back as NaN, so that a report computes and formats them as numbers."""
+    doc = json.loads(Path(path).read_text())
+    nan = lambda v: float("nan") if v is None else v  # noqa: E731
+    doc["rows"] = [{k: [nan(x) for x in v] if isinstance(v, list) else nan(v) for k, v in r.items()}
+                   for r in doc.get("rows", [])]
+    return doc
+
+
 def machine() -> dict:
     import jax
     cpu = platform.processor() or platform.machine()
@@ -73,7 +84,6 @@ def record_bench(name: str, ours: float, reference: float | None, unit: str, ref
 
     ratio = ours / reference, both measured in the same run; for times pass rates (1 / time) so that
     higher stays better."""
-    import json
     path = Path(results_dir or RESULTS_DIR) / "bench.json"
     doc = {"machine": machine(), "entries": []}
     if path.is_file():

@@ -24,7 +24,7 @@ import numpy as np
 from aodjax.agents import dql, germs_baselines
 from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.envs import germs
-from aodjax.results import mean_ci95, row, write_experiment
+from aodjax.results import mean_ci95, read_experiment, row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
 
 METHODS = ("DQL", "Random", "Sequential", "Random-new")
@@ -336,9 +336,9 @@ def report_section(results_dir) -> str:
     table_path = results_dir / "germs_table2.json"
     for name in ("germs_fig7", "germs_fig7_paper"):
         if (results_dir / f"{name}.json").is_file():
-            lines += _fig7_lines(json.loads((results_dir / f"{name}.json").read_text()), f"{name}.png")
+            lines += _fig7_lines(read_experiment(results_dir / f"{name}.json"), f"{name}.png")
     if table_path.is_file():
-        doc = json.loads(table_path.read_text())
+        doc = read_experiment(table_path)
         data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
         rows = [r for r in doc["rows"] if r.get("target") == "accuracy"]
         levels = sorted({r["level"] for r in rows})

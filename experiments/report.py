@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from aodjax.graph import write_text_atomic
-from aodjax.results import machine, versions
+from aodjax.results import machine, read_experiment, versions
 from experiments.run import RUNNER_MODULES
 
 PAPER_TITLES = {
@@ -24,7 +24,7 @@ def _results(results_dir: Path) -> list[dict]:
         if path.name == "bench.json" or ".slice-" in path.name:
             continue
         try:
-            docs.append(json.loads(path.read_text()))
+            docs.append(read_experiment(path))
         except ValueError:
             continue
     return docs

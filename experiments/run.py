@@ -9,7 +9,7 @@ from pathlib import Path
 
 from aodjax.config import ConfigError, load_config
 from aodjax.graph import write_json_atomic
-from aodjax.results import mean_ci95
+from aodjax.results import mean_ci95, read_experiment
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 RUNNER_MODULES = {"TAM": "experiments.tam", "history": "experiments.history", "GERMS": "experiments.germs"}
@@ -55,7 +55,7 @@ def merge_slices(paths: list[str | Path], out: str | Path) -> Path:
     """Combine the per-seed values of seed-slice results into one results file with fresh intervals.
 
     Rows are matched by everything but their statistics; the slices must come from the same config."""
-    docs = [json.loads(Path(p).read_text()) for p in paths]
+    docs = [read_experiment(p) for p in paths]
     if not docs:
         raise ValueError("merge: no results files given")
     names = {d["experiment"].split(".slice-")[0] for d in docs}

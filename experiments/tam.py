@@ -21,7 +21,6 @@ batched matmuls reassociate), and training amplifies that: such rows agree as sa
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 from aodjax.agents import baselines, dqn
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
-from aodjax.results import row, write_experiment
+from aodjax.results import read_experiment, row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
 
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
@@ -494,7 +493,7 @@ def report_section(results_dir) -> str:
         if ".slice-" in path.name:
             continue
         try:
-            docs[path.stem] = json.loads(path.read_text())
+            docs[path.stem] = read_experiment(path)
         except ValueError:
             continue
     if not docs:

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import os
 from typing import Literal
 
@@ -9,7 +10,7 @@ import pytest
 
 from aodjax import cli
 from aodjax.config import ConfigError, dataclass_from_table, load_config
-from aodjax.results import mean_ci95, row, write_experiment
+from aodjax.results import mean_ci95, read_experiment, row, write_experiment
 from experiments.run import merge_slices
 
 
@@ -145,3 +146,17 @@ def test_bench_table_marks_ratio_targets_and_time_budgets():
     lines = {line.split(" | ")[0].strip("| "): line for line in bench_table(doc).splitlines() if line.startswith("| ")}
     assert "30 (met) | 20 |" in lines["fast"] and "0.3 (not met) | 0.5 |" in lines["slow"]
     assert lines["timed"].endswith("| 2 | budget 120 s: 91.5 s (met) |")
+
+
+def test_results_are_strict_json_and_read_back_with_nan(tmp_path):
+    # AS of a method with no success is NaN, and a one-seed interval too: null on disk, NaN when read
+    rows = [row("TAM", "AS", [float("nan"), 12.0], scan="average"), row("TAM", "SR", [0.5], scan="average")]
+    path = write_experiment("toy", {"paper": "TAM", "rows": rows}, tmp_path)
+
+    def reject(constant):
+        raise ValueError(f"non-standard JSON constant {constant}")
+    strict = json.loads(path.read_text(), parse_constant=reject)
+    assert strict["rows"][0]["per_seed"][0] is None and strict["rows"][1]["ci95"] is None
+    back = read_experiment(path)["rows"]
+    assert math.isnan(back[0]["per_seed"][0]) and back[0]["per_seed"][1] == 12.0
+    assert math.isnan(back[1]["ci95"]) and back[1]["mean"] == 0.5
