@@ -36,7 +36,7 @@ from aodjax.agents import baselines, history
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
 from aodjax.envs import aod
-from aodjax.results import row, write_experiment
+from aodjax.results import read_experiment, row, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice, stack_settings
 
 SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of the 14 train)
@@ -399,7 +399,7 @@ def report_section(results_dir) -> str:
         path = results_dir / f"{name}.json"
         if path.is_file():
             try:
-                docs[name] = json.loads(path.read_text())
+                docs[name] = read_experiment(path)
             except ValueError:
                 pass
     if not docs:
@@ -442,8 +442,8 @@ def report_section(results_dir) -> str:
                 "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
                 "beyond the paper)", "",
                 "The paper does not say what its score averages; we read it as the mean final score of the "
-                "successful episodes (a mean over all tasks could not reach Random's 0.928, as a failed "
-                "task ends at 0.8 or below) and give the mean over all tasks beside it.", "",
+                "successful episodes: over all tasks Random's 0.928 is out of reach (its SR is 0.298 at T = 16 "
+                "in Table I, and a failed task ends at 0.8 or below), so the mean over all tasks is beside it.", "",
                 "| method | APL known | score given success, known | APL unknown | score given success, unknown "
                 "| score all tasks, known | score all tasks, unknown | SR unknown | SPL unknown |",
                 "|---|---|---|---|---|---|---|---|---|"]

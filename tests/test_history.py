@@ -14,6 +14,7 @@ from aodjax.agents.baselines import forward_policy, random_policy
 from aodjax.config import ConfigError, load_config
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
+from aodjax.results import row, write_experiment
 from experiments import history as history_experiments
 
 
@@ -399,3 +400,23 @@ def test_history_config_rejects_keys_the_tables_set(tmp_path, line, key):
     with pytest.raises(ConfigError, match=rf"history_bad\.toml: \[agent\] {key} ") as err:
         history_experiments.settings(load_config(path))
     assert "\n" not in str(err.value)
+
+
+def test_table2_report_puts_score_given_success_beside_the_paper(tmp_path):
+    """Table II's published score sits beside our score given success (the all-tasks mean in its own
+    column); the oracle's one value prints bare; the strict-JSON nulls (one-value intervals) read back."""
+    rows = [row("RM", "APL", [5.0, 6.0], scenes=sc) for sc in ("known", "unknown")]
+    rows += [row("RM", "score_given_success", [0.91, 0.93], scenes=sc) for sc in ("known", "unknown")]
+    rows += [row("RM", "score_all_tasks", [0.6, 0.7], scenes=sc) for sc in ("known", "unknown")]
+    rows += [row("RM", "optimal_AS", [2.274], scenes="known"), row("RM", "optimal_AS", [2.165], scenes="unknown")]
+    published = [{"method": "RM", "scenes": sc, "metric": me, "value": v}
+                 for sc, me, v in (("known", "APL", 6.252), ("known", "score", 0.9289),
+                                   ("unknown", "APL", 7.22), ("unknown", "score", 0.9319))]
+    write_experiment("history_table2", {"paper": "history", "seeds": 2, "rows": rows, "published": published},
+                     tmp_path)
+    text = history_experiments.report_section(tmp_path)
+    line = next(x for x in text.splitlines() if x.startswith("| RM |")).split(" | ")
+    half = 12.706205 * np.std([0.91, 0.93], ddof=1) / np.sqrt(2)
+    assert line[2] == f"0.920 ± {half:.3f} / 0.929"              # score given success, known / published
+    assert line[5].startswith("0.650 ± ")                          # score all tasks, known: no published
+    assert "known 2.274, unknown 2.165." in text

@@ -214,8 +214,8 @@ def history_window(memory: Memory, t: jax.Array, history_len: int, filling: str 
 
 
 def predecessor_table(next_view: np.ndarray) -> np.ndarray:
-    """int32 [N, 6]: predecessor[v, a] = the lowest-numbered view u with next[u, a] = v, -1 where move a
-    leads to v from nowhere. A search over all views, not the inverse move from v: real AVD has one-way
+    """int32 [N, 6]: predecessor[v, a] = the lowest-numbered view u with next[u, a] = v, -1 where no view
+    reaches v by move a. A search over all views, not the inverse move from v: real AVD has one-way
     edges (u -a-> v without v -inverse(a)-> u)."""
     next_view = np.asarray(next_view)
     views, moves = next_view.shape
