@@ -290,8 +290,9 @@ def table6_state(cfg: dict, out_dir: Path) -> Path:
         final = _final(result)
         rows += [r for i, m in enumerate(sweep.methods) for r in
                  test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, state_space=space)]
-    payload = _payload("Table 6", bundle, dataclasses.replace(data, state_space=", ".join(sweep.state_spaces)), agent,
-                       seeds, rows, published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
+    payload = _payload("Table 6", bundle, data, agent, seeds, rows,
+                       published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
+    payload["dataset"]["state_space"] = list(sweep.state_spaces)       # the file covers every swept space
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
 
 
