@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import platform
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aodjax.graph import write_json_atomic
+from aodjax.graph import write_bytes_atomic, write_json_atomic
 
 RESULTS_DIR = Path(os.environ.get("AODJAX_RESULTS", "results"))
 
@@ -52,6 +53,16 @@ def write_experiment(name: str, payload: dict, results_dir: str | os.PathLike | 
     doc.setdefault("versions", versions())
     write_json_atomic(out, doc)
     return out
+
+
+def save_figure(figure, path: str | os.PathLike, dpi: int) -> Path:
+    """A matplotlib figure as a PNG, written atomically (a report never links half a plot); closes it."""
+    import matplotlib.pyplot as plt
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    plt.close(figure)
+    write_bytes_atomic(path, buffer.getvalue())
+    return Path(path)
 
 
 def read_experiment(path: str | os.PathLike) -> dict:

@@ -24,7 +24,7 @@ import numpy as np
 from aodjax.agents import dql, germs_baselines
 from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.envs import germs
-from aodjax.results import mean_ci95, read_experiment, row, write_experiment
+from aodjax.results import mean_ci95, read_experiment, row, save_figure, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
 
 METHODS = ("DQL", "Random", "Sequential", "Random-new")
@@ -212,10 +212,7 @@ def plot_fig7(run: dict, path: Path, title: str) -> Path:
     data = "synthetic GERMS" if run["datasets"][arms[0]]["synthetic"] else "GERMS"
     fig.suptitle(f"{title} on {data}: mean and 95% interval over {len(run['seeds'])} seeds")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def table2(cfg: dict, out_dir: Path) -> Path:

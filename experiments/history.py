@@ -36,7 +36,7 @@ from aodjax.agents import baselines, history
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
 from aodjax.envs import aod
-from aodjax.results import read_experiment, row, write_experiment
+from aodjax.results import read_experiment, row, save_figure, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice, stack_settings
 
 SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of the 14 train)
@@ -363,11 +363,7 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
     axes[1].legend()
     figure.suptitle("Fig. 3 reproduced on synthetic AVD: SR against the number of moves")
     figure.tight_layout()
-    png = Path(out_dir) / f"{name}.png"
-    partial = png.with_suffix(".tmp.png")                       # atomic: a reader never sees half a plot
-    figure.savefig(partial, dpi=120)
-    plt.close(figure)
-    partial.replace(png)
+    png = save_figure(figure, Path(out_dir) / f"{name}.png", dpi=120)
     payload = _payload(s, bundle, "Fig. 3", rows, [], timing)
     payload["plot"] = png.name
     return write_experiment(name, payload, out_dir)

@@ -30,7 +30,7 @@ import numpy as np
 from aodjax.agents import baselines, dqn
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
-from aodjax.results import read_experiment, row, write_experiment
+from aodjax.results import read_experiment, row, save_figure, write_experiment
 from aodjax.sweep import run_sweep, seeds_of_slice
 
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
@@ -390,8 +390,7 @@ def plot_fig8(rows, scans, methods, path: Path) -> None:
     np.atleast_1d(axes)[0].legend()
     fig.suptitle("Fig. 8 on synthetic AVD: test SR of RTA and TAM during training")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def plot_fig7(rows, methods, path: Path) -> None:
@@ -417,8 +416,7 @@ def plot_fig7(rows, methods, path: Path) -> None:
         ax.legend(lines[0] + twins[0], lines[1] + twins[1], loc="upper left", fontsize=8)
     fig.suptitle("Fig. 7 on synthetic AVD: T, PT, PTPM (Eq. 13), PTPB (Eq. 14)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 # ------------------------------------------------------------------------------------------ report

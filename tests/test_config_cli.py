@@ -160,3 +160,15 @@ def test_results_are_strict_json_and_read_back_with_nan(tmp_path):
     back = read_experiment(path)["rows"]
     assert math.isnan(back[0]["per_seed"][0]) and back[0]["per_seed"][1] == 12.0
     assert math.isnan(back[1]["ci95"]) and back[1]["mean"] == 0.5
+
+
+def test_figures_are_written_whole(tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from aodjax.results import save_figure
+    figure, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    path = save_figure(figure, tmp_path / "plots" / "fig.png", dpi=50)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in path.parent.iterdir()] == ["fig.png"]      # no temporary left behind
