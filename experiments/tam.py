@@ -260,19 +260,31 @@ def methods_table(cfg: dict, out_dir: Path) -> Path:
 
 
 def table5_oda(cfg: dict, out_dir: Path) -> Path:
-    """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in both ODA_READINGS: at test
-    only (trained at [hparams] oda) and in training and test. The test-only runs of one seed train the same
-    model (the same key and training settings) and differ in their test boxes."""
+    """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in both ODA_READINGS. "test":
+    one model per (method, seed), trained at [hparams] oda, tested at every ODA; "train_and_test": one
+    model per (method, ODA, seed), trained and tested at that ODA."""
     data, agent, sweep, shared = _settings(cfg)
     bundle, tam_data, summary = _load(data)
-    grid = [(m, reading, oda) for m in sweep.methods for reading in sweep.oda_readings for oda in sweep.oda]
-    settings = [_hparams(m, shared, test_oda=oda) if reading == "test" else _hparams(m, shared, oda=oda, test_oda=oda)
-                for m, reading, oda in grid]
+    trained = [(m, reading, oda) for m in sweep.methods for reading in sweep.oda_readings
+               for oda in ((None,) if reading == "test" else sweep.oda)]
+    settings = [_hparams(m, shared) if oda is None else _hparams(m, shared, oda=oda, test_oda=oda)
+                for m, _, oda in trained]
     result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "oda")
     final = _final(result)
-    rows = [r for i, (m, reading, oda) in enumerate(grid)
-            for r in test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda,
-                               oda_reading=reading)]
+    test_at = jax.jit(jax.vmap(dqn.make_train(agent).evaluate, in_axes=(0, 0, None)))
+    rows = []
+    for i, (m, reading, oda) in enumerate(trained):
+        if oda is not None:
+            rows += test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda,
+                              oda_reading=reading)
+            continue
+        index = np.asarray([k for k, r in enumerate(result.runs) if r.setting == i])
+        states = jax.tree.map(lambda x: x[index], result.state)          # seeds in order (keys stay typed)
+        for test_oda in sweep.oda:
+            hparams = jax.tree.map(lambda x: np.broadcast_to(x, (len(seeds),) + np.shape(x)),
+                                   settings[i].replace(test_oda=np.float32(test_oda)))
+            rows += test_rows(jax.device_get(test_at(states, hparams, tam_data)), m, data.test_scans,
+                              agent.budgets, oda=test_oda, oda_reading=reading)
     payload = _payload("Table 5", bundle, data, agent, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
                        summary, seconds)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
