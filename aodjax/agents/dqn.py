@@ -235,7 +235,7 @@ def init_network(key: jax.Array, feature_dim: int, hidden: int) -> dict:
     concat(feature, box) and kept as its two row blocks, concat(f, b) @ W = f @ W_feature + b @ W_box, so
     that neither the forward nor the gradient slices or concatenates the large feature block. The feature
     block is stored transposed, [hidden, D]: its gradient d_hidden^T @ features is then a dot over the
-    minibatch's rows as they are gathered (no transposed copy), measured the fastest layout on the CPU."""
+    minibatch's rows as they are gathered, with no transposed copy of the minibatch."""
     k_hidden, k_advantage, k_value = jax.random.split(key, 3)
     dense = jax.nn.initializers.lecun_normal()
     kernel = dense(k_hidden, (feature_dim + 4, hidden))
