@@ -269,9 +269,13 @@ def per_seed(fn, scores: np.ndarray, select=None) -> np.ndarray:
     return np.asarray([float(fn(seed_scores[select])) for seed_scores in scores])
 
 
+def _data_words(synthetic: bool) -> str:
+    return "synthetic AVD" if synthetic else "AVD"
+
+
 def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list, timing: dict) -> dict:
     return {"timing": timing, "paper": "history", "reproduces": reproduces,
-            "dataset": {"name": Path(s.data.bundle).name, "synthetic": "synthetic" in str(s.data.bundle),
+            "dataset": {"name": Path(s.data.bundle).name, "synthetic": bool(bundle.meta.get("synthetic", True)),
                         "splits": {str(k): list(v) for k, v in SPLITS.items() if k in s.table.splits}},
             "backbone": {"name": "resnet18 conv1..layer2", "weights": bundle.meta["backbone"]["weights"]},
             "seeds": len(s.seeds),
@@ -342,6 +346,7 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
     import matplotlib.pyplot as plt
 
     s, runs, _, bundle, timing = all_runs(cfg, out_dir)
+    words = _data_words(bool(bundle.meta.get("synthetic", True)))
     rows = []
     name = cfg["run"].get("results_name", "history_fig3")
     figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
@@ -356,12 +361,12 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
             steps = np.arange(1, TABLE1_MOVES + 1)
             ax.plot(steps, mean, marker="o", markersize=3, label=method)
             ax.fill_between(steps, mean - np.nan_to_num(half), mean + np.nan_to_num(half), alpha=0.2)
-        ax.set_title(f"{scenes} scenes (synthetic AVD, {len(s.seeds)} seeds, 95% CI)")
+        ax.set_title(f"{scenes} scenes ({words}, {len(s.seeds)} seeds, 95% CI)")
         ax.set_xlabel("number of moves")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("success rate")
     axes[1].legend()
-    figure.suptitle("Fig. 3 reproduced on synthetic AVD: SR against the number of moves")
+    figure.suptitle(f"Fig. 3 reproduced on {words}: SR against the number of moves")
     figure.tight_layout()
     png = save_figure(figure, Path(out_dir) / f"{name}.png", dpi=120)
     payload = _payload(s, bundle, "Fig. 3", rows, [], timing)
@@ -400,7 +405,8 @@ def report_section(results_dir) -> str:
                 pass
     if not docs:
         return "_No history-paper results yet: run `aodjax train experiments/configs/history_*.toml`._\n"
-    out = ["Ours: mean ± 95% interval over seeds on synthetic AVD; published: the paper on the real AVD (a "
+    words = _data_words(next(iter(docs.values())).get("dataset", {}).get("synthetic", True))
+    out = [f"Ours: mean ± 95% interval over seeds on {words}; published: the paper on the real AVD (a "
            "reference only, other data). Success = target detector score > 0.8. Random and Forward are not "
            "trained (one rollout per seed).", ""]
     any_doc = next(iter(docs.values()))
@@ -408,7 +414,7 @@ def report_section(results_dir) -> str:
     if "history_table1" in docs:
         doc = docs["history_table1"]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        out += [f"**Table I (synthetic AVD): SR at T = 16 per test scan, {doc['seeds']} seeds** "
+        out += [f"**Table I ({words}): SR at T = 16 per test scan, {doc['seeds']} seeds** "
                 "(ours / published real-AVD)", "",
                 "| split | scan | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
         for split, scans in SPLITS.items():
@@ -434,7 +440,7 @@ def report_section(results_dir) -> str:
     if "history_table2" in docs:
         doc = docs["history_table2"]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        out += [f"**Table II (synthetic AVD): APL and final score at T = 10, {doc['seeds']} seeds** "
+        out += [f"**Table II ({words}): APL and final score at T = 10, {doc['seeds']} seeds** "
                 "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
                 "beyond the paper)", "",
                 "The paper does not say what its score averages; we read it as the mean final score of the "
@@ -460,7 +466,7 @@ def report_section(results_dir) -> str:
                 f"{_cell(doc['rows'], method=methods[0], scenes='unknown', metric='optimal_AS')}.", ""]
     if "history_fig3" in docs:
         doc = docs["history_fig3"]
-        out += [f"**Fig. 3 (synthetic AVD): SR against the number of moves** — ![fig3]({doc.get('plot')})", ""]
+        out += [f"**Fig. 3 ({words}): SR against the number of moves** — ![fig3]({doc.get('plot')})", ""]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
         for scenes in ("known", "unknown"):
             out += [f"{scenes} scenes:", "", "| moves | " + " | ".join(methods) + " |",
