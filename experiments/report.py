@@ -97,6 +97,8 @@ def bench_table(doc: dict) -> str:
         if "budget_seconds" in e and "sweep_total_seconds" in e:   # a time budget, not a ratio target
             target_cell = (f"budget {e['budget_seconds']:.0f} s: {e['sweep_total_seconds']:.1f} s "
                            f"({'met' if e.get('within_budget') else 'not met'})")
+        if "ceiling_ratio" in e:   # the ratio the entry's own matmuls alone reach (bench/tam.py, dots_alone)
+            target_cell += f" (its matmuls alone: {e['ceiling_ratio']:.2f})"
         lines.append(f"| {e['name']} | {fmt(e.get('ours'))} | {fmt(e.get('reference'))} | {e.get('unit', '')} | "
                      f"{e.get('reference_is', '')} | {fmt(ratio)}{met} | {target_cell} |")
     return "\n".join(lines)

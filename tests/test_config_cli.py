@@ -140,11 +140,12 @@ def test_bench_table_marks_ratio_targets_and_time_budgets():
     from experiments.report import bench_table
     doc = {"entries": [
         {"name": "fast", "ours": 30.0, "reference": 1.0, "unit": "steps/s", "ratio": 30.0, "target": 20.0},
-        {"name": "slow", "ours": 0.3, "reference": 1.0, "unit": "FLOP/s", "ratio": 0.3, "target": 0.5},
+        {"name": "slow", "ours": 0.3, "reference": 1.0, "unit": "FLOP/s", "ratio": 0.3, "target": 0.5,
+         "ceiling_ratio": 0.456},
         {"name": "timed", "ours": 0.2, "reference": 0.1, "unit": "runs/s", "ratio": 2.0, "target": None,
          "budget_seconds": 120.0, "sweep_total_seconds": 91.46, "within_budget": True}]}
     lines = {line.split(" | ")[0].strip("| "): line for line in bench_table(doc).splitlines() if line.startswith("| ")}
-    assert "30 (met) | 20 |" in lines["fast"] and "0.3 (not met) | 0.5 |" in lines["slow"]
+    assert "30 (met) | 20 |" in lines["fast"] and "0.3 (not met) | 0.5 (its matmuls alone: 0.46) |" in lines["slow"]
     assert lines["timed"].endswith("| 2 | budget 120 s: 91.5 s (met) |")
 
 

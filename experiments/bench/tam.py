@@ -14,7 +14,10 @@
 (b) The achieved FLOP/s of the update alone (jit(vmap(learn)) over many seeds, FLOPs counted
     analytically as dqn.learn computes them, update_flops; XLA's cost analysis is recorded beside it but
     adds both sides of the lax.conds, so it is no check) against a dense float32 matmul on the same machine.
-    Target: >= 50% of the matmul's FLOP/s.
+    Target: >= 50% of the matmul's FLOP/s. Beside it, timed in alternate rounds, the update's two
+    matmuls alone (dots_alone: the forward's [64, D] x [D, 64] and the gradient's [64, 64] x [64, D] per
+    seed, the same seeds and devices, nothing else): the FLOP/s ceiling of any update of this network
+    with XLA's CPU matmuls at these shapes.
 Data: the bundle's graph (data/bundles/synthetic-avd) if present, else experiments.bench.env.random_graph;
 the features are the bundle's when they are 512-d, else seeded random 512-d features (the throughput
 depends on their width, not their values).
@@ -58,13 +61,21 @@ def bench_inputs():
 
 
 def _median_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+    return _median_times((fn,), repeats)[0]
+
+
+def _median_times(fns, repeats: int) -> tuple[float, ...]:
+    """Median seconds of each fn over `repeats` rounds, the fns called in turn within a round (side by
+    side, so a slow spell of the shared machine falls on all of them); one warm-up call each."""
+    for fn in fns:
         fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, fn_times in zip(fns, times):
+            start = time.perf_counter()
+            fn()
+            fn_times.append(time.perf_counter() - start)
+    return tuple(statistics.median(t) for t in times)
 
 
 # ------------------------------------------------------------------------------------- ours (worker)
@@ -132,24 +143,34 @@ def worker(quick: bool) -> dict:
         return jax.lax.scan(lambda s, _: dqn.learn(s, hparams, data, config), state, None, updates)[0]
     update = jax.jit(jax.vmap(updates_only, in_axes=(0, 0, None)), donate_argnums=0)
     one_update = jax.jit(jax.vmap(lambda s, h, d: dqn.learn(s, h, d, config)[0], in_axes=(0, 0, None)))
+    dots = jax.jit(jax.vmap(lambda kernel, rows: _dots_alone(kernel, rows, updates)), donate_argnums=0)
     flops = update_flops(features.shape[1], double=False)     # the benchmarked method, TAM, is not double-Q
+    dot_flops = 2 * (2 * BATCH * features.shape[1] * HIDDEN)
     out["update"] = []
     for seeds in (32, 128):
         state, hparams = sharded_run(seeds)
         cost = one_update.lower(state, hparams, data).compile().cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-        holder = {"state": jax.tree.map(lambda x: x.copy(), state)}
+        holder = {"state": jax.tree.map(lambda x: x.copy(), state),
+                  "kernel": state.params["hidden"]["feature_kernel"].copy()}
+        rows = jax.device_put(data.features[state.replay.data.view[:, :BATCH]], per_run)
 
         def run_updates():
             holder["state"] = update(holder["state"], hparams, data)
             jax.block_until_ready(holder["state"].params)
-        seconds = _median_time(run_updates, repeats)
+
+        def run_dots():
+            holder["kernel"] = dots(holder["kernel"], rows)
+            jax.block_until_ready(holder["kernel"])
+        seconds, dot_seconds = _median_times((run_updates, run_dots), repeats)
         out["update"].append({"seeds": seeds, "updates": updates, "seconds": seconds,
                               "flops_per_update_analytic": flops,
                               # a sharded program's cost analysis counts one device's share; it adds
                               # both sides of the lax.conds (the skipped forward on s', the sync)
                               "flops_per_update_xla": float(cost["flops"]) * devices / seeds if cost else None,
-                              "flop_per_s": seeds * updates * flops / seconds})
+                              "flop_per_s": seeds * updates * flops / seconds,
+                              "dots_alone_seconds": dot_seconds,
+                              "dots_alone_flop_per_s": seeds * updates * dot_flops / dot_seconds})
 
     n = 1024 if quick else 2048
     a = jax.device_put(jnp.asarray(np.random.default_rng(1).normal(size=(n, n)), jnp.float32))
@@ -157,6 +178,18 @@ def worker(quick: bool) -> dict:
     out["matmul"] = {"n": n, "flop_per_s": 2 * n ** 3 / _median_time(lambda: matmul(a).block_until_ready(),
                                                                       repeats + 3)}
     return out
+
+
+def _dots_alone(kernel, rows, updates: int):
+    """The update's two matmuls, `updates` times in sequence, nothing else: kernel [hidden, D] (as
+    dqn.init_network stores it), rows [BATCH, D]; each round's kernel depends on the last, so none is
+    skipped."""
+    import jax
+
+    def round_(kernel, _):
+        hidden = rows @ kernel.T                          # the forward's feature layer
+        return kernel - 1e-6 * (hidden.T @ rows), None   # the gradient's shape, d_hidden^T @ rows
+    return jax.lax.scan(round_, kernel, None, updates)[0]
 
 
 def update_flops(feature_dim: int, double: bool, batch: int = BATCH, hidden: int = HIDDEN, moves: int = 6) -> float:
@@ -359,6 +392,10 @@ def main(quick: bool = False) -> dict:
           f"{update['flops_per_update_analytic'] / 1e6:.1f} MFLOP per update analytic, XLA cost analysis "
           f"{(update['flops_per_update_xla'] or float('nan')) / 1e6:.1f} with both sides of the lax.conds); "
           f"dense matmul {matmul / 1e9:.2f} GFLOP/s")
+    ceiling = update["dots_alone_flop_per_s"]
+    print(f"the update's two matmuls alone (same seeds and devices, nothing else): {ceiling / 1e9:.2f} GFLOP/s "
+          f"= {ceiling / matmul:.2f} of the dense matmul, the ceiling of this network's update; the update "
+          f"reaches {update['flop_per_s'] / ceiling:.2f} of it")
     sync = results[2]["sync_seconds"].get("32")
     print(f"target sync alone (32 seeds, 2 devices; added pro rata, once per {results[2]['target_sync']} steps): "
           f"{sync:.3f} s")
@@ -369,7 +406,8 @@ def main(quick: bool = False) -> dict:
                  target_sync=results[2]["target_sync"], quick=quick)
     record_bench("tam_update_flops", update["flop_per_s"], matmul, "FLOP/s",
                  f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices", 0.5,
-                 update=update, matmul={d: r["matmul"] for d, r in results.items()}, quick=quick)
+                 update=update, matmul={d: r["matmul"] for d, r in results.items()},
+                 ceiling_ratio=update["dots_alone_flop_per_s"] / matmul, quick=quick)
     return results
 
 
