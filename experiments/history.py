@@ -31,6 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import aodjax.sweep
+import aodjax.trainer
 from aodjax import metrics, oracle
 from aodjax.agents import baselines, history
 from aodjax.bundle import load_avd_bundle
@@ -47,8 +49,11 @@ SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of th
 METHODS = ("Random", "Forward") + history.METHODS
 SUCCESS_SCORE = 0.8      # Sec. IV-C: a detection task succeeds when the classifier's score passes 0.8
 TABLE1_MOVES, TABLE2_MOVES = 16, 10
-# The code whose source decides the cached per-task results: a change to any of them is a new cache key.
-RESULT_SOURCES = (Path(history.__file__), Path(aod.__file__), Path(baselines.__file__), Path(__file__))
+# The code whose source decides the cached per-task results (the agent, the environment, the baselines,
+# the sweep's seeding and chunk loop, this file's data preparation): a change to any is a new cache key.
+# What is computed from the cache (oracle distances, metrics) is recomputed on every run.
+RESULT_SOURCES = tuple(Path(module.__file__) for module in (history, aod, baselines, aodjax.sweep, aodjax.trainer)
+                       ) + (Path(__file__),)
 # Per chunk of training, mean over its updates: success of the sampled episodes (T = 5, revisit rule) and
 # the policy's mean entropy (nats; log 6 = 1.79 is uniform), Trainer metrics "success" and "entropy".
 TRAINING_CURVES = ("training_success", "training_entropy")

@@ -402,6 +402,24 @@ def test_history_config_rejects_keys_the_tables_set(tmp_path, line, key):
     assert "\n" not in str(err.value)
 
 
+def test_results_cache_key_follows_the_sweep_and_trainer_sources(tmp_path, monkeypatch):
+    """The cached per-task results are keyed by the source of the code that makes them, the sweep's
+    seeding and chunk loop included: editing any of those files is a new key."""
+    import types
+    names = {path.name for path in history_experiments.RESULT_SOURCES}
+    assert {"history.py", "aod.py", "baselines.py", "sweep.py", "trainer.py"} <= names
+    s = history_experiments.settings(load_config("experiments/configs/history_table1.toml"))
+    bundle = types.SimpleNamespace(meta={"files": {}, "spatial": None})
+    sources = [tmp_path / "a.py", tmp_path / "b.py"]
+    for path in sources:
+        path.write_text("x = 1\n")
+    monkeypatch.setattr(history_experiments, "RESULT_SOURCES", tuple(sources))
+    before = history_experiments._cache_key(s, "Ours3", bundle)
+    assert history_experiments._cache_key(s, "Ours3", bundle) == before
+    sources[1].write_text("x = 2\n")
+    assert history_experiments._cache_key(s, "Ours3", bundle) != before
+
+
 def test_table2_report_puts_score_given_success_beside_the_paper(tmp_path):
     """Table II's published score sits beside our score given success (the all-tasks mean in its own
     column); the oracle's one value prints bare; the strict-JSON nulls (one-value intervals) read back."""
