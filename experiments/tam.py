@@ -432,12 +432,12 @@ def plot_fig7(rows, methods, path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------ report
-def _cell(rows, **where) -> str:
+def _cell(rows, interval: bool = True, **where) -> str:
     for r in rows:
         if all(r.get(k) == v for k, v in where.items()):
             if not np.isfinite(r["mean"]):
                 return "n/a"
-            ci = f" ± {r['ci95']:.2f}" if np.isfinite(r["ci95"]) else ""
+            ci = f" ± {r['ci95']:.2f}" if interval and np.isfinite(r["ci95"]) else ""
             return f"{r['mean']:.2f}{ci}"
     return ""
 
@@ -470,7 +470,8 @@ def _methods_table(doc, label_key: str, labels, extra: dict | None = None) -> li
         cells += [_cell(rows, metric="AS", scan=s, budget=budget, **where) for s in scans]
         cells += [_cell(rows, metric="AS", scan="average", budget=budget, **where),
                   _cell(rows, metric="SPL", scan="average", budget=budget, **where),
-                  _cell(rows, metric="optimal_AS", scan="average", **where)]
+                  # the test tasks' shortest paths: the same for every seed, so no interval
+                  _cell(rows, metric="optimal_AS", scan="average", interval=False, **where)]
         if has_published:
             key = {label_key: label} if label_key == "method" else {"method": "TAM", label_key: label}
             cells += [_published_cell(published, metric=m, scan="average", **key) for m in ("SR", "AS")]

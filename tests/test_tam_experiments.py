@@ -34,3 +34,21 @@ def test_every_runner_declares_its_sweep_keys():
     for runner, (keys, required) in tam.RUNNER_SWEEP_KEYS.items():
         tam._settings(cfg(runner, {key: value for key, value in
                                    {"oda": [0.8], "state_spaces": ["rgb+box"]}.items() if key in required}))
+
+
+def test_methods_table_cells_intervals_and_the_bare_optimal_path():
+    """SR and AS carry their 95% interval, an AS with no success reads n/a, and the test tasks' shortest
+    path (the same for every seed) prints without an interval."""
+    from aodjax.results import row
+    scans = ["A", "B"]
+    rows = [row("TAM", "SR", [0.4, 0.6], scan=s, budget=100) for s in scans + ["average"]]
+    rows += [row("TAM", "AS", [5.0, 7.0], scan="A", budget=100),
+             row("TAM", "AS", [float("nan")] * 2, scan="B", budget=100),
+             row("TAM", "AS", [5.0, 7.0], scan="average", budget=100),
+             row("TAM", "SPL", [0.2, 0.3], scan="average", budget=100),
+             row("TAM", "optimal_AS", [3.93, 3.93], scan="average")]
+    doc = {"rows": rows, "dataset": {"scans_test": scans}, "budget": 100}
+    header, _, line = tam._methods_table(doc, "method", ["TAM"])
+    cells = dict(zip(header.strip("| ").split(" | ")[1:], line.strip("| ").split(" | ")[1:]))
+    assert cells["SR A"].startswith("0.50 ± ") and cells["AS average"].startswith("6.00 ± ")
+    assert cells["AS B"] == "n/a" and cells["optimal AS average"] == "3.93"
