@@ -157,8 +157,10 @@ def test_greedy_evaluation_follows_the_env():
         np.testing.assert_allclose(scores[m], score_table[views[m], target[m]])
 
 
-def test_conv5x5_is_a_same_convolution():
-    x = jax.random.normal(jax.random.key(1), (2, 4, 6, 3))
+@pytest.mark.parametrize("shape", [(2, 4, 6, 3), (2, 4, 4, 3), (3, 2, 2, 4), (1, 1, 3, 2)],
+                         ids=["taps 4x6", "one matrix 4x4", "one matrix 2x2", "one matrix 1x3"])
+def test_conv5x5_is_a_same_convolution(shape):
+    x = jax.random.normal(jax.random.key(1), shape)
     conv = hist.Conv5x5(5)
     params = conv.init(jax.random.key(2), x)
     kernel, bias = params["params"]["kernel"], params["params"]["bias"] + 0.5
@@ -166,6 +168,26 @@ def test_conv5x5_is_a_same_convolution():
                                             dimension_numbers=("NHWC", "HWIO", "NHWC")) + bias
     got = conv.apply({"params": {"kernel": kernel, "bias": bias}}, x)
     np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-5)
+
+    def loss(kernel, apply):
+        return jnp.sum(jnp.sin(apply(kernel)))
+    grad = jax.grad(loss)(kernel, lambda k: conv.apply({"params": {"kernel": k, "bias": bias}}, x))
+    expected_grad = jax.grad(loss)(kernel, lambda k: jax.lax.conv_general_dilated(
+        x, k, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")) + bias)
+    np.testing.assert_allclose(grad, expected_grad, rtol=1e-4, atol=1e-4)
+
+
+def test_tap_indicator_against_a_plain_loop():
+    height, width = 3, 4
+    expected = np.zeros((12, 12, 25))
+    for oi in range(height):
+        for oj in range(width):
+            for i in range(5):
+                for j in range(5):
+                    pi, pj = oi + i - 2, oj + j - 2
+                    if 0 <= pi < height and 0 <= pj < width:
+                        expected[pi * width + pj, oi * width + oj, i * 5 + j] = 1
+    np.testing.assert_array_equal(hist.tap_indicator(height, width), expected)
 
 
 # ----------------------------------------------------------------------------------- the env rules
@@ -295,7 +317,9 @@ def test_probe_task_is_learned(method):
     config = hist.Config(method=method, conv_channels=(8, 8), lstm_size=8, embed_size=4, hidden_size=16,
                          batch_episodes=32, updates_per_chunk=300, num_chunks=1, eval_len=3)
     trainer = hist.make_train(config)
-    hparams = hist.HParams(learning_rate=1e-2)
+    # 3e-3 learns every start from each of the keys 0-7 tried; at 1e-2 one start now and then collapses
+    # onto a dead end, which a change of rounding alone can bring about
+    hparams = hist.HParams(learning_rate=3e-3)
     state, metrics = jax.jit(trainer.train)(jax.random.key(0), hparams, data)
     scores = trainer.evaluate(state, hparams, data)["scores"]
     assert float((scores[:, 1] > 0.8).mean()) == 1.0        # the right move from every start, greedily

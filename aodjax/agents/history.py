@@ -137,19 +137,45 @@ class Memory(NamedTuple):
 
 # ---------------------------------------------------------------------------------------- network
 class Conv5x5(nn.Module):
-    """A 5x5 convolution, stride 1, zero "same" padding, as the sum of its 25 shifted 1x1 convolutions
-    (matmuls): the function of nn.Conv(features, (5, 5)). XLA:CPU's kernel-gradient convolution runs
-    ~20x slower inside the while loop of a scanned training chunk; matmuls do not."""
+    """A 5x5 convolution, stride 1, zero "same" padding: the function of nn.Conv(features, (5, 5)), as
+    matmuls. XLA:CPU's kernel-gradient convolution runs ~20x slower inside the while loop of a scanned
+    training chunk; matmuls do not. On a map of at most 25 positions (the 4x4 pooled maps of the configs,
+    the 2x2 maps of the second block) it is one matmul with the [h*w*C, h*w*F] matrix of the whole
+    convolution (conv_matrix), which does no more multiply-adds than the 25 taps and copies nothing; on a
+    larger map, the sum of its 25 shifted 1x1 convolutions."""
     features: int
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:             # [B, h, w, C] -> [B, h, w, features]
         kernel = self.param("kernel", nn.initializers.lecun_normal(), (5, 5, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
-        height, width = x.shape[1:3]
+        batch, height, width, channels = x.shape
+        if height * width <= 25:
+            flat = x.reshape(batch, height * width * channels) @ conv_matrix(kernel, height, width)
+            return flat.reshape(batch, height, width, self.features) + bias
         padded = jnp.pad(x, ((0, 0), (2, 2), (2, 2), (0, 0)))
         taps = [padded[:, i:i + height, j:j + width] @ kernel[i, j] for i in range(5) for j in range(5)]
         return sum(taps) + bias
+
+
+def tap_indicator(height: int, width: int) -> np.ndarray:
+    """float32 [h*w, h*w, 25]: [p, o, 5i + j] = 1 where tap (i, j) of output position o reads input
+    position p (positions row-major), i.e. p = o + (i - 2, j - 2) inside the map."""
+    rows, cols = np.divmod(np.arange(height * width), width)
+    tap_row = rows[:, None] - rows[None, :] + 2               # [p, o]
+    tap_col = cols[:, None] - cols[None, :] + 2
+    p, o = np.nonzero((tap_row >= 0) & (tap_row < 5) & (tap_col >= 0) & (tap_col < 5))
+    indicator = np.zeros((height * width, height * width, 25), np.float32)
+    indicator[p, o, tap_row[p, o] * 5 + tap_col[p, o]] = 1.0
+    return indicator
+
+
+def conv_matrix(kernel: jax.Array, height: int, width: int) -> jax.Array:
+    """The 5x5 "same" convolution on an h x w map as one matrix [h*w*C, h*w*F] (rows (p, c), columns
+    (o, f)): kernel [5, 5, C, F] placed by tap_indicator, a matmul, so its gradient is one too."""
+    channels, features = kernel.shape[2:]
+    placed = jnp.einsum("pok,kcf->pcof", tap_indicator(height, width), kernel.reshape(25, channels, features))
+    return placed.reshape(height * width * channels, height * width * features)
 
 
 class ViewEncoder(nn.Module):
