@@ -177,6 +177,19 @@ def test_conv5x5_is_a_same_convolution(shape):
     np.testing.assert_allclose(grad, expected_grad, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("map_size", [(4, 4), (8, 8)], ids=["both blocks one matrix", "first block taps"])
+def test_encoder_matrices_made_once_encode_as_the_kernels_do(map_size):
+    """The rollout encodes with encoder_matrices made once per update: the same embeddings as the
+    encoder building its matrices itself (None for a block whose map is too large for one)."""
+    net = hist.AODNetwork(hist.Config(conv_channels=(4, 6)))
+    maps = jax.random.normal(jax.random.key(0), (3,) + map_size + (5,))
+    params = net.init(jax.random.key(1), maps[0], jnp.zeros(4), jnp.ones(6, bool), method=hist.AODNetwork.initialize)
+    matrices = hist.encoder_matrices(params, map_size)
+    assert [m is None for m in matrices] == [map_size[0] * map_size[1] > 25, False]
+    np.testing.assert_allclose(net.apply(params, maps, matrices, method=hist.AODNetwork.encode),
+                               net.apply(params, maps, method=hist.AODNetwork.encode), rtol=1e-6, atol=1e-6)
+
+
 def test_tap_indicator_against_a_plain_loop():
     height, width = 3, 4
     expected = np.zeros((12, 12, 25))

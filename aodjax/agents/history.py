@@ -146,12 +146,15 @@ class Conv5x5(nn.Module):
     features: int
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:             # [B, h, w, C] -> [B, h, w, features]
+    def __call__(self, x: jax.Array, matrix: jax.Array | None = None) -> jax.Array:
+        """x [B, h, w, C] -> [B, h, w, features]; matrix: conv_matrix of the kernel, made by the caller
+        once for many calls (encoder_matrices), else here."""
         kernel = self.param("kernel", nn.initializers.lecun_normal(), (5, 5, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
         batch, height, width, channels = x.shape
         if height * width <= 25:
-            flat = x.reshape(batch, height * width * channels) @ conv_matrix(kernel, height, width)
+            matrix = conv_matrix(kernel, height, width) if matrix is None else matrix
+            flat = x.reshape(batch, height * width * channels) @ matrix
             return flat.reshape(batch, height, width, self.features) + bias
         padded = jnp.pad(x, ((0, 0), (2, 2), (2, 2), (0, 0)))
         taps = [padded[:, i:i + height, j:j + width] @ kernel[i, j] for i in range(5) for j in range(5)]
@@ -183,11 +186,26 @@ class ViewEncoder(nn.Module):
     channels: tuple[int, ...]
 
     @nn.compact
-    def __call__(self, feature_maps: jax.Array) -> jax.Array:   # [B, h, w, 128] -> [B, E]
+    def __call__(self, feature_maps: jax.Array, matrices=None) -> jax.Array:   # [B, h, w, 128] -> [B, E]
         x = feature_maps.astype(jnp.float32)
-        for width in self.channels:
-            x = nn.max_pool(nn.relu(Conv5x5(width)(x)), (2, 2), strides=(2, 2))
+        for block, width in enumerate(self.channels):
+            matrix = None if matrices is None else matrices[block]
+            x = nn.max_pool(nn.relu(Conv5x5(width)(x, matrix)), (2, 2), strides=(2, 2))
         return x.reshape(x.shape[0], -1)
+
+
+def encoder_matrices(params: dict, map_size: tuple[int, int]) -> tuple:
+    """conv_matrix of each block's kernel on the map it sees (map_size, then halved by each 2x2 max-pool;
+    None where the map is too large for one matrix): made once, outside a loop that encodes a view at
+    each step, so the loop does not rebuild it (XLA does not hoist an op that enlarges its input)."""
+    blocks = params["params"]["pi_img"]
+    height, width = map_size
+    matrices = []
+    for block in range(len(blocks)):
+        kernel = blocks[f"Conv5x5_{block}"]["kernel"]
+        matrices.append(conv_matrix(kernel, height, width) if height * width <= 25 else None)
+        height, width = height // 2, width // 2
+    return tuple(matrices)
 
 
 class AODNetwork(nn.Module):
@@ -206,8 +224,8 @@ class AODNetwork(nn.Module):
         self.pi_act_hidden = nn.Dense(c.hidden_size)                    # Eq. 6
         self.pi_act_scores = nn.Dense(NUM_MOVES)
 
-    def encode(self, feature_maps: jax.Array) -> jax.Array:
-        return self.pi_img(feature_maps)
+    def encode(self, feature_maps: jax.Array, matrices=None) -> jax.Array:
+        return self.pi_img(feature_maps, matrices)
 
     def __call__(self, past_embeddings, past_moves, embedding, box, mask) -> jax.Array:
         parts = [embedding, nn.relu(self.pi_box(box)), nn.relu(self.pi_space(mask.astype(jnp.float32)))]
@@ -391,8 +409,8 @@ def make_train(config: Config) -> Trainer:
     h = config.history_len
     total_updates = config.num_chunks * config.updates_per_chunk
 
-    def encode(params, feature_maps):
-        return net.apply(params, feature_maps, method=AODNetwork.encode)
+    def encode(params, feature_maps, matrices=None):
+        return net.apply(params, feature_maps, matrices, method=AODNetwork.encode)
 
     def standardised_maps(data, views):
         """The feature maps of `views`, standardised per channel with the task set's statistics."""
@@ -418,8 +436,10 @@ def make_train(config: Config) -> Trainer:
         """aodjax.agents.baselines.Policy of the network: each view encoded once, its embedding cached in
         the memory; extras = (the move drawn, the observed box: the one input the env draws at random, ODA,
         and log pi of the move drawn: update checks the gradient pass against it)."""
+        matrices = encoder_matrices(params, data["features"].shape[1:3])
+
         def act(memory: Memory, key, obs: aod.Obs, t):
-            embedding = encode(params, standardised_maps(data, obs.view[None]))[0]
+            embedding = encode(params, standardised_maps(data, obs.view[None]), matrices)[0]
             slot = jnp.arange(memory.moves.shape[0])       # (selects, not scatters: fast under vmap)
             memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
                             jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
