@@ -1,10 +1,12 @@
-"""bench/tam's FLOP accounting: the update's analytic count and the matmuls-alone ceiling it is shown beside."""
+"""bench/tam's FLOP accounting (the update's analytic count, the matmuls-alone ceiling shown beside it) and the
+benchmarks' side-by-side timer."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from experiments.bench import tam as bench
+from experiments.bench.timing import median_times
 
 
 def test_update_flops_counts_forward_target_heads_and_backward():
@@ -30,5 +32,5 @@ def test_dots_alone_is_the_forward_and_gradient_matmul_chain():
 
 def test_median_times_calls_each_function_once_per_round_after_a_warm_up():
     calls = []
-    medians = bench._median_times((lambda: calls.append("a"), lambda: calls.append("b")), repeats=3)
+    medians = median_times((lambda: calls.append("a"), lambda: calls.append("b")), repeats=3)
     assert calls == ["a", "b"] * 4 and len(medians) == 2 and all(m >= 0 for m in medians)

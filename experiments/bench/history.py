@@ -1,8 +1,8 @@
 """Benchmark `history_train`: training episodes per second of the history AOD agent (Ours3).
 
-Ours: `jit(vmap(Trainer.chunk))` over 1 and over 8 seeds. Reference, measured in the same run: the same
-policy and chunk, jitted for one seed, called once per seed in a Python loop (how seeds are run without
-vmap). Both on the synthetic bundle's pooled maps when it exists, else on a random graph of the same
+Ours: `jit(vmap(Trainer.chunk))` over 1 and over 8 seeds. Reference, measured in the same run, in turn
+with ours in every round (experiments.bench.timing): the same policy and chunk, jitted for one seed,
+called once per seed in a Python loop (how seeds are run without vmap). Both on the synthetic bundle's pooled maps when it exists, else on a random graph of the same
 feature shape. Also Table I's updates (3 splits x 4 learned methods x 5 seeds) timed at the measured
 Ours3 8-seed rate: not Table I's training time, since each method trains at its own rate (RM has no
 LSTM, Ours2 encodes its fictional views again in the gradient pass) and compilation and test episodes
@@ -11,7 +11,6 @@ come on top; the issue's budget (20 minutes on 2 cores) is beside it.
 
 from __future__ import annotations
 
-import time
 import tomllib
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from aodjax.agents import history
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
+from experiments.bench.timing import median_times
 
 BUNDLE = Path("data/bundles/synthetic-avd")
 TABLE1_CONFIG = Path("experiments/configs/history_table1.toml")     # the agent, map size and updates of Table I
@@ -60,18 +60,9 @@ def bench_data(pooled: tuple[int, int], views: int = 600):
     return history.make_data(env, history.pool_feature_maps(maps, pooled), (tasks[0][:8], tasks[1][:8]))
 
 
-def _median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
-
-
 def main(quick: bool = False) -> dict:
     updates = 2 if quick else 10
-    repeats = 2 if quick else 3
+    repeats = 3 if quick else 7
     agent, pooled, table1_updates = table1_settings()
     config = history.Config(**{**agent, "method": "Ours3", "updates_per_chunk": updates})
     trainer = history.make_train(config)
@@ -79,22 +70,21 @@ def main(quick: bool = False) -> dict:
     hparams = history.HParams()
     episodes_per_chunk = updates * config.batch_episodes
 
-    def vmapped_rate(seeds: int) -> float:
+    def vmapped(seeds: int):
         keys = jax.random.split(jax.random.key(0), seeds)
         batched = jax.tree.map(lambda x: jnp.full((seeds,), x), hparams)
         state = jax.jit(jax.vmap(trainer.init, (0, 0, None)))(keys, batched, data)
         chunk = jax.jit(jax.vmap(trainer.chunk, (0, 0, None)))
-        jax.block_until_ready(chunk(state, batched, data))                     # compile
-        return seeds * episodes_per_chunk / _median_time(lambda: chunk(state, batched, data), repeats)
-
-    rate_1, rate_8 = vmapped_rate(1), vmapped_rate(8)
+        return lambda: jax.block_until_ready(chunk(state, batched, data))
 
     # Reference: one seed at a time, the same jitted chunk, a Python loop over the 8 seeds.
     chunk = jax.jit(trainer.chunk)
     states = [trainer.init(k, hparams, data) for k in jax.random.split(jax.random.key(0), 8)]
-    jax.block_until_ready(chunk(states[0], hparams, data))
-    loop_rate = 8 * episodes_per_chunk / _median_time(
-        lambda: [chunk(s, hparams, data) for s in states], repeats)
+    seconds_1, seconds_8, loop_seconds = median_times(
+        (vmapped(1), vmapped(8), lambda: jax.block_until_ready([chunk(s, hparams, data) for s in states])),
+        repeats)
+    rate_1, rate_8 = episodes_per_chunk / seconds_1, 8 * episodes_per_chunk / seconds_8
+    loop_rate = 8 * episodes_per_chunk / loop_seconds
 
     table1_at_ours3_rate_s = 3 * 4 * 5 * table1_updates * config.batch_episodes / rate_8
     entry = record_bench("history_train", rate_8, loop_rate, "episodes/s",

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import time
@@ -36,6 +35,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from experiments.bench.timing import median_times
 
 BUNDLE = Path("data/bundles/synthetic-avd")
 FEATURE_DIM = 512
@@ -61,21 +62,7 @@ def bench_inputs():
 
 
 def _median_time(fn, repeats: int) -> float:
-    return _median_times((fn,), repeats)[0]
-
-
-def _median_times(fns, repeats: int) -> tuple[float, ...]:
-    """Median seconds of each fn over `repeats` rounds, the fns called in turn within a round (side by
-    side, so a slow spell of the shared machine falls on all of them); one warm-up call each."""
-    for fn in fns:
-        fn()
-    times = [[] for _ in fns]
-    for _ in range(repeats):
-        for fn, fn_times in zip(fns, times):
-            start = time.perf_counter()
-            fn()
-            fn_times.append(time.perf_counter() - start)
-    return tuple(statistics.median(t) for t in times)
+    return median_times((fn,), repeats)[0]
 
 
 # ------------------------------------------------------------------------------------- ours (worker)
@@ -162,7 +149,7 @@ def worker(quick: bool) -> dict:
         def run_dots():
             holder["kernel"] = dots(holder["kernel"], rows)
             jax.block_until_ready(holder["kernel"])
-        seconds, dot_seconds = _median_times((run_updates, run_dots), repeats)
+        seconds, dot_seconds = median_times((run_updates, run_dots), repeats)
         out["update"].append({"seeds": seeds, "updates": updates, "seconds": seconds,
                               "flops_per_update_analytic": flops,
                               # a sharded program's cost analysis counts one device's share; it adds
