@@ -2,11 +2,12 @@
 
 Ours: `jit(vmap(Trainer.chunk))` over 1 and over 8 seeds. Reference, measured in the same run, in turn
 with ours in every round (experiments.bench.timing): the same policy and chunk, jitted for one seed,
-called once per seed in a Python loop (how seeds are run without vmap). Both on the synthetic bundle's pooled maps when it exists, else on a random graph of the same
-feature shape. Also Table I's updates (3 splits x 4 learned methods x 5 seeds) timed at the measured
-Ours3 8-seed rate: not Table I's training time, since each method trains at its own rate (RM has no
-LSTM, Ours2 encodes its fictional views again in the gradient pass) and compilation and test episodes
-come on top; the issue's budget (20 minutes on 2 cores) is beside it.
+called once per seed in a Python loop (how seeds are run without vmap). Both on the synthetic bundle's
+pooled maps when it exists, else on a random graph of the same feature shape. Also Table I's updates
+(3 splits x 4 learned methods x 5 seeds) timed at the measured Ours3 8-seed rate: not Table I's training
+time, since each method trains at its own rate (RM has no LSTM, Ours2 encodes its fictional views again
+in the gradient pass) and compilation and test episodes come on top; the issue's budget (20 minutes on
+2 cores) is beside it.
 """
 
 from __future__ import annotations
