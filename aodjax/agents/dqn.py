@@ -68,8 +68,8 @@ from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import no_undo_moves
 from aodjax.envs import aod
 from aodjax.gmes import exclusion_counts, graph_gmes
-from aodjax.metrics import spl_terms
 from aodjax.graph import ViewGraph
+from aodjax.metrics import spl_terms
 from aodjax.oracle import optimal_steps
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
 from aodjax.trainer import Trainer

@@ -138,11 +138,11 @@ class Memory(NamedTuple):
 # ---------------------------------------------------------------------------------------- network
 class Conv5x5(nn.Module):
     """A 5x5 convolution, stride 1, zero "same" padding: the function of nn.Conv(features, (5, 5)), as
-    matmuls. XLA:CPU's kernel-gradient convolution runs ~20x slower inside the while loop of a scanned
-    training chunk; matmuls do not. On a map of at most 25 positions (the 4x4 pooled maps of the configs,
-    the 2x2 maps of the second block) it is one matmul with the [h*w*C, h*w*F] matrix of the whole
-    convolution (conv_matrix), which does no more multiply-adds than the 25 taps and copies nothing; on a
-    larger map, the sum of its 25 shifted 1x1 convolutions."""
+    matmuls: XLA:CPU's kernel-gradient convolution is slow inside the while loop of a scanned training
+    chunk (a one-off comparison, not a project command), matmuls are not. On a map where one_matrix holds
+    (the 4x4 pooled maps of the configs, the 2x2 maps of the second block) it is one matmul with the
+    [h*w*C, h*w*F] matrix of the whole convolution (conv_matrix), which copies no input; on a larger map,
+    the sum of its 25 shifted 1x1 convolutions."""
     features: int
 
     @nn.compact
@@ -152,13 +152,19 @@ class Conv5x5(nn.Module):
         kernel = self.param("kernel", nn.initializers.lecun_normal(), (5, 5, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
         batch, height, width, channels = x.shape
-        if height * width <= 25:
+        if one_matrix(height, width):
             matrix = conv_matrix(kernel, height, width) if matrix is None else matrix
             flat = x.reshape(batch, height * width * channels) @ matrix
             return flat.reshape(batch, height, width, self.features) + bias
         padded = jnp.pad(x, ((0, 0), (2, 2), (2, 2), (0, 0)))
         taps = [padded[:, i:i + height, j:j + width] @ kernel[i, j] for i in range(5) for j in range(5)]
         return sum(taps) + bias
+
+
+def one_matrix(height: int, width: int) -> bool:
+    """Whether a 5x5 convolution on an h x w map runs as one matmul (conv_matrix): at most 25 positions,
+    where its (h*w)^2 multiply-adds per channel pair are no more than the taps' 25 * h*w."""
+    return height * width <= 25
 
 
 def tap_indicator(height: int, width: int) -> np.ndarray:
@@ -203,7 +209,7 @@ def encoder_matrices(params: dict, map_size: tuple[int, int]) -> tuple:
     matrices = []
     for block in range(len(blocks)):
         kernel = blocks[f"Conv5x5_{block}"]["kernel"]
-        matrices.append(conv_matrix(kernel, height, width) if height * width <= 25 else None)
+        matrices.append(conv_matrix(kernel, height, width) if one_matrix(height, width) else None)
         height, width = height // 2, width // 2
     return tuple(matrices)
 
