@@ -22,19 +22,19 @@ setup-bench: setup
 	$(VENV)/bin/pip install -q -e '.[dev,bench]'
 
 precompute: setup
-	$(PY) -m aodjax.cli precompute
+	$(PY) -m experiments.cli precompute
 
 train-all: setup
-	$(PY) -m aodjax.cli train-all
+	$(PY) -m experiments.cli train-all
 
 test: setup
 	$(PY) -m pytest
 
 bench: setup
-	$(PY) -m aodjax.cli bench
+	$(PY) -m experiments.cli bench
 
 report: setup
-	$(PY) -m aodjax.cli report
+	$(PY) -m experiments.cli report
 
 # Generated results only: the per-task cache of the experiments (results/cache); results/bench.json and the
 # committed results files stay.

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import types
 import typing
 from pathlib import Path
 
@@ -82,7 +83,7 @@ def _matches(value, expected) -> bool:
     if expected is None or expected is typing.Any:
         return True
     origin = typing.get_origin(expected)
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+    if origin in (typing.Union, types.UnionType):
         return any(_matches(value, arg) for arg in typing.get_args(expected))
     if origin is typing.Literal:
         return value in typing.get_args(expected)

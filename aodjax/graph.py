@@ -8,15 +8,13 @@ aodjax/. Views are numbered 0..N-1 over all scans together; instances by their A
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from aodjax.actions import NUM_MOVES
+from aodjax.atomic import save_npz_atomic
 
 GRAPH_FORMAT_VERSION = 1
 
@@ -80,23 +78,14 @@ class ViewGraph:
 
     # ---------------------------------------------------------------- bundle
     def save(self, path: str | os.PathLike) -> None:
-        """Write the graph as one .npz, atomically (temporary file + rename)."""
+        """Write the graph as one .npz, atomically."""
         path = Path(path)
         arrays = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         arrays["image_size"] = np.asarray(self.image_size, np.int32)
         for name in ("scan_names", "image_names", "instance_names"):
             arrays[name] = np.asarray(arrays[name], dtype=np.str_)
         arrays["format_version"] = np.asarray(GRAPH_FORMAT_VERSION)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        save_npz_atomic(path, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ViewGraph":
@@ -121,37 +110,3 @@ class ViewGraph:
         graph = cls(**data)
         graph.validate(str(path))
         return graph
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    write_bytes_atomic(path, text.encode())
-
-
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """To a temporary file in the same folder, then rename: readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes owner-only files; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_json_atomic(path: str | os.PathLike, obj) -> None:
-    """Strict JSON (what any parser reads): a non-finite number (NaN: no success, one seed) becomes null."""
-    write_text_atomic(path, json.dumps(_finite_or_null(obj), indent=2, allow_nan=False) + "\n")
-
-
-def _finite_or_null(obj):
-    if isinstance(obj, dict):
-        return {k: _finite_or_null(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite_or_null(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

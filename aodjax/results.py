@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aodjax.graph import write_bytes_atomic, write_json_atomic
+from aodjax.atomic import write_bytes_atomic, write_json_atomic
 
 RESULTS_DIR = Path(os.environ.get("AODJAX_RESULTS", "results"))
 
@@ -34,6 +34,14 @@ def row(method: str, metric: str, per_seed, **where) -> dict:
     values = [float(v) for v in np.asarray(per_seed, np.float64).ravel()]
     return {"method": method, **where, "metric": metric, "mean": mean, "ci95": ci,
             "n": int(np.isfinite(values).sum()), "per_seed": values}
+
+
+STATISTICS = ("mean", "ci95", "n", "per_seed")
+
+
+def row_key(r: dict) -> tuple:
+    """What a row is about (method, metric, scan, step, ...): everything but its statistics, hashable."""
+    return tuple(sorted((k, json.dumps(v)) for k, v in r.items() if k not in STATISTICS))
 
 
 def versions() -> dict:

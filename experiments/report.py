@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import datetime
-import importlib
 import json
 from pathlib import Path
 
-from aodjax.graph import write_text_atomic
+from aodjax.atomic import write_text_atomic
 from aodjax.results import machine, read_experiment, versions
-from experiments.run import RUNNER_MODULES
+from experiments.germs.report import report_section as germs_section
+from experiments.history.report import report_section as history_section
+from experiments.tam.report import report_section as tam_section
 
 PAPER_TITLES = {
     "TAM": "TAM: DQN active object detection with a training algorithm based on memory (Liu et al. 2023)",
     "history": "History-based active object detection network (Ye et al.)",
     "GERMS": "Deep Q-learning for active object recognition on GERMS (Malmir et al. 2015)",
 }
+REPORT_SECTIONS = {"TAM": tam_section, "history": history_section, "GERMS": germs_section}
 
 
 def _results(results_dir: Path) -> list[dict]:
@@ -66,14 +68,9 @@ def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
 def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict] | None = None) -> Path:
     results_dir = Path(results_dir)
     parts = [header(results_dir, data_metas or {})]
-    for paper, module_name in RUNNER_MODULES.items():
+    for paper, section in REPORT_SECTIONS.items():
         parts.append(f"## {PAPER_TITLES[paper]}\n")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as e:
-            parts.append(f"_Not available: {e}._\n")
-            continue
-        parts.append(module.report_section(results_dir).rstrip() + "\n")
+        parts.append(section(results_dir).rstrip() + "\n")
     bench = results_dir / "bench.json"
     if bench.is_file():
         parts.append("## Benchmarks\n\n" + bench_table(json.loads(bench.read_text())) + "\n")

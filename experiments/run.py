@@ -2,22 +2,24 @@
 
 from __future__ import annotations
 
-import importlib
-import json
 import time
 from pathlib import Path
 
 from aodjax.config import ConfigError, load_config
-from aodjax.graph import write_json_atomic
-from aodjax.results import mean_ci95, read_experiment
+from aodjax.atomic import write_json_atomic
+from aodjax.results import mean_ci95, read_experiment, row_key
+from experiments.germs.runners import EXPERIMENTS as GERMS_EXPERIMENTS
+from experiments.history.runners import EXPERIMENTS as HISTORY_EXPERIMENTS
+from experiments.tam.runners import EXPERIMENTS as TAM_EXPERIMENTS
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-RUNNER_MODULES = {"TAM": "experiments.tam", "history": "experiments.history", "GERMS": "experiments.germs"}
+# [experiment] paper -> {[experiment] runner -> function(cfg, out_dir) -> results file}, in train-all order
+RUNNERS = {"TAM": TAM_EXPERIMENTS, "history": HISTORY_EXPERIMENTS, "GERMS": GERMS_EXPERIMENTS}
 
 
 def experiment_configs(config_dir: str | Path = CONFIG_DIR) -> list[Path]:
     """Every config in the folder, TAM first, then history, then GERMS (the order of make train-all)."""
-    order = {paper: i for i, paper in enumerate(RUNNER_MODULES)}
+    order = {paper: i for i, paper in enumerate(RUNNERS)}
     paths = sorted(Path(config_dir).glob("*.toml"))
     return sorted(paths, key=lambda p: (order[load_config(p)["experiment"]["paper"]], p.name))
 
@@ -39,14 +41,14 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     cfg["run"]["resume"] = resume
     cfg["run"]["checkpoint_dir"] = None if checkpoint_root is None else str(Path(checkpoint_root) / f"{name}{suffix}")
     cfg["run"]["results_name"] = name + suffix
-    module = importlib.import_module(RUNNER_MODULES[cfg["experiment"]["paper"]])
+    experiments = RUNNERS[cfg["experiment"]["paper"]]
     runner = cfg["experiment"]["runner"]
-    if runner not in module.EXPERIMENTS:
+    if runner not in experiments:
         raise ConfigError(f"{path}: [experiment] runner = {runner!r} is not one of "
-                          f"{', '.join(sorted(module.EXPERIMENTS))}")
+                          f"{', '.join(sorted(experiments))}")
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    written = module.EXPERIMENTS[runner](cfg, Path(out_dir))
+    written = experiments[runner](cfg, Path(out_dir))
     print(f"{name}: {time.perf_counter() - start:.1f} s -> {written}")
     return Path(written)
 
@@ -64,9 +66,7 @@ def merge_slices(paths: list[str | Path], out: str | Path) -> Path:
     merged_rows: dict[tuple, dict] = {}
     for doc in docs:
         for row in doc["rows"]:
-            key = tuple(sorted((k, json.dumps(v)) for k, v in row.items()
-                               if k not in ("mean", "ci95", "n", "per_seed")))
-            target = merged_rows.setdefault(key, {**row, "per_seed": []})
+            target = merged_rows.setdefault(row_key(row), {**row, "per_seed": []})
             target["per_seed"] = target["per_seed"] + list(row["per_seed"])
     rows = []
     for row in merged_rows.values():

@@ -23,6 +23,7 @@ import scipy.io
 from scipy.spatial.transform import Rotation
 
 from aodjax.actions import MAT_FIELDS, MOVES, NUM_MOVES
+from aodjax.atomic import write_text_atomic
 from aodjax.graph import ViewGraph
 
 INSTANCE_MAP_FILE = "instance_id_map.txt"
@@ -370,15 +371,7 @@ def write_instance_map(root: str | os.PathLike, names_by_id: dict[int, str]) -> 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     text = "".join(f"{names_by_id[i]} {i}\n" for i in sorted(names_by_id))
-    fd, tmp = tempfile.mkstemp(dir=root, prefix=INSTANCE_MAP_FILE, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; the dataset is for everyone
-        os.replace(tmp, root / INSTANCE_MAP_FILE)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(root / INSTANCE_MAP_FILE, text)
 
 
 def _write_mat(path: Path, contents: dict) -> None:

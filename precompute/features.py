@@ -24,7 +24,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -33,6 +32,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+from aodjax.atomic import save_npz_atomic
 from aodjax.graph import ViewGraph
 from precompute.avd_io import DEPTH_DIR, RGB_DIR, depth_name
 from precompute.backbones import Backbone
@@ -196,24 +196,13 @@ def extract_chunks(root, graph: ViewGraph, extractor: Extractor, out_dir, progre
         for i, start in enumerate(todo):
             inputs = [future.result() for future in pending]
             pending = submit(todo[i + 1]) if i + 1 < len(todo) else []
-            _save_atomic(_chunk_path(folder, start), extractor.chunk_arrays(inputs))
+            save_npz_atomic(_chunk_path(folder, start), **extractor.chunk_arrays(inputs))
             bar.update(len(inputs))
     return folder
 
 
 def _chunk_path(folder: Path, start: int) -> Path:
     return folder / f"chunk_{start:07d}.npz"
-
-
-def _save_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def assemble(folder: Path, num_views: int, chunk_views: int, outputs: dict[str, Path]) -> dict[str, np.ndarray]:

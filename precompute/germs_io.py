@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aodjax.atomic import atomic_file
 from aodjax.envs.germs import ARMS, PAD_POSE, TICKS_PER_TURN, TrackSet
 
 SPLITS = ("train", "val", "test")
@@ -186,11 +187,8 @@ def write_germs_pickle(path: str | os.PathLike, x: np.ndarray, p: np.ndarray, y:
                        obj2label: dict[str, int]) -> Path:
     """Write (x, p, y, t, obj2label) in the public format (pickle protocol 2, readable by Python 2), atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     data = (np.asarray(x, np.float32), np.asarray(p, np.int32), np.asarray(y, np.int32),
             np.asarray(t, np.int32), {str(k): int(v) for k, v in obj2label.items()})
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
+    with atomic_file(path) as f:
         pickle.dump(data, f, protocol=2)
-    os.replace(tmp, path)
     return path

@@ -16,8 +16,6 @@ ResNet-50 at 224 (4.1 GMAC) would take ~10x longer. The other backbones default 
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,7 +23,7 @@ import numpy as np
 
 from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, META_FILE, SCORES_FILE,
                            SPATIAL_FILE, features_file, file_record)
-from aodjax.graph import write_json_atomic
+from aodjax.atomic import save_npy_atomic, write_json_atomic
 from aodjax.results import versions
 from precompute.avd_io import read_avd
 from precompute.backbones import load_backbone
@@ -109,7 +107,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         trained_on = {"source": "scan crops", "scans": list(detector_train_scans), "crops": int(rows.sum())}
     probabilities = trained.probabilities(crop_features)
     scores = true_class_scores(probabilities, graph.visible)
-    _save_npy_atomic(out_dir / SCORES_FILE, scores)
+    save_npy_atomic(out_dir / SCORES_FILE, scores)
     labelled = graph.labelled()
     detector_meta = {
         "model": "logistic regression" if detector.hidden == 0 else f"MLP, hidden {detector.hidden}",
@@ -151,15 +149,3 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     write_json_atomic(out_dir / META_FILE, meta)
     remove_partial(out_dir)
     return out_dir / META_FILE
-
-
-def _save_npy_atomic(path: Path, array: np.ndarray) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, array)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -8,7 +8,7 @@ from typing import Literal
 
 import pytest
 
-from aodjax import cli
+from experiments import cli
 from aodjax.config import ConfigError, dataclass_from_table, load_config
 from aodjax.results import mean_ci95, read_experiment, row, write_experiment
 from experiments.run import merge_slices

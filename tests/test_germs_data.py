@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from aodjax.config import ConfigError
-from experiments.germs import DataSettings, load_data
+from experiments.germs.runners import load_data
+from experiments.germs.settings import DataSettings
 from precompute.germs_io import write_germs_pickle
 from precompute.synth.germs_render import BUILD_MARKER, NotASyntheticFolder, claim_beliefs_folder
 

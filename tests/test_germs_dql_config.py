@@ -6,7 +6,7 @@ import pytest
 
 from aodjax.agents import dql
 from aodjax.config import ConfigError, load_config
-from experiments.germs import accuracy_curves
+from experiments.germs.runners import accuracy_curves
 
 HEADER = '[experiment]\nname = "germs_bad"\npaper = "GERMS"\nrunner = "fig7"\n[run]\nseeds = 2\n'
 

@@ -6,7 +6,9 @@ import types
 import numpy as np
 
 from aodjax.results import row
-from experiments.germs import METHODS, report_section, training_rows
+from experiments.germs.report import report_section
+from experiments.germs.runners import training_rows
+from experiments.germs.settings import METHODS
 
 
 def test_training_rows_per_arm_and_chunk_over_seeds():

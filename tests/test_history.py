@@ -15,7 +15,9 @@ from aodjax.config import ConfigError, load_config
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import row, write_experiment
-from experiments import history as history_experiments
+from experiments.history import report as history_report
+from experiments.history import runners as history_runners
+from experiments.history.settings import read_settings
 
 
 def make_graph(next_view: np.ndarray, visible: np.ndarray) -> ViewGraph:
@@ -435,7 +437,7 @@ def test_history_config_rejects_keys_the_tables_set(tmp_path, line, key):
     path = tmp_path / "history_bad.toml"
     path.write_text(text)
     with pytest.raises(ConfigError, match=rf"history_bad\.toml: \[agent\] {key} ") as err:
-        history_experiments.settings(load_config(path))
+        read_settings(load_config(path))
     assert "\n" not in str(err.value)
 
 
@@ -443,18 +445,18 @@ def test_results_cache_key_follows_the_sweep_and_trainer_sources(tmp_path, monke
     """The cached per-task results are keyed by the source of the code that makes them, the sweep's
     seeding and chunk loop included: editing any of those files is a new key."""
     import types
-    names = {path.name for path in history_experiments.RESULT_SOURCES}
+    names = {path.name for path in history_runners.RESULT_SOURCES}
     assert {"history.py", "aod.py", "baselines.py", "sweep.py", "trainer.py"} <= names
-    s = history_experiments.settings(load_config("experiments/configs/history_table1.toml"))
+    s = read_settings(load_config("experiments/configs/history_table1.toml"))
     bundle = types.SimpleNamespace(meta={"files": {}, "spatial": None})
     sources = [tmp_path / "a.py", tmp_path / "b.py"]
     for path in sources:
         path.write_text("x = 1\n")
-    monkeypatch.setattr(history_experiments, "RESULT_SOURCES", tuple(sources))
-    before = history_experiments._cache_key(s, "Ours3", bundle)
-    assert history_experiments._cache_key(s, "Ours3", bundle) == before
+    monkeypatch.setattr(history_runners, "RESULT_SOURCES", tuple(sources))
+    before = history_runners._cache_key(s, "Ours3", bundle)
+    assert history_runners._cache_key(s, "Ours3", bundle) == before
     sources[1].write_text("x = 2\n")
-    assert history_experiments._cache_key(s, "Ours3", bundle) != before
+    assert history_runners._cache_key(s, "Ours3", bundle) != before
 
 
 def test_table2_report_puts_score_given_success_beside_the_paper(tmp_path):
@@ -469,7 +471,7 @@ def test_table2_report_puts_score_given_success_beside_the_paper(tmp_path):
                                    ("unknown", "APL", 7.22), ("unknown", "score", 0.9319))]
     write_experiment("history_table2", {"paper": "history", "seeds": 2, "rows": rows, "published": published},
                      tmp_path)
-    text = history_experiments.report_section(tmp_path)
+    text = history_report.report_section(tmp_path)
     line = next(x for x in text.splitlines() if x.startswith("| RM |")).split(" | ")
     half = 12.706205 * np.std([0.91, 0.93], ddof=1) / np.sqrt(2)
     assert line[2] == f"0.920 ± {half:.3f} / 0.929"              # score given success, known / published

@@ -1,9 +1,11 @@
-"""The TAM experiment runners' config checks (experiments/tam.py): one-line errors naming file and key."""
+"""The TAM experiment runners' config checks (experiments/tam/): one-line errors naming file and key."""
 
 import pytest
 
 from aodjax.config import ConfigError
-from experiments import tam
+from experiments.tam.report import methods_table_lines
+from experiments.tam.runners import EXPERIMENTS
+from experiments.tam.settings import RUNNER_SWEEP_KEYS, read_settings
 
 
 def cfg(runner="table3", sweep=None, hparams=None):
@@ -25,14 +27,14 @@ def cfg(runner="table3", sweep=None, hparams=None):
 ])
 def test_impossible_sweeps_and_hparams_are_one_line_errors(runner, sweep, hparams, message):
     with pytest.raises(ConfigError, match=message) as err:
-        tam._settings(cfg(runner, sweep, hparams))
+        read_settings(cfg(runner, sweep, hparams))
     assert "\n" not in str(err.value) and str(err.value).startswith("exp.toml")
 
 
 def test_every_runner_declares_its_sweep_keys():
-    assert set(tam.RUNNER_SWEEP_KEYS) == set(tam.EXPERIMENTS)
-    for runner, (keys, required) in tam.RUNNER_SWEEP_KEYS.items():
-        tam._settings(cfg(runner, {key: value for key, value in
+    assert set(RUNNER_SWEEP_KEYS) == set(EXPERIMENTS)
+    for runner, (keys, required) in RUNNER_SWEEP_KEYS.items():
+        read_settings(cfg(runner, {key: value for key, value in
                                    {"oda": [0.8], "state_spaces": ["rgb+box"]}.items() if key in required}))
 
 
@@ -48,7 +50,7 @@ def test_methods_table_cells_intervals_and_the_bare_optimal_path():
              row("TAM", "SPL", [0.2, 0.3], scan="average", budget=100),
              row("TAM", "optimal_AS", [3.93, 3.93], scan="average")]
     doc = {"rows": rows, "dataset": {"scans_test": scans}, "budget": 100}
-    header, _, line = tam._methods_table(doc, "method", ["TAM"])
+    header, _, line = methods_table_lines(doc, "method", ["TAM"])
     cells = dict(zip(header.strip("| ").split(" | ")[1:], line.strip("| ").split(" | ")[1:]))
     assert cells["SR A"].startswith("0.50 ± ") and cells["AS average"].startswith("6.00 ± ")
     assert cells["AS B"] == "n/a" and cells["optimal AS average"] == "3.93"

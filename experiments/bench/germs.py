@@ -94,7 +94,7 @@ def worker(quick: bool) -> dict:
     result = run_sweep(trainer, data, [hparams], list(range(SEEDS)),
                        on_chunk=lambda done, total: laps.append(clock.lap()) if done else clock.lap())
     jax.block_until_ready(result.state.params)
-    sweep_total = whole.lap()              # the span experiments/germs.py times: all of run_sweep
+    sweep_total = whole.lap()              # the span experiments/germs/runners.py times: all of run_sweep
     steady = laps[1:-1] or laps[-1:]
     sweep_wall = statistics.median(w for w, _ in steady)
     sweep_cpu = statistics.median(c for _, c in steady)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -38,7 +37,7 @@ import numpy as np
 import pybullet as p
 from tqdm import tqdm
 
-from aodjax.graph import write_json_atomic
+from aodjax.atomic import write_bytes_atomic, write_json_atomic
 from precompute import avd_io
 from precompute.synth import avd_homes, catalog
 from precompute.synth.avd_homes import Placement, Rect, ScanLayout
@@ -447,9 +446,7 @@ def write_contact_sheet(root: Path, scans: list[str], objects_root: Path, path: 
     tiles = [cv2.resize(t, (w, h)) for t in tiles]
     tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % columns)
     rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    cv2.imwrite(str(tmp), np.vstack(rows))
-    os.replace(tmp, path)
+    write_bytes_atomic(path, cv2.imencode(".png", np.vstack(rows))[1].tobytes())
 
 
 def _draw(image: np.ndarray, boxes, caption: str) -> np.ndarray:

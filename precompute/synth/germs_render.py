@@ -55,7 +55,7 @@ import pybullet_data
 from tqdm import tqdm
 
 from aodjax.envs.germs import ARMS, TICKS_PER_TURN
-from aodjax.graph import write_json_atomic
+from aodjax.atomic import save_npz_atomic, write_json_atomic
 from precompute.germs_io import SPLITS, pickle_name, write_germs_pickle
 
 MEMBERS = ("plain", "dark", "light")     # colour of the recessed plate: the object's own, dark, light
@@ -329,9 +329,7 @@ def _render_one(args) -> int:
     if "scene" not in _WORKER:
         _WORKER["scene"] = Scene(config)
     track = _WORKER["scene"].render_track(obj, spec)
-    tmp = out_file.with_name(f".{out_file.stem}.tmp{os.getpid()}.npz")
-    np.savez(tmp, **track)
-    os.replace(tmp, out_file)
+    save_npz_atomic(out_file, **track)
     return spec["track"]
 
 

@@ -1,4 +1,4 @@
-"""The `aodjax` command: precompute, train, sweep, merge, eval, report, bench, train-all.
+"""The `aodjax` command: precompute, train, sweep, merge, eval, report, compare, bench, train-all.
 
 Every subcommand prints one clear line and exits with status 2 on bad input (a wrong path, a config
 with an unknown key, a bundle from another version) instead of a traceback; AODJAX_DEBUG=1 shows it.
@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib
 import os
-import pkgutil
 import sys
 import time
 from pathlib import Path
@@ -123,6 +121,14 @@ def report(args) -> None:
     print(write_report(args.out, data_metas()))
 
 
+def compare(args) -> int:
+    from experiments.compare import compare_folders
+    differences, files = compare_folders(args.before, args.after, args.rtol, args.only)
+    print("\n".join(differences) if differences else
+          f"{files} results files: every per_seed value of {args.after} equals {args.before}'s")
+    return 1 if differences else 0
+
+
 def data_metas() -> dict[str, dict]:
     import json
     metas = {}
@@ -133,15 +139,24 @@ def data_metas() -> dict[str, dict]:
 
 
 # ---------------------------------------------------------------------------------------- bench
+def bench_mains() -> dict:
+    """The benchmarks of `aodjax bench`, in the order they run: name -> main(quick)."""
+    from experiments.bench import env, features, germs, history, tam
+    return {"env": env.main, "features": features.main, "germs": germs.main, "history": history.main,
+            "tam": tam.main}
+
+
 def bench(args) -> None:
     import json
 
-    import experiments.bench as bench_pkg
     from experiments.report import bench_table
-    names = [m.name for m in pkgutil.iter_modules(bench_pkg.__path__)]
-    for name in args.only or names:
+    mains = bench_mains()
+    unknown = [name for name in args.only or () if name not in mains]
+    if unknown:
+        raise ValueError(f"--only {unknown[0]!r} is not a benchmark; the benchmarks: {', '.join(mains)}")
+    for name in args.only or mains:
         print(f"\n=== bench {name}", flush=True)
-        importlib.import_module(f"experiments.bench.{name}").main(quick=args.quick)
+        mains[name](quick=args.quick)
     path = Path(os.environ.get("AODJAX_RESULTS", "results")) / "bench.json"
     if path.is_file():
         print("\n" + bench_table(json.loads(path.read_text())))
@@ -225,9 +240,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="results folder")
     p.set_defaults(func=report)
 
+    p = sub.add_parser("compare", formatter_class=fmt,
+                       help="compare the per-seed values of two results folders (exit status 1 if any differs)")
+    p.add_argument("before", help="results folder, e.g. a clone's committed results/")
+    p.add_argument("after", help="results folder of a rerun")
+    p.add_argument("--only", nargs="*", help="experiment names to compare (default: every results file of BEFORE)")
+    p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance (0: identical values)")
+    p.set_defaults(func=compare)
+
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
-    p.add_argument("--only", nargs="*", help="benchmark modules to run (experiments/bench/<name>.py)")
+    p.add_argument("--only", nargs="*", help="benchmarks to run (experiments/bench/<name>.py): env, features, germs, history, tam")
     p.set_defaults(func=bench)
 
     p = sub.add_parser("train-all", formatter_class=fmt,
@@ -248,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     from aodjax.sweep import TrainingDiverged
     expected = (ConfigError, BundleError, TrainingDiverged, FileNotFoundError, PermissionError, ValueError)
     try:
-        args.func(args)
+        status = args.func(args)
     except expected as e:
         if os.environ.get("AODJAX_DEBUG"):
             raise
@@ -258,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{e.filename}: " if e.filename else ""
         print(f"aodjax {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
-    return 0
+    return status or 0
 
 
 if __name__ == "__main__":

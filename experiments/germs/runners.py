@@ -1,0 +1,177 @@
+"""The GERMS experiments: per arm, DQL trained over seeds in one sweep beside the random and sequential
+floors; Fig. 7 and Table 2 read the same accuracy curves."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from aodjax.agents import dql, germs_baselines
+from aodjax.config import ConfigError, dataclass_from_table
+from aodjax.envs import germs
+from aodjax.results import row, write_experiment
+from aodjax.sweep import run_sweep, seeds_of_slice
+from experiments.germs.report import plot_fig7
+from experiments.germs.settings import (METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, TRAINING_METRICS, DataSettings,
+                                        Table2Settings)
+
+
+def load_data(settings: DataSettings, arm: str, where: str):
+    """(train TrackSet, test TrackSet, dataset description) of one arm, building synthetic beliefs if asked.
+
+    where: the config's [data] table, named in the error when `beliefs` holds another origin's files."""
+    from precompute.germs_io import pickle_name, read_germs
+    root = Path(settings.beliefs)
+    if settings.synthetic and not (root / "meta.json").is_file():
+        from precompute.synth.germs_render import NotASyntheticFolder, render_and_precompute
+        try:
+            render_and_precompute(frames_root=settings.frames, beliefs_root=root)
+        except NotASyntheticFolder:
+            raise ConfigError(f"{where}: beliefs = {settings.beliefs!r} holds belief files that no synthetic build "
+                              "wrote; set synthetic = false to read them (they are left untouched)") from None
+    sets = read_germs(root, arm, splits=("train", "test"))
+    meta_path = root / "meta.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    dataset = {"name": root.name, "synthetic": bool(meta.get("synthetic", False)), "beliefs": str(root),
+               "files": [pickle_name(s, arm) for s in ("train", "test")],
+               "backbone": meta.get("backbone", {"name": "unknown (given belief files)"}),
+               "summary": meta.get("summary", "given belief files"),
+               "single_frame_accuracy": meta.get("single_frame_accuracy", {})}
+    return sets["train"], sets["test"], dataset
+
+
+def steps_to_reach(curve: np.ndarray, threshold: float) -> float:
+    """First step whose accuracy is >= threshold; NaN when no step of the curve reaches it."""
+    reached = np.flatnonzero(np.asarray(curve) >= threshold - 1e-9)
+    return float(reached[0]) if reached.size else float("nan")
+
+
+_CURVES: dict[str, dict] = {}
+
+
+def accuracy_curves(cfg: dict) -> dict:
+    """Per arm and method, test accuracy [seeds, steps + 1]; cached so that Fig. 7 and Table 2 share one run."""
+    path = cfg["_path"]
+    data_settings = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
+    config = dataclass_from_table(dql.Config, cfg.get("dql"), f"{path}: [dql]")
+    hparams = dataclass_from_table(dql.HParams, cfg.get("hparams"), f"{path}: [hparams]")
+    try:
+        dql.check_hparams(hparams)
+    except ValueError as e:
+        raise ConfigError(f"{path}: [hparams]: {e}") from None
+    run = cfg["run"]
+    seeds = seeds_of_slice(run["seeds"], run.get("slice"))
+    cache_key = json.dumps([dataclasses.asdict(data_settings), dataclasses.asdict(config),
+                            dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
+    if cache_key in _CURVES:
+        return _CURVES[cache_key]
+    curves, distinct, all_frames, datasets, timings, cpu_timings, training = {}, {}, {}, {}, {}, {}, {}
+    for arm in data_settings.arms:
+        train_set, test_set, datasets[arm] = load_data(data_settings, arm, f"{path}: [data]")
+        data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
+        start, cpu_start = time.perf_counter(), time.process_time()
+        checkpoints = run.get("checkpoint_dir")
+        result = run_sweep(dql.make_train(config), data, [hparams], seeds, base_seed=run.get("base_seed", 0),
+                           checkpoint_dir=None if checkpoints is None else Path(checkpoints) / arm,
+                           resume=run.get("resume", False),
+                           on_chunk=lambda done, total, arm=arm: print(f"\rGERMS DQL {arm} arm: chunk {done}/{total}",
+                                                                       end="\n" if done == total else "", flush=True))
+        timings[arm] = round(time.perf_counter() - start, 1)
+        cpu_timings[arm] = round(time.process_time() - cpu_start, 1)
+        random_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(run.get("base_seed", 0) + 1), s))(
+            np.asarray(seeds))
+        # the test tracks are an argument, not a closed-over constant XLA would fold into the program
+        random, random_new = (jax.jit(jax.vmap(
+            lambda k, test, revisits=revisits: germs_baselines.random_curves(k, test, config.env, config.eval_steps,
+                                                                             revisits),
+            in_axes=(0, None)))(random_keys, data.test) for revisits in ("allowed", "masked"))
+        sequential = germs_baselines.sequential_accuracy(data.test, config.eval_steps)
+        all_frames[arm] = float(germs_baselines.sequential_accuracy(data.test, int(test_set.lengths.max()) - 1)[-1])
+        evaluation = {name: np.asarray(v[:, -1]) for name, v in result.evaluations.items()}
+        curves[arm] = {"DQL": evaluation["accuracy"], "Random": np.asarray(random["accuracy"]),
+                       "Random-new": np.asarray(random_new["accuracy"]),
+                       "Sequential": np.asarray(sequential)[None]}          # deterministic: one value per step
+        # frames fused after k moves: how much each policy has seen (Sequential: k + 1)
+        distinct[arm] = {"DQL": evaluation["distinct_frames"], "Random": np.asarray(random["distinct_frames"]),
+                         "Random-new": np.asarray(random_new["distinct_frames"]),
+                         "Sequential": np.arange(config.eval_steps + 1, dtype=np.float32)[None] + 1}
+        training[arm] = {metric: np.asarray(result.metrics[key])                      # [seeds, chunks]
+                         for metric, key in TRAINING_METRICS.items()}
+    _CURVES[cache_key] = {"curves": curves, "distinct_frames": distinct, "all_frames_accuracy": all_frames,
+                          "training": training,
+                          "datasets": datasets, "config": config, "hparams": hparams,
+                          "seeds": seeds, "data": data_settings, "train_seconds": timings,
+                          "train_cpu_seconds": cpu_timings, "devices": jax.device_count()}
+    return _CURVES[cache_key]
+
+
+def training_rows(run: dict) -> list[dict]:
+    """DQL's training loss and training accuracy (fused prediction right, over the moves of the chunk's
+    games) per arm and chunk, over seeds; `iterations` = minibatches done at the chunk's end."""
+    per_chunk = run["config"].iterations // run["config"].num_chunks
+    return [{**row("DQL", metric, values[:, c], arm=arm, chunk=c + 1), "iterations": (c + 1) * per_chunk}
+            for arm, metrics in run["training"].items() for metric, values in metrics.items()
+            for c in range(values.shape[1])]
+
+
+def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list) -> dict:
+    arms = run["data"].arms
+    dataset = {"name": run["datasets"][arms[0]]["name"], "synthetic": run["datasets"][arms[0]]["synthetic"],
+               "beliefs": run["data"].beliefs, "arms": list(arms),
+               "summary": run["datasets"][arms[0]]["summary"],
+               "single_frame_accuracy": run["datasets"][arms[0]]["single_frame_accuracy"]}
+    return {"paper": "GERMS", "reproduces": reproduces, "dataset": dataset,
+            "backbone": run["datasets"][arms[0]]["backbone"], "seeds": len(run["seeds"]),
+            "config": {"dql": dataclasses.asdict(run["config"]),
+                       "hparams": {k: float(v) for k, v in dataclasses.asdict(run["hparams"]).items()},
+                       "range_rule": run["config"].range_rule, "reward": run["config"].reward},
+            "train_seconds_per_arm": run["train_seconds"], "train_cpu_seconds_per_arm": run["train_cpu_seconds"],
+            "devices": run["devices"], "all_frames_accuracy": run["all_frames_accuracy"],
+            "eval_steps": run["config"].eval_steps, "rows": rows + training_rows(run), "published": published}
+
+
+def fig7(cfg: dict, out_dir: Path) -> Path:
+    """Fig. 7: accuracy against the number of steps (0..30), per arm, DQL vs Random vs Sequential, + PNG."""
+    run = accuracy_curves(cfg)
+    rows = []
+    for arm, by_method in run["curves"].items():
+        for method in METHODS:
+            for step in range(by_method[method].shape[1]):
+                rows.append(row(method, "accuracy", by_method[method][:, step], arm=arm, step=step))
+                rows.append(row(method, "distinct_frames", run["distinct_frames"][arm][method][:, step],
+                                arm=arm, step=step))
+    name = cfg["run"].get("results_name", cfg["experiment"]["name"])
+    reproduces = cfg["experiment"].get("reproduces", "Fig. 7")
+    plot_fig7(run, out_dir / f"{name}.png", reproduces)
+    return write_experiment(name, _payload(cfg, run, reproduces, rows, []), out_dir)
+
+
+def table2(cfg: dict, out_dir: Path) -> Path:
+    """Table 2: steps to reach fixed accuracies, and fixed fractions of each arm's best mean accuracy."""
+    run = accuracy_curves(cfg)
+    settings = dataclass_from_table(Table2Settings, cfg.get("table2"), f"{cfg['_path']}: [table2]")
+    rows = []
+    for arm, by_method in run["curves"].items():
+        best = max(float(by_method[m].mean(0).max()) for m in METHODS)
+        targets = [("accuracy", t, t) for t in settings.thresholds] + \
+                  [("fraction_of_best", f, f * best) for f in settings.fractions]
+        for method in METHODS:
+            for kind, level, threshold in targets:
+                per_seed = [steps_to_reach(c, threshold) for c in by_method[method]]
+                rows.append({**row(method, "steps_to_accuracy", per_seed, arm=arm), "target": kind,
+                             "level": level, "threshold": threshold,
+                             "steps_of_mean_curve": steps_to_reach(by_method[method].mean(0), threshold),
+                             "reached": int(np.isfinite(per_seed).sum())})
+    published = [{"method": method, "arm": arm, "metric": "steps_to_accuracy", "target": "accuracy",
+                  "level": level, "value": value, "dataset": "GERMS (real)"}
+                 for (arm, method), values in PAPER_TABLE2.items() for level, value in zip(PAPER_THRESHOLDS, values)]
+    name = cfg["run"].get("results_name", cfg["experiment"]["name"])
+    return write_experiment(name, _payload(cfg, run, "Table 2", rows, published), out_dir)
+
+
+EXPERIMENTS = {"fig7": fig7, "table2": table2}

@@ -1,0 +1,41 @@
+"""The GERMS experiments' config tables and the paper's published numbers.
+
+Config tables (experiments/configs/germs_*.toml): [data] (DataSettings), [dql] (aodjax.agents.dql.Config),
+[hparams] (dql.HParams), [table2] (Table2Settings).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+METHODS = ("DQL", "Random", "Sequential", "Random-new")
+# Random-new: uniform over the rotations that reach a frame not fused yet: Random on DQL's action set when
+# [dql] revisits = "masked" (beyond the paper, which compares with Random and Sequential only).
+RANDOM_NEW = ("Random-new = uniformly random over the rotations that reach a frame not fused yet (any rotation "
+              "when none does): Random on DQL's action set under `revisits = \"masked\"`; not in the paper")
+# results metric -> key of dql's Trainer.chunk metrics (one value per chunk)
+TRAINING_METRICS = {"train_loss": "loss", "train_accuracy": "train_accuracy"}
+# The paper's Table 2 (real GERMS; germs-format.md): steps to reach each accuracy, None = not within 30.
+PAPER_TABLE2 = {
+    ("right", "Sequential"): (18, 30, None, None, None), ("right", "Random"): (2, 4, 6, 10, None),
+    ("right", "DQL"): (1, 2, 2, 3, 10),
+    ("left", "Sequential"): (15, 24, None, None, None), ("left", "Random"): (3, 10, 18, None, None),
+    ("left", "DQL"): (1, 3, 3, 7, None),
+}
+PAPER_THRESHOLDS = (0.48, 0.53, 0.55, 0.58, 0.62)
+
+
+@dataclasses.dataclass(frozen=True)
+class DataSettings:
+    beliefs: str = "data/germs-beliefs/synthetic-germs"   # folder of {split}-{arm}.pickle
+    # true: render + precompute the synthetic beliefs into `beliefs` unless built there already; a folder
+    # holding belief files no synthetic build wrote (the real GERMS ones) is an error, never overwritten
+    synthetic: bool = True
+    frames: str = "data/synthetic-germs"                   # where the synthetic frames go
+    arms: tuple[str, ...] = ("left", "right")
+
+
+@dataclasses.dataclass(frozen=True)
+class Table2Settings:
+    thresholds: tuple[float, ...] = PAPER_THRESHOLDS
+    fractions: tuple[float, ...] = (0.8, 0.9, 0.95, 0.99)  # of each arm's best mean accuracy

@@ -1,0 +1,261 @@
+"""The history experiments: per (split, method) greedy test episodes, cached, read into Table I, Table II
+and Fig. 3."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import aodjax.sweep
+import aodjax.trainer
+from aodjax import metrics, oracle
+from aodjax.agents import baselines, history
+from aodjax.atomic import save_npz_atomic
+from aodjax.bundle import load_avd_bundle
+from aodjax.envs import aod
+from aodjax.results import row, write_experiment
+from aodjax.sweep import run_sweep, stack_settings
+from experiments.history import settings as history_settings
+from experiments.history.report import plot_fig3
+from experiments.history.settings import (METHODS, PUBLISHED_TABLE1, PUBLISHED_TABLE2, SPLITS, SUCCESS_SCORE,
+                                          TABLE1_MOVES, TABLE2_MOVES, TRAINING_CURVES, DataSettings, Settings,
+                                          read_settings)
+
+# The code whose source decides the cached per-task results (the agent, the environment, the baselines,
+# the sweep's seeding and chunk loop, this package's settings and data preparation): a change to any is a new cache key.
+# What is computed from the cache (oracle distances, metrics) is recomputed on every run.
+RESULT_SOURCES = tuple(Path(module.__file__) for module in (history, aod, baselines, aodjax.sweep, aodjax.trainer)
+                       ) + (Path(__file__), Path(history_settings.__file__))
+# Per chunk of training, mean over its updates: success of the sampled episodes (T = 5, revisit rule) and
+
+
+# ---------------------------------------------------------------------------------- data
+class SplitData:
+    """A bundle's arrays for one split: env params over the training tasks, pooled maps and the training
+    scans' views (they standardise the maps), and the known- and unknown-scene evaluation tasks with
+    their scans and oracle distances."""
+
+    def __init__(self, bundle, maps: np.ndarray, split: int, data: DataSettings):
+        graph, scores = bundle.graph, bundle.scores
+        test_scans = SPLITS[split]
+        train_scans = [s for s in graph.scan_names if s not in test_scans]
+        train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
+        self.env = aod.make_env_params(graph, scores, tasks=train_tasks, success_score=SUCCESS_SCORE)
+        self.maps = maps
+        self.train_views = np.flatnonzero(np.isin(graph.scan_of_view,
+                                                  [graph.scan_names.index(s) for s in train_scans]))
+        distance = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)     # [N, K] BFS moves
+        rng = np.random.default_rng(split)
+        self.tasks = {}
+        for scenes, tasks in (("known", train_tasks), ("unknown", history.aod_tasks(graph, scores, test_scans,
+                                                                                     SUCCESS_SCORE))):
+            pick = np.sort(rng.permutation(tasks[0].size)[:data.max_eval_tasks])
+            views, targets = tasks[0][pick], tasks[1][pick]
+            self.tasks[scenes] = {"views": views, "targets": targets,
+                                  "scan": np.asarray(graph.scan_names)[graph.scan_of_view[views]],
+                                  "optimal": distance[views, targets]}
+
+    def eval_tasks(self, scenes: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.tasks[scenes]["views"], self.tasks[scenes]["targets"]
+
+    def train_tasks(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.env.task_view), np.asarray(self.env.task_target)
+
+
+def agent_data(splits: list[SplitData], scenes: str) -> dict:
+    """history.make_data with one task set per split (in `splits` order): the split's training tasks and
+    its `scenes` evaluation tasks. The graph's tables are the same in every split's env."""
+    return history.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
+                             [sd.train_tasks() for sd in splits], [sd.train_views for sd in splits])
+
+
+def load_bundle(data: DataSettings):
+    bundle = load_avd_bundle(data.bundle)
+    if bundle.spatial is None:
+        raise ValueError(f"{data.bundle}: the bundle has no spatial map (spatial_rgb_resnet18.npy); "
+                         "rerun `make precompute`")
+    return bundle, history.pool_feature_maps(bundle.spatial, tuple(data.pooled_size))
+
+
+# ---------------------------------------------------------------------------------- runs
+def _cache_key(s: Settings, method: str, bundle) -> str:
+    """A hash of what decides a (method)'s cached results: settings, bundle files (meta.json's sha256 of
+    the scores, the graph and the spatial map used) and the source of RESULT_SOURCES."""
+    files = bundle.meta.get("files", {})
+    bundle_hashes = [files.get(name, {}).get("sha256")
+                     for name in ("scores.npy", "graph.npz", bundle.meta.get("spatial"))]
+    source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
+    text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), s.seeds, s.base_seed,
+                       s.table.splits, method, bundle_hashes, source], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_method(s: Settings, splits: dict[int, SplitData], method: str, cfg: dict) -> dict:
+    """Greedy test episodes of T = 16 moves: {"<split>-<scenes>": scores [seeds, M, 17]} (target score after
+    each move). A learned method trains every split and seed in one sweep (the split is HParams.task_set)."""
+    _, test_env = history.env_configs(history.Config(**s.agent))
+    order = list(splits)
+    data = {scenes: agent_data([splits[k] for k in order], scenes) for scenes in ("known", "unknown")}
+    out = {}
+    if method in baselines.BASELINES:
+        keys = jax.vmap(lambda seed: jax.random.fold_in(jax.random.key(s.base_seed), seed))(jnp.asarray(s.seeds))
+        for scenes in ("known", "unknown"):
+            env = data[scenes]["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+            for i, split in enumerate(order):
+                views, targets = splits[split].eval_tasks(scenes)
+                run = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
+                    baselines.BASELINES[method], key, env, test_env, views, targets, TABLE1_MOVES).views))
+                out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(run(keys)), targets[None, :, None]]
+        return out
+    trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
+    settings = [s.hparams.replace(task_set=i) for i in range(len(order))]
+    checkpoint = cfg["run"].get("checkpoint_dir")
+    result = run_sweep(trainer, data["unknown"], settings, s.seeds, base_seed=s.base_seed,
+                       checkpoint_dir=None if checkpoint is None else Path(checkpoint) / method,
+                       resume=bool(cfg["run"].get("resume")))
+    evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
+    hparams = stack_settings(settings, result.runs)
+    scores = {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
+              "known": np.asarray(evaluate(result.state, hparams, data["known"])["scores"])}
+    for scenes, values in scores.items():                          # runs are setting-major: split, then seed
+        values = values.reshape((len(order), len(s.seeds)) + values.shape[1:])
+        for i, split in enumerate(order):
+            out[f"{split}-{scenes}"] = values[i, :, :int(data[scenes]["num_eval"][i])]
+    for name in TRAINING_CURVES:                                   # [runs, chunks]: mean over a chunk's updates
+        curve = np.asarray(result.metrics[name.removeprefix("training_")]).mean(-1)
+        out[name] = curve.reshape(len(order), len(s.seeds), -1)
+    return out
+
+
+def all_runs(cfg: dict, out_dir: Path) -> tuple[Settings, dict, dict, object, dict]:
+    """{(split, method): {scenes: scores [seeds, M, 17]}}, the SplitData of each split, the bundle, and
+    {method: {"wall_s", "cpu_s"}} of the runs done now (a cached run keeps the timing it was made with)."""
+    s = read_settings(cfg)
+    bundle, maps = load_bundle(s.data)
+    cache = Path(out_dir) / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    splits = {split: SplitData(bundle, maps, split, s.data) for split in s.table.splits}
+    runs, timing = {}, {}
+    for method in s.table.methods:
+        path = cache / f"history-{method}-{_cache_key(s, method, bundle)}.npz"
+        if not path.is_file():
+            print(f"history: {method}: splits {list(s.table.splits)} x {len(s.seeds)} seeds", flush=True)
+            wall, cpu = time.perf_counter(), time.process_time()
+            out = run_method(s, splits, method, cfg)
+            out["timing"] = np.asarray([time.perf_counter() - wall, time.process_time() - cpu])
+            save_npz_atomic(path, **out)
+        with np.load(path) as z:
+            out = {k: z[k] for k in z.files}
+        timing[method] = {"wall_s": float(out["timing"][0]), "cpu_s": float(out["timing"][1])}
+        for split in s.table.splits:
+            runs[split, method] = {scenes: out[f"{split}-{scenes}"] for scenes in ("known", "unknown")}
+            for name in TRAINING_CURVES:
+                if name in out:
+                    runs[split, method][name] = out[name][list(s.table.splits).index(split)]
+    return s, runs, splits, bundle, timing
+
+
+# ---------------------------------------------------------------------------------- metrics
+def success_steps(scores: np.ndarray, moves: int) -> tuple[np.ndarray, np.ndarray]:
+    """(success within `moves`, moves taken until the first success) from scores [..., T + 1]."""
+    good = scores[..., 1:moves + 1] > SUCCESS_SCORE
+    return good.any(-1), np.where(good.any(-1), good.argmax(-1) + 1, moves)
+
+
+def per_seed(fn, scores: np.ndarray, select=None) -> np.ndarray:
+    select = np.ones(scores.shape[1], bool) if select is None else select
+    return np.asarray([float(fn(seed_scores[select])) for seed_scores in scores])
+
+
+
+def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list, timing: dict) -> dict:
+    return {"timing": timing, "paper": "history", "reproduces": reproduces,
+            "dataset": {"name": Path(s.data.bundle).name, "synthetic": bool(bundle.meta.get("synthetic", True)),
+                        "splits": {str(k): list(v) for k, v in SPLITS.items() if k in s.table.splits}},
+            "backbone": {"name": "resnet18 conv1..layer2", "weights": bundle.meta["backbone"]["weights"]},
+            "seeds": len(s.seeds),
+            "settings": {"data": dataclasses.asdict(s.data), "agent": s.agent,
+                         "hparams": dataclasses.asdict(s.hparams)},
+            "rows": rows, "published": published}
+
+
+def table1(cfg: dict, out_dir: Path) -> Path:
+    """Table I: SR at T = 16 per test scan and on average, three splits, six methods."""
+    s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
+    rows = []
+    for method in s.table.methods:
+        averages = []
+        for split in s.table.splits:
+            scan_of_task = splits[split].tasks["unknown"]["scan"]
+            scores = runs[split, method]["unknown"]
+            per_scan = [per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), scores, scan_of_task == scan)
+                        for scan in SPLITS[split]]
+            rows += [row(method, "SR", sr, scan=scan, split=split) for scan, sr in zip(SPLITS[split], per_scan)]
+            rows.append(row(method, "SR", np.mean(per_scan, 0), scan="split average", split=split))
+            averages += per_scan
+        rows.append(row(method, "SR", np.mean(averages, 0), scan="average"))
+        for name in TRAINING_CURVES:                                   # learning curves: [seeds, chunks]
+            if name in runs[s.table.splits[0], method]:
+                curve = np.mean([runs[split, method][name] for split in s.table.splits], 0)
+                rows += [row(method, name, curve[:, c], chunk=c + 1) for c in range(curve.shape[1])]
+    published = [{"method": m, "scan": scan, "metric": "SR", "value": values[METHODS.index(m)], "data": "real AVD"}
+                 for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods]
+    return write_experiment(cfg["run"].get("results_name", "history_table1"),
+                            _payload(s, bundle, "Table I", rows, published, timing), out_dir)
+
+
+def table2(cfg: dict, out_dir: Path) -> Path:
+    """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together).
+    The paper does not define its score; its Random 0.928 is out of reach of a mean over all tasks (a
+    failed task ends at 0.8 or below, and Random fails most), so "score_given_success" (mean final
+    score of the successful episodes) stands beside it and "score_all_tasks" is kept. Beyond the paper
+    SR, SPL and the oracle's fewest moves to a good view (one value: the oracle is deterministic)."""
+    s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
+    rows = []
+    for method in s.table.methods:
+        for scenes in ("known", "unknown"):
+            scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
+            optimal = np.concatenate([splits[split].tasks[scenes]["optimal"] for split in s.table.splits])
+            success, steps = success_steps(scores, TABLE2_MOVES)
+            final = scores[..., TABLE2_MOVES]                   # frozen after success: the good view's score
+            for metric, values in (
+                    ("APL", [metrics.average_path_length(a, b, TABLE2_MOVES) for a, b in zip(success, steps)]),
+                    ("score_given_success", [f[a].mean() if a.any() else np.nan for f, a in zip(final, success)]),
+                    ("score_all_tasks", final.mean(-1)),
+                    ("SR", success.mean(-1)),
+                    ("SPL", [metrics.spl(a, optimal, b) for a, b in zip(success, steps)]),
+                    ("optimal_AS", [np.mean(optimal[optimal >= 0])])):
+                rows.append(row(method, metric, np.asarray(values, np.float64), scenes=scenes))
+    published = [{"method": m, "scenes": scenes, "metric": metric, "value": values[i], "data": "real AVD"}
+                 for m, values in PUBLISHED_TABLE2.items() if m in s.table.methods
+                 for i, (scenes, metric) in enumerate([("known", "APL"), ("known", "score"),
+                                                       ("unknown", "APL"), ("unknown", "score")])]
+    return write_experiment(cfg["run"].get("results_name", "history_table2"),
+                            _payload(s, bundle, "Table II", rows, published, timing), out_dir)
+
+
+def fig3(cfg: dict, out_dir: Path) -> Path:
+    """Fig. 3: SR against the number of moves (1..16), known and unknown scenes; writes the PNG beside."""
+    s, runs, _, bundle, timing = all_runs(cfg, out_dir)
+    rows = []
+    name = cfg["run"].get("results_name", "history_fig3")
+    for scenes in ("known", "unknown"):
+        for method in s.table.methods:
+            scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
+            curve = np.stack([success_steps(scores, k)[0].mean(-1) for k in range(1, TABLE1_MOVES + 1)], 1)
+            rows += [row(method, "SR", curve[:, k], scenes=scenes, step=k + 1) for k in range(TABLE1_MOVES)]
+    png = plot_fig3(rows, s.table.methods, len(s.seeds), bool(bundle.meta.get("synthetic", True)),
+                    Path(out_dir) / f"{name}.png")
+    payload = _payload(s, bundle, "Fig. 3", rows, [], timing)
+    payload["plot"] = png.name
+    return write_experiment(name, payload, out_dir)
+
+
+EXPERIMENTS = {"table1": table1, "table2": table2, "fig3": fig3}

@@ -1,0 +1,183 @@
+"""The TAM experiments' figures and their section of results/report.md."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from aodjax.results import read_experiment, save_figure
+from experiments.tam.settings import DEFAULT_BUDGET
+
+
+# ------------------------------------------------------------------------------------------- plots
+def _curve(rows, method, metric, **where):
+    selected = sorted((r for r in rows if r["method"] == method and r["metric"] == metric and "step" in r
+                       and all(r.get(k) == v for k, v in where.items())), key=lambda r: r["step"])
+    return (np.array([r["step"] for r in selected]), np.array([r["mean"] for r in selected]),
+            np.array([r["ci95"] for r in selected]))
+
+
+def plot_fig8(rows, scans, methods, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(scans), figsize=(4.2 * len(scans), 3.4), sharey=True)
+    for ax, scan in zip(np.atleast_1d(axes), scans):
+        for method in methods:
+            x, mean, ci = _curve(rows, method, "SR", scan=scan)
+            ax.plot(x, mean, marker=".", label=method)
+            ax.fill_between(x, mean - np.nan_to_num(ci), mean + np.nan_to_num(ci), alpha=0.2)
+        ax.set_title(f"{scan} (synthetic AVD)")
+        ax.set_xlabel("learning steps")
+    np.atleast_1d(axes)[0].set_ylabel("SR (mean, 95% CI over seeds)")
+    np.atleast_1d(axes)[0].legend()
+    fig.suptitle("Fig. 8 on synthetic AVD: test SR of RTA and TAM during training")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+
+
+def plot_fig7(rows, methods, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(methods), figsize=(5 * len(methods), 3.6), squeeze=False)
+    for ax, method in zip(axes[0], methods):
+        for metric in ("T", "PT"):
+            x, mean, _ = _curve(rows, method, metric)
+            ax.plot(x, mean, label=metric)
+        ax.set_xlabel("learning step")
+        ax.set_ylabel("transitions learnt")
+        twin = ax.twinx()
+        for metric, style in (("PTPM", ":"), ("PTPB", "--")):
+            x, mean, _ = _curve(rows, method, metric)
+            twin.plot(x, mean, style, label=metric, color="tab:red" if metric == "PTPB" else "tab:green")
+        twin.set_ylim(0, 0.5)
+        twin.set_ylabel("proportion")
+        ax.set_title(f"{method} (synthetic AVD)")
+        lines = ax.get_legend_handles_labels()
+        twins = twin.get_legend_handles_labels()
+        ax.legend(lines[0] + twins[0], lines[1] + twins[1], loc="upper left", fontsize=8)
+    fig.suptitle("Fig. 7 on synthetic AVD: T, PT, PTPM (Eq. 13), PTPB (Eq. 14)")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+
+
+# ------------------------------------------------------------------------------------------ report
+def _cell(rows, interval: bool = True, **where) -> str:
+    for r in rows:
+        if all(r.get(k) == v for k, v in where.items()):
+            if not np.isfinite(r["mean"]):
+                return "n/a"
+            ci = f" ± {r['ci95']:.2f}" if interval and np.isfinite(r["ci95"]) else ""
+            return f"{r['mean']:.2f}{ci}"
+    return ""
+
+
+def _published_cell(published, **where) -> str:
+    for p in published:
+        if all(p.get(k) == v for k, v in where.items()):
+            return f"{p['value']:.2f}"
+    return ""
+
+
+def methods_table_lines(doc, label_key: str, labels, extra: dict | None = None) -> list[str]:
+    rows, published = doc["rows"], doc.get("published", [])
+    scans = doc["dataset"]["scans_test"]
+    budget = doc.get("budget", DEFAULT_BUDGET)
+    other_budgets = sorted({r["budget"] for r in rows if r["metric"] == "SR" and "budget" in r} - {budget})
+    head = ([f"SR {s}" for s in scans] + ["SR average"] + [f"SR@{b} average" for b in other_budgets]
+            + [f"AS {s}" for s in scans] + ["AS average", "SPL average", "optimal AS average"])
+    has_published = bool(published)
+    if has_published:
+        head += ["paper SR average (real AVD)", "paper AS average (real AVD)"]
+    lines = [f"| {label_key} | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    for label in labels:
+        where = {label_key: label, **(extra or {})}
+        if label_key != "method":
+            where.setdefault("method", "TAM")
+        cells = [_cell(rows, metric="SR", scan=s, budget=budget, **where) for s in scans]
+        cells.append(_cell(rows, metric="SR", scan="average", budget=budget, **where))
+        cells += [_cell(rows, metric="SR", scan="average", budget=b, **where) for b in other_budgets]
+        cells += [_cell(rows, metric="AS", scan=s, budget=budget, **where) for s in scans]
+        cells += [_cell(rows, metric="AS", scan="average", budget=budget, **where),
+                  _cell(rows, metric="SPL", scan="average", budget=budget, **where),
+                  # the test tasks' shortest paths: the same for every seed, so no interval
+                  _cell(rows, metric="optimal_AS", scan="average", interval=False, **where)]
+        if has_published:
+            key = {label_key: label} if label_key == "method" else {"method": "TAM", label_key: label}
+            cells += [_published_cell(published, metric=m, scan="average", **key) for m in ("SR", "AS")]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _data_words(doc) -> str:
+    dataset = doc["dataset"]
+    kind = "synthetic AVD" if dataset.get("synthetic", True) else "AVD"
+    return kind
+
+
+def _caption(doc) -> str:
+    d = doc["dataset"]
+    tasks = d.get("tasks", {})
+    if "train_tasks" not in tasks and tasks:
+        tasks = next(iter(tasks.values()))
+    return (f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features "
+            f"({doc['backbone']['weights']}), inputs normalised {d.get('normalisation', 'per_dimension')!r} "
+            f"(aodjax.agents.dqn.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
+            f"(aodjax.agents.dqn.TEST_POLICIES) of the {doc.get('test_network', 'online')} network; {tasks.get('train_tasks', '?')} training tasks, test tasks "
+            f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {doc.get('budget', DEFAULT_BUDGET)} moves "
+            f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s.")
+
+
+def report_section(results_dir) -> str:
+    results_dir = Path(results_dir)
+    docs = {}
+    for path in sorted(results_dir.glob("tam_*.json")):
+        if ".slice-" in path.name:
+            continue
+        try:
+            docs[path.stem] = read_experiment(path)
+        except ValueError:
+            continue
+    if not docs:
+        return "_No TAM results yet: run `aodjax train experiments/configs/tam_*.toml`._\n"
+    out = ["Published numbers are from the paper on the real AVD and are a reference only: ours are on the "
+           "data named in each title. The same method, setting and seeds in two tables (TAM in Table 3 and "
+           "Table 7, say) can differ: the runs draw the same random numbers, but batched with other runs their "
+           "matmuls round differently in the last bits, and training amplifies that.", ""]
+    for name, doc in docs.items():
+        words, rows = _data_words(doc), doc["rows"]
+        methods = list(dict.fromkeys(r["method"] for r in rows))
+        reproduces = doc.get("reproduces", "")
+        if name == "tam_table5_oda":
+            labels = sorted({r["oda"] for r in rows if "oda" in r})
+            table = []
+            for method in methods:
+                for reading in dict.fromkeys(r["oda_reading"] for r in rows if "oda_reading" in r):
+                    table += [f"{method}, ODA {'at test only' if reading == 'test' else 'in training and test'}:", ""]
+                    table += methods_table_lines(doc, "oda", labels, {"method": method, "oda_reading": reading}) + [""]
+        elif name == "tam_table6_state":
+            labels = list(dict.fromkeys(r["state_space"] for r in rows if "state_space" in r))
+            table = methods_table_lines(doc, "state_space", labels)
+        elif name == "tam_table7_fig8":
+            table = methods_table_lines(doc, "method", [m for m in methods if any(
+                r.get("selection") == "best" and r["method"] == m for r in rows)], {"selection": "best"})
+            table += ["", "Best evaluation of each seed by average SR; learning steps of the best: " + ", ".join(
+                f"{m} {_cell(rows, method=m, metric='best_learning_steps')}" for m in methods
+                if _cell(rows, method=m, metric='best_learning_steps'))]
+        elif name == "tam_fig7":
+            table = ["| method | PTPM mean over steps | PTPB at the last step | PT at the last step |",
+                     "|---|---|---|---|"]
+            for m in methods:
+                last = max(r["step"] for r in rows if r["method"] == m)
+                ptpm = [r["mean"] for r in rows if r["method"] == m and r["metric"] == "PTPM"]
+                table.append(f"| {m} | {np.mean(ptpm):.3f} | {_cell(rows, method=m, metric='PTPB', step=last)} | "
+                             f"{_cell(rows, method=m, metric='PT', step=last)} |")
+        else:
+            table = methods_table_lines(doc, "method", methods)
+        out += [f"### {reproduces or name} on {words} ({name})", "", _caption(doc), ""] + table + [""]
+        for plot in doc.get("plots", []):
+            out += [f"![{plot} ({words})]({plot})", ""]
+    return "\n".join(out)
+

@@ -1,0 +1,266 @@
+"""The TAM experiments: each trains its methods x seeds in one sweep, tests them from every test task and
+writes results/<name>.json with the paper's numbers beside ours in `published`."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from aodjax.agents import baselines, dqn
+from aodjax.bundle import load_avd_bundle
+from aodjax.config import ConfigError
+from aodjax.results import row, write_experiment
+from aodjax.sweep import run_sweep, seeds_of_slice
+from experiments.tam.report import plot_fig7, plot_fig8
+from experiments.tam.settings import PUBLISHED, TAM_TEST_SCANS, DataSettings, default_budget, read_settings
+
+
+def _load(data: DataSettings, state_space: str | None = None):
+    bundle = load_avd_bundle(data.bundle)
+    state_space = state_space or data.state_space
+    missing = [m for m in dqn.STATE_SPACES[state_space] if m not in bundle.features]
+    if missing:
+        raise ConfigError(f"{data.bundle}: state space {state_space!r} needs {missing[0]!r} features; the bundle "
+                          f"has {', '.join(sorted(bundle.features)) or 'none'}")
+    tam_data, summary = dqn.make_data(
+        bundle.graph, bundle.features, state_space, data.train_scans, data.test_scans,
+        scores=bundle.scores, train_episode_steps=data.train_episode_steps,
+        normalisation=data.normalisation)
+    return bundle, tam_data, summary
+
+
+def _progress(label: str):
+    from tqdm import tqdm
+    bar = tqdm(desc=label, unit="chunk", leave=False)
+
+    def on_chunk(done, total):
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+        if done == total:
+            bar.close()
+    return on_chunk
+
+
+def _sweep(cfg, agent: dqn.Config, tam_data, settings: list[dqn.HParams], label: str, evaluate_every=0):
+    run = cfg["run"]
+    seeds = seeds_of_slice(run["seeds"], run.get("slice"))
+    checkpoint_dir = run.get("checkpoint_dir")
+    if checkpoint_dir is not None:
+        checkpoint_dir = Path(checkpoint_dir) / label.replace("+", "_")
+    start = time.perf_counter()
+    result = run_sweep(dqn.make_train(agent), tam_data, settings, seeds, base_seed=run.get("base_seed", 0),
+                       checkpoint_dir=checkpoint_dir, resume=run.get("resume", False),
+                       checkpoint_every=run.get("checkpoint_every", 1), evaluate_every=evaluate_every or None,
+                       on_chunk=_progress(label))
+    return result, seeds, time.perf_counter() - start
+
+
+def _per_setting(tree, runs, setting):
+    """Leaves [R, ...] -> the rows of one setting, seeds in order: [S, ...]."""
+    index = [i for i, r in enumerate(runs) if r.setting == setting]
+    return jax.tree.map(lambda x: np.asarray(x)[index], tree)
+
+
+# ------------------------------------------------------------------------------------------- rows
+def test_rows(evaluation: dict, method: str, scans, budgets, **where) -> list[dict]:
+    """Result rows of one method from per-seed evaluations (leaves [S, G, B] or [S, G]): SR at every budget,
+    AS and SPL at the default budget, per test scan and for the scans' average (the paper's "Average" is
+    the mean of the two scans), and optimal_AS per scan."""
+    rows = []
+    for metric in ("SR", "AS", "SPL"):
+        values = np.asarray(evaluation[metric], np.float64)
+        for bi, budget in enumerate(budgets):
+            if metric != "SR" and budget != default_budget(budgets):
+                continue
+            per_scan = values[:, :, bi]
+            for g, scan in enumerate(scans):
+                rows.append(row(method, metric, per_scan[:, g], scan=scan, budget=budget, **where))
+            with np.errstate(all="ignore"):
+                average = np.nanmean(per_scan, 1) if metric == "AS" else per_scan.mean(1)
+            rows.append(row(method, metric, average, scan="average", budget=budget, **where))
+    optimal = np.asarray(evaluation["optimal_AS"], np.float64)
+    for g, scan in enumerate(scans):
+        rows.append(row(method, "optimal_AS", optimal[:, g], scan=scan, **where))
+    rows.append(row(method, "optimal_AS", optimal.mean(1), scan="average", **where))
+    return rows
+
+
+
+def published_rows(table: str, label_key: str, scans) -> list[dict]:
+    """The paper's cells of `table` (real AVD), keyed like our rows (label_key: method, oda, state_space)."""
+    out = []
+    for label, values in PUBLISHED[table].items():
+        where = {"method": "TAM", label_key: label} if label_key != "method" else {"method": label}
+        for m, metric in enumerate(("SR", "AS")):
+            for s, scan in enumerate(list(TAM_TEST_SCANS) + ["average"]):
+                if scan in scans or scan == "average":
+                    out.append({**where, "scan": scan, "metric": metric, "value": values[3 * m + s],
+                                "dataset": "real AVD"})
+    return out
+
+
+def _payload(reproduces: str, bundle, data: DataSettings, agent: dqn.Config, seeds, rows, published, summary, seconds, **extra):
+    return {"paper": "TAM", "reproduces": reproduces,
+            "dataset": {"name": bundle.path.name, "synthetic": bool(bundle.meta.get("synthetic", True)),
+                        "bundle": str(data.bundle), "scans_train": list(data.train_scans),
+                        "scans_test": list(data.test_scans), "state_space": data.state_space,
+                        "normalisation": data.normalisation, "tasks": summary},
+            "backbone": {"name": bundle.backbone, "weights": bundle.weights},
+            "test_policy": agent.test_policy, "test_network": agent.test_network,
+            "budget": default_budget(agent.budgets), "seeds": len(seeds), "rows": rows, "published": published,
+            "train_seconds": seconds, **extra}
+
+
+def _hparams(method: str, shared: dict, **overrides) -> dqn.HParams:
+    return dqn.hparams_for(method, **{**shared, **overrides})
+
+
+def _final(result) -> dict:
+    return jax.tree.map(lambda x: np.asarray(x)[:, -1], result.evaluations)
+
+
+# ------------------------------------------------------------------------------------- experiments
+def methods_table(cfg: dict, out_dir: Path) -> Path:
+    """Methods trained side by side and tested after the last chunk, with the floors: Table 3 (the five
+    DQN-based methods after 4650 learning steps) and the readings of the action memory."""
+    data, agent, sweep, shared = read_settings(cfg)
+    bundle, tam_data, summary = _load(data)
+    settings = [_hparams(m, shared) for m in sweep.methods]
+    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "methods")
+    final = _final(result)
+    rows = [r for i, m in enumerate(sweep.methods)
+            for r in test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets)]
+    rows += floor_rows(sweep.floors, tam_data, agent, shared, seeds, cfg["run"].get("base_seed", 0), data.test_scans)
+    reproduces = cfg["experiment"].get("reproduces", "")
+    published = published_rows("Table 3", "method", data.test_scans) if reproduces == "Table 3" else []
+    payload = _payload(reproduces, bundle, data, agent, seeds, rows, published, summary, seconds,
+                       learning_steps=agent.chunk_steps * agent.num_chunks)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+
+
+def table5_oda(cfg: dict, out_dir: Path) -> Path:
+    """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in both ODA_READINGS. "test":
+    one model per (method, seed), trained at [hparams] oda, tested at every ODA; "train_and_test": one
+    model per (method, ODA, seed), trained and tested at that ODA."""
+    data, agent, sweep, shared = read_settings(cfg)
+    bundle, tam_data, summary = _load(data)
+    trained = [(m, reading, oda) for m in sweep.methods for reading in sweep.oda_readings
+               for oda in ((None,) if reading == "test" else sweep.oda)]
+    settings = [_hparams(m, shared) if oda is None else _hparams(m, shared, oda=oda, test_oda=oda)
+                for m, _, oda in trained]
+    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "oda")
+    final = _final(result)
+    test_at = jax.jit(jax.vmap(dqn.make_train(agent).evaluate, in_axes=(0, 0, None)))
+    rows = []
+    for i, (m, reading, oda) in enumerate(trained):
+        if oda is not None:
+            rows += test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda,
+                              oda_reading=reading)
+            continue
+        index = np.asarray([k for k, r in enumerate(result.runs) if r.setting == i])
+        states = jax.tree.map(lambda x: x[index], result.state)          # seeds in order (keys stay typed)
+        for test_oda in sweep.oda:
+            hparams = jax.tree.map(lambda x: np.broadcast_to(x, (len(seeds),) + np.shape(x)),
+                                   settings[i].replace(test_oda=np.float32(test_oda)))
+            rows += test_rows(jax.device_get(test_at(states, hparams, tam_data)), m, data.test_scans,
+                              agent.budgets, oda=test_oda, oda_reading=reading)
+    payload = _payload("Table 5", bundle, data, agent, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
+                       summary, seconds)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+
+
+def table6_state(cfg: dict, out_dir: Path) -> Path:
+    """Table 6: the state space, rgb+box, depth+box, rgb+depth+box (one sweep each: the input width differs)."""
+    data, agent, sweep, shared = read_settings(cfg)
+    rows, seconds, summaries = [], 0.0, {}
+    for space in sweep.state_spaces:
+        bundle, tam_data, summaries[space] = _load(data, space)
+        settings = [_hparams(m, shared) for m in sweep.methods]
+        result, seeds, took = _sweep(cfg, agent, tam_data, settings, space)
+        seconds += took
+        final = _final(result)
+        rows += [r for i, m in enumerate(sweep.methods) for r in
+                 test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, state_space=space)]
+    payload = _payload("Table 6", bundle, data, agent, seeds, rows,
+                       published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
+    payload["dataset"]["state_space"] = list(sweep.state_spaces)       # the file covers every swept space
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+
+
+def table7_fig8(cfg: dict, out_dir: Path) -> Path:
+    """Table 7 and Fig. 8: RTA vs TAM tested every `chunk_steps` (465) learning steps; Table 7 = the best
+    evaluation of each seed (by average SR), Fig. 8 = SR against learning steps."""
+    data, agent, sweep, shared = read_settings(cfg)
+    bundle, tam_data, summary = _load(data)
+    settings = [_hparams(m, shared) for m in sweep.methods]
+    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "curves", sweep.evaluate_every or 1)
+    steps = [c * agent.chunk_steps for c in result.evaluation_chunks]
+    rows = []
+    for i, m in enumerate(sweep.methods):
+        curve = _per_setting(jax.tree.map(np.asarray, result.evaluations), result.runs, i)   # [S, E, G, B]
+        best = curve["SR"][..., agent.budgets.index(default_budget(agent.budgets))].mean(-1).argmax(1)
+        best_eval = jax.tree.map(lambda x: x[np.arange(x.shape[0]), best], curve)
+        rows += test_rows(best_eval, m, data.test_scans, agent.budgets, selection="best")
+        rows.append(row(m, "best_learning_steps", np.asarray(steps)[best], scan="average"))
+        for e, step in enumerate(steps):
+            at = jax.tree.map(lambda x: x[:, e], curve)
+            rows += [r for r in test_rows(at, m, data.test_scans, agent.budgets, step=step)
+                     if r["metric"] == "SR" and r["budget"] == default_budget(agent.budgets)]
+    out = Path(out_dir)
+    plot_fig8(rows, list(data.test_scans) + ["average"], sweep.methods, out / "tam_fig8.png")
+    payload = _payload("Table 7, Fig. 8", bundle, data, agent, seeds, rows,
+                       published_rows("Table 7", "method", data.test_scans), summary, seconds,
+                       plots=["tam_fig8.png"], evaluation_steps=steps)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+
+
+def fig7(cfg: dict, out_dir: Path) -> Path:
+    """Fig. 7: per learning step t, transitions learnt T = t * n_bs, positive ones PT = sum Numb(PT_t),
+    PTPM = Numb(PT_t) / n_bs (Eq. 13) and PTPB = PT / T (Eq. 14), for RTA and TAM."""
+    data, agent, sweep, shared = read_settings(cfg)
+    bundle, tam_data, summary = _load(data)
+    settings = [_hparams(m, shared) for m in sweep.methods]
+    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "transitions")
+    rows = []
+    for i, m in enumerate(sweep.methods):
+        positives = _per_setting(result.metrics["batch_positives"], result.runs, i)
+        positives = positives.reshape(positives.shape[0], -1).astype(np.float64)   # [S, learning steps]
+        t = np.arange(1, positives.shape[1] + 1)
+        curves = {"T": np.broadcast_to(t * agent.batch_size, positives.shape), "PT": positives.cumsum(1),
+                  "PTPM": positives / agent.batch_size,
+                  "PTPB": positives.cumsum(1) / (t * agent.batch_size)}
+        for metric, values in curves.items():
+            rows += [row(m, metric, values[:, k], step=int(t[k])) for k in range(len(t))]
+    out = Path(out_dir)
+    plot_fig7(rows, sweep.methods, out / "tam_fig7.png")
+    payload = _payload("Fig. 7", bundle, data, agent, seeds, rows, [], summary, seconds, plots=["tam_fig7.png"])
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+
+
+def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dict, seeds, base_seed: int,
+               scans) -> list[dict]:
+    """The floors (aodjax.agents.baselines.BASELINES) from every test task, one evaluation per seed."""
+    rows = []
+    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(base_seed), s))(np.asarray(seeds))
+    env = tam_data.env.replace(oda=np.float32(shared.get("test_oda", shared.get("oda", 1.0))))
+    for name in floors:
+        act = baselines.BASELINES[name]
+
+        def evaluate(key, env, tam_data, act=act):
+            steps = dqn.steps_to_end(lambda k, obs: act(None, k, obs, 0)[1], key, env, tam_data.test_view,
+                                     tam_data.test_target, max(agent.budgets))
+            return dqn.evaluation_metrics(steps, tam_data.test_optimal, tam_data.test_group,
+                                          agent.num_test_groups, agent.budgets)
+
+        evaluations = jax.jit(jax.vmap(evaluate, in_axes=(0, None, None)))(keys, env, tam_data)
+        rows += test_rows(evaluations, name, scans, agent.budgets)
+    return rows
+
+
+
+EXPERIMENTS = {"table3": methods_table, "readings": methods_table, "table5_oda": table5_oda,
+               "table6_state": table6_state, "table7_fig8": table7_fig8, "fig7": fig7}

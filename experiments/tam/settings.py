@@ -1,0 +1,124 @@
+"""The TAM experiments' config tables, checked, and the paper's published numbers.
+
+Config tables (experiments/configs/tam_*.toml): [data] (DataSettings), [agent] (dqn.Config), [hparams]
+(dqn.HParams scalars shared by every method: lr, gamma, epsilon, oda, test_oda) and [sweep] (SweepSettings:
+the methods, and the ODA values, state spaces or floors the experiment varies; a key the runner does not
+use is an error).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from aodjax.agents import baselines, dqn
+from aodjax.config import ConfigError, check_keys, dataclass_from_table
+
+TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
+                   "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2")
+TAM_TEST_SCANS = ("Home_001_2", "Home_005_2")
+HPARAM_RANGES = {"lr": (0.0, None), "gamma": (0.0, 1.0), "epsilon": (0.0, 1.0), "oda": (0.0, 1.0),
+                 "test_oda": (0.0, 1.0)}   # lr > 0; the others in [0, 1]
+DEFAULT_BUDGET = 100
+ODA_READINGS = ("test", "train_and_test")  # Table 5: boxes drawn at the ODA at test only (the paper's words:
+# "our model was tested with different ODAs"; one model trained at [hparams] oda), or in training and test
+
+
+@dataclasses.dataclass(frozen=True)
+class DataSettings:
+    bundle: str = "data/bundles/synthetic-avd"
+    state_space: str = "rgb+box"
+    train_scans: tuple[str, ...] = TAM_TRAIN_SCANS
+    test_scans: tuple[str, ...] = TAM_TEST_SCANS
+    train_episode_steps: int = 100       # truncation of a training episode (Algorithm 1 has none)
+    normalisation: str = "balanced"     # dqn.NORMALISATIONS; "none" is the paper's printed model
+
+    def __post_init__(self):
+        if self.normalisation not in dqn.NORMALISATIONS:
+            raise ValueError(f"normalisation {self.normalisation!r} is not one of {', '.join(dqn.NORMALISATIONS)}")
+        if self.state_space not in dqn.STATE_SPACES:
+            raise ValueError(f"state_space {self.state_space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSettings:
+    methods: tuple[str, ...] = ("TAM",)
+    oda: tuple[float, ...] = ()            # Table 5: one setting per (method, ODA, reading)
+    oda_readings: tuple[str, ...] = ODA_READINGS   # Table 5: ODA_READINGS
+    state_spaces: tuple[str, ...] = ()     # Table 6: one sweep per state space
+    floors: tuple[str, ...] = ()           # "Random", "Forward": evaluated, not trained
+    evaluate_every: int = 0                # chunks between test evaluations (Fig. 8); 0 = at the end
+
+    def __post_init__(self):
+        if not self.methods:
+            raise ValueError("methods is empty")
+        for value in self.oda:
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"oda {value!r} is not in [0, 1]")
+        for reading in self.oda_readings:
+            if reading not in ODA_READINGS:
+                raise ValueError(f"oda reading {reading!r} is not one of {', '.join(ODA_READINGS)}")
+        for method in self.methods:
+            if method not in dqn.METHODS:
+                raise ValueError(f"method {method!r} is not one of {', '.join(dqn.METHODS)}")
+        for floor in self.floors:
+            if floor not in baselines.BASELINES:
+                raise ValueError(f"floor {floor!r} is not one of {', '.join(baselines.BASELINES)}")
+        for space in self.state_spaces:
+            if space not in dqn.STATE_SPACES:
+                raise ValueError(f"state space {space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
+
+
+# Published numbers (real AVD): (SR Home_001_2, SR Home_005_2, SR average, AS ..., AS ..., AS average)
+PUBLISHED = {
+    "Table 3": {"DQN": (0.1984, 0.7229, 0.4607, 26.1421, 21.6625, 23.9023),
+                "DDQN": (0.3669, 0.8705, 0.6187, 28.5379, 18.2388, 23.3884),
+                "D3QN": (0.1294, 0.8223, 0.4759, 28.1935, 19.7875, 23.9905),
+                "DQN_dueling": (0.2559, 0.9494, 0.6027, 23.0592, 18.0036, 20.5314),
+                "TAM": (0.6020, 0.9849, 0.7935, 24.1997, 17.8532, 21.0265)},
+    "Table 5": {0.7: (0.47, 0.69, 0.58, 22.94, 13.88, 18.41), 0.8: (0.54, 0.80, 0.67, 22.80, 13.86, 18.33),
+                0.9: (0.61, 0.88, 0.75, 22.81, 13.80, 18.31), 1.0: (0.67, 1.00, 0.84, 22.79, 13.88, 18.34)},
+    "Table 6": {"rgb+box": (0.6747, 0.9970, 0.8359, 22.7858, 13.8761, 18.3310),
+                "depth+box": (0.4730, 0.9398, 0.7064, 26.4076, 19.5962, 23.0019),
+                "rgb+depth+box": (0.5815, 0.8102, 0.6959, 26.5360, 19.4572, 22.9966)},
+    "Table 7": {"RTA": (0.58, 0.99, 0.79, 22.77, 13.98, 18.38), "TAM": (0.67, 1.00, 0.84, 22.79, 13.88, 18.34)},
+}
+
+
+RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be given and non-empty)
+    "table3": (("methods", "floors"), ()), "readings": (("methods", "floors"), ()),
+    "table5_oda": (("methods", "oda", "oda_readings"), ("oda",)),
+    "table6_state": (("methods", "state_spaces"), ("state_spaces",)),
+    "table7_fig8": (("methods", "evaluate_every"), ()), "fig7": (("methods",), ())}
+
+
+def read_settings(cfg: dict):
+    """The config's tables, checked; [sweep] may hold only the keys its runner uses (RUNNER_SWEEP_KEYS)."""
+    path = cfg.get("_path", "config")
+    sweep_keys, required = RUNNER_SWEEP_KEYS[cfg["experiment"]["runner"]]
+    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "_path"}, path)
+    data = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
+    check_keys(cfg.get("sweep", {}), sweep_keys, f"{path}: [sweep] ({cfg['experiment']['runner']} runner)")
+    sweep = dataclass_from_table(SweepSettings, cfg.get("sweep"), f"{path}: [sweep]")
+    for key in required:
+        if not cfg.get("sweep", {}).get(key):
+            raise ConfigError(f"{path}: [sweep] {key} is missing or empty ({cfg['experiment']['runner']} runner)")
+    hparams = dict(cfg.get("hparams", {}))
+    check_keys(hparams, HPARAM_RANGES, f"{path}: [hparams]")
+    for key, value in hparams.items():
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ConfigError(f"{path}: [hparams] {key} = {value!r} is not a number")
+        low, high = HPARAM_RANGES[key]
+        if not (value > low if key == "lr" else low <= value <= high):
+            raise ConfigError(f"{path}: [hparams] {key} = {value!r} is out of range "
+                              f"({'> 0' if key == 'lr' else f'[{low:g}, {high:g}]'})")
+    agent_table = {"num_test_groups": len(data.test_scans), **cfg.get("agent", {})}
+    agent = dataclass_from_table(dqn.Config, agent_table, f"{path}: [agent]")
+    if agent.num_test_groups != len(data.test_scans):
+        raise ConfigError(f"{path}: [agent] num_test_groups must equal the number of test scans")
+    return data, agent, sweep, hparams
+
+
+
+def default_budget(budgets) -> int:
+    return DEFAULT_BUDGET if DEFAULT_BUDGET in budgets else max(budgets)
+
