@@ -1,7 +1,7 @@
 """GMES, the generation method of the end state (TAM paper, Algorithm 2), for every (start view, target)
 pair at once.
 
-Algorithm 2 as read in ../shared/docs/papers.md (the printed loop never advances s_t; read s_t <- s_{t+1}):
+Algorithm 2 as read in docs/decisions.md D3.2 (the printed loop never advances s_t; read s_t <- s_{t+1}):
 
     s <- s_1; a_last <- None                              # lines 2-4
     loop:
@@ -15,6 +15,12 @@ and s is the end state; a walk may take at most MAX_MOVES moves; a walk that rea
 already visited, or that would need a move beyond the cap, has no end state; an end state must show the
 target ("all the generated end states will be checked"). Starts are the labelled (view, target) pairs
 (difficulty <= 4). A start whose end state is itself is excluded from the tasks (nothing to do).
+
+Visibility rule (VISIBILITY_RULES, docs/decisions.md D3.3): which views show the target, for the view
+scores a walk moves by and for the check of its end state. "any_box" (the default): any box of the target,
+difficulty 5 included (Eq. 10 needs only a box); "labelled": boxes of difficulty <= max_difficulty, those
+tasks start from. Ties between equal-scoring moves go to the lowest move index (aodjax.actions order).
+difficulty5_end_count counts the end states that show the target only at difficulty 5.
 
 All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped; the
 best and second best moves at every (view, target) are tabulated first (box_gmes, used by graph_gmes,
@@ -40,6 +46,7 @@ from aodjax.graph import ViewGraph
 from aodjax.views import visible_pair_scores
 
 MAX_MOVES = 100
+VISIBILITY_RULES = ("any_box", "labelled")
 STAGE_SHRINK = 8   # each stage of the walk keeps at most 1 / STAGE_SHRINK of the previous stage's walks
 MIN_STAGE = 64     # no stage smaller than this: below it an iteration's cost is its fixed overhead
 
@@ -233,10 +240,29 @@ def _gmes_from_table(next_view, best_two, visible, start, max_moves):
     return _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits=bits, max_moves=max_moves)
 
 
-def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES) -> GMESResult:
-    """GMES over a ViewGraph: starts are its labelled boxes (difficulty <= max_difficulty)."""
-    return box_gmes(jnp.asarray(graph.next), jnp.asarray(graph.boxes), jnp.asarray(graph.visible),
+def shown_target(graph: ViewGraph, visibility: str = "any_box", max_difficulty: int = 4) -> np.ndarray:
+    """bool [N, K]: the (view, target) pairs where the view shows the target under `visibility`
+    (VISIBILITY_RULES): any box ("any_box"), or a box of difficulty <= max_difficulty ("labelled")."""
+    if visibility not in VISIBILITY_RULES:
+        raise ValueError(f"visibility {visibility!r}, expected one of {', '.join(VISIBILITY_RULES)}")
+    return np.asarray(graph.visible if visibility == "any_box" else graph.labelled(max_difficulty))
+
+
+def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES,
+               visibility: str = "any_box") -> GMESResult:
+    """GMES over a ViewGraph: starts are its labelled boxes (difficulty <= max_difficulty); the walks
+    see the target where `visibility` says (VISIBILITY_RULES)."""
+    shown = shown_target(graph, visibility, max_difficulty)
+    return box_gmes(jnp.asarray(graph.next), jnp.asarray(graph.boxes), jnp.asarray(shown),
                     tuple(graph.image_size), graph.labelled(max_difficulty), max_moves)
+
+
+def difficulty5_end_count(graph: ViewGraph, result: GMESResult, max_difficulty: int = 4) -> int:
+    """Tasks (status OK) whose end state shows the target only by a box of difficulty > max_difficulty
+    (in AVD: difficulty 5, smaller than 50x30 at 1920x1080); 0 under the "labelled" rule by construction."""
+    views, targets = task_pairs(result)
+    end = np.asarray(result.end_view)[views, targets]
+    return int((~graph.labelled(max_difficulty)[end, targets]).sum())
 
 
 def exclusion_counts(result: GMESResult) -> dict[str, int]:

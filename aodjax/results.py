@@ -1,4 +1,4 @@
-"""Results files (../docs: results/<experiment>.json, results/bench.json) and seed statistics."""
+"""Results files (docs/results.md: results/<experiment>.json, results/bench.json) and seed statistics."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ distance D from the box centre to the image centre (both in pixels of the stored
 
 Eq. 9: a_max = argmax_a S(a) over the six moves (ties: the lowest move index, aodjax.actions order).
 
-Decisions (../shared/docs/papers.md):
+Decisions (docs/decisions.md D3.1):
 - a move that is impossible (next = -1), or after which the target is not visible, scores -inf and is
   never a_max; a_max = -1 where no move has a finite score (also where the target is not visible in s);
 - the denominators are guarded by clamping them below at EPS_PIXELS: Sb(s) >= 1 square pixel and
@@ -88,11 +88,13 @@ def best_moves(scores: jax.Array) -> jax.Array:
     return jnp.where(jnp.isfinite(scores).any(-1), jnp.argmax(scores, -1), -1).astype(jnp.int32)
 
 
-def graph_best_moves(graph: ViewGraph) -> jax.Array:
+def graph_best_moves(graph: ViewGraph, shown: np.ndarray | None = None) -> jax.Array:
     """a_max [N, K] (Eq. 9) of a ViewGraph from visible_pair_scores, the scores GMES walks by
     (aodjax.gmes.box_gmes), so that the env's a_max and GMES agree to the last bit; -1 where the target
-    is not visible or no move scores."""
-    pair = np.flatnonzero(np.asarray(graph.visible, bool)).astype(np.int32)
+    is not shown or no move scores. shown: bool [N, K], the pairs where the view shows the target
+    (aodjax.gmes.shown_target; default graph.visible, any box)."""
+    shown = graph.visible if shown is None else shown
+    pair = np.flatnonzero(np.asarray(shown, bool)).astype(np.int32)
     scores = jax.jit(visible_pair_scores, static_argnums=2)(
         jnp.asarray(graph.next), jnp.asarray(graph.boxes), tuple(graph.image_size), jnp.asarray(pair))
     return jnp.full(graph.visible.size, -1, jnp.int32).at[pair].set(best_moves(scores)).reshape(graph.visible.shape)

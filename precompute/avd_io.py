@@ -2,7 +2,7 @@
 
 `read_avd` turns scan folders into one `aodjax.graph.ViewGraph`, checking everything it reads;
 `write_avd_scan` / `write_instance_map` produce the same layout (synthetic data, round-trip tests).
-The layout and its quirks are described in ../shared/docs/avd-format.md.
+The layout and the readings it takes are in docs/decisions.md D1 (and docs/interfaces.md).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ SCAN_NAME = re.compile(r"^(Home|Office)_\d{3}_\d+$")
 # 15 digits: scene type, scene number (3), scan, image index (6), camera (2), image type (01 = RGB).
 RGB_NAME = re.compile(r"^\d{13}01\.jpg$")
 
-# Difficulty buckets of avd-format.md: (min larger side, min smaller side) at 1920x1080, best first.
+# Difficulty buckets (docs/decisions.md D1.2): (min larger side, min smaller side) at 1920x1080, best first.
 DIFFICULTY_THRESHOLDS = ((300, 100), (200, 75), (100, 50), (50, 30))
 REFERENCE_IMAGE_SIZE = (1920, 1080)
 

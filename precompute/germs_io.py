@@ -1,9 +1,15 @@
-"""Reader and writer of the public GERMS belief files (germs-format.md).
+"""Reader and writer of the public GERMS belief files (docs/decisions.md D2).
 
 `{split}-{arm}.pickle` holds a pickled 5-tuple (x, p, y, t, obj2label): x float [N, C] per-frame
 beliefs, p [N] wrist pose in servo ticks, y [N] labels, t [N] track ids, obj2label {name: label}. The
 public files are Python 2 pickles (numpy arrays inside, str keys as bytes); they load with
-encoding="bytes". The reader validates and returns an aodjax.envs.germs.TrackSet.
+encoding="bytes", and names are decoded as UTF-8, else latin-1. The reader validates and returns an
+aodjax.envs.germs.TrackSet; C comes from x (the public DQL code hard-codes C = 136, the real GERMS
+objects; the synthetic set has 24).
+
+The writer writes protocol 2 with plain ndarrays reconstructed by `numpy.core.multiarray._reconstruct`,
+the name numpy 1.x has (numpy 2 pickles name `numpy._core`, which numpy < 1.26 cannot import; numpy 2
+reads the old name), so that numpy 1.x and 2.x, and Python 2, read the files.
 """
 
 from __future__ import annotations
@@ -30,7 +36,13 @@ def pickle_name(split: str, arm: str) -> str:
 
 
 def _text(key) -> str:
-    return key.decode("utf-8") if isinstance(key, bytes) else str(key)
+    """A name as str: Python 2 pickles give bytes, UTF-8 or (a Python 2 str in any 8-bit code) latin-1."""
+    if not isinstance(key, bytes):
+        return str(key)
+    try:
+        return key.decode("utf-8")
+    except UnicodeDecodeError:
+        return key.decode("latin-1")
 
 
 def _load_tuple(path: Path):
@@ -183,12 +195,32 @@ def read_belief_files(root: str | os.PathLike) -> dict[str, dict[str, TrackSet]]
     return {arm: read_germs(root, arm) for arm in ARMS}
 
 
+class _Numpy1Pickler(pickle._Pickler):
+    """Pickler (protocol <= 2) that names numpy 2's `numpy._core` globals by their numpy 1.x name
+    `numpy.core` (the same objects in numpy 2, through its compatibility module)."""
+
+    def save_global(self, obj, name=None):
+        module = getattr(obj, "__module__", None) or ""
+        if module == "numpy._core" or module.startswith("numpy._core."):
+            legacy = "numpy.core" + module[len("numpy._core"):]
+            self.write(pickle.GLOBAL + f"{legacy}\n{name or obj.__qualname__}\n".encode("ascii"))
+            self.memoize(obj)
+            return
+        super().save_global(obj, name)
+
+
+def plain_array(values, dtype) -> np.ndarray:
+    """A base-class, C-contiguous, native-order ndarray of `dtype` (no subclass, view or memmap)."""
+    return np.array(np.asarray(values), dtype=np.dtype(dtype).newbyteorder("="), order="C", subok=False)
+
+
 def write_germs_pickle(path: str | os.PathLike, x: np.ndarray, p: np.ndarray, y: np.ndarray, t: np.ndarray,
                        obj2label: dict[str, int]) -> Path:
-    """Write (x, p, y, t, obj2label) in the public format (pickle protocol 2, readable by Python 2), atomically."""
+    """Write (x, p, y, t, obj2label) in the public format, atomically: pickle protocol 2, plain ndarrays,
+    readable by numpy 1.x and 2.x and by Python 2 (module docstring)."""
     path = Path(path)
-    data = (np.asarray(x, np.float32), np.asarray(p, np.int32), np.asarray(y, np.int32),
-            np.asarray(t, np.int32), {str(k): int(v) for k, v in obj2label.items()})
+    data = (plain_array(x, np.float32), plain_array(p, np.int32), plain_array(y, np.int32),
+            plain_array(t, np.int32), {str(k): int(v) for k, v in obj2label.items()})
     with atomic_file(path) as f:
-        pickle.dump(data, f, protocol=2)
+        _Numpy1Pickler(f, protocol=2).dump(data)
     return path

@@ -1,7 +1,10 @@
 """The GERMS belief-file reader on small pickles written here, and its one-line errors."""
 
+import importlib.util
 import pickle
+import pickletools
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +12,14 @@ import pytest
 
 from aodjax.envs.germs import PAD_POSE
 from precompute.germs_io import GermsFormatError, read_germs, read_germs_pickle, write_germs_pickle
+
+FIXTURES = Path(__file__).parent / "fixtures"
+_spec = importlib.util.spec_from_file_location("make_germs_fixtures", FIXTURES / "make_germs_fixtures.py")
+germs_fixtures = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(germs_fixtures)
+# the globals a numpy 1.x (and 2.x) pickle of plain arrays may name, and that both can import
+NUMPY1_GLOBALS = {("numpy.core.multiarray", "_reconstruct"), ("numpy", "ndarray"), ("numpy", "dtype"),
+                  ("_codecs", "encode")}
 
 
 def small_split(rng, num_classes=4, tracks=((0, 5), (1, 3), (2, 4))):
@@ -38,6 +49,51 @@ def test_roundtrip_sorted_by_pose(tmp_path):
         assert np.all(np.diff(ts.poses[k, :n]) >= 0) and np.all(ts.poses[k, n:] == PAD_POSE)
         np.testing.assert_array_equal(ts.poses[k, :n], p[ts.rows[k, :n]])
         np.testing.assert_allclose(ts.beliefs[k, :n], x[ts.rows[k, :n]], rtol=1e-6)
+
+
+def pickle_globals(data: bytes) -> tuple[int, set]:
+    """(protocol, {(module, name)}) of the GLOBAL opcodes of a protocol <= 3 pickle."""
+    ops = list(pickletools.genops(data))
+    protocol = ops[0][1] if ops[0][0].name == "PROTO" else 0
+    assert not any(op.name == "STACK_GLOBAL" for op, _, _ in ops)
+    return protocol, {tuple(arg.split(" ", 1)) for op, arg, _ in ops if op.name == "GLOBAL"}
+
+
+@pytest.mark.parametrize("folder", ["germs_py2", "germs_numpy1"])
+def test_reads_the_python2_and_numpy1_fixtures(folder):
+    """A Python 2 pickle (bytes everywhere, a latin-1 name) and one numpy 1.x wrote (make_germs_fixtures.py)."""
+    path = FIXTURES / folder / "train-left.pickle"
+    protocol, names = pickle_globals(path.read_bytes())
+    assert protocol == 2 and ("numpy.core.multiarray", "_reconstruct") in names
+    x, p, y, t = germs_fixtures.content()
+    ts = read_germs_pickle(path)
+    assert ts.class_names == ("amoeba", "caf\xe9", "dust") and list(ts.labels) == [0, 2]
+    assert list(ts.track_ids) == [7, 9] and list(ts.lengths) == [3, 2] and set(ts.arms) == {0}
+    np.testing.assert_array_equal(ts.poses[0, :3], [100, 500, 900])
+    np.testing.assert_array_equal(ts.poses[1, :2], [1500, 2000])
+    np.testing.assert_array_equal(ts.beliefs[0, :3], x[[1, 2, 0]])
+    np.testing.assert_array_equal(ts.beliefs[1, :2], x[[4, 3]])
+
+
+def test_written_pickles_are_protocol_2_plain_arrays_that_numpy1_can_import(tmp_path):
+    """The writer names only globals numpy 1.x has (no numpy._core, which numpy < 1.26 lacks), the arrays
+    are plain base-class ndarrays, and numpy 2 reads the file back without a deprecation warning."""
+    x, p, y, t = small_split(np.random.default_rng(3))
+    big_endian = np.asarray(x, ">f8")[:, ::-1][:, ::-1]          # a non-native, non-contiguous view
+    subclass = type("Subclass", (np.ndarray,), {})
+    path = write_germs_pickle(tmp_path / "train-left.pickle", big_endian, np.repeat(p, 2)[::2].view(subclass), y, t,
+                              {"amoeba": 0, "bacterium": 1, "cancer": 2, "dust": 3})
+    protocol, names = pickle_globals(path.read_bytes())
+    assert protocol == 2 and names <= NUMPY1_GLOBALS
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with open(path, "rb") as f:
+            loaded = pickle.load(f, encoding="bytes")
+    assert [type(a) for a in loaded[:4]] == [np.ndarray] * 4
+    assert [a.dtype.str for a in loaded[:4]] == ["<f4", "<i4", "<i4", "<i4"]
+    assert all(a.flags.c_contiguous for a in loaded[:4]) and loaded[1].shape == (len(y),)
+    np.testing.assert_array_equal(loaded[0], x.astype(np.float32))
+    assert not list(tmp_path.glob(".*tmp*"))
 
 
 def test_python2_bytes_keys_and_label_remapping(tmp_path):

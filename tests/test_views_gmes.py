@@ -8,7 +8,8 @@ import pytest
 
 from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax.gmes import (CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, box_gmes,
-                         component_bit_index, exclusion_counts, gmes, graph_gmes, task_pairs)
+                         component_bit_index, difficulty5_end_count, exclusion_counts, gmes, graph_gmes,
+                         shown_target, task_pairs)
 from aodjax.graph import ViewGraph
 from aodjax.views import best_moves, graph_best_moves, graph_view_scores, visible_pair_scores
 from experiments.bench.env import random_graph
@@ -165,6 +166,36 @@ def test_gmes_corridor_ends_at_the_last_view():
     views, targets = task_pairs(result)
     np.testing.assert_array_equal(views, [0, 1, 2, 3])
     assert exclusion_counts(result)["start_is_end"] == 1
+
+
+def test_gmes_visibility_rule_decides_whether_a_difficulty5_view_can_be_the_end_state():
+    # the corridor's last view shows the target only by a difficulty-5 box: "any_box" (the default) walks
+    # there and ends at it, "labelled" does not see the target there, so the walk stops one view earlier
+    graph = corridor_graph()
+    graph.difficulty[4, 0] = 5
+    default = graph_gmes(graph)
+    np.testing.assert_array_equal(np.asarray(default.end_view)[:4, 0], [4, 4, 4, 4])
+    assert difficulty5_end_count(graph, default) == 4
+    labelled = graph_gmes(graph, visibility="labelled")
+    np.testing.assert_array_equal(np.asarray(labelled.end_view)[:4, 0], [3, 3, 3, 3])
+    np.testing.assert_array_equal(np.asarray(labelled.status)[:4, 0], [OK, OK, OK, START_IS_END])
+    assert difficulty5_end_count(graph, labelled) == 0
+    np.testing.assert_array_equal(shown_target(graph, "labelled"), graph.labelled())
+    # the env's a_max follows the same rule: from view 3 forward scores only where view 4 shows the target
+    assert int(graph_best_moves(graph)[3, 0]) == FORWARD
+    assert int(graph_best_moves(graph, shown_target(graph, "labelled"))[3, 0]) == BACKWARD
+    with pytest.raises(ValueError, match="visibility 'box'"):
+        graph_gmes(graph, visibility="box")
+
+
+def test_gmes_ties_go_to_the_lowest_move_index():
+    # from view 0, rotate_cw (index 0) and left (index 2) reach views with identical boxes: a_max = rotate_cw
+    next_view = np.full((3, 6), -1)
+    next_view[0, ROTATE_CW], next_view[0, LEFT] = 1, 2
+    boxes = [[centred_box(5, cx=70.0)], [centred_box(8)], [centred_box(8)]]
+    graph = tiny_graph(next_view, boxes)
+    assert int(graph_best_moves(graph)[0, 0]) == ROTATE_CW
+    assert int(graph_gmes(graph).end_view[0, 0]) == 1
 
 
 def test_gmes_cap_counts_moves():

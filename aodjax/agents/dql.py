@@ -6,7 +6,7 @@ network of two ReLU layers and a linear layer maps B_t to the values of the ten 
 log belief the environment keeps is unbounded below); it is trained on-policy by Q-learning (Eq. 2-3) on game plays of 5 moves over minibatches
 of 128 start frames, one update per move with the sum over the minibatch of each game's gradient.
 
-Two variants (Config.variant; germs-format.md lists the differences):
+Two variants (Config.variant; docs/decisions.md D5.2 lists the differences):
 - "paper": Boltzmann ("probabilistic") action selection, target R + gamma max_a Q(B_{t+1}, a), squared
   TD error, plain SGD with lr 0.01 x 0.1 every 1000 iterations, greedy actions at test.
 - "public": the authors' DQL.py: "soft" selection (sample in proportion to Q - min Q) mixed with

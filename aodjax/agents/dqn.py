@@ -1,5 +1,5 @@
-"""TAM and the DQN family for robot active object detection (Liu et al. 2023,
-../shared/papers/liu2023-tam-dqn-aod.txt; decisions in ../shared/docs/papers.md section 1).
+"""TAM and the DQN family for robot active object detection (Liu et al. 2023; the readings this code
+takes are docs/decisions.md D3).
 
 One agent, one mechanism. The methods of Table 3 and Table 7 are settings of three HParams leaves, so
 one compiled program trains all of them side by side under vmap:
@@ -26,7 +26,7 @@ the target network's feature layer from a per-view table made at each sync (Trai
 the evaluation network's forward on s' runs only when some run is double-Q and the sync only when some run
 syncs (where_any); the feature layer's kernel is stored as [hidden, D] (init_network).
 
-Schedule (Algorithm 1, N_s counting environment steps as papers.md decides): random actions while
+Schedule (Algorithm 1, N_s counting environment steps, docs/decisions.md D3.4): random actions while
 N_s <= 200, then epsilon-greedy; one minibatch update per step once N_s > 2000; the target network
 copied when N_s % 2000 == 0. `Trainer.init` runs steps 1..learning_starts (nothing is learnt before
 N_s > 2000, so they only fill the memory); every chunk then runs `chunk_steps` agent steps, one agent
@@ -45,7 +45,7 @@ learning steps and its curves move between the 2000-step target syncs, which a t
 so "online" (theta_e, our default) is tested; "target" tests theta_t. Detector accuracy: HParams.oda
 draws the boxes the agent learns from, test_oda those it is tested with (Table 5 reports both readings).
 
-Action memory readings (papers.md): `literal` keeps action_list and continue_search for the whole
+Action memory readings (docs/decisions.md D3.5): `literal` keeps action_list and continue_search for the whole
 episode as printed; `per_state` gives them to the current view: both are reset (list full, flag down)
 whenever the view changes, so only the moves already tried from this view without leaving it (the
 impossible ones) are excluded, and a new view starts with an epsilon-greedy choice. Resetting the flag

@@ -1,6 +1,7 @@
 """The history-based AOD network (Ye, Wang and Li, "A Novel Active Object Detection Network Based on
-Historical Scenes and Movements", ../shared/papers/ye-history-aod-network.txt) and the AVD authors'
-reference policy RM, trained with REINFORCE on the AOD environment (aodjax.envs.aod, reward="history").
+Historical Scenes and Movements"; the readings this code takes: docs/decisions.md D4) and the AVD
+authors' reference policy RM, trained with REINFORCE on the AOD environment (aodjax.envs.aod,
+reward="history").
 
 Read beside the paper:
 - Sec. III, Eq. 1-6, Fig. 2: `AODNetwork`. pi_img = frozen ResNet-18 conv1..layer2 (precomputed: the
@@ -12,7 +13,7 @@ Read beside the paper:
 - Sec. III, last paragraph, and Sec. IV-C: the missing history at the start of an episode (`history_window`,
   `fictional_history`): zeros (Ours1), fictional moves leading to the current view, forward preferred
   (Ours2), copies of the closest time step (Ours3, the paper's method). RM = the same network without the
-  history branch (avd-format.md, last section), trained the same way.
+  history branch (docs/decisions.md D1.4), trained the same way.
 - Eq. 7 and Sec. IV-B: episodes of T = 5 moves; the env gives the one non-zero reward R (detector score
   above 0.8: R = score and the episode ends; otherwise at the end R = final score if it beats the initial
   one, else 0); an impossible move is replaced by the next possible one, forward first; a revisited view

@@ -46,7 +46,7 @@ import numpy as np
 from flax import struct
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
-from aodjax.gmes import MAX_MOVES, graph_gmes, task_pairs
+from aodjax.gmes import MAX_MOVES, graph_gmes, shown_target, task_pairs
 from aodjax.graph import ViewGraph
 from aodjax.views import graph_best_moves
 
@@ -101,14 +101,15 @@ class EnvState:
 def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
                     tasks: Literal["gmes", "labelled"] | tuple[np.ndarray, np.ndarray] = "gmes",
                     max_steps: int = MAX_MOVES, oda: float = 1.0, success_score: float = 0.8,
-                    max_difficulty: int = 4) -> EnvParams:
+                    max_difficulty: int = 4, visibility: str = "any_box") -> EnvParams:
     """Tables of `graph` as EnvParams; a_max (Eq. 9) and the GMES end states computed here.
 
     scores: float [N, K] detector scores (the bundle's scores.npy); None gives zeros (then the "history"
     reward is always 0). tasks: "gmes" = the labelled pairs with a GMES end state other than the start
     (TAM), "labelled" = every labelled (view, target) pair, difficulty <= max_difficulty (history paper),
-    or explicit (views [M], targets [M])."""
-    result = graph_gmes(graph, max_difficulty)
+    or explicit (views [M], targets [M]). visibility: the GMES visibility rule of a_max and the end states
+    (aodjax.gmes.VISIBILITY_RULES, docs/decisions.md D3.3)."""
+    result = graph_gmes(graph, max_difficulty, visibility=visibility)
     if isinstance(tasks, str):
         if tasks == "gmes":
             tasks = task_pairs(result)
@@ -124,7 +125,7 @@ def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
     return EnvParams(
         next=jnp.asarray(graph.next, jnp.int32), box=jnp.asarray(graph.normalised_boxes()),
         visible=jnp.asarray(graph.visible), score=jnp.asarray(scores, jnp.float32),
-        a_max=graph_best_moves(graph), end_view=result.end_view,
+        a_max=graph_best_moves(graph, shown_target(graph, visibility, max_difficulty)), end_view=result.end_view,
         task_view=jnp.asarray(task_view), task_target=jnp.asarray(task_target),
         max_steps=jnp.asarray(max_steps, jnp.int32), oda=jnp.asarray(oda, jnp.float32),
         success_score=jnp.asarray(success_score, jnp.float32))

@@ -1,4 +1,4 @@
-"""GERMS active recognition environment (Malmir et al. 2015, Sec. 3; germs-format.md): pure, jit/vmap.
+"""GERMS active recognition environment (Malmir et al. 2015, Sec. 3; docs/decisions.md D2): pure, jit/vmap.
 
 A TrackSet holds the tracks of one arm and split as padded arrays: per track the frames sorted by wrist
 pose, each frame's belief over the objects, the track's label and arm. The state is the naive-Bayes fused
@@ -153,7 +153,7 @@ def target_pose(pose, offset, pose_min, pose_max, rule: str):
     if rule == "clamp":
         return jnp.clip(p, pose_min, pose_max)
     if rule == "wrap":
-        # DataLoader.get_data_for_pose of the public code, its three cases as written (germs-format.md).
+        # DataLoader.get_data_for_pose of the public code, its three cases as written (docs/decisions.md D2.4).
         return jnp.where(p > pose_max, p - pose_max,
                jnp.where((p > 0) & (p < pose_min), pose_max - p,
                jnp.where(p < 0, pose_max - (pose_min - p), p)))

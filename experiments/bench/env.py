@@ -157,7 +157,7 @@ def _python_scores(annotations: dict, name: str, target: int, width: int, height
 
 
 def python_gmes(annotations: dict, name: str, target: int, width: int, height: int, max_moves: int = 100):
-    """Algorithm 2 (papers.md reading) from one start; returns the end image name or None."""
+    """Algorithm 2 (docs/decisions.md D3.2) from one start; returns the end image name or None."""
     visited = {name}
     last = None
     for moves in range(max_moves + 1):

@@ -15,7 +15,7 @@ RANDOM_NEW = ("Random-new = uniformly random over the rotations that reach a fra
               "when none does): Random on DQL's action set under `revisits = \"masked\"`; not in the paper")
 # results metric -> key of dql's Trainer.chunk metrics (one value per chunk)
 TRAINING_METRICS = {"train_loss": "loss", "train_accuracy": "train_accuracy"}
-# The paper's Table 2 (real GERMS; germs-format.md): steps to reach each accuracy, None = not within 30.
+# The paper's Table 2 (real GERMS; rows assigned to the arms by the paper's own text): steps to reach each accuracy, None = not within 30.
 PAPER_TABLE2 = {
     ("right", "Sequential"): (18, 30, None, None, None), ("right", "Random"): (2, 4, 6, 10, None),
     ("right", "DQL"): (1, 2, 2, 3, 10),

@@ -12,7 +12,7 @@ from aodjax.agents import history
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
 from aodjax.sweep import seeds_of_slice
 
-SPLITS = {  # avd-format.md: the official splits (test scans; the other 11 of the 14 train)
+SPLITS = {  # docs/decisions.md D1.3: the official splits (test scans; the other 11 of the 14 train)
     1: ("Home_001_1", "Home_001_2", "Home_008_1"),
     2: ("Home_003_1", "Home_003_2", "Office_001_1"),
     3: ("Home_002_1", "Home_014_1", "Home_014_2"),
