@@ -1,0 +1,107 @@
+"""The claims of the three papers that "What reproduces" judges (experiments/verdicts.py), each read from
+the results of the paper's protocol: the experiment named in each comparison."""
+
+from __future__ import annotations
+
+from experiments.verdicts import Claim, Comparison
+
+# the results file each paper table is judged on: its paper-protocol run
+TAM_TABLE3 = "tam_table3"
+TAM_TABLE5 = "tam_table5_oda"
+TAM_TABLE6 = "tam_table6_state"
+TAM_TABLE7 = "tam_table7_fig8"
+TAM_FIG7 = "tam_fig7"
+HISTORY_TABLE1 = "history_table1"
+HISTORY_TABLE2 = "history_table2"
+HISTORY_FIG3 = "history_fig3"
+GERMS_FIG7 = "germs_fig7_paper"
+GERMS_TABLE2 = "germs_table2"
+GERMS_HORIZON = 30   # test moves of Fig. 7 and Table 2; a level not reached within them counts as 31
+
+SR_AVERAGE = {"scan": "average", "budget": 100}
+
+
+def _versus(experiment, metric, method, others, direction, where=None, **extra):
+    return tuple(Comparison(experiment, metric, (method, {}), (other, {}), direction, dict(where or {}), **extra)
+                 for other in others)
+
+
+def _both_arms(experiment, metric, a, b, direction, where, **extra):
+    return tuple(Comparison(experiment, metric, (a, {}), (b, {}), direction, {"arm": arm, **where}, **extra)
+                 for arm in ("left", "right"))
+
+
+CLAIMS = (
+    # ---------------------------------------------------------------------------------------- TAM
+    Claim("tam_sr_beats_dqn_family", "TAM", "Table 3; Sec. 4.2, conclusion 1",
+          "TAM has the highest SR of the DQN-based methods (0.79 against 0.46-0.62)",
+          _versus(TAM_TABLE3, "SR", "TAM", ("DQN", "DDQN", "D3QN", "DQN_dueling"), +1, SR_AVERAGE)),
+    Claim("tam_as_below_dqn", "TAM", "Table 3; Sec. 4.2, conclusion 3",
+          "TAM's average AS is lower than DQN's (by 2.88 steps)",
+          _versus(TAM_TABLE3, "AS", "TAM", ("DQN",), -1, {"scan": "average"})),
+    Claim("tam_beats_rta", "TAM", "Table 7, Fig. 8",
+          "TAM's best SR is higher than RTA's (0.84 against 0.79)",
+          _versus(TAM_TABLE7, "SR", "TAM", ("RTA",), +1, {**SR_AVERAGE, "selection": "best"})),
+    Claim("tam_more_positive_transitions", "TAM", "Fig. 7",
+          "TAM learns from a larger share of positive transitions than RTA (PTPB > 0.2 against about 0.05)",
+          _versus(TAM_FIG7, "PTPB", "TAM", ("RTA",), +1, {"step": 201})),
+    Claim("tam_rgb_beats_depth", "TAM", "Table 6",
+          "rgb+box gives a higher SR than depth+box",
+          (Comparison(TAM_TABLE6, "SR", ("TAM", {"state_space": "rgb+box"}), ("TAM", {"state_space": "depth+box"}),
+                      +1, SR_AVERAGE),)),
+    Claim("tam_rgb_beats_rgbd", "TAM", "Table 6",
+          "adding depth to rgb+box does not help: rgb+box beats rgb+depth+box",
+          (Comparison(TAM_TABLE6, "SR", ("TAM", {"state_space": "rgb+box"}),
+                      ("TAM", {"state_space": "rgb+depth+box"}), +1, SR_AVERAGE),)),
+    Claim("tam_lower_oda_lowers_sr", "TAM", "Table 5",
+          "a lower detector accuracy lowers SR (0.58 at ODA 0.7, 0.84 at 1.0)",
+          (Comparison(TAM_TABLE5, "SR", ("TAM", {"oda": 1.0}), ("TAM", {"oda": 0.7}), +1,
+                      {**SR_AVERAGE, "oda_reading": "test"}),)),
+    Claim("tam_home_001_2_harder", "TAM", "Sec. 4.2, conclusion 2",
+          "SR is lower in Home_001_2 than in Home_005_2 because that home is more complicated",
+          untestable="the synthetic homes are rendered by this project; they do not copy the real homes' clutter"),
+    Claim("tam_beats_state_of_the_art", "TAM", "Table 4",
+          "TAM's SR (0.84) beats five published AOD methods (0.51-0.77)",
+          untestable="those methods are not implemented here; their numbers come from other papers on real AVD"),
+    # ------------------------------------------------------------------------------------ history
+    Claim("history_ours_beats_rm", "history", "Table I",
+          "Ours3's average SR at T = 16 is about 10% higher than RM's",
+          _versus(HISTORY_TABLE1, "SR", "Ours3", ("RM",), +1, {"scan": "average"})),
+    Claim("history_ours3_best_filling", "history", "Table I",
+          "of the three fillings, Ours3 (copies of the closest step) has the best average SR",
+          _versus(HISTORY_TABLE1, "SR", "Ours3", ("Ours1", "Ours2"), +1, {"scan": "average"})),
+    Claim("history_beats_floors", "history", "Table I",
+          "the learned policy beats Random and Forward",
+          _versus(HISTORY_TABLE1, "SR", "Ours3", ("Random", "Forward"), +1, {"scan": "average"})),
+    Claim("history_fewer_steps", "history", "Table II",
+          "Ours3 completes the task in fewer steps (lower APL at T = 10) than RM, in known and unknown scenes",
+          tuple(Comparison(HISTORY_TABLE2, "APL", ("Ours3", {}), ("RM", {}), -1, {"scenes": scenes})
+                for scenes in ("known", "unknown"))),
+    Claim("history_known_vs_unknown", "history", "Fig. 3",
+          "Ours1 does better in known scenes, Ours3 in unknown scenes",
+          (Comparison(HISTORY_FIG3, "SR", ("Ours1", {}), ("Ours3", {}), +1, {"scenes": "known", "step": 16}),
+           Comparison(HISTORY_FIG3, "SR", ("Ours3", {}), ("Ours1", {}), +1, {"scenes": "unknown", "step": 16}))),
+    # -------------------------------------------------------------------------------------- GERMS
+    Claim("germs_dql_random_sequential", "GERMS", "Fig. 7",
+          "at a few steps DQL beats Random, and Random beats Sequential, on both arms",
+          _both_arms(GERMS_FIG7, "accuracy", "DQL", "Random", +1, {"step": 3})
+          + _both_arms(GERMS_FIG7, "accuracy", "Random", "Sequential", +1, {"step": 3})),
+    Claim("germs_dql_highest_at_30", "GERMS", "Sec. 5",
+          "DQL always has the highest accuracy of the three policies (here: at 30 steps)",
+          _both_arms(GERMS_FIG7, "accuracy", "DQL", "Random", +1, {"step": GERMS_HORIZON})
+          + _both_arms(GERMS_FIG7, "accuracy", "DQL", "Sequential", +1, {"step": GERMS_HORIZON})),
+    Claim("germs_table2_left", "GERMS", "Table 2, Sec. 4",
+          "left arm: DQL reaches 55% in 3 steps, Random in 18, Sequential not within 30",
+          tuple(Comparison(GERMS_TABLE2, "steps_to_accuracy", ("DQL", {}), (other, {}), -1,
+                           {"arm": "left", "level": 0.55}, missing_as=GERMS_HORIZON + 1)
+                for other in ("Random", "Sequential"))),
+    Claim("germs_table2_right", "GERMS", "Table 2, Sec. 4",
+          "right arm: DQL reaches 58% in 3 steps, Random in 10, Sequential not within 30",
+          tuple(Comparison(GERMS_TABLE2, "steps_to_accuracy", ("DQL", {}), (other, {}), -1,
+                           {"arm": "right", "level": 0.58}, missing_as=GERMS_HORIZON + 1)
+                for other in ("Random", "Sequential"))),
+    Claim("germs_peak_levels", "GERMS", "Table 2, Sec. 5",
+          "DQL peaks at 58% (left, 7 steps) and 62% (right, 10 steps)",
+          untestable="absolute accuracies belong to real GERMS (136 objects, VGG beliefs); the synthetic set has "
+                     "24 objects and other beliefs"),
+)
