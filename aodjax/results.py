@@ -28,6 +28,18 @@ def mean_ci95(per_seed) -> tuple[float, float]:
     return float(x.mean()), float(half)
 
 
+def paired_difference(per_seed_a, per_seed_b) -> tuple[float, float, int]:
+    """Mean of a - b over the seeds both score (same seed, same position), the 95% Student-t half-width
+    of that mean, and the number of pairs: the paired comparison of two methods trained on the same seeds."""
+    a = np.asarray(per_seed_a, np.float64).ravel()
+    b = np.asarray(per_seed_b, np.float64).ravel()
+    if a.shape != b.shape:
+        raise ValueError(f"paired seeds: {a.size} values against {b.size}")
+    difference = a - b
+    mean, half = mean_ci95(difference)
+    return mean, half, int(np.isfinite(difference).sum())
+
+
 def row(method: str, metric: str, per_seed, **where) -> dict:
     """One results row: where = scan="Home_001_2" | arm="left", optionally step=k."""
     mean, ci = mean_ci95(per_seed)
