@@ -26,11 +26,12 @@ from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, MET
 from aodjax.atomic import save_npy_atomic, write_json_atomic
 from aodjax.results import versions
 from precompute.avd_io import read_avd
-from precompute.backbones import load_backbone
+from precompute.backbones import backbone_from_variables, load_backbone
 from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
                                  true_class_scores)
 from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, FeatureConfig, assemble,
                                  embed_in_batches, extract_chunks, remove_partial)
+from precompute.synthetic_backbone import TRAINED_ON_SYNTHETIC, SyntheticTraining, train_on_synthetic
 
 DEFAULT_BACKBONE = "resnet18"
 DEFAULT_IMAGE_SIZE = {"resnet18": 112, "resnet50": 224, "alexnet": 224}
@@ -42,12 +43,15 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
                    objects_root=None, weights=None, seed: int = 0, scans: list[str] | None = None,
                    crop_size: int = 64, spatial: bool = True, detector: DetectorConfig = DetectorConfig(),
                    detector_train_scans: list[str] | None = None, batch_size: int = 32,
-                   chunk_views: int = 256, progress: bool = True) -> Path:
+                   chunk_views: int = 256, progress: bool = True,
+                   synthetic_training: SyntheticTraining = SyntheticTraining()) -> Path:
     """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir; returns meta.json's path.
 
     backbone/image_size: None = the synthetic default, ResNet-18 at 112 (other backbones: 224).
-    weights: torchvision weights of `backbone` (safetensors/npz/.pth); None = seeded-init. The spatial
-    map is always ResNet-18's, seeded-init unless `backbone` is ResNet-18 with weights.
+    weights: torchvision weights of `backbone` (safetensors/npz/.pth); None = seeded-init;
+    "trained-on-synthetic" = trained here on the object images' crops (precompute.synthetic_backbone,
+    `synthetic_training`). The spatial map is always ResNet-18's, seeded-init unless `backbone` is
+    ResNet-18 with weights.
     Detector: trained on the object images of objects_root, or, with detector_train_scans, on those
     scans' box crops (its accuracy is then reported on the other scans' crops).
     A killed run resumes from its finished chunks when called again with the same arguments."""
@@ -72,13 +76,21 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     graph.save(out_dir / GRAPH_FILE)
     t = lap("read_graph", started)
 
-    main = load_backbone(backbone, weights, seed)
+    trained = None
+    if weights == TRAINED_ON_SYNTHETIC:
+        if objects_root is None:
+            raise DetectorError("trained-on-synthetic weights learn from the object images: give objects_root")
+        object_images = object_crops(objects_root, crop_size, workers=config.workers)
+        trained = train_on_synthetic(backbone, *object_images, synthetic_training, progress)
+        main = backbone_from_variables(backbone, trained.variables, TRAINED_ON_SYNTHETIC)
+    else:
+        main = load_backbone(backbone, weights, seed)
     spatial_backbone = None if not spatial else main if backbone == "resnet18" else load_backbone("resnet18", None, seed)
     extractor = Extractor(main, spatial_backbone, config)
     t = lap("load_backbones", t)
 
     if detector_train_scans is None:
-        crops, labels = object_crops(objects_root, crop_size, workers=config.workers)
+        crops, labels = object_images if trained else object_crops(objects_root, crop_size, workers=config.workers)
         object_features = embed_in_batches(main, crops, batch_size)[0]
         t = lap("object_images", t)
 
@@ -91,6 +103,16 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     t = lap("assemble", t)
 
     pairs = np.argwhere(graph.visible)
+    backbone_meta = {"name": backbone, "weights": main.weights_label, "seed": seed, "embed_dim": main.embed_dim,
+                     "image_size": config.image_size, "default": backbone == DEFAULT_BACKBONE and
+                     config.image_size == DEFAULT_IMAGE_SIZE[backbone], "choice": DEFAULT_CHOICE}
+    if trained:  # held out: every scan's box crops, never trained on
+        labelled_pairs = graph.labelled()[pairs[:, 0], pairs[:, 1]]
+        backbone_meta["training"] = {
+            **trained.record, "held_out": "the scans' box crops (labelled: difficulty <= 4)",
+            "held_out_crops": int(labelled_pairs.sum()),
+            "held_out_accuracy": trained.accuracy(crop_features[labelled_pairs], pairs[labelled_pairs, 1]),
+            "held_out_accuracy_visible": trained.accuracy(crop_features, pairs[:, 1])}
     if detector_train_scans is None:
         trained = train_detector(object_features, labels, graph.num_instances, detector)
         held_out = np.ones(graph.visible.shape, bool)
@@ -129,9 +151,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         # the synthetic renderer leaves render_info.json at the root; a real AVD root has none
         "synthetic": (Path(root) / "render_info.json").is_file(),
         "versions": versions(),
-        "backbone": {"name": backbone, "weights": main.weights_label, "seed": seed, "embed_dim": main.embed_dim,
-                     "image_size": config.image_size, "default": backbone == DEFAULT_BACKBONE and
-                     config.image_size == DEFAULT_IMAGE_SIZE[backbone], "choice": DEFAULT_CHOICE},
+        "backbone": backbone_meta,
         "image_size": config.image_size,
         "stored_image_size": list(graph.image_size),
         "inputs": {"rgb": "INTER_AREA resize to image_size^2, /255, ImageNet normalisation",
