@@ -120,7 +120,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
 
     state = init(keys, hparams, data)
     num_chunks = trainer.num_chunks
-    eval_points = _evaluation_points(num_chunks, evaluate_every)
+    eval_points = evaluation_points(num_chunks, evaluate_every)
     metric_shapes = jax.eval_shape(chunk, state, hparams, data)[1]
     eval_shapes = jax.eval_shape(evaluate, state, hparams, data)
     # Preallocated on the host: a checkpoint holds a fixed structure whatever the progress.
@@ -159,7 +159,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points)
 
 
-def _evaluation_points(num_chunks: int, every: int | None) -> list[int]:
+def evaluation_points(num_chunks: int, every: int | None) -> list[int]:
     points = list(range(every, num_chunks + 1, every)) if every else []
     return points if points and points[-1] == num_chunks else points + [num_chunks]
 

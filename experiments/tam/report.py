@@ -19,6 +19,11 @@ def _curve(rows, method, metric, **where):
 
 
 def plot_fig8(rows, scans, methods, path: Path) -> None:
+    plot_learning_curves(rows, scans, methods, path, "Fig. 8")
+
+
+def plot_learning_curves(rows, scans, methods, path: Path, title: str) -> None:
+    """Test SR (rows with a step) of every method against learning steps, one panel per scan."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -32,7 +37,7 @@ def plot_fig8(rows, scans, methods, path: Path) -> None:
         ax.set_xlabel("learning steps")
     np.atleast_1d(axes)[0].set_ylabel("SR (mean, 95% CI over seeds)")
     np.atleast_1d(axes)[0].legend()
-    fig.suptitle("Fig. 8 on synthetic AVD: test SR of RTA and TAM during training")
+    fig.suptitle(f"{title} on synthetic AVD: test SR of {', '.join(methods)} during training")
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
 
@@ -130,6 +135,30 @@ def _caption(doc) -> str:
             f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s.")
 
 
+def paired_difference_lines(doc) -> list[str]:
+    """The table of `paired_differences` after the last chunk: TAM - baseline SR, each scan and the average."""
+    final = [p for p in doc.get("paired_differences", []) if "step" not in p]
+    if not final:
+        return []
+    scans = list(doc["dataset"]["scans_test"]) + ["average"]
+    budget = doc.get("budget", DEFAULT_BUDGET)
+    method = final[0]["method"]
+    lines = ["", f"Paired differences {method} - baseline of SR@{budget} over the same seeds (mean ± 95% CI of "
+             f"the per-seed differences; an interval that excludes 0 is a difference the seeds support):", "",
+             "| baseline | " + " | ".join(f"{method} - baseline, SR {s}" for s in scans) + " | seeds |",
+             "|---" * (len(scans) + 2) + "|"]
+    for baseline in dict.fromkeys(p["baseline"] for p in final):
+        cells = []
+        for scan in scans:
+            match = [p for p in final if p["baseline"] == baseline and p.get("scan") == scan]
+            ci = match[0]["ci95"] if match else None
+            cells.append("" if not match else f"{match[0]['mean']:+.3f}" +
+                         (f" ± {ci:.3f}" if ci is not None and np.isfinite(ci) else ""))
+        seeds = max((p["n"] for p in final if p["baseline"] == baseline), default=0)
+        lines.append(f"| {baseline} | " + " | ".join(cells) + f" | {seeds} |")
+    return lines
+
+
 def report_section(results_dir) -> str:
     results_dir = Path(results_dir)
     docs = {}
@@ -176,6 +205,7 @@ def report_section(results_dir) -> str:
                              f"{_cell(rows, method=m, metric='PT', step=last)} |")
         else:
             table = methods_table_lines(doc, "method", methods)
+        table += paired_difference_lines(doc)
         out += [f"### {reproduces or name} on {words} ({name})", "", _caption(doc), ""] + table + [""]
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]

@@ -1,20 +1,34 @@
 """The TAM experiments: each trains its methods x seeds in one sweep, tests them from every test task and
-writes results/<name>.json with the paper's numbers beside ours in `published`."""
+writes results/<name>.json with the paper's numbers beside ours in `published`.
+
+The methods tables (Table 3 at 1x, 4x and 16x the paper's learning steps) keep their sweeps' test
+evaluations in <out_dir>/cache/ under a hash of everything that decides the training but its length
+(data, agent settings but num_chunks, methods, seeds, the bundle's files, the source of RESULT_SOURCES):
+training does not depend on the number of chunks, so the first 40 chunks of a 160-chunk run are the
+4x run, and a config whose evaluation points a cached run holds reads them instead of training.
+`make clean-results` removes the cache."""
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
+import aodjax.sweep
+import aodjax.trainer
 from aodjax.agents import baselines, dqn
+from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError
-from aodjax.results import row, write_experiment
-from aodjax.sweep import run_sweep, seeds_of_slice
-from experiments.tam.report import plot_fig7, plot_fig8
+from aodjax.envs import aod
+from aodjax.results import paired_difference, row, write_experiment
+from aodjax.sweep import plan_runs, run_sweep, seeds_of_slice
+from experiments.tam.report import plot_fig7, plot_fig8, plot_learning_curves
 from experiments.tam.settings import PUBLISHED, TAM_TEST_SCANS, DataSettings, default_budget, read_settings
 
 
@@ -57,6 +71,64 @@ def _sweep(cfg, agent: dqn.Config, tam_data, settings: list[dqn.HParams], label:
                        checkpoint_every=run.get("checkpoint_every", 1), evaluate_every=evaluate_every or None,
                        on_chunk=_progress(label))
     return result, seeds, time.perf_counter() - start
+
+
+# The code whose source decides a sweep's cached test evaluations (the agent, the environment, the sweep's
+# seeding and chunk loop, this file's data preparation): a change to any is a new cache key.
+RESULT_SOURCES = tuple(Path(module.__file__) for module in (dqn, aod, aodjax.sweep, aodjax.trainer)
+                       ) + (Path(__file__),)
+
+
+def _cache_key(data: DataSettings, agent: dqn.Config, settings: list[dqn.HParams], seeds, base_seed: int,
+               bundle) -> str:
+    files = bundle.meta.get("files", {})
+    bundle_hashes = sorted((name, record.get("sha256")) for name, record in files.items())
+    source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
+    agent_settings = {k: v for k, v in dataclasses.asdict(agent).items() if k != "num_chunks"}
+    text = json.dumps([dataclasses.asdict(data), agent_settings, [jax.tree.map(np.asarray, h) for h in settings],
+                       list(seeds), base_seed, bundle_hashes, source], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclasses.dataclass
+class Evaluations:
+    """Test evaluations of a sweep: leaves [R, E, ...] after each of `chunks` (E) chunks."""
+    runs: list
+    evaluations: dict
+    chunks: list[int]
+    seconds: float          # the training time of the sweep that made them
+    reused: bool            # read from the cache, not trained now
+
+
+def cached_sweep(cfg, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data, bundle,
+                 out_dir: Path) -> Evaluations:
+    """The sweep's evaluations after every `evaluate_every` chunks and the last, from the cache when a run
+    with the same key (module docstring) holds them all, else trained and merged into the cache."""
+    seeds = seeds_of_slice(cfg["run"]["seeds"], cfg["run"].get("slice"))
+    runs = plan_runs(len(settings), seeds)
+    path = Path(out_dir) / "cache" / \
+        f"tam-sweep-{_cache_key(data, agent, settings, seeds, cfg['run'].get('base_seed', 0), bundle)}.npz"
+    wanted = aodjax.sweep.evaluation_points(agent.num_chunks, evaluate_every or None)
+    cached, seconds = {}, 0.0
+    if path.is_file():
+        with np.load(path) as z:
+            names = [k.removeprefix("eval/") for k in z.files if k.startswith("eval/")]
+            cached = {int(c): {n: z[f"eval/{n}"][:, e] for n in names} for e, c in enumerate(z["chunks"])}
+            seconds = float(z["seconds"])
+    if all(c in cached for c in wanted):
+        print(f"{label}: evaluations after chunks {wanted[0]}..{wanted[-1]} from {path}", flush=True)
+        return Evaluations(runs, _stacked(cached, wanted), wanted, seconds, True)
+    result, _, seconds = _sweep(cfg, agent, tam_data, settings, label, evaluate_every)
+    new = jax.tree.map(np.asarray, result.evaluations)
+    merged = {**cached, **{c: {n: v[:, e] for n, v in new.items()} for e, c in enumerate(result.evaluation_chunks)}}
+    chunks = sorted(merged)
+    save_npz_atomic(path, chunks=np.asarray(chunks), seconds=np.float64(max(seconds, 0.0)),
+                    **{f"eval/{n}": v for n, v in _stacked(merged, chunks).items()})
+    return Evaluations(runs, new, list(result.evaluation_chunks), seconds, False)
+
+
+def _stacked(by_chunk: dict, chunks: list[int]) -> dict:
+    return {n: np.stack([by_chunk[c][n] for c in chunks], axis=1) for n in by_chunk[chunks[0]]}
 
 
 def _per_setting(tree, runs, setting):
@@ -126,20 +198,64 @@ def _final(result) -> dict:
 # ------------------------------------------------------------------------------------- experiments
 def methods_table(cfg: dict, out_dir: Path) -> Path:
     """Methods trained side by side and tested after the last chunk, with the floors: Table 3 (the five
-    DQN-based methods after 4650 learning steps) and the readings of the action memory."""
+    DQN-based methods after 4650 learning steps, or k times as many) and the readings of the action memory.
+    With [sweep] evaluate_every, also the learning curves (SR at the default budget after every
+    evaluate_every chunks) of every method, in one figure. Paired differences TAM - baseline over the same
+    seeds: in `paired_differences` (paired_difference_rows)."""
     data, agent, sweep, shared = read_settings(cfg)
     bundle, tam_data, summary = _load(data)
     settings = [_hparams(m, shared) for m in sweep.methods]
-    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "methods")
-    final = _final(result)
+    trained = cached_sweep(cfg, agent, tam_data, settings, "methods", sweep.evaluate_every, data, bundle, out_dir)
+    seeds = sorted({r.seed for r in trained.runs})
+    final = jax.tree.map(lambda x: x[:, -1], trained.evaluations)
     rows = [r for i, m in enumerate(sweep.methods)
-            for r in test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets)]
+            for r in test_rows(_per_setting(final, trained.runs, i), m, data.test_scans, agent.budgets)]
+    budget = default_budget(agent.budgets)
+    steps = [c * agent.chunk_steps for c in trained.chunks]
+    extra = {}
+    if sweep.evaluate_every:
+        for i, m in enumerate(sweep.methods):
+            curve = _per_setting(trained.evaluations, trained.runs, i)                        # [S, E, G, B]
+            for e, step in enumerate(steps):
+                rows += [r for r in test_rows(jax.tree.map(lambda x: x[:, e], curve), m, data.test_scans,
+                                              agent.budgets, step=step)
+                         if r["metric"] == "SR" and r["budget"] == budget]
+        plot = f"{cfg['experiment']['name']}_curves.png"
+        plot_learning_curves(rows, list(data.test_scans) + ["average"], sweep.methods, Path(out_dir) / plot,
+                             cfg["experiment"].get("reproduces", "") or cfg["experiment"]["name"])
+        extra = {"plots": [plot], "evaluation_steps": steps}
+    paired = paired_difference_rows(rows, "TAM", [m for m in sweep.methods if m != "TAM"], budget) \
+        if "TAM" in sweep.methods else []
     rows += floor_rows(sweep.floors, tam_data, agent, shared, seeds, cfg["run"].get("base_seed", 0), data.test_scans)
     reproduces = cfg["experiment"].get("reproduces", "")
     published = published_rows("Table 3", "method", data.test_scans) if reproduces == "Table 3" else []
-    payload = _payload(reproduces, bundle, data, agent, seeds, rows, published, summary, seconds,
-                       learning_steps=agent.chunk_steps * agent.num_chunks)
+    payload = _payload(reproduces, bundle, data, agent, seeds, rows, published, summary, trained.seconds,
+                       learning_steps=agent.chunk_steps * agent.num_chunks, paired_differences=paired,
+                       reused_cached_training=trained.reused, **extra)
     return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+
+
+def paired_difference_rows(rows: list[dict], method: str, baselines_: list[str], budget: int) -> list[dict]:
+    """SR at `budget` of `method` minus each baseline's, seed by seed (aodjax.results.paired_difference), for
+    every row of `method` at that budget (each scan, the average, each evaluation step): rows with the
+    method, baseline, metric "SR_difference", the where-keys of the SR rows, mean, ci95, n and per_seed
+    (the per-seed differences)."""
+    def where(r):
+        return {k: v for k, v in r.items() if k not in ("method", "metric", "mean", "ci95", "n", "per_seed")}
+
+    ours = [r for r in rows if r["method"] == method and r["metric"] == "SR" and r.get("budget") == budget]
+    out = []
+    for baseline in baselines_:
+        for r in ours:
+            other = next((b for b in rows if b["method"] == baseline and b["metric"] == "SR"
+                          and where(b) == where(r)), None)
+            if other is None:
+                continue
+            mean, ci, n = paired_difference(r["per_seed"], other["per_seed"])
+            out.append({"method": method, "baseline": baseline, "metric": "SR_difference", **where(r),
+                        "mean": mean, "ci95": ci, "n": n,
+                        "per_seed": [a - b for a, b in zip(r["per_seed"], other["per_seed"])]})
+    return out
 
 
 def table5_oda(cfg: dict, out_dir: Path) -> Path:

@@ -85,7 +85,7 @@ PUBLISHED = {
 
 
 RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be given and non-empty)
-    "table3": (("methods", "floors"), ()), "readings": (("methods", "floors"), ()),
+    "table3": (("methods", "floors", "evaluate_every"), ()), "readings": (("methods", "floors"), ()),
     "table5_oda": (("methods", "oda", "oda_readings"), ("oda",)),
     "table6_state": (("methods", "state_spaces"), ("state_spaces",)),
     "table7_fig8": (("methods", "evaluate_every"), ()), "fig7": (("methods",), ())}

@@ -1,0 +1,58 @@
+"""Table 3 at k x the learning steps: the content-keyed evaluation cache (a shorter run is a prefix of a
+longer one) and the paired differences TAM - baseline in the results and the report."""
+
+import types
+
+import numpy as np
+import pytest
+
+from aodjax.agents import dqn
+from aodjax.results import row
+from experiments.tam.report import paired_difference_lines
+from experiments.tam.runners import cached_sweep, paired_difference_rows
+from experiments.tam.settings import DataSettings
+from test_dqn import probe
+
+CONFIG = dict(memory_size=60, batch_size=8, random_steps=10, learning_starts=20, target_sync=20, hidden=8,
+              chunk_steps=30, num_test_groups=1, budgets=(5, 10))
+
+
+def sweep(tmp_path, num_chunks, evaluate_every):
+    data, _, _ = probe("chain")
+    settings = [dqn.hparams_for(m) for m in ("DQN", "TAM")]
+    bundle = types.SimpleNamespace(meta={"files": {"graph.npz": {"sha256": "abc"}}})
+    return cached_sweep({"run": {"seeds": 2}}, dqn.Config(num_chunks=num_chunks, **CONFIG), data, settings,
+                        "probe", evaluate_every, DataSettings(), bundle, tmp_path)
+
+
+def test_a_shorter_run_reads_the_cached_prefix_of_a_longer_one(tmp_path):
+    long = sweep(tmp_path / "a", 4, 2)
+    short = sweep(tmp_path / "a", 2, 2)
+    fresh = sweep(tmp_path / "b", 2, 2)         # another cache: trained now
+    assert not long.reused and short.reused and not fresh.reused
+    assert long.chunks == [2, 4] and short.chunks == fresh.chunks == [2]
+    for name in ("SR", "AS", "optimal_AS"):
+        np.testing.assert_array_equal(short.evaluations[name], long.evaluations[name][:, :1])
+        np.testing.assert_array_equal(short.evaluations[name], fresh.evaluations[name])
+    assert [(r.setting, r.seed) for r in short.runs] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    again = sweep(tmp_path / "b", 3, 1)         # chunks 1 and 3 are not cached: trained, merged into the cache
+    assert not again.reused and sweep(tmp_path / "b", 4, 2).reused is False
+    assert sweep(tmp_path / "b", 3, 1).reused
+
+
+def test_paired_difference_rows_and_their_report_table():
+    rows = [row("TAM", "SR", [0.5, 0.4, 0.6], scan="average", budget=100),
+            row("DQN", "SR", [0.4, 0.4, 0.3], scan="average", budget=100),
+            row("TAM", "SR", [0.5, 0.5, 0.5], scan="average", budget=100, step=930),
+            row("DQN", "SR", [0.5, 0.4, 0.3], scan="average", budget=100, step=930),
+            row("TAM", "SR", [1.0, 1.0, 1.0], scan="average", budget=25)]      # another budget: not paired
+    paired = paired_difference_rows(rows, "TAM", ["DQN"], 100)
+    assert [p.get("step") for p in paired] == [None, 930]
+    final = paired[0]
+    assert final["baseline"] == "DQN" and final["metric"] == "SR_difference" and final["n"] == 3
+    assert final["per_seed"] == pytest.approx([0.1, 0.0, 0.3])
+    assert final["mean"] == pytest.approx(0.4 / 3)
+    assert paired[1]["per_seed"] == pytest.approx([0.0, 0.1, 0.2])
+    doc = {"paired_differences": paired, "dataset": {"scans_test": []}, "budget": 100}
+    line = paired_difference_lines(doc)[-1]
+    assert line.startswith("| DQN | +0.133 ± ") and line.endswith("| 3 |")
