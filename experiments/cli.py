@@ -79,6 +79,7 @@ def _complete_bundle(bundle: Path, args) -> bool:
     """A finished bundle made with the asked-for backbone, weights and input size."""
     from aodjax.bundle import load_avd_bundle
     from aodjax.graph import BundleError
+    from precompute.pipeline import DEFAULT_WEIGHTS, NAMED_WEIGHTS
     if not (bundle / "meta.json").is_file():
         return False
     try:
@@ -86,7 +87,8 @@ def _complete_bundle(bundle: Path, args) -> bool:
     except BundleError:
         return False
     made = meta.get("backbone", {})
-    wanted_weights = Path(args.weights).name if args.weights else "seeded-init"
+    weights = args.weights or DEFAULT_WEIGHTS
+    wanted_weights = weights if weights in NAMED_WEIGHTS else Path(weights).name
     return ((args.backbone is None and made.get("default")) or made.get("name") == args.backbone) \
         and made.get("weights") == wanted_weights \
         and (args.image_size is None or made.get("image_size") == args.image_size)
@@ -196,8 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--avd-root", help="a real AVD root (scan folders + instance_id_map.txt) instead of the synthetic homes")
     p.add_argument("--objects-root", help="folder of instance images (annotations.json) to train the detector on")
     p.add_argument("--bundle", help="where the AVD bundle goes (default data/bundles/<root name>)")
-    p.add_argument("--weights", help="backbone weights file in torchvision's layout (safetensors/npz); "
-                                     "default: seeded initialisation")
+    p.add_argument("--weights", help="backbone weights: a file in torchvision's layout (safetensors/npz), "
+                                     "'seeded-init', or 'trained-on-synthetic' (trained by precompute on the "
+                                     "object images); default: precompute.pipeline.DEFAULT_WEIGHTS")
     p.add_argument("--image-size", type=int, help="backbone input size (default: 112 for resnet18, 224 otherwise)")
     p.add_argument("--detector-train-scans", nargs="+",
                    help="train the detector on these scans' box crops instead of object images")

@@ -26,7 +26,7 @@ from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, MET
 from aodjax.atomic import save_npy_atomic, write_json_atomic
 from aodjax.results import versions
 from precompute.avd_io import read_avd
-from precompute.backbones import backbone_from_variables, load_backbone
+from precompute.backbones import SEEDED_INIT, backbone_from_variables, load_backbone
 from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
                                  true_class_scores)
 from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, FeatureConfig, assemble,
@@ -34,6 +34,8 @@ from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, Featur
 from precompute.synthetic_backbone import TRAINED_ON_SYNTHETIC, SyntheticTraining, train_on_synthetic
 
 DEFAULT_BACKBONE = "resnet18"
+NAMED_WEIGHTS = (SEEDED_INIT, TRAINED_ON_SYNTHETIC)   # the weights asked for by name, not by file
+DEFAULT_WEIGHTS = SEEDED_INIT           # docs/decisions.md, "Trained-on-synthetic backbone": which and why
 DEFAULT_IMAGE_SIZE = {"resnet18": 112, "resnet50": 224, "alexnet": 224}
 DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, rendering included, in "
                   "<= 10 min on 2 CPU cores; ResNet-50 at 224 (TAM's setting) is available by config")
@@ -48,10 +50,10 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir; returns meta.json's path.
 
     backbone/image_size: None = the synthetic default, ResNet-18 at 112 (other backbones: 224).
-    weights: torchvision weights of `backbone` (safetensors/npz/.pth); None = seeded-init;
-    "trained-on-synthetic" = trained here on the object images' crops (precompute.synthetic_backbone,
-    `synthetic_training`). The spatial map is always ResNet-18's, seeded-init unless `backbone` is
-    ResNet-18 with weights.
+    weights: torchvision weights of `backbone` (safetensors/npz/.pth), "seeded-init", or
+    "trained-on-synthetic" (trained here on the object images' crops: precompute.synthetic_backbone,
+    `synthetic_training`); None = DEFAULT_WEIGHTS. The spatial map is always ResNet-18's, seeded-init
+    unless `backbone` is ResNet-18 with other weights.
     Detector: trained on the object images of objects_root, or, with detector_train_scans, on those
     scans' box crops (its accuracy is then reported on the other scans' crops).
     A killed run resumes from its finished chunks when called again with the same arguments."""
@@ -77,6 +79,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     t = lap("read_graph", started)
 
     trained = None
+    weights = weights or DEFAULT_WEIGHTS
     if weights == TRAINED_ON_SYNTHETIC:
         if objects_root is None:
             raise DetectorError("trained-on-synthetic weights learn from the object images: give objects_root")
@@ -84,7 +87,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         trained = train_on_synthetic(backbone, *object_images, synthetic_training, progress)
         main = backbone_from_variables(backbone, trained.variables, TRAINED_ON_SYNTHETIC)
     else:
-        main = load_backbone(backbone, weights, seed)
+        main = load_backbone(backbone, None if weights == SEEDED_INIT else weights, seed)
     spatial_backbone = None if not spatial else main if backbone == "resnet18" else load_backbone("resnet18", None, seed)
     extractor = Extractor(main, spatial_backbone, config)
     t = lap("load_backbones", t)
