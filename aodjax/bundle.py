@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from aodjax.graph import BundleError, ViewGraph
+from aodjax.textfile import read_text
 
 BUNDLE_FORMAT = "aodjax-avd-bundle"
 BUNDLE_FORMAT_VERSION = 1
@@ -75,8 +76,8 @@ def _read_meta(path: Path) -> dict:
         raise BundleError(f"{path}: incomplete bundle (no {META_FILE}: precompute did not finish); "
                           f"rerun `make precompute`")
     try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        meta = json.loads(read_text(meta_path))
+    except (OSError, ValueError) as e:  # unreadable, not UTF-8, not JSON
         raise BundleError(f"{meta_path}: unreadable ({type(e).__name__}: {e})") from None
     if not isinstance(meta, dict) or meta.get("format") != BUNDLE_FORMAT:
         raise BundleError(f"{meta_path}: not an aodjax AVD bundle (format {meta.get('format') if isinstance(meta, dict) else None!r})")

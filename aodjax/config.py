@@ -14,6 +14,8 @@ import types
 import typing
 from pathlib import Path
 
+from aodjax.textfile import read_text
+
 PAPERS = ("TAM", "history", "GERMS")
 EXPERIMENT_KEYS = {"name", "paper", "reproduces", "runner", "description"}
 RUN_KEYS = {"seeds", "base_seed", "checkpoint_every"}
@@ -31,7 +33,7 @@ def load_config(path: str | Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"{path}: no such config file")
     try:
-        cfg = tomllib.loads(path.read_text())
+        cfg = tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML ({e})") from None
     experiment = cfg.get("experiment")

@@ -12,6 +12,7 @@ import numpy as np
 from scipy import stats
 
 from aodjax.atomic import write_bytes_atomic, write_json_atomic
+from aodjax.textfile import read_text
 
 RESULTS_DIR = Path(os.environ.get("AODJAX_RESULTS", "results"))
 
@@ -85,10 +86,31 @@ def save_figure(figure, path: str | os.PathLike, dpi: int) -> Path:
     return Path(path)
 
 
+class ResultsError(ValueError):
+    """A results file that cannot be read: not JSON, truncated, or without the fields of docs/results.md."""
+
+
+ROW_KEYS = ("method", "metric", "mean", "ci95", "n", "per_seed")
+
+
 def read_experiment(path: str | os.PathLike) -> dict:
     """A results/<experiment>.json as written, with the rows' nulls (non-finite statistics,
-    write_json_atomic) back as NaN, so that a report computes and formats them as numbers."""
-    doc = json.loads(Path(path).read_text())
+    write_json_atomic) back as NaN, so that a report computes and formats them as numbers.
+    ResultsError (one line naming the file and the entry) on a file that is not one."""
+    try:
+        doc = json.loads(read_text(path))
+    except json.JSONDecodeError as e:
+        raise ResultsError(f"{path}: not JSON (line {e.lineno}, column {e.colno}: {e.msg}); truncated?") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("experiment"), str):
+        raise ResultsError(f"{path}: not an aodjax results file (no \"experiment\" name)")
+    if not isinstance(doc.get("rows"), list):
+        raise ResultsError(f"{path}: rows: expected a list of result rows")
+    for i, r in enumerate(doc["rows"]):
+        missing = [k for k in ROW_KEYS if not isinstance(r, dict) or k not in r]
+        if missing:
+            raise ResultsError(f"{path}: rows[{i}]: missing {missing[0]!r}")
+        if not isinstance(r["per_seed"], list):
+            raise ResultsError(f"{path}: rows[{i}]: per_seed is not a list")
     nan = lambda v: float("nan") if v is None else v  # noqa: E731
     doc["rows"] = [{k: [nan(x) for x in v] if isinstance(v, list) else nan(v) for k, v in r.items()}
                    for r in doc.get("rows", [])]

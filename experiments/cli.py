@@ -115,7 +115,7 @@ def evaluate(args) -> None:
 
 def merge(args) -> None:
     from experiments.run import merge_slices
-    print(merge_slices(args.slices, args.output))
+    print(merge_slices(args.slices, args.output, allow_partial=args.allow_partial))
 
 
 def report(args) -> None:
@@ -232,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("merge", formatter_class=fmt, help="combine the results files of seed slices")
     p.add_argument("slices", nargs="+", help="results/<name>.slice-i-of-n.json files")
     p.add_argument("--output", required=True, help="merged results file, e.g. results/tam_table3.json")
+    p.add_argument("--allow-partial", action="store_true",
+                   help="merge an incomplete set of slices; the result is labelled partial")
     p.set_defaults(func=merge)
 
     p = sub.add_parser("eval", formatter_class=fmt,

@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 from aodjax.atomic import write_text_atomic
-from aodjax.results import machine, read_experiment, versions
+from aodjax.results import ResultsError, machine, read_experiment, versions
+from aodjax.textfile import read_text
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
 from experiments.tam.report import report_section as tam_section
@@ -21,15 +22,19 @@ REPORT_SECTIONS = {"TAM": tam_section, "history": history_section, "GERMS": germ
 
 
 def _results(results_dir: Path) -> list[dict]:
-    docs = []
-    for path in sorted(results_dir.glob("*.json")):
-        if path.name == "bench.json" or ".slice-" in path.name:
-            continue
-        try:
-            docs.append(read_experiment(path))
-        except ValueError:
-            continue
-    return docs
+    """Every results file of the folder; a damaged one is an error naming it (never a section without it)."""
+    return [read_experiment(path) for path in sorted(results_dir.glob("*.json"))
+            if path.name != "bench.json" and ".slice-" not in path.name]
+
+
+def _bench(path: Path) -> dict:
+    try:
+        doc = json.loads(read_text(path))
+    except json.JSONDecodeError as e:
+        raise ResultsError(f"{path}: not JSON (line {e.lineno}, column {e.colno}: {e.msg}); truncated?") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("entries"), list):
+        raise ResultsError(f"{path}: not a bench file (no \"entries\" list)")
+    return doc
 
 
 def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
@@ -55,6 +60,10 @@ def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
         lines.append(f"| data `{name}` | {synthetic}; {summary} |")
         if backbone:
             lines.append(f"| backbone (`{name}`) | {backbone} |")
+    for d in docs:
+        if d.get("partial"):
+            lines.append(f"| partial | `{d['experiment']}` holds seed slices {d['partial']['slices']} of "
+                         f"{d['partial']['of']} only (`aodjax merge --allow-partial`) |")
     seeds = sorted({int(d.get("seeds", 0)) for d in docs if d.get("seeds")})
     if seeds:
         lines.append(f"| seeds per experiment | {', '.join(map(str, seeds))} |")
@@ -67,13 +76,14 @@ def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
 
 def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict] | None = None) -> Path:
     results_dir = Path(results_dir)
+    bench = results_dir / "bench.json"
+    bench_doc = _bench(bench) if bench.is_file() else None
     parts = [header(results_dir, data_metas or {})]
     for paper, section in REPORT_SECTIONS.items():
         parts.append(f"## {PAPER_TITLES[paper]}\n")
         parts.append(section(results_dir).rstrip() + "\n")
-    bench = results_dir / "bench.json"
-    if bench.is_file():
-        parts.append("## Benchmarks\n\n" + bench_table(json.loads(bench.read_text())) + "\n")
+    if bench_doc is not None:
+        parts.append("## Benchmarks\n\n" + bench_table(bench_doc) + "\n")
     out = results_dir / "report.md"
     write_text_atomic(out, "\n".join(parts))
     return out

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import json
+import re
 import time
 from pathlib import Path
 
+import numpy as np
+
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
-from aodjax.results import mean_ci95, read_experiment, row_key
+from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
 from experiments.germs.runners import EXPERIMENTS as GERMS_EXPERIMENTS
 from experiments.history.runners import EXPERIMENTS as HISTORY_EXPERIMENTS
 from experiments.tam.runners import EXPERIMENTS as TAM_EXPERIMENTS
@@ -53,27 +57,83 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     return Path(written)
 
 
-def merge_slices(paths: list[str | Path], out: str | Path) -> Path:
+SLICE_NAME = re.compile(r"^(?P<name>.+)\.slice-(?P<index>\d+)-of-(?P<count>\d+)$")
+# What must agree between the slices of one sweep where the files carry no run fingerprint.
+SETTING_KEYS = ("paper", "reproduces", "dataset", "backbone", "settings", "config", "test_policy", "test_network",
+                "budget", "learning_steps", "eval_steps")
+
+
+def merge_slices(paths: list[str | Path], out: str | Path, allow_partial: bool = False) -> Path:
     """Combine the per-seed values of seed-slice results into one results file with fresh intervals.
 
-    Rows are matched by everything but their statistics; the slices must come from the same config."""
-    docs = [read_experiment(p) for p in paths]
-    if not docs:
-        raise ValueError("merge: no results files given")
-    names = {d["experiment"].split(".slice-")[0] for d in docs}
-    if len(names) != 1:
-        raise ValueError(f"merge: results of different experiments: {sorted(names)}")
+    The slices must be of one run (the same fingerprint, or settings where the files have none), each
+    once, and all n of them unless allow_partial, which labels the result partial. Rows are matched by
+    everything but their statistics; a row whose values are not per seed (as many as the slice's seeds)
+    must be the same in every slice and is kept once. ResultsError names the file at fault."""
+    if not paths:
+        raise ResultsError("merge: no results files given")
+    slices: dict[int, tuple[Path, dict]] = {}
+    for path in map(Path, paths):
+        doc = read_experiment(path)
+        match = SLICE_NAME.match(doc["experiment"])
+        if not match:
+            raise ResultsError(f"{path}: experiment {doc['experiment']!r} is not a seed slice "
+                               f"(<name>.slice-<i>-of-<n>, written by `aodjax sweep --slice i/n`)")
+        index, count = int(match["index"]), int(match["count"])
+        if slices:
+            first_path, first = next(iter(slices.values()))
+            first_match = SLICE_NAME.match(first["experiment"])
+            if match["name"] != first_match["name"] or count != int(first_match["count"]):
+                raise ResultsError(f"{path}: slice of {match['name']} in {count} parts, {first_path} is of "
+                                   f"{first_match['name']} in {first_match['count']}")
+            differs = _differing_setting(first, doc)
+            if differs:
+                raise ResultsError(f"{path}: {differs} differs from {first_path}'s: slices of different runs")
+        if index in slices:
+            raise ResultsError(f"{path}: slice {index}/{count} given twice (also {slices[index][0]})")
+        slices[index] = (path, doc)
+    name = SLICE_NAME.match(next(iter(slices.values()))[1]["experiment"])["name"]
+    missing = sorted(set(range(count)) - set(slices))
+    if missing and not allow_partial:
+        raise ResultsError(f"merge: slice {missing[0]}/{count} of {name} is missing (given: "
+                           f"{', '.join(map(str, sorted(slices)))}); --allow-partial merges them, labelled partial")
+    ordered = [slices[i] for i in sorted(slices)]
     merged_rows: dict[tuple, dict] = {}
-    for doc in docs:
-        for row in doc["rows"]:
-            target = merged_rows.setdefault(row_key(row), {**row, "per_seed": []})
-            target["per_seed"] = target["per_seed"] + list(row["per_seed"])
+    for path, doc in ordered:
+        keys = set()
+        for r in doc["rows"]:
+            key = row_key(r)
+            keys.add(key)
+            per_seed = len(r["per_seed"]) == int(doc.get("seeds", -1))
+            target = merged_rows.setdefault(key, {**r, "per_seed": [], "_per_seed": per_seed})
+            if per_seed != target["_per_seed"] or (not per_seed and target["per_seed"] and
+                                                   json.dumps(target["per_seed"]) != json.dumps(r["per_seed"])):
+                raise ResultsError(f"{path}: row {dict(key)} differs from the other slices' (not per seed)")
+            target["per_seed"] = target["per_seed"] + list(r["per_seed"]) if per_seed else list(r["per_seed"])
+        absent = [k for k in merged_rows if k not in keys]
+        if absent:
+            raise ResultsError(f"{path}: lacks the row {dict(absent[0])} of the other slices")
     rows = []
-    for row in merged_rows.values():
-        row["mean"], row["ci95"] = mean_ci95(row["per_seed"])
-        row["n"] = len(row["per_seed"])
-        rows.append(row)
-    merged = {**docs[0], "experiment": names.pop(), "rows": rows,
-              "seeds": sum(int(d.get("seeds", 0)) for d in docs)}
+    for r in merged_rows.values():
+        del r["_per_seed"]
+        r["mean"], r["ci95"] = mean_ci95(r["per_seed"])
+        r["n"] = int(np.isfinite(np.asarray(r["per_seed"], np.float64)).sum())
+        rows.append(r)
+    merged = {**ordered[0][1], "experiment": name, "rows": rows,
+              "seeds": sum(int(doc.get("seeds", 0)) for _, doc in ordered)}
+    if missing:
+        merged["partial"] = {"slices": sorted(slices), "of": count}
     write_json_atomic(out, merged)
     return Path(out)
+
+
+def _differing_setting(a: dict, b: dict) -> str | None:
+    """The first key naming what differs between two slices' runs (None: the same run)."""
+    if "fingerprint" in a or "fingerprint" in b:
+        keys = ("fingerprint",)
+    else:
+        keys = SETTING_KEYS
+    for key in keys:
+        if json.dumps(a.get(key), sort_keys=True) != json.dumps(b.get(key), sort_keys=True):
+            return key
+    return None

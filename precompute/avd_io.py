@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation
 from aodjax.actions import MAT_FIELDS, MOVES, NUM_MOVES
 from aodjax.atomic import write_text_atomic
 from aodjax.graph import ViewGraph
+from aodjax.textfile import read_text
 
 INSTANCE_MAP_FILE = "instance_id_map.txt"
 ANNOTATIONS_FILE = "annotations.json"
@@ -80,7 +81,7 @@ def read_instance_map(root: str | os.PathLike) -> dict[str, int]:
     if not path.is_file():
         raise _error(str(path), "instance map not found")
     ids: dict[str, int] = {}
-    for line_number, line in enumerate(path.read_text().splitlines(), start=1):
+    for line_number, line in enumerate(read_text(path).splitlines(), start=1):
         if not line.strip():
             continue
         parts = line.split()
@@ -186,7 +187,7 @@ def _read_annotations(scan_dir: Path, scan: str) -> dict:
     if not path.is_file():
         raise _error(where, "file not found")
     try:
-        annotations = json.loads(path.read_text())
+        annotations = json.loads(read_text(path))
     except json.JSONDecodeError as e:
         raise _error(where, f"malformed JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
     if not isinstance(annotations, dict):
@@ -308,6 +309,8 @@ def _read_image_structs(scan_dir: Path, scan: str, image_names: list[str]
         structs, scale = mat["image_structs"][0], float(mat["scale"][0][0])
     except Exception as e:  # not a .mat, truncated, or without the two variables
         raise _error(where, f"unreadable ({type(e).__name__}: {e})") from None
+    if not np.isfinite(scale) or scale <= 0:
+        raise _error(where, f"scale {scale} is not a positive number", field="scale")
     missing = [f for f in ("image_name", "R", "world_pos", "direction", "cluster_id") if f not in (structs.dtype.names or ())]
     if missing:
         raise _error(where, "image_structs lacks this field", field=missing[0])
@@ -326,6 +329,13 @@ def _read_image_structs(scan_dir: Path, scan: str, image_names: list[str]
         seen.add(name)
         i = index[name]
         if np.asarray(s["R"]).size == 9:  # empty R: the reconstruction missed this image
+            for field in ("R", "world_pos", "direction"):
+                value = np.asarray(s[field])
+                if value.size != (9 if field == "R" else 3) or not np.issubdtype(value.dtype, np.number):
+                    raise _error(where, f"expected {9 if field == 'R' else 3} numbers, got {value.size}",
+                                 image=name, field=field)
+                if not np.isfinite(value).all():
+                    raise _error(where, "NaN or inf", image=name, field=field)
             position[i] = np.asarray(s["world_pos"], np.float64).reshape(3) * scale
             direction[i] = np.asarray(s["direction"], np.float64).reshape(3)
         cluster_id = np.asarray(s["cluster_id"])
@@ -342,7 +352,7 @@ def _check_present_instances(scan_dir: Path, scan: str, instance_ids: dict[str, 
     path = scan_dir / PRESENT_INSTANCES_FILE
     if not path.is_file():
         raise _error(where, "file not found")
-    for name in path.read_text().split():
+    for name in read_text(path).split():
         if name not in instance_ids:
             raise _error(where, f"unknown instance name {name!r} (not in {INSTANCE_MAP_FILE})")
 

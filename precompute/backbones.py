@@ -260,6 +260,8 @@ def import_state_dict(name: str, state: Mapping[str, np.ndarray], source: str = 
         if tuple(state[key].shape) != shape:
             raise BackboneError(f"{source}: tensor '{key}' has shape {tuple(state[key].shape)}, "
                                 f"{name} expects {shape}")
+        if not np.isfinite(state[key]).all():
+            raise BackboneError(f"{source}: tensor '{key}' holds NaN or inf")
     for key in state:
         if key not in expected and not key.endswith("num_batches_tracked"):
             raise BackboneError(f"{source}: unexpected tensor '{key}' for {name}")

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from aodjax.textfile import read_text
 from precompute.features import crop_box, read_image_file
 
 OBJECT_ANNOTATIONS = "annotations.json"
@@ -51,7 +52,7 @@ def object_crops(objects_root, crop_size: int, workers: int = 2) -> tuple[np.nda
     if not path.is_file():
         raise DetectorError(f"{path}: no object-image annotations (docs/interfaces.md describes the folder)")
     try:
-        annotations = json.loads(path.read_text())
+        annotations = json.loads(read_text(path))
     except json.JSONDecodeError as e:
         raise DetectorError(f"{path}: malformed JSON (line {e.lineno}: {e.msg})") from None
     if not isinstance(annotations, dict) or not annotations:

@@ -48,6 +48,10 @@ class ImageError(ValueError):
     """An image file that cannot be used: missing, truncated, corrupt, or of the wrong size or type."""
 
 
+class FeatureError(ValueError):
+    """Features that cannot be used: NaN or inf (also beyond float16), or the same for every view."""
+
+
 @dataclasses.dataclass(frozen=True)
 class FeatureConfig:
     image_size: int = 112      # side of the square backbone input of each view
@@ -173,6 +177,36 @@ class Extractor:
         return {k: v.astype(np.float32 if k == "crops" else np.float16) for k, v in arrays.items()}
 
 
+def view_name(graph: ViewGraph, view: int) -> str:
+    return f"view {view} ({graph.scan_names[graph.scan_of_view[view]]}/{graph.image_names[view]})"
+
+
+def check_finite(array: np.ndarray, what: str, row_name) -> None:
+    """FeatureError naming `what` and the first row (row_name(i)) holding NaN or inf."""
+    bad = ~np.isfinite(np.asarray(array).reshape(len(array), -1)).all(axis=1)
+    if bad.any():
+        raise FeatureError(f"NaN or inf in the {what} of {row_name(int(np.flatnonzero(bad)[0]))} (a backbone "
+                           f"weight, or a value beyond float16's range)")
+
+
+def check_not_constant(path: Path, modality: str) -> None:
+    """FeatureError when every view of the .npy at `path` holds the same features: a degenerate backbone."""
+    array = np.load(path, mmap_mode="r")
+    if len(array) > 1 and all((array[s:s + 1024] == array[0]).all() for s in range(0, len(array), 1024)):
+        raise FeatureError(f"{path.name}: every view has the same {modality} features: a degenerate backbone "
+                           f"(check its weights)")
+
+
+def _check_chunk(arrays: dict[str, np.ndarray], graph: ViewGraph, start: int) -> None:
+    for key, array in arrays.items():
+        if key == "crops":
+            pairs = np.argwhere(graph.visible[start:start + len(arrays["rgb"])])
+            check_finite(array, "box-crop features",
+                         lambda i: f"{view_name(graph, start + int(pairs[i, 0]))}, instance {int(pairs[i, 1])}")
+        else:
+            check_finite(array, f"{key} features", lambda i: view_name(graph, start + i))
+
+
 def partial_dir(out_dir: Path, fingerprint: str) -> Path:
     return Path(out_dir) / PARTIAL_DIR / fingerprint
 
@@ -196,7 +230,9 @@ def extract_chunks(root, graph: ViewGraph, extractor: Extractor, out_dir, progre
         for i, start in enumerate(todo):
             inputs = [future.result() for future in pending]
             pending = submit(todo[i + 1]) if i + 1 < len(todo) else []
-            save_npz_atomic(_chunk_path(folder, start), **extractor.chunk_arrays(inputs))
+            arrays = extractor.chunk_arrays(inputs)
+            _check_chunk(arrays, graph, start)
+            save_npz_atomic(_chunk_path(folder, start), **arrays)
             bar.update(len(inputs))
     return folder
 

@@ -15,7 +15,11 @@ ResNet-50 at 224 (4.1 GMAC) would take ~10x longer. The other backbones default 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
+import re
+import shutil
 import time
 from pathlib import Path
 
@@ -30,7 +34,8 @@ from precompute.backbones import SEEDED_INIT, backbone_from_variables, load_back
 from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
                                  true_class_scores)
 from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, FeatureConfig, assemble,
-                                 embed_in_batches, extract_chunks, remove_partial)
+                                 check_finite, check_not_constant, embed_in_batches, extract_chunks,
+                                 remove_partial, view_name)
 from precompute.synthetic_backbone import TRAINED_ON_SYNTHETIC, SyntheticTraining, train_on_synthetic
 
 DEFAULT_BACKBONE = "resnet18"
@@ -41,13 +46,25 @@ DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, 
                   "<= 10 min on 2 CPU cores; ResNet-50 at 224 (TAM's setting) is available by config")
 
 
-def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int | None = None,
-                   objects_root=None, weights=None, seed: int = 0, scans: list[str] | None = None,
-                   crop_size: int = 64, spatial: bool = True, detector: DetectorConfig = DetectorConfig(),
-                   detector_train_scans: list[str] | None = None, batch_size: int = 32,
-                   chunk_views: int = 256, progress: bool = True,
-                   synthetic_training: SyntheticTraining = SyntheticTraining()) -> Path:
-    """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir; returns meta.json's path.
+def precompute_avd(root, out_dir, **options) -> Path:
+    """Build the bundle of AVD root `root` in a hidden folder beside out_dir and rename it onto out_dir once
+    complete (options: those of write_bundle). An error removes the half-built folder: a previous bundle
+    in out_dir stays as it was, and nothing is left behind. A killed run leaves it, with its finished
+    chunks of view features, for the next run to resume from. Returns meta.json's path."""
+    out_dir = Path(out_dir)
+    check_target(out_dir)
+    with building(out_dir) as folder:
+        write_bundle(root, folder, **options)
+    return out_dir / META_FILE
+
+
+def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | None = None,
+                 objects_root=None, weights=None, seed: int = 0, scans: list[str] | None = None,
+                 crop_size: int = 64, spatial: bool = True, detector: DetectorConfig = DetectorConfig(),
+                 detector_train_scans: list[str] | None = None, batch_size: int = 32,
+                 chunk_views: int = 256, progress: bool = True,
+                 synthetic_training: SyntheticTraining = SyntheticTraining()) -> Path:
+    """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir, its inputs checked first.
 
     backbone/image_size: None = the synthetic default, ResNet-18 at 112 (other backbones: 224).
     weights: torchvision weights of `backbone` (safetensors/npz/.pth), "seeded-init", or
@@ -60,11 +77,9 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     started = time.perf_counter()
     timings = {}
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / META_FILE).unlink(missing_ok=True)  # from here on the folder is an incomplete bundle
     if objects_root is None and detector_train_scans is None:
-        raise DetectorError("the detector needs object images (objects_root: a folder with annotations.json) "
-                            "or training scans (detector_train_scans)")
+        raise DetectorError("the detector needs object images (--objects-root: a folder with annotations.json) "
+                            "or training scans (--detector-train-scans)")
     backbone = backbone or DEFAULT_BACKBONE
     config = FeatureConfig(image_size=image_size or DEFAULT_IMAGE_SIZE[backbone], crop_size=crop_size,
                            batch_size=batch_size, chunk_views=chunk_views, spatial=spatial)
@@ -75,7 +90,9 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         return now
 
     graph = read_avd(root, scans)
-    graph.save(out_dir / GRAPH_FILE)
+    unknown = [s for s in detector_train_scans or () if s not in graph.scan_names]
+    if unknown:
+        raise DetectorError(f"--detector-train-scans: {unknown[0]!r} is not a scan of {root}")
     t = lap("read_graph", started)
 
     trained = None
@@ -95,7 +112,10 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     if detector_train_scans is None:
         crops, labels = object_images if trained else object_crops(objects_root, crop_size, workers=config.workers)
         object_features = embed_in_batches(main, crops, batch_size)[0]
+        check_finite(object_features, "object-image features", lambda i: f"object image {i % (len(labels) // 2)} of {objects_root}")
         t = lap("object_images", t)
+
+    graph.save(out_dir / GRAPH_FILE)
 
     chunks = extract_chunks(root, graph, extractor, out_dir, progress)
     t = lap("view_features", t)
@@ -103,6 +123,8 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     if spatial:
         outputs["spatial"] = out_dir / SPATIAL_FILE
     crop_features = assemble(chunks, graph.num_views, chunk_views, outputs)["crops"]
+    for modality, path in outputs.items():
+        check_not_constant(path, modality)
     t = lap("assemble", t)
 
     pairs = np.argwhere(graph.visible)
@@ -122,9 +144,6 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         trained_on = {"source": "object images", "path": str(objects_root), "crops": int(len(labels)),
                       "mirrored": True}
     else:
-        unknown = [s for s in detector_train_scans if s not in graph.scan_names]
-        if unknown:
-            raise DetectorError(f"detector_train_scans: {unknown[0]!r} is not a scan of {root}")
         in_train = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in detector_train_scans])
         rows = in_train[pairs[:, 0]]
         trained = train_detector(crop_features[rows], pairs[rows, 1], graph.num_instances, detector)
@@ -132,6 +151,7 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
         trained_on = {"source": "scan crops", "scans": list(detector_train_scans), "crops": int(rows.sum())}
     probabilities = trained.probabilities(crop_features)
     scores = true_class_scores(probabilities, graph.visible)
+    check_finite(scores, f"detector scores ({SCORES_FILE})", lambda i: view_name(graph, i))
     save_npy_atomic(out_dir / SCORES_FILE, scores)
     labelled = graph.labelled()
     detector_meta = {
@@ -172,3 +192,42 @@ def precompute_avd(root, out_dir, backbone: str | None = None, image_size: int |
     write_json_atomic(out_dir / META_FILE, meta)
     remove_partial(out_dir)
     return out_dir / META_FILE
+
+
+# What a bundle folder may hold: a rebuild replaces only such a folder.
+_BUNDLE_NAMES = re.compile(r"^(meta\.json|graph\.npz|scores\.npy|(features|spatial)_\w+\.npy|\.partial-features|.*\.tmp)$")
+
+
+def check_target(out_dir: Path) -> None:
+    """Refuse an out_dir that is a file or holds someone else's files; put back a previous bundle that a
+    kill between the two renames of `building` left aside."""
+    aside = out_dir.with_name(f".{out_dir.name}.old")
+    if not out_dir.exists() and (aside / META_FILE).is_file():
+        os.replace(aside, out_dir)
+    if out_dir.is_file():
+        raise FileExistsError(f"{out_dir}: a file, not a bundle folder (--bundle)")
+    foreign = sorted(p.name for p in out_dir.iterdir() if not _BUNDLE_NAMES.match(p.name)) if out_dir.is_dir() else []
+    if foreign:
+        raise FileExistsError(f"{out_dir}: holds {foreign[0]!r}, which is not part of a bundle; refusing to "
+                              f"replace the folder (choose another --bundle)")
+
+
+@contextlib.contextmanager
+def building(out_dir: Path):
+    """The hidden folder `.<name>.building` beside out_dir, removed on an error, renamed onto out_dir when
+    the block ends (a previous bundle moved aside first, then removed: a folder cannot replace a full one)."""
+    folder = out_dir.with_name(f".{out_dir.name}.building")
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        yield folder
+    except Exception:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    if out_dir.exists():
+        aside = out_dir.with_name(f".{out_dir.name}.old")
+        shutil.rmtree(aside, ignore_errors=True)
+        os.replace(out_dir, aside)
+        os.replace(folder, out_dir)
+        shutil.rmtree(aside, ignore_errors=True)
+    else:
+        os.replace(folder, out_dir)

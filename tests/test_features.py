@@ -101,13 +101,15 @@ def test_bundle_then_resume_after_interruption_is_identical(avd, tmp_path, monke
     monkeypatch.setattr(features.Extractor, "chunk_arrays", killed_after_one_chunk)
     with pytest.raises(KeyboardInterrupt):
         precompute_avd(root, tmp_path / "resumed", objects_root=objects, **SMALL)
-    assert not (tmp_path / "resumed" / META_FILE).exists()
-    with pytest.raises(BundleError, match="incomplete bundle"):
+    assert not (tmp_path / "resumed").exists()   # built beside it; the kill leaves the chunks done
+    assert list((tmp_path / ".resumed.building" / features.PARTIAL_DIR).glob("*/chunk_*.npz"))
+    with pytest.raises(BundleError, match="no bundle here"):
         load_avd_bundle(tmp_path / "resumed")
 
     monkeypatch.setattr(features.Extractor, "chunk_arrays", original)
     precompute_avd(root, tmp_path / "resumed", objects_root=objects, **SMALL)
     _, resumed = bundle_arrays(tmp_path / "resumed")
+    assert sorted(p.name for p in tmp_path.iterdir() if "resumed" in p.name) == ["resumed"]
     for key in full:
         np.testing.assert_array_equal(resumed[key], full[key], err_msg=key)
 
@@ -116,13 +118,14 @@ def test_corrupt_jpeg_missing_depth_and_bad_weights_are_one_line_errors(avd, tmp
     root, objects = avd
     out = tmp_path / "bundle"
     out.mkdir()
-    (out / META_FILE).write_text("{}")  # an older bundle's meta must not survive a failed run
+    (out / META_FILE).write_text("{}")  # an older bundle survives a failed rebuild, and nothing is left beside it
     jpeg = sorted((root / "Home_001_1" / "jpg_rgb").iterdir())[4]
     jpeg.write_bytes(jpeg.read_bytes()[: len(jpeg.read_bytes()) // 2])
     with pytest.raises(features.ImageError) as error:
         precompute_avd(root, out, objects_root=objects, **SMALL)
     assert str(error.value) == f"{jpeg}: truncated or corrupt JPEG"
-    assert not (out / META_FILE).exists()
+    assert (out / META_FILE).read_text() == "{}" and [p.name for p in out.iterdir()] == [META_FILE]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["avd", "bundle", "objects"]
 
     weights = tmp_path / "resnet18.npz"
     np.savez(weights, **{"conv1.weight": np.zeros((64, 3, 7, 7), np.float32)})
