@@ -27,6 +27,8 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
+import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -42,6 +44,7 @@ from precompute import avd_io
 from precompute.synth import avd_homes, catalog
 from precompute.synth.avd_homes import Placement, Rect, ScanLayout
 from precompute.synth.scene import SceneBuilder
+from precompute.synth.workers import exit_with_parent
 
 RENDER_VERSION = 1
 VERTICAL_FOV_DEG = float(np.rad2deg(2 * np.arctan(540 / 1069.12)))
@@ -291,9 +294,10 @@ def _scan_complete(root: Path, info: dict, settings: dict, layout: ScanLayout) -
     return annotations.is_file() and (root / layout.name / avd_io.IMAGE_STRUCTS_FILE).is_file()
 
 
-def _worker_init(progress_queue):
+def _worker_init(progress_queue, parent_pid: int):
     global _PROGRESS
     _PROGRESS = progress_queue
+    exit_with_parent(parent_pid)
 
 
 def _run_task(task):
@@ -320,6 +324,8 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     if unknown:
         raise ValueError(f"unknown scan {unknown[0]!r}; the synthetic scans are {', '.join(avd_homes.SCANS)}")
     avd_io.write_instance_map(root, catalog.NAMES_BY_ID)
+    for stale in root.glob(".*.tmp"):   # the half-written scan folders of a killed render
+        shutil.rmtree(stale, ignore_errors=True)
     settings = _settings(image_size, seed, max_points)
     info = _render_info(root)
     if {k: info.get(k) for k in settings} != settings:
@@ -344,7 +350,7 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
         # ProcessPoolExecutor, not multiprocessing.Pool: a worker that dies (killed, out of memory) breaks
         # the pool with an error here instead of leaving its task waiting for ever.
         with ProcessPoolExecutor(max(1, min(workers, len(tasks))), mp_context=context, initializer=_worker_init,
-                                 initargs=(progress_queue,)) as pool, \
+                                 initargs=(progress_queue, os.getpid())) as pool, \
                 tqdm(total=total, unit="img", desc="synthetic AVD", smoothing=0.1) as bar:
             pending = {pool.submit(_run_task, task) for task in tasks}
             while pending:

@@ -43,6 +43,7 @@ import json
 import math
 import multiprocessing
 import os
+import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -57,6 +58,7 @@ from tqdm import tqdm
 from aodjax.envs.germs import ARMS, TICKS_PER_TURN
 from aodjax.atomic import save_npz_atomic, write_json_atomic
 from precompute.germs_io import SPLITS, pickle_name, write_germs_pickle
+from precompute.synth.workers import exit_with_parent
 
 MEMBERS = ("plain", "dark", "light")     # colour of the recessed plate: the object's own, dark, light
 MARK_COLOURS = {"dark": (0.08, 0.08, 0.08), "light": (0.97, 0.97, 0.92)}
@@ -343,8 +345,9 @@ def render(out: str | os.PathLike = "data/synthetic-germs", config: RenderConfig
            workers: int = 2) -> Path:
     """Render every track into `out` (layout in the module docstring); deterministic per config.seed."""
     out = Path(out)
-    (out / "tracks").mkdir(parents=True, exist_ok=True)
     (out / "meta.json").unlink(missing_ok=True)
+    shutil.rmtree(out / "tracks", ignore_errors=True)   # a killed render's tracks are discarded, never reused
+    (out / "tracks").mkdir(parents=True, exist_ok=True)
     start, cpu_start = time.perf_counter(), cpu_seconds()
     objects = object_catalog(config)
     plan = track_plan(config, objects)
@@ -355,7 +358,8 @@ def render(out: str | os.PathLike = "data/synthetic-germs", config: RenderConfig
     # ProcessPoolExecutor, not multiprocessing.Pool: a worker that dies (killed, out of memory) raises here
     # instead of leaving its tracks waiting for ever. Leaving the block joins the workers, so their CPU
     # time counts in cpu_seconds().
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=exit_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         try:
             for _ in tqdm(pool.map(_render_one, jobs, chunksize=4), total=len(jobs),
                           desc="render synthetic GERMS", unit="track"):
