@@ -129,11 +129,25 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
                                eval_shapes)
     done = 0
 
+    keep = slice(0, len(runs))
+    trim = lambda tree: jax.tree.map(lambda x: x[keep], tree)  # noqa: E731
+
     if checkpoint_dir is not None and not resume and Path(checkpoint_dir).exists():
         shutil.rmtree(checkpoint_dir)  # a fresh run: earlier checkpoints of this experiment are stale
     manager = _checkpoint_manager(checkpoint_dir) if checkpoint_dir is not None else None
     if manager is not None and resume and manager.latest_step() is not None:
-        done, state, metrics, evaluations = _restore(manager, state, metrics, evaluations)
+        # Checkpoints hold the runs without the padding, so another device count resumes them too.
+        done, stored_state, stored_metrics, stored_evaluations = _restore(manager, trim(state), trim(metrics))
+        pad = lambda tree: jax.tree.map(  # noqa: E731
+            lambda x: np.concatenate([x, np.repeat(x[-1:], padded - len(runs), axis=0)]), tree)
+        state = jax.device_put(_from_storable(pad(stored_state), state), per_run)
+        metrics = pad(stored_metrics)
+        if done == num_chunks:   # finished: test the final state again, under this run's test settings
+            evaluations = _retest(manager.directory, stored_evaluations, evaluations, eval_points,
+                                  jax.device_get(evaluate(state, hparams, data)), len(runs))
+        else:
+            _check_like(manager.directory, stored_evaluations, trim(evaluations), "evaluations", done)
+            evaluations = pad(stored_evaluations)
     if on_chunk is not None:
         on_chunk(done, num_chunks)
 
@@ -147,15 +161,13 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
             jax.tree.map(lambda buf, e: buf.__setitem__((slice(None), eval_points.index(done)), e),
                          evaluations, jax.device_get(evaluate(state, hparams, data)))
         if manager is not None and (done % checkpoint_every == 0 or done == num_chunks):
-            _save(manager, done, state, metrics, evaluations)
+            _save(manager, done, jax.device_get(_to_storable(trim(state))), trim(metrics), trim(evaluations))
         if on_chunk is not None:
             on_chunk(done, num_chunks)
     if manager is not None:
         manager.wait_until_finished()
         manager.close()
 
-    keep = slice(0, len(runs))
-    trim = lambda tree: jax.tree.map(lambda x: x[keep], tree)  # noqa: E731
     return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points)
 
 
@@ -200,25 +212,66 @@ def _is_key(x) -> bool:
 
 def _save(manager, done, state, metrics, evaluations) -> None:
     import orbax.checkpoint as ocp
-    item = {"state": _to_storable(state), "metrics": metrics, "evaluations": evaluations}
+    item = {"state": state, "metrics": metrics, "evaluations": evaluations}
     manager.save(done, args=ocp.args.StandardSave(item))
 
 
-def _restore(manager, state, metrics, evaluations):
+def _restore(manager, state, metrics):
+    """(chunks done, state, metrics, evaluations) of the latest checkpoint, as host arrays; the state and
+    metrics must fit the live run's (CheckpointMismatch), the evaluations come as they were stored."""
     import orbax.checkpoint as ocp
     step = manager.latest_step()
-    template = {"state": _to_storable(state), "metrics": metrics, "evaluations": evaluations}
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    host = lambda tree: jax.tree.map(lambda x: np.zeros(x.shape, x.dtype), tree)  # noqa: E731
     try:
-        restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        stored = ocp.StandardCheckpointer().metadata(Path(manager.directory) / str(step) / "default").item_metadata
+        template = {"state": host(jax.eval_shape(_to_storable, state)), "metrics": host(metrics),
+                    "evaluations": host(dict(stored)["evaluations"])}
+        restored = manager.restore(step, args=ocp.args.StandardRestore(template))
     except (ValueError, KeyError, TypeError) as e:
         reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise CheckpointMismatch(
             f"{manager.directory}: checkpoint of chunk {step} does not fit this run's training state, written by "
             f"another version of the code or another config ({reason}); rerun without --resume") from None
-    # Re-wrap raw key data as typed keys where the live state has keys.
-    new_state = jax.tree.map(
-        lambda live, stored: jax.random.wrap_key_data(stored, impl=jax.random.key_impl(live))
-        if _is_key(live) else stored, state, restored["state"])
     as_host = lambda tree: jax.tree.map(np.asarray, tree)  # noqa: E731
-    return step, new_state, as_host(restored["metrics"]), as_host(restored["evaluations"])
+    restored = as_host(restored)
+    for part in ("state", "metrics"):
+        _check_like(manager.directory, restored[part], template[part], f"training {part}", step)
+    return step, restored["state"], restored["metrics"], restored["evaluations"]
+
+
+def _from_storable(stored, live):
+    """Raw key data back as typed keys where the live state has keys."""
+    return jax.tree.map(lambda x, s: jax.random.wrap_key_data(s, impl=jax.random.key_impl(x)) if _is_key(x) else s,
+                        live, stored)
+
+
+def _check_like(directory, stored, live, what: str, step: int) -> None:
+    if jax.tree.structure(stored) != jax.tree.structure(live):
+        reason = "another structure"
+    else:
+        shapes = [(a.shape, b.shape) for a, b in zip(jax.tree.leaves(stored), jax.tree.leaves(live)) if a.shape != b.shape]
+        if not shapes:
+            return
+        reason = f"shape {shapes[0][0]}, this run's {shapes[0][1]}"
+    raise CheckpointMismatch(
+        f"{directory}: checkpoint of chunk {step} does not fit this run's {what}, written by another version "
+        f"of the code or another config ({reason}); rerun without --resume")
+
+
+def _retest(directory, stored, buffers, eval_points: list[int], fresh, num_runs: int):
+    """The evaluations of a finished run resumed: the final one made again now, with this run's evaluate
+    (its test settings); the earlier ones, taken during training, cannot be redone from the last state,
+    so they are kept only when the final test agrees with the stored one, and refused otherwise."""
+    last = jax.tree.map(lambda s: s[:, -1], stored)
+    agrees = jax.tree.structure(last) == jax.tree.structure(fresh) and all(
+        a.shape == b[:num_runs].shape and np.array_equal(a, b[:num_runs])
+        for a, b in zip(jax.tree.leaves(last), jax.tree.leaves(fresh)))
+    if not agrees and len(eval_points) > 1:
+        raise CheckpointMismatch(
+            f"{directory}: testing the finished run again gives other results than at the end of its training "
+            f"(another test setting), and its {len(eval_points) - 1} evaluations during training cannot be "
+            f"redone from the checkpoint; rerun `aodjax train` without --resume")
+    jax.tree.map(lambda buf, e: buf.__setitem__((slice(None), -1), e), buffers, fresh)
+    if agrees:
+        jax.tree.map(lambda buf, s: buf.__setitem__((slice(0, num_runs), slice(0, -1)), s[:, :-1]), buffers, stored)
+    return buffers

@@ -141,3 +141,44 @@ def test_resuming_from_a_checkpoint_of_another_state_is_a_one_line_error(tmp_pat
     gc.collect()
     assert len(message.splitlines()) == 1
     assert str(tmp_path / "ckpt") in message and "rerun without --resume" in message
+
+
+def _interrupted_after(chunks: int):
+    def on_chunk(done, total):
+        if done == chunks:
+            raise KeyboardInterrupt
+    return on_chunk
+
+
+def test_a_checkpoint_resumes_on_another_device_count(tmp_path):
+    """Three runs: padded to four on two devices, not padded on one; the checkpoint holds the three."""
+    trainer, seeds = make_toy_trainer(), [0, 1, 2]
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds, checkpoint_dir=tmp_path / "ckpt",
+                        on_chunk=_interrupted_after(2))
+    one_device = jax.devices()[:1]
+    resumed = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds, checkpoint_dir=tmp_path / "ckpt",
+                              resume=True, devices=one_device)
+    clean = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds, devices=one_device)
+    np.testing.assert_allclose(resumed.state["w"], clean.state["w"], rtol=1e-5)
+    np.testing.assert_allclose(resumed.metrics["loss"], clean.metrics["loss"], rtol=1e-5)
+
+
+def test_resuming_a_finished_run_tests_it_again_under_the_new_test(tmp_path):
+    """`aodjax eval` with another test setting: the final state is tested again, never the stored numbers
+    relabelled; evaluations taken during training cannot be redone, so then it refuses."""
+    trainer = make_toy_trainer()
+    first = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "ckpt")
+    doubled = trainer._replace(evaluate=lambda s, h, d: {"error": 2 * trainer.evaluate(s, h, d)["error"]})
+    again = sweep.run_sweep(doubled, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "ckpt", resume=True)
+    np.testing.assert_allclose(again.evaluations["error"], 2 * first.evaluations["error"], rtol=1e-6)
+    same = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "ckpt", resume=True)
+    np.testing.assert_array_equal(same.evaluations["error"], first.evaluations["error"])
+
+    sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "curve", evaluate_every=2)
+    with pytest.raises(sweep.CheckpointMismatch, match="evaluations during training cannot be redone"):
+        sweep.run_sweep(doubled, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "curve",
+                        resume=True, evaluate_every=2)
+    curve = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "curve",
+                            resume=True, evaluate_every=2)
+    assert curve.evaluations["error"].shape == (2, 2)
