@@ -101,10 +101,8 @@ def read_experiment(path: str | os.PathLike) -> dict:
         doc = json.loads(read_text(path))
     except json.JSONDecodeError as e:
         raise ResultsError(f"{path}: not JSON (line {e.lineno}, column {e.colno}: {e.msg}); truncated?") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("experiment"), str):
-        raise ResultsError(f"{path}: not an aodjax results file (no \"experiment\" name)")
-    if not isinstance(doc.get("rows"), list):
-        raise ResultsError(f"{path}: rows: expected a list of result rows")
+    if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
+        raise ResultsError(f"{path}: not an aodjax results file (no list of rows)")
     for i, r in enumerate(doc["rows"]):
         missing = [k for k in ROW_KEYS if not isinstance(r, dict) or k not in r]
         if missing:

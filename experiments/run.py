@@ -75,9 +75,9 @@ def merge_slices(paths: list[str | Path], out: str | Path, allow_partial: bool =
     slices: dict[int, tuple[Path, dict]] = {}
     for path in map(Path, paths):
         doc = read_experiment(path)
-        match = SLICE_NAME.match(doc["experiment"])
+        match = SLICE_NAME.match(str(doc.get("experiment")))
         if not match:
-            raise ResultsError(f"{path}: experiment {doc['experiment']!r} is not a seed slice "
+            raise ResultsError(f"{path}: experiment {doc.get('experiment')!r} is not a seed slice "
                                f"(<name>.slice-<i>-of-<n>, written by `aodjax sweep --slice i/n`)")
         index, count = int(match["index"]), int(match["count"])
         if slices:
