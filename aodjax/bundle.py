@@ -5,6 +5,8 @@
     bundle.features["rgb"]       # float16 [N, D] (also "depth")
     bundle.spatial               # float16 [N, h, w, 128], memory-mapped (None if not precomputed)
     bundle.scores                # float32 [N, K]
+    bundle.target_position       # float32 [N, K, 3] mm in the camera frame (None in a bundle made before it)
+    bundle.require_target_position()   # the same, or BundleError: rerun precompute
     bundle.meta                  # meta.json: backbone, weights, image size, detector accuracy, ...
 
 A bundle is complete only once meta.json exists (the pipeline writes it last); its format version and
@@ -30,6 +32,7 @@ META_FILE = "meta.json"
 GRAPH_FILE = "graph.npz"
 SCORES_FILE = "scores.npy"
 SPATIAL_FILE = "spatial_rgb_resnet18.npy"
+TARGET_POSITION_FILE = "target_position.npy"
 MODALITIES = ("rgb", "depth")
 
 
@@ -58,6 +61,14 @@ class AVDBundle:
     spatial: np.ndarray | None        # float16 [N, h, w, 128], memory-mapped
     scores: np.ndarray                # float32 [N, K]
     meta: dict
+    target_position: np.ndarray | None = None   # float32 [N, K, 3]: (X, Y, Z) mm, zeros = none
+
+    def require_target_position(self) -> np.ndarray:
+        """The oracle state's positions, or a one-line BundleError for a bundle precomputed without them."""
+        if self.target_position is None:
+            raise BundleError(f"{self.path}: no {TARGET_POSITION_FILE} (the oracle state's target positions); "
+                              f"this bundle predates it: rerun `make precompute`")
+        return self.target_position
 
     @property
     def backbone(self) -> str:
@@ -127,4 +138,10 @@ def load_avd_bundle(path: str | os.PathLike, verify_checksums: bool = False) -> 
     scores = _array(path, SCORES_FILE, n, mmap=False)
     if scores.shape != (n, graph.num_instances):
         raise BundleError(f"{path / SCORES_FILE}: shape {scores.shape}, expected {(n, graph.num_instances)}")
-    return AVDBundle(path, graph, features, spatial, scores, meta)
+    target_position = None
+    if meta.get("target_position"):
+        target_position = _array(path, meta["target_position"]["file"], n, mmap=False)
+        if target_position.shape != (n, graph.num_instances, 3):
+            raise BundleError(f"{path / meta['target_position']['file']}: shape {target_position.shape}, expected "
+                              f"{(n, graph.num_instances, 3)}")
+    return AVDBundle(path, graph, features, spatial, scores, meta, target_position)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, META_FILE, SCORES_FILE,
-                           SPATIAL_FILE, features_file, file_record)
+                           SPATIAL_FILE, TARGET_POSITION_FILE, features_file, file_record)
 from aodjax.atomic import save_npy_atomic, write_json_atomic
 from aodjax.results import versions
 from precompute.avd_io import read_avd
@@ -37,6 +37,7 @@ from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, Featur
                                  check_finite, check_not_constant, embed_in_batches, extract_chunks,
                                  remove_partial, view_name)
 from precompute.synthetic_backbone import TRAINED_ON_SYNTHETIC, SyntheticTraining, train_on_synthetic
+from precompute.target_position import target_positions
 
 DEFAULT_BACKBONE = "resnet18"
 NAMED_WEIGHTS = (SEEDED_INIT, TRAINED_ON_SYNTHETIC)   # the weights asked for by name, not by file
@@ -164,9 +165,13 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
         "scan_crops": int((graph.visible & held_out).sum()),
         "mean_score_labelled": float(scores[labelled & held_out].mean()) if (labelled & held_out).any() else None,
     }
-    lap("detector", t)
+    t = lap("detector", t)
 
-    files = [GRAPH_FILE, SCORES_FILE, *(p.name for p in outputs.values())]
+    positions, intrinsics = target_positions(root, graph)        # the oracle state of the TAM ceilings
+    save_npy_atomic(out_dir / TARGET_POSITION_FILE, positions)
+    lap("target_position", t)
+
+    files = [GRAPH_FILE, SCORES_FILE, TARGET_POSITION_FILE, *(p.name for p in outputs.values())]
     timings["total_s"] = round(time.perf_counter() - started, 2)
     meta = {
         "format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION,
@@ -185,6 +190,9 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
         "spatial_backbone": None if spatial_backbone is None else
         {"name": "resnet18", "weights": spatial_backbone.weights_label, "layer": "layer2", "stride": 8},
         "detector": detector_meta,
+        "target_position": {"file": TARGET_POSITION_FILE, "units": "mm, camera frame (x right, y down, z forward)",
+                            "method": "median valid depth in the box's central half, box centre back-projected",
+                            "intrinsics": intrinsics},
         "devices": main.num_devices,
         "timings": timings,
         "files": {name: file_record(out_dir / name) for name in files},

@@ -91,7 +91,11 @@ METHODS = {
 }
 TEST_POLICIES = ("argmax", "argmax_no_undo")
 TEST_NETWORKS = ("online", "target")
-STATE_SPACES = {"rgb+box": ("rgb",), "depth+box": ("depth",), "rgb+depth+box": ("rgb", "depth")}
+# state space -> the bundle's frozen view features it concatenates; "box" has none (a constant column),
+# "oracle" none either: its view part is the move mask, and the target's position in the camera frame
+# (oracle_box) takes the box's place (the ceilings' oracle state, aodjax/ceilings.py)
+STATE_SPACES = {"box": (), "rgb+box": ("rgb",), "depth+box": ("depth",), "rgb+depth+box": ("rgb", "depth"),
+                "oracle": ()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,6 +136,8 @@ class HParams:
     double: Any = False               # double-Q target (DDQN, D3QN)
     dueling: Any = False              # dueling head (DQN_dueling, D3QN)
     action_memory: Any = MEMORY_NONE  # MEMORY_NONE (RTA and the baselines), MEMORY_LITERAL, MEMORY_PER_STATE
+    end_reward: Any = 1.0             # reward of the move that reaches the end state (end_state_reward);
+    # 1.0 = Eq. 8 as printed
 
 
 def hparams_for(method: str, **overrides) -> HParams:
@@ -188,22 +194,44 @@ def normalise_state(features: np.ndarray, train_views: np.ndarray, train_boxes: 
     return features.astype(np.float32), box_shift.astype(np.float32), box_scale.astype(np.float32)
 
 
+def oracle_box(target_position: np.ndarray) -> np.ndarray:
+    """float32 [N, K, 4]: (X, Y, Z) metres of the target in the camera frame and 1 where it has a position
+    (precompute's target_position.npy, mm, zeros = none): the oracle state's per-(view, target) part."""
+    position = np.asarray(target_position, np.float32)
+    return np.concatenate([position / 1000.0, (position[..., 2:] > 0).astype(np.float32)], -1)
+
+
+def state_features(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str) -> np.ndarray:
+    """float32 [N, D]: the per-view part of a state space (STATE_SPACES)."""
+    if state_space == "oracle":
+        return (np.asarray(graph.next) >= 0).astype(np.float32)                     # the move mask
+    if not STATE_SPACES[state_space]:
+        return np.zeros((graph.num_views, 1), np.float32)
+    return np.concatenate([np.asarray(features[name], np.float32) for name in STATE_SPACES[state_space]], -1)
+
+
 def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str, train_scans, test_scans,
               scores: np.ndarray | None = None, train_episode_steps: int = 100,
-              normalisation: str = "balanced") -> tuple[TamData, dict]:
+              normalisation: str = "balanced", target_position: np.ndarray | None = None) -> tuple[TamData, dict]:
     """TamData for the TAM split: training tasks = every (start view, target) of train_scans with a GMES end
     state, test tasks the same on test_scans (test_group = index in test_scans), optimal moves by BFS.
 
     features: {"rgb": [N, D], "depth": [N, D]} (the bundle's frozen features); state_space one of
-    STATE_SPACES; normalisation one of NORMALISATIONS (statistics from the training scans only).
+    STATE_SPACES ("oracle" needs target_position [N, K, 3], the bundle's); normalisation one of NORMALISATIONS
+    (statistics from the training scans only). The oracle state is exact: use it with ODA 1 only (the ODA
+    noise draws a wrong box, not a wrong position).
     Returns the data and a summary (task counts, GMES exclusions)."""
     if state_space not in STATE_SPACES:
         raise ValueError(f"state_space {state_space!r}, expected one of {', '.join(STATE_SPACES)}")
     unknown = sorted((set(train_scans) | set(test_scans)) - set(graph.scan_names))
     if unknown:
         raise ValueError(f"scan {unknown[0]!r} is not in the bundle (it has {', '.join(graph.scan_names)})")
-    state = np.concatenate([np.asarray(features[name], np.float32) for name in STATE_SPACES[state_space]], -1)
+    if state_space == "oracle" and target_position is None:
+        raise ValueError("state_space 'oracle' needs the bundle's target positions (target_position)")
+    state = state_features(graph, features, state_space)
     env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps)
+    if state_space == "oracle":
+        env = env.replace(box=jnp.asarray(oracle_box(target_position)))
     views, targets = np.asarray(env.task_view), np.asarray(env.task_target)
     scan_of_task = np.asarray(graph.scan_of_view)[views]
     scan_index = {name: i for i, name in enumerate(graph.scan_names)}
@@ -341,6 +369,14 @@ class TrainState:
     key: jax.Array
 
 
+def end_state_reward(reward, terminated, end_reward):
+    """The reward with that of reaching the end state replaced by end_reward. Eq. 8 pays +1 there, as for
+    any a_max move; with gamma 0.9 a walk along a_max that never ends is then worth up to 1 / (1 - gamma)
+    = 10 against 1 for ending, so Q-learning need not prefer the end state; an end_reward above
+    1 / (1 - gamma) makes ending worth more than going on (a variant, not in the paper)."""
+    return jnp.where(terminated, end_reward, reward)
+
+
 def training_env(hparams: HParams, data: TamData) -> aod.EnvParams:
     return data.env.replace(oda=jnp.asarray(hparams.oda, jnp.float32))
 
@@ -376,6 +412,7 @@ def interact(state: TrainState, hparams: HParams, data: TamData, config: Config)
     obs, env_state, reward, terminated, truncated, info = aod.auto_reset(            # lines 19-29
         k_env, state.env_state, action, training_env(hparams, data), ENV_CONFIG)
     after = info["final_obs"]                                                        # s_{t+1}
+    reward = end_state_reward(reward, terminated, hparams.end_reward)
     transition = Transition(view=state.obs.view, box=state.obs.box, action=action, reward=reward,
                             next_view=after.view, next_box=after.box, terminated=terminated)
     replay = replay_add(state.replay, transition)                                    # line 30
@@ -438,11 +475,9 @@ def make_train(config: Config = Config()) -> Trainer:
         params = state.params if config.test_network == "online" else state.target_params
         embedded = embed_views(params, data.features)             # the feature part once per view
 
-        def greedy(key, obs):
-            q = q_head(params, embedded[obs.view], network_box(data, obs.box), hparams.dueling)
-            if config.test_policy == "argmax_no_undo":
-                q = jnp.where(no_undo_moves(obs), q, -jnp.inf)
-            return jnp.argmax(q)
+        def greedy(key, obs, target):
+            return test_move(q_head(params, embedded[obs.view], network_box(data, obs.box), hparams.dueling),
+                             obs, config.test_policy)
 
         key = jax.random.fold_in(state.key, 0x7e57)
         test_env = data.env.replace(oda=jnp.asarray(hparams.test_oda, jnp.float32))
@@ -453,9 +488,16 @@ def make_train(config: Config = Config()) -> Trainer:
 
 
 # ---------------------------------------------------------------------------------------- evaluation
+def test_move(q: jax.Array, obs: aod.Obs, test_policy: str) -> jax.Array:
+    """The move of a TEST_POLICIES policy from the six values q (module docstring)."""
+    if test_policy == "argmax_no_undo":
+        q = jnp.where(no_undo_moves(obs), q, -jnp.inf)
+    return jnp.argmax(q)
+
+
 def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, views, targets, budget: int) -> jax.Array:
-    """Moves each task (views[m], targets[m]) needs to reach its end state under policy(key, obs) -> move,
-    int32 [M]; budget + 1 where the end state is not reached within `budget` moves."""
+    """Moves each task (views[m], targets[m]) needs to reach its end state under policy(key, obs, target)
+    -> move, int32 [M]; budget + 1 where the end state is not reached within `budget` moves."""
     env_params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
 
     def run_task(task_key, view, target):
@@ -465,7 +507,7 @@ def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, views, target
         def move(carry, step_key):
             obs, env_state, steps, arrived = carry
             policy_key, env_key = jax.random.split(step_key)
-            action = policy(policy_key, obs)
+            action = policy(policy_key, obs, target)
             obs, env_state, _, terminated, _, _ = aod.step(env_key, env_state, action, env_params, ENV_CONFIG)
             return (obs, env_state, steps + ~arrived, arrived | terminated), None
 

@@ -367,7 +367,7 @@ def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dict, s
         act = baselines.BASELINES[name]
 
         def evaluate(key, env, tam_data, act=act):
-            steps = dqn.steps_to_end(lambda k, obs: act(None, k, obs, 0)[1], key, env, tam_data.test_view,
+            steps = dqn.steps_to_end(lambda k, obs, target: act(None, k, obs, 0)[1], key, env, tam_data.test_view,
                                      tam_data.test_target, max(agent.budgets))
             return dqn.evaluation_metrics(steps, tam_data.test_optimal, tam_data.test_group,
                                           agent.num_test_groups, agent.budgets)
