@@ -1,5 +1,5 @@
 """The oracle state's raw part: where each visible target is in the camera frame, from the depth image at
-its box (docs/decisions.md, "The oracle state of the TAM ceilings").
+its box (docs/interfaces.md, "Target positions").
 
 For view n and visible target k with box (x0, y0, x1, y1) in pixels of the stored image:
 
