@@ -14,11 +14,13 @@ from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
 from experiments.germs.runners import EXPERIMENTS as GERMS_EXPERIMENTS
 from experiments.history.runners import EXPERIMENTS as HISTORY_EXPERIMENTS
+from experiments.tam.ceilings import tam_ceilings
 from experiments.tam.runners import EXPERIMENTS as TAM_EXPERIMENTS
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 # [experiment] paper -> {[experiment] runner -> function(cfg, out_dir) -> results file}, in train-all order
-RUNNERS = {"TAM": TAM_EXPERIMENTS, "history": HISTORY_EXPERIMENTS, "GERMS": GERMS_EXPERIMENTS}
+RUNNERS = {"TAM": {**TAM_EXPERIMENTS, "ceilings": tam_ceilings}, "history": HISTORY_EXPERIMENTS,
+           "GERMS": GERMS_EXPERIMENTS}
 
 
 def experiment_configs(config_dir: str | Path = CONFIG_DIR) -> list[Path]:

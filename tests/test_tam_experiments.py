@@ -4,7 +4,7 @@ import pytest
 
 from aodjax.config import ConfigError
 from experiments.tam.report import methods_table_lines
-from experiments.tam.runners import EXPERIMENTS
+from experiments.run import RUNNERS
 from experiments.tam.settings import RUNNER_SWEEP_KEYS, read_settings
 
 
@@ -32,7 +32,7 @@ def test_impossible_sweeps_and_hparams_are_one_line_errors(runner, sweep, hparam
 
 
 def test_every_runner_declares_its_sweep_keys():
-    assert set(RUNNER_SWEEP_KEYS) == set(EXPERIMENTS)
+    assert set(RUNNER_SWEEP_KEYS) == set(RUNNERS["TAM"])
     for runner, (keys, required) in RUNNER_SWEEP_KEYS.items():
         read_settings(cfg(runner, {key: value for key, value in
                                    {"oda": [0.8], "state_spaces": ["rgb+box"]}.items() if key in required}))

@@ -195,10 +195,12 @@ def normalise_state(features: np.ndarray, train_views: np.ndarray, train_boxes: 
 
 
 def oracle_box(target_position: np.ndarray) -> np.ndarray:
-    """float32 [N, K, 4]: (X, Y, Z) metres of the target in the camera frame and 1 where it has a position
-    (precompute's target_position.npy, mm, zeros = none): the oracle state's per-(view, target) part."""
-    position = np.asarray(target_position, np.float32)
-    return np.concatenate([position / 1000.0, (position[..., 2:] > 0).astype(np.float32)], -1)
+    """float32 [N, K, 4]: (X, Y, Z) metres of the target in the camera frame and its distance
+    sqrt(X^2 + Y^2 + Z^2), all zeros where it has no position (precompute's target_position.npy, mm): the
+    oracle state's per-(view, target) part. (Not a has-position flag: it is 1 at every training task's
+    start, so "balanced" would standardise it by a zero spread and blow up the 0 of a view without the target.)"""
+    position = np.asarray(target_position, np.float32) / 1000.0
+    return np.concatenate([position, np.linalg.norm(position, axis=-1, keepdims=True)], -1)
 
 
 def state_features(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str) -> np.ndarray:

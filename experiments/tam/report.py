@@ -177,6 +177,8 @@ def report_section(results_dir) -> str:
            "matmuls round differently in the last bits, and training amplifies that.", ""]
     for name, doc in docs.items():
         words, rows = _data_words(doc), doc["rows"]
+        if name == "tam_ceilings":
+            continue   # its own section, last (it compares with Table 3)
         methods = list(dict.fromkeys(r["method"] for r in rows))
         reproduces = doc.get("reproduces", "")
         if name == "tam_table5_oda":
@@ -209,5 +211,8 @@ def report_section(results_dir) -> str:
         out += [f"### {reproduces or name} on {words} ({name})", "", _caption(doc), ""] + table + [""]
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]
+    if "tam_ceilings" in docs:
+        from experiments.tam.ceilings import ceilings_section
+        out += ceilings_section(docs["tam_ceilings"], docs, _data_words(docs["tam_ceilings"]))
     return "\n".join(out)
 

@@ -42,7 +42,8 @@ def _load(data: DataSettings, state_space: str | None = None):
     tam_data, summary = dqn.make_data(
         bundle.graph, bundle.features, state_space, data.train_scans, data.test_scans,
         scores=bundle.scores, train_episode_steps=data.train_episode_steps,
-        normalisation=data.normalisation)
+        normalisation=data.normalisation,
+        target_position=bundle.require_target_position() if state_space == "oracle" else None)
     return bundle, tam_data, summary
 
 

@@ -88,7 +88,8 @@ RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be give
     "table3": (("methods", "floors", "evaluate_every"), ()), "readings": (("methods", "floors"), ()),
     "table5_oda": (("methods", "oda", "oda_readings"), ("oda",)),
     "table6_state": (("methods", "state_spaces"), ("state_spaces",)),
-    "table7_fig8": (("methods", "evaluate_every"), ()), "fig7": (("methods",), ())}
+    "table7_fig8": (("methods", "evaluate_every"), ()), "fig7": (("methods",), ()),
+    "ceilings": (("methods", "state_spaces", "floors"), ("state_spaces",))}
 
 
 def read_settings(cfg: dict):
