@@ -187,7 +187,8 @@ def _mean(rows, **where) -> float:
 
 def _table3_docs(docs: dict) -> dict:
     """Table 3's results files by test policy (tam_table3: argmax_no_undo, tam_table3_argmax: argmax)."""
-    return {doc.get("test_policy"): doc for name, doc in docs.items() if doc.get("reproduces") == "Table 3"}
+    return {doc.get("test_policy"): doc for name, doc in docs.items()
+            if str(doc.get("reproduces", "")).startswith("Table 3")}
 
 
 def _ceiling_lines(doc, table3: dict, policy: str) -> list[str]:
@@ -266,9 +267,9 @@ def _conclusions(doc, table3: dict) -> str:
             t3_rows = table3[policy]["rows"]
             t3 = {m: _mean(t3_rows, method=m, metric="SR", scan="average", budget=budget)
                   for m in dict.fromkeys(r["method"] for r in t3_rows) if m in methods}
-            if t3:
+            space = table3[policy]["dataset"].get("state_space", "rgb+box")
+            if t3 and space in spaces:
                 best = max(t3, key=t3.get)
-                space = table3[policy]["dataset"].get("state_space", "rgb+box")
                 parts.append(f"Table 3's best ({best}, {space}) reaches {t3[best]:.2f} against the {space} "
                              f"classifier's {sr(method=CLASSIFIER, state_space=space, test_policy=policy):.2f}.")
     parts.append("a_max accuracy on the test scans per state space: " + ", ".join(
