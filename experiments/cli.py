@@ -76,7 +76,8 @@ def precompute(args, stages: Stages | None = None) -> None:
 
 
 def _complete_bundle(bundle: Path, args) -> bool:
-    """A finished bundle made with the asked-for backbone, weights and input size."""
+    """A finished bundle made with the asked-for backbone, weights and input size, and the target positions
+    (a bundle made before them is rebuilt: the TAM ceilings' oracle state reads them)."""
     from aodjax.bundle import load_avd_bundle
     from aodjax.graph import BundleError
     from precompute.pipeline import DEFAULT_WEIGHTS, NAMED_WEIGHTS
@@ -91,7 +92,8 @@ def _complete_bundle(bundle: Path, args) -> bool:
     wanted_weights = weights if weights in NAMED_WEIGHTS else Path(weights).name
     return ((args.backbone is None and made.get("default")) or made.get("name") == args.backbone) \
         and made.get("weights") == wanted_weights \
-        and (args.image_size is None or made.get("image_size") == args.image_size)
+        and (args.image_size is None or made.get("image_size") == args.image_size) \
+        and bool(meta.get("target_position"))
 
 
 # ---------------------------------------------------------------------------------------- train
