@@ -125,16 +125,19 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "devices": jax.device_count(),
-            "platform": jax.default_backend()}
+    # the XLA device and process counts differ between entries: each entry records its own
+    return {"cpu": cpu, "cores": os.cpu_count(), "platform": jax.default_backend()}
 
 
 def record_bench(name: str, ours: float, reference: float | None, unit: str, reference_is: str,
-                 target: float | None, results_dir: str | os.PathLike | None = None, **extra) -> dict:
+                 target: float | None, results_dir: str | os.PathLike | None = None, *, devices: int,
+                 processes: int = 1, reference_processes: int | None = None, **extra) -> dict:
     """Merge one entry into results/bench.json (replacing an entry of the same name), atomically.
 
     ratio = ours / reference, both measured in the same run; for times pass rates (1 / time) so that
-    higher stays better."""
+    higher stays better. devices and processes: the XLA devices and processes ours ran on;
+    reference_processes: the reference's processes at once. The machine's load averages (1, 5, 15 min)
+    at the time of recording go with the entry."""
     path = Path(results_dir or RESULTS_DIR) / "bench.json"
     doc = {"machine": machine(), "entries": []}
     if path.is_file():
@@ -144,7 +147,9 @@ def record_bench(name: str, ours: float, reference: float | None, unit: str, ref
             pass
     ratio = float(ours) / float(reference) if reference else None
     entry = {"name": name, "ours": float(ours), "reference": None if reference is None else float(reference),
-             "unit": unit, "reference_is": reference_is, "ratio": ratio, "target": target, **extra}
+             "unit": unit, "reference_is": reference_is, "ratio": ratio, "target": target, "devices": devices,
+             "processes": processes, "reference_processes": reference_processes,
+             "load_avg": [round(x, 2) for x in os.getloadavg()], **extra}
     doc["entries"] = [e for e in doc["entries"] if e.get("name") != name] + [entry]
     write_json_atomic(path, doc)
     return entry

@@ -10,9 +10,11 @@ The host loop calls `Trainer.chunk` (a compiled `lax.scan` over agent steps) onc
 keeps the reduced metrics of each chunk; between chunks it can checkpoint with orbax and, with
 `resume=True`, continue a killed run from the last checkpoint with identical results.
 
-Multi-host: start every process with `jax.distributed.initialize()` (coordinator address, process
-count and id from the cluster environment), then the same command on each; `jax.devices()` then
-spans all hosts and the mesh below shards the runs over all of them.
+Multi-process (several hosts, or several processes on one): every process calls
+`initialize_distributed` (coordinator address, process count, its id) and then runs the same sweep;
+`jax.devices()` then spans all processes, the mesh below shards the runs over all of them, and every
+process gets every run's metrics and evaluations (gathered over the processes); the final state stays a
+global array sharded over the processes. Checkpointing is for one process.
 """
 
 from __future__ import annotations
@@ -78,6 +80,40 @@ def stack_settings(settings: list[Any], runs: list[Run]):
     return jax.tree.map(lambda *leaves: jnp.stack([jnp.asarray(leaves[r.setting]) for r in runs]), *settings)
 
 
+def initialize_distributed(coordinator: str, num_processes: int, process_id: int) -> None:
+    """jax.distributed.initialize for a multi-process sweep, with gloo collectives for the CPU backend, so
+    that the XLA CPU devices of different processes can exchange arrays (other backends bring their own)."""
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator, num_processes=num_processes, process_id=process_id)
+
+
+def to_host(tree):
+    """numpy copies of a tree's arrays; an array sharded over several processes is gathered from all of
+    them (every process must call this)."""
+    from jax.experimental import multihost_utils
+
+    def one(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return np.asarray(jax.device_get(x))
+    return jax.tree.map(one, tree)
+
+
+def _put(tree, sharding):
+    """jax.device_put, also onto a sharding over several processes, where it takes each array from the host
+    (every process holds the same tree)."""
+    if sharding.is_fully_addressable:
+        return jax.device_put(tree, sharding)
+
+    def one(x):
+        if _is_key(x):
+            impl = jax.random.key_impl(x)
+            wrap = jax.jit(lambda raw: jax.random.wrap_key_data(raw, impl=impl), out_shardings=sharding)
+            return wrap(jax.device_put(np.asarray(jax.random.key_data(x)), sharding))
+        return jax.device_put(np.asarray(x), sharding)
+    return jax.tree.map(one, tree)
+
+
 def run_mesh(devices=None) -> jax.sharding.Mesh:
     devices = list(devices if devices is not None else jax.devices())
     return jax.make_mesh((len(devices),), (RUN_AXIS,), axis_types=(AxisType.Auto,), devices=devices)
@@ -109,9 +145,9 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     padded_runs = runs + [runs[-1]] * (padded - len(runs))
     per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
     replicated = NamedSharding(mesh, PartitionSpec())
-    keys = jax.device_put(run_keys(base_seed, padded_runs), per_run)
-    hparams = jax.device_put(stack_settings(settings, padded_runs), per_run)
-    data = jax.device_put(data, replicated)
+    keys = _put(run_keys(base_seed, padded_runs), per_run)
+    hparams = _put(stack_settings(settings, padded_runs), per_run)
+    data = _put(data, replicated)
 
     # out_shardings: without it the state comes back replicated and every device runs every run
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
@@ -153,13 +189,13 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
 
     while done < num_chunks:
         state, chunk_metrics = chunk(state, hparams, data)
-        chunk_metrics = jax.device_get(chunk_metrics)
+        chunk_metrics = to_host(chunk_metrics)
         jax.tree.map(lambda buf, m: buf.__setitem__((slice(None), done), m), metrics, chunk_metrics)
         _check_finite(chunk_metrics, padded_runs, done, loss_keys)
         done += 1
         if done in eval_points:
             jax.tree.map(lambda buf, e: buf.__setitem__((slice(None), eval_points.index(done)), e),
-                         evaluations, jax.device_get(evaluate(state, hparams, data)))
+                         evaluations, to_host(evaluate(state, hparams, data)))
         if manager is not None and (done % checkpoint_every == 0 or done == num_chunks):
             _save(manager, done, jax.device_get(_to_storable(trim(state))), trim(metrics), trim(evaluations))
         if on_chunk is not None:

@@ -1,4 +1,4 @@
-"""Benchmark: TAM / DQN training throughput and the achieved FLOP/s of its update (issue 5).
+"""Benchmark: TAM / DQN training throughput and the achieved FLOP/s of its update (issues 5, 19).
 
 (a) Training throughput in agent steps per second (one agent step = one environment step + one
     minibatch-64 update, Trainer.chunk), for 1, 8, 32 and 128 seeds trained together under
@@ -7,14 +7,18 @@
     against straightforward reference DQN loops, PyTorch (when importable: the reference of the target)
     and NumPy (always run, the fallback reference), with the same network
     (concat(feature, box) -> 64 ReLU -> 6), the same replay memory of view indices, minibatch 64,
-    RMSProp, the same environment tables, one seed at a time in a Python loop. The method is TAM (Table 2
-    settings, not double-Q). The target sync (every target_sync = 2000 steps, beyond the timed chunks) is
-    timed alone and added pro rata. Target: >= 10x the reference at 32 seeds (512-d features, two XLA
-    devices).
+    RMSProp, the same environment tables, one seed per process. The reference gets the machine: one
+    process with each thread count 1..N and N one-thread processes at once (experiments.bench.parallel),
+    the faster in aggregate agent steps per second is the entry's reference, every way recorded. Ratios
+    per wall second (the same total work) and per CPU second (process CPU time of both sides). The method
+    is TAM (Table 2 settings, not double-Q). The target sync (every target_sync = 2000 steps, beyond the
+    timed chunks) is timed alone and added pro rata. Targets: >= 10x the reference at 32 seeds (512-d
+    features, two XLA devices); at 1 seed (one device) no slower than one reference process at its best
+    thread count (one_seed).
 (b) The achieved FLOP/s of the update alone (jit(vmap(learn)) over many seeds, FLOPs counted
     analytically as dqn.learn computes them, update_flops; XLA's cost analysis is recorded beside it but
     adds both sides of the lax.conds, so it is no check) against a dense float32 matmul on the same machine.
-    Target: >= 50% of the matmul's FLOP/s. Beside it, timed in alternate rounds, the update's two
+    A diagnostic, no target (issue 19 retired the 50% one). Beside it, timed in alternate rounds, the update's two
     matmuls alone (dots_alone: the forward's [64, D] x [D, 64] and the gradient's [64, 64] x [64, D] per
     seed, the same seeds and devices, nothing else): the FLOP/s ceiling of any update of this network
     with XLA's CPU matmuls at these shapes.
@@ -28,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -36,6 +41,7 @@ from typing import Callable
 
 import numpy as np
 
+from experiments.bench.parallel import ONE_THREAD, ReferencePool, cores, serve
 from experiments.bench.timing import median_times
 
 BUNDLE = Path("data/bundles/synthetic-avd")
@@ -62,7 +68,7 @@ def bench_inputs():
 
 
 def _median_time(fn, repeats: int) -> float:
-    return median_times((fn,), repeats)[0]
+    return median_times((fn,), repeats)[0][0]
 
 
 # ------------------------------------------------------------------------------------- ours (worker)
@@ -87,7 +93,8 @@ def worker(quick: bool) -> dict:
     per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
     data = jax.device_put(tam_data, NamedSharding(mesh, PartitionSpec()))
     repeats = 2 if quick else 5
-    out = {"devices": devices, "chunk_steps": chunk_steps, "target_sync": config.target_sync, "throughput": {}}
+    out = {"devices": devices, "chunk_steps": chunk_steps, "target_sync": config.target_sync, "throughput": {},
+           "throughput_per_cpu_s": {}}
 
     def sharded_run(seeds):
         keys = jax.random.split(jax.random.key(0), seeds)
@@ -105,7 +112,7 @@ def worker(quick: bool) -> dict:
     out["sync_seconds"] = {}
     for seeds in SEED_COUNTS:
         if seeds % devices:
-            out["throughput"][str(seeds)] = None        # one seed cannot be split over two devices
+            out["throughput"][str(seeds)] = out["throughput_per_cpu_s"][str(seeds)] = None   # one seed, two devices
             continue
         state, hparams = sharded_run(seeds)
         holder = {"state": state}
@@ -117,11 +124,11 @@ def worker(quick: bool) -> dict:
         def run_sync():
             holder["state"] = sync(holder["state"], data)
             jax.block_until_ready(holder["state"].target_embedded)
-        chunk_seconds = _median_time(run, repeats)
-        sync_seconds = _median_time(run_sync, repeats)
-        out["sync_seconds"][str(seeds)] = sync_seconds
-        out["throughput"][str(seeds)] = seeds * chunk_steps / (chunk_seconds
-                                                               + sync_seconds * chunk_steps / config.target_sync)
+        chunk_times, sync_times = median_times((run,), repeats)[0], median_times((run_sync,), repeats)[0]
+        out["sync_seconds"][str(seeds)] = sync_times[0]
+        for clock, key in ((0, "throughput"), (1, "throughput_per_cpu_s")):
+            out[key][str(seeds)] = seeds * chunk_steps / (chunk_times[clock]
+                                                          + sync_times[clock] * chunk_steps / config.target_sync)
 
     # (b) the update alone: learn steps over many seeds, replay filled by init
     updates = 20 if quick else 50
@@ -149,8 +156,8 @@ def worker(quick: bool) -> dict:
         def run_dots():
             holder["kernel"] = dots(holder["kernel"], rows)
             jax.block_until_ready(holder["kernel"])
-        seconds, dot_seconds = median_times((run_updates, run_dots), repeats)
-        out["update"].append({"seeds": seeds, "updates": updates, "seconds": seconds,
+        (seconds, _), (dot_seconds, _) = median_times((run_updates, run_dots), repeats)
+        out["update"].append({"seeds": seeds, "devices": devices, "updates": updates, "seconds": seconds,
                               "flops_per_update_analytic": flops,
                               # a sharded program's cost analysis counts one device's share; it adds
                               # both sides of the lax.conds (the skipped forward on s', the sync)
@@ -191,26 +198,53 @@ def update_flops(feature_dim: int, double: bool, batch: int = BATCH, hidden: int
 
 
 # -------------------------------------------------------------------------------------- reference
-def reference_rates(quick: bool) -> dict[str, float]:
-    """Agent steps per second of the straightforward loops (module docstring), one seed: {"pytorch": ...,
-    "numpy": ...} ("pytorch" only when torch imports), run in a subprocess with one BLAS / torch thread
-    (their fastest setting here: with two threads, the small matmuls collapse on a shared 2-core machine)."""
-    threads = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    cmd = [sys.executable, "-m", "experiments.bench.tam", "--reference"] + (["--quick"] if quick else [])
-    done = subprocess.run(cmd, env={**os.environ, **threads}, capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        raise RuntimeError(f"bench reference failed:\n{done.stderr[-2000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+REFERENCE_STEPS = 1500       # agent steps of a reference process per round (300 with quick)
 
 
-def _reference_in_process(quick: bool) -> dict[str, float]:
-    rates = {"numpy": _numpy_reference(quick)}
+def reference_rates(quick: bool, repeats: int) -> dict:
+    """Agent steps per second of the straightforward loops (module docstring), each as a user with N
+    cores would run them: one process with the best of 1..N torch / BLAS threads (each measured), and N
+    one-thread processes at once, one seed each (experiments.bench.parallel). Per loop ("pytorch" only
+    when torch imports, "numpy" always): {"threads": {k: rates}, "processes": rates, "best": the faster
+    of the two ways in aggregate agent steps per wall second}, rates = {"per_s", "per_cpu_s",
+    "processes", "threads"} medians over `repeats` rounds after a warm-up round."""
+    steps = 300 if quick else REFERENCE_STEPS
+    n = cores()
+    loops = ["numpy"]
     try:
         import torch  # noqa: F401
+        loops.insert(0, "pytorch")
     except ImportError:
-        return rates
-    torch.set_num_threads(1)
-    return {"pytorch": _torch_reference(quick), **rates}
+        pass
+    out = {}
+    for loop in loops:
+        ways = {"threads": {str(k): _pool_rates(loop, steps, 1, k, repeats) for k in range(1, n + 1)},
+                "processes": _pool_rates(loop, steps, n, 1, repeats)}
+        ways["best"] = max([*ways["threads"].values(), ways["processes"]], key=lambda r: r["per_s"])
+        out[loop] = ways
+    return out
+
+
+def _pool_rates(loop: str, steps: int, processes: int, threads: int, repeats: int) -> dict:
+    threads_env = {k: str(threads) for k in ONE_THREAD}
+    with ReferencePool("experiments.bench.tam", loop, processes, (steps,), threads_env) as pool:
+        pool.round()                                   # warm-up: the first steps of each process
+        rounds = [pool.round() for _ in range(repeats)]
+    return {"per_s": statistics.median(r.per_s for r in rounds),
+            "per_cpu_s": statistics.median(r.per_cpu_s for r in rounds), "processes": processes,
+            "threads": threads}
+
+
+def serve_reference(loop: str, args: list[str]) -> None:
+    """One process of a ReferencePool: `pytorch|numpy STEPS INDEX`, STEPS agent steps of that loop (seed
+    INDEX) per round, the loop's state carried from round to round."""
+    steps, index = int(args[0]), int(args[1])
+    make = {"numpy": _numpy_reference, "pytorch": _torch_reference}[loop]
+    if loop == "pytorch":
+        import torch
+        torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
+    run = make(index)
+    serve(lambda: run(steps))
 
 
 def _reference_tables():
@@ -242,32 +276,35 @@ def _reference_env_step(t, buf, slot: int, view: int, goal: int, action: int) ->
     return after, done
 
 
-def _reference_loop(t, buf, capacity: int, rng, greedy: Callable, learn: Callable, quick: bool) -> float:
-    """The agent loop both references share: random actions for the first BATCH steps and with
-    probability 0.1 after, else greedy(view, goal); one env step; learn(minibatch indices, N_s) once the
-    memory holds BATCH transitions. Returns agent steps per second after a 200-step warm-up."""
+def _reference_loop(t, buf, capacity: int, rng, greedy: Callable, learn: Callable) -> Callable[[int], int]:
+    """The agent loop both references share, as run(steps) -> steps, continuing from where the last call
+    stopped: random actions for the first BATCH steps and with probability 0.1 after, else
+    greedy(view, goal); one env step; learn(minibatch indices, N_s) once the memory holds BATCH
+    transitions."""
     def reset():
         i = rng.integers(len(t["task_view"]))
         return int(t["task_view"][i]), int(t["task_target"][i]), 0
 
-    view, goal, steps = reset()
-    writes, total, start = 0, 200 + (300 if quick else 1500), None
-    for n_s in range(1, total + 1):
-        if n_s == 201:
-            start = time.perf_counter()
-        action = int(rng.integers(6)) if n_s <= BATCH or rng.random() < 0.1 else greedy(view, goal)
-        view, done = _reference_env_step(t, buf, writes % capacity, view, goal, action)
-        writes, steps = writes + 1, steps + 1
-        if done or steps >= 100:
-            view, goal, steps = reset()
-        if n_s > BATCH:
-            learn(rng.integers(0, min(writes, capacity), BATCH), n_s)
-    return (total - 200) / (time.perf_counter() - start)
+    state = {"episode": reset(), "n_s": 0}
+
+    def run(num_steps: int) -> int:
+        view, goal, steps = state["episode"]
+        for n_s in range(state["n_s"] + 1, state["n_s"] + num_steps + 1):
+            action = int(rng.integers(6)) if n_s <= BATCH or rng.random() < 0.1 else greedy(view, goal)
+            view, done = _reference_env_step(t, buf, (n_s - 1) % capacity, view, goal, action)
+            steps += 1
+            if done or steps >= 100:
+                view, goal, steps = reset()
+            if n_s > BATCH:
+                learn(rng.integers(0, min(n_s, capacity), BATCH), n_s)
+        state["episode"], state["n_s"] = (view, goal, steps), state["n_s"] + num_steps
+        return num_steps
+    return run
 
 
-def _numpy_reference(quick: bool) -> float:
+def _numpy_reference(seed: int) -> Callable[[int], int]:
     t, features = _reference_tables()
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     d = features.shape[1] + 4
     params = {"w1": rng.normal(size=(d, HIDDEN)) / np.sqrt(d), "b1": np.zeros(HIDDEN),
               "w2": rng.normal(size=(HIDDEN, 6)) / np.sqrt(HIDDEN), "b2": np.zeros(6)}
@@ -306,14 +343,14 @@ def _numpy_reference(quick: bool) -> float:
         if n_s % 2000 == 0:
             target = {k: v.copy() for k, v in params.items()}
 
-    return _reference_loop(t, buf, capacity, rng, greedy, learn, quick)
+    return _reference_loop(t, buf, capacity, rng, greedy, learn)
 
 
-def _torch_reference(quick: bool) -> float:
+def _torch_reference(seed: int) -> Callable[[int], int]:
     import torch
     t, features = _reference_tables()
-    torch.manual_seed(0)
-    rng = np.random.default_rng(0)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
     feats = torch.as_tensor(features)
     boxes = torch.from_numpy(t["box"].copy())      # device_get gives a read-only array
     net = torch.nn.Sequential(torch.nn.Linear(features.shape[1] + 4, HIDDEN), torch.nn.ReLU(),
@@ -344,7 +381,7 @@ def _torch_reference(quick: bool) -> float:
         if n_s % 2000 == 0:
             target.load_state_dict(net.state_dict())
 
-    return _reference_loop(t, buf, capacity, rng, greedy, learn, quick)
+    return _reference_loop(t, buf, capacity, rng, greedy, learn)
 
 
 # ------------------------------------------------------------------------------------------- main
@@ -361,39 +398,53 @@ def main(quick: bool = False) -> dict:
     from aodjax.results import record_bench
     _, _, source = bench_inputs()
     results = {devices: _run_worker(devices, quick) for devices in (1, 2)}
-    references = reference_rates(quick)
-    if "pytorch" in references:
-        reference, reference_is = references["pytorch"], "PyTorch DQN loop, one seed at a time"
-    else:
-        reference, reference_is = references["numpy"], "NumPy DQN loop (fallback: PyTorch is not installed)"
-    reference_is += " (same net, replay of view indices, minibatch 64, RMSProp); one BLAS / torch thread"
+    references = reference_rates(quick, repeats=3 if quick else 5)
+    loop = "pytorch" if "pytorch" in references else "numpy"
+    fair, one_process = references[loop]["best"], max(references[loop]["threads"].values(), key=lambda r: r["per_s"])
+    reference_is = ("PyTorch DQN loop" if loop == "pytorch" else "NumPy DQN loop (fallback: PyTorch is not installed)")
+    reference_is += (f" (same net, replay of view indices, minibatch 64, RMSProp), one seed per process; the best "
+                     f"of {cores()} one-thread processes at once and one process of 1..{cores()} threads: "
+                     f"{fair['processes']} process(es) x {fair['threads']} thread(s)")
     print(f"data: {source}")
-    print(", ".join(f"reference {k} loop: {v:,.0f} agent steps/s" for k, v in references.items()))
+    for name, ways in references.items():
+        threads = ", ".join(f"{k} thread(s) {r['per_s']:,.0f}" for k, r in ways["threads"].items())
+        print(f"reference {name} loop: one process with {threads}; {ways['processes']['processes']} one-thread "
+              f"processes {ways['processes']['per_s']:,.0f} agent steps/s in all")
     for devices, r in results.items():
         rates = ", ".join(f"{s} seeds {v:,.0f}" if v else f"{s} seeds n/a" for s, v in r["throughput"].items())
         print(f"ours, {devices} XLA device(s): {rates} agent steps/s")
-    best = results[2]["throughput"]["32"]
+    best, best_cpu = results[2]["throughput"]["32"], results[2]["throughput_per_cpu_s"]["32"]
+    one_seed, one_seed_cpu = results[1]["throughput"]["1"], results[1]["throughput_per_cpu_s"]["1"]
+    print(f"32 seeds (2 devices) vs the fair {loop} reference: {best / fair['per_s']:.2f}x wall, "
+          f"{best_cpu / fair['per_cpu_s']:.2f}x per CPU-second; 1 seed (1 device) vs one {loop} process: "
+          f"{one_seed / one_process['per_s']:.2f}x wall, {one_seed_cpu / one_process['per_cpu_s']:.2f}x per CPU-second")
     update = max((u for r in results.values() for u in r["update"]), key=lambda u: u["flop_per_s"])
     matmul = max(r["matmul"]["flop_per_s"] for r in results.values())
-    print(f"update: {update['flop_per_s'] / 1e9:.2f} GFLOP/s ({update['seeds']} seeds; "
-          f"{update['flops_per_update_analytic'] / 1e6:.1f} MFLOP per update analytic, XLA cost analysis "
-          f"{(update['flops_per_update_xla'] or float('nan')) / 1e6:.1f} with both sides of the lax.conds); "
-          f"dense matmul {matmul / 1e9:.2f} GFLOP/s")
     ceiling = update["dots_alone_flop_per_s"]
-    print(f"the update's two matmuls alone (same seeds and devices, nothing else): {ceiling / 1e9:.2f} GFLOP/s "
-          f"= {ceiling / matmul:.2f} of the dense matmul, the ceiling of this network's update; the update "
-          f"reaches {update['flop_per_s'] / ceiling:.2f} of it")
+    print(f"update: {update['flop_per_s'] / 1e9:.2f} GFLOP/s ({update['seeds']} seeds), dense matmul "
+          f"{matmul / 1e9:.2f} GFLOP/s; the update's two matmuls alone {ceiling / 1e9:.2f} GFLOP/s = "
+          f"{ceiling / matmul:.2f} of the dense matmul, the ceiling; the update reaches {update['flop_per_s'] / ceiling:.2f} of it")
     sync = results[2]["sync_seconds"].get("32")
     print(f"target sync alone (32 seeds, 2 devices; added pro rata, once per {results[2]['target_sync']} steps): "
           f"{sync:.3f} s")
     throughput = {f"{d}_devices": r["throughput"] for d, r in results.items()}
-    record_bench("tam_train_32_seeds", best, reference, "agent steps/s", reference_is, 10,
-                 throughput=throughput, references=references, data=source, feature_dim=FEATURE_DIM,
+    record_bench("tam_train_32_seeds", best, fair["per_s"], "agent steps/s", reference_is, 10,
+                 devices=2, reference_processes=fair["processes"], reference_threads=fair["threads"],
+                 ratio_cpu_time=best_cpu / fair["per_cpu_s"], ours_per_cpu_s=best_cpu,
+                 reference_per_cpu_s=fair["per_cpu_s"],
+                 one_seed={"ours": one_seed, "reference": one_process["per_s"], "devices": 1,
+                           "reference_threads": one_process["threads"], "ratio": one_seed / one_process["per_s"],
+                           "ratio_cpu_time": one_seed_cpu / one_process["per_cpu_s"], "target": 1.0},
+                 throughput=throughput,
+                 throughput_per_cpu_s={f"{d}_devices": r["throughput_per_cpu_s"] for d, r in results.items()},
+                 references=references, data=source, feature_dim=FEATURE_DIM,
                  sync_seconds={f"{d}_devices": r["sync_seconds"] for d, r in results.items()},
                  target_sync=results[2]["target_sync"], quick=quick)
+    # A diagnostic, no target: its own matmuls alone reach only ceiling_ratio of the dense matmul.
     record_bench("tam_update_flops", update["flop_per_s"], matmul, "FLOP/s",
-                 f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices", 0.5,
-                 update=update, matmul={d: r["matmul"] for d, r in results.items()},
+                 f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices; a diagnostic "
+                 f"(no target): the ceiling is the update's matmuls alone", None,
+                 devices=update["devices"], update=update, matmul={d: r["matmul"] for d, r in results.items()},
                  ceiling_ratio=update["dots_alone_flop_per_s"] / matmul, quick=quick)
     return results
 
@@ -401,12 +452,13 @@ def main(quick: bool = False) -> dict:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--worker", action="store_true")
-    parser.add_argument("--reference", action="store_true")
+    parser.add_argument("--serve-reference", nargs=3, metavar=("LOOP", "STEPS", "INDEX"),
+                        help="internal: a reference process")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(worker(args.quick)))
-    elif args.reference:
-        print(json.dumps(_reference_in_process(args.quick)))
+    elif args.serve_reference:
+        serve_reference(args.serve_reference[0], args.serve_reference[1:])
     else:
         main(quick=args.quick)

@@ -8,15 +8,17 @@ import time
 from typing import Callable, Sequence
 
 
-def median_times(fns: Sequence[Callable[[], object]], repeats: int) -> tuple[float, ...]:
-    """Median seconds of each fn over `repeats` rounds, the fns called in turn within a round, after one
-    warm-up call each (compilation). Each fn must block until its work is done."""
+def median_times(fns: Sequence[Callable[[], object]], repeats: int) -> tuple[tuple[float, float], ...]:
+    """(median wall seconds, median CPU seconds of this process, all its threads) of each fn over `repeats`
+    rounds, the fns called in turn within a round, after one warm-up call each (compilation). Each fn must
+    block until its work is done."""
     for fn in fns:
         fn()
-    times = [[] for _ in fns]
+    walls, cpus = [[] for _ in fns], [[] for _ in fns]
     for _ in range(repeats):
-        for fn, fn_times in zip(fns, times):
-            start = time.perf_counter()
+        for fn, wall, cpu in zip(fns, walls, cpus):
+            start, start_cpu = time.perf_counter(), time.process_time()
             fn()
-            fn_times.append(time.perf_counter() - start)
-    return tuple(statistics.median(t) for t in times)
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
+    return tuple((statistics.median(w), statistics.median(c)) for w, c in zip(walls, cpus))
