@@ -145,9 +145,9 @@ def data_metas() -> dict[str, dict]:
 # ---------------------------------------------------------------------------------------- bench
 def bench_mains() -> dict:
     """The benchmarks of `aodjax bench`, in the order they run: name -> main(quick)."""
-    from experiments.bench import env, features, germs, history, tam
+    from experiments.bench import env, features, germs, history, scale, tam
     return {"env": env.main, "features": features.main, "germs": germs.main, "history": history.main,
-            "tam": tam.main}
+            "tam": tam.main, "scale": scale.main}
 
 
 def bench(args) -> None:
@@ -182,6 +182,23 @@ def train_all(args) -> None:
     with stages.stage("report"):
         print(write_report(args.out, data_metas()))
     print("\n" + stages.summary())
+    record_train_all(stages, args)
+
+
+TRAIN_ALL_BUDGET_S = 1800.0   # issue 19: render, precompute and every experiment within 30 minutes on 2 cores
+
+
+def record_train_all(stages: Stages, args) -> None:
+    """The stage times of this train-all as the train_all entry of <out>/bench.json."""
+    import jax
+
+    from aodjax.results import record_bench
+    total = sum(t for _, t in stages.times)
+    record_bench("train_all", total, None, "s", "none (the budget: render, precompute and every experiment)",
+                 None, args.out, devices=jax.device_count(),
+                 stages=[{"stage": name, "seconds": round(t, 1)} for name, t in stages.times],
+                 total_seconds=round(total, 1), budget_seconds=TRAIN_ALL_BUDGET_S,
+                 within_budget=total <= TRAIN_ALL_BUDGET_S, seeds=args.seeds, resumed=bool(args.resume))
 
 
 def build_parser() -> argparse.ArgumentParser:

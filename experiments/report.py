@@ -69,7 +69,8 @@ def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
         lines.append(f"| seeds per experiment | {', '.join(map(str, seeds))} |")
     lines.append(f"| versions | {', '.join(f'{k} {v}' for k, v in versions().items())} |")
     m = machine()
-    lines.append(f"| machine | {m['cpu']}, {m['cores']} cores, {m['devices']} XLA device(s) ({m['platform']}) |")
+    lines.append(f"| machine | {m['cpu']}, {m['cores']} cores ({m['platform']}); the XLA devices and processes of each "
+                 "benchmark are in its row |")
     lines.append("")
     return "\n".join(lines)
 
@@ -91,21 +92,63 @@ def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict
 
 def bench_table(doc: dict) -> str:
     m = doc.get("machine", {})
-    lines = [f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, {m.get('devices', '?')} XLA device(s). "
-             "Ratios are ours / reference measured side by side in the same run (higher is better).", "",
-             "| benchmark | ours | reference | unit | reference is | ratio | target |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores ({m.get('platform', '?')}); the XLA devices "
+             "and processes of each side are in the entry's row. Ratios are ours / reference measured side by "
+             "side in the same run (higher is better): per wall second for the same total work, and per CPU "
+             "second (process CPU time of both sides). Load: the machine's 1-minute load average when recorded.",
+             "", "| benchmark | ours | reference | unit | reference is | ours on | reference on | ratio | "
+             "ratio per CPU-s | target | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in doc.get("entries", []):
         fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
         target = e.get("target")
         ratio = e.get("ratio")
         met = "" if ratio is None or target is None else (" (met)" if ratio >= target else " (not met)")
         target_cell = fmt(target)
-        if "budget_seconds" in e and "sweep_total_seconds" in e:   # a time budget, not a ratio target
-            target_cell = (f"budget {e['budget_seconds']:.0f} s: {e['sweep_total_seconds']:.1f} s "
+        total = e.get("sweep_total_seconds", e.get("total_seconds"))
+        if "budget_seconds" in e and total is not None:   # a time budget, not a ratio target
+            target_cell = (f"budget {e['budget_seconds']:.0f} s: {total:.1f} s "
                            f"({'met' if e.get('within_budget') else 'not met'})")
         if "ceiling_ratio" in e:   # the ratio the entry's own matmuls alone reach (bench/tam.py, dots_alone)
-            target_cell += f" (its matmuls alone: {e['ceiling_ratio']:.2f})"
+            target_cell += f" (diagnostic; its matmuls alone: {e['ceiling_ratio']:.2f})"
+        if "one_seed" in e:        # bench/tam.py: the 1-seed ratio and its target beside the headline
+            one = e["one_seed"]
+            target_cell += (f"; 1 seed: {one['ratio']:.2f}x (per CPU-s {one['ratio_cpu_time']:.2f}x), target "
+                            f"{one['target']:.0f}x ({'met' if one['ratio'] >= one['target'] else 'not met'})")
+        ours_on = (f"{e['devices']} device(s), {e.get('processes', 1)} process(es)" if "devices" in e else "-")
+        reference_on = "-" if e.get("reference_processes") is None else (
+            f"{e['reference_processes']} process(es)"
+            + (f" x {e['reference_threads']} thread(s)" if e.get("reference_threads") else ""))
+        load = e.get("load_avg")
         lines.append(f"| {e['name']} | {fmt(e.get('ours'))} | {fmt(e.get('reference'))} | {e.get('unit', '')} | "
-                     f"{e.get('reference_is', '')} | {fmt(ratio)}{met} | {target_cell} |")
+                     f"{e.get('reference_is', '')} | {ours_on} | {reference_on} | {fmt(ratio)}{met} | "
+                     f"{fmt(e.get('ratio_cpu_time'))} | {target_cell} | {fmt(load[0]) if load else '-'} |")
+    lines += [part for e in doc.get("entries", []) for part in _bench_notes(e)]
     return "\n".join(lines)
+
+
+def _bench_notes(e: dict) -> list[str]:
+    """Lines below the bench table for the entries that carry more than one ratio: train-all's stage times
+    and the scale entry's plot and steepest falls (experiments/bench/scale.py)."""
+    if e["name"] == "train_all":
+        return ["", f"train-all stage times ({e['total_seconds']:.0f} s in all, budget {e['budget_seconds']:.0f} s): "
+                + "; ".join(f"{s['stage']} {s['seconds']:.0f} s" for s in e["stages"]) + "."]
+    if e["name"] != "scale":
+        return []
+    views = ", ".join(f"{s['views']:,}" for s in e["sizes"])
+    caches = ", ".join(f"{k} {v:,} KB" for k, v in e["caches_kb"].items())
+    lines = ["", f"Cost growth on synthetic graphs ({views} views; caches {caches}):", "",
+             f"![steps/s and peak memory against views]({e['plot']})", "",
+             "| views | " + " | ".join(f"{n} /s | {n} peak MB" for n in e["sizes"][0]["stages"]) + " |",
+             "|---|" + "---|---|" * len(e["sizes"][0]["stages"])]
+    for s in e["sizes"]:
+        lines.append(f"| {s['views']:,} | " + " | ".join(f"{r['per_s']:,.0f} | {r['peak_mb']:,.0f}"
+                                                        for r in s["stages"].values()) + " |")
+    lines.append("")
+    for stage, f in e["steepest_fall"].items():
+        outgrown = (f"they outgrow the {' and '.join(f['caches_outgrown'])} cache" if f["caches_outgrown"] else
+                    "they outgrow no cache on that step, so the fall is not the tables leaving a cache")
+        lines.append(f"- {stage}: the rate falls most, {f['rate_falls_by']:.2f}x, from {f['from_views']:,} to "
+                     f"{f['to_views']:,} views, where its tables grow from {f['tables_mb'][0]:,.1f} to "
+                     f"{f['tables_mb'][1]:,.1f} MB: {outgrown}.")
+    return lines

@@ -138,15 +138,24 @@ def test_cli_unknown_config_key_is_one_line(tmp_path, capsys):
 
 def test_bench_table_marks_ratio_targets_and_time_budgets():
     from experiments.report import bench_table
-    doc = {"entries": [
-        {"name": "fast", "ours": 30.0, "reference": 1.0, "unit": "steps/s", "ratio": 30.0, "target": 20.0},
-        {"name": "slow", "ours": 0.3, "reference": 1.0, "unit": "FLOP/s", "ratio": 0.3, "target": 0.5,
+    doc = {"machine": {"cpu": "x", "cores": 2, "platform": "cpu"}, "entries": [
+        {"name": "fast", "ours": 30.0, "reference": 1.0, "unit": "steps/s", "ratio": 30.0, "target": 20.0,
+         "ratio_cpu_time": 25.0, "devices": 2, "processes": 1, "reference_processes": 2, "load_avg": [1.5, 1, 1]},
+        {"name": "slow", "ours": 0.3, "reference": 1.0, "unit": "FLOP/s", "ratio": 0.3, "target": None,
          "ceiling_ratio": 0.456},
         {"name": "timed", "ours": 0.2, "reference": 0.1, "unit": "runs/s", "ratio": 2.0, "target": None,
-         "budget_seconds": 120.0, "sweep_total_seconds": 91.46, "within_budget": True}]}
-    lines = {line.split(" | ")[0].strip("| "): line for line in bench_table(doc).splitlines() if line.startswith("| ")}
-    assert "30 (met) | 20 |" in lines["fast"] and "0.3 (not met) | 0.5 (its matmuls alone: 0.46) |" in lines["slow"]
-    assert lines["timed"].endswith("| 2 | budget 120 s: 91.5 s (met) |")
+         "budget_seconds": 120.0, "sweep_total_seconds": 91.46, "within_budget": True},
+        {"name": "train", "ours": 20.0, "reference": 1.0, "unit": "steps/s", "ratio": 20.0, "target": 10.0,
+         "devices": 2, "reference_processes": 1, "reference_threads": 2,
+         "one_seed": {"ratio": 0.5, "ratio_cpu_time": 0.75, "target": 1.0}}]}
+    table = bench_table(doc)
+    assert "2 cores (cpu)" in table and "XLA device(s)." not in table.splitlines()[0]
+    lines = {line.split(" | ")[0].strip("| "): line for line in table.splitlines() if line.startswith("| ")}
+    assert "| 2 device(s), 1 process(es) | 2 process(es) | 30 (met) | 25 | 20 | 1.5 |" in lines["fast"]
+    assert "| 0.3 | - | - (diagnostic; its matmuls alone: 0.46) |" in lines["slow"]
+    assert "| 2 | - | budget 120 s: 91.5 s (met) | - |" in lines["timed"]
+    assert "| 1 process(es) x 2 thread(s) | 20 (met) |" in lines["train"]
+    assert "1 seed: 0.50x (per CPU-s 0.75x), target 1x (not met)" in lines["train"]
 
 
 def test_results_are_strict_json_and_read_back_with_nan(tmp_path):
@@ -173,3 +182,16 @@ def test_figures_are_written_whole(tmp_path):
     path = save_figure(figure, tmp_path / "plots" / "fig.png", dpi=50)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [p.name for p in path.parent.iterdir()] == ["fig.png"]      # no temporary left behind
+
+
+def test_train_all_stage_times_go_into_bench_json(tmp_path):
+    import argparse
+
+    from experiments.cli import Stages, record_train_all
+    stages = Stages()
+    stages.times = [("render synthetic AVD homes", 100.0), ("[1/2] experiment tam_table3", 900.5)]
+    record_train_all(stages, argparse.Namespace(out=str(tmp_path), seeds=None, resume=False))
+    entry = json.loads((tmp_path / "bench.json").read_text())["entries"][0]
+    assert entry["name"] == "train_all" and entry["total_seconds"] == 1000.5 and entry["within_budget"]
+    assert [s["stage"] for s in entry["stages"]] == ["render synthetic AVD homes", "[1/2] experiment tam_table3"]
+    assert entry["budget_seconds"] == 1800 and len(entry["load_avg"]) == 3

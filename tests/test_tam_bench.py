@@ -1,5 +1,5 @@
-"""bench/tam's FLOP accounting (the update's analytic count, the matmuls-alone ceiling shown beside it) and the
-benchmarks' side-by-side timer."""
+"""bench/tam's FLOP accounting (the update's analytic count, the matmuls-alone ceiling shown beside it), its
+resumable reference loop, the benchmarks' side-by-side timer and the reference pool (one process per core)."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -33,4 +33,31 @@ def test_dots_alone_is_the_forward_and_gradient_matmul_chain():
 def test_median_times_calls_each_function_once_per_round_after_a_warm_up():
     calls = []
     medians = median_times((lambda: calls.append("a"), lambda: calls.append("b")), repeats=3)
-    assert calls == ["a", "b"] * 4 and len(medians) == 2 and all(m >= 0 for m in medians)
+    assert calls == ["a", "b"] * 4 and len(medians) == 2
+    assert all(wall >= 0 and cpu >= 0 for wall, cpu in medians)
+
+
+def test_reference_pool_runs_every_process_once_per_round_and_sums_their_work_and_cpu():
+    import os
+    from pathlib import Path
+
+    from experiments.bench.parallel import ReferencePool
+    root, tests = Path(__file__).parents[1], Path(__file__).parent
+    path = {"PYTHONPATH": os.pathsep.join([str(root), str(tests)])}
+    with ReferencePool("counting_reference", "sum", 2, (200_000,), path) as pool:
+        rounds = [pool.round() for _ in range(2)]
+    for r in rounds:
+        assert r.items == 400_000 and r.wall > 0 and r.cpu > 0
+        assert r.per_s == pytest.approx(4e5 / r.wall) and r.per_cpu_s == pytest.approx(4e5 / r.cpu)
+
+
+def test_reference_loop_continues_where_it_stopped():
+    t = {"next": np.array([[1, -1, -1, -1, -1, -1], [0, -1, -1, -1, -1, -1]]), "a_max": np.zeros((2, 2), int),
+         "end": np.full((2, 2), -1), "box": np.zeros((2, 2, 4), np.float32), "task_view": np.array([0]),
+         "task_target": np.array([1])}
+    buf = {k: np.zeros(200) for k in ("view", "target", "action", "reward", "next", "done")}
+    learnt = []
+    run = bench._reference_loop(t, buf, 200, np.random.default_rng(0), lambda view, goal: 0,
+                                lambda i, n_s: learnt.append(n_s))
+    assert run(50) == 50 and learnt == []                    # nothing learnt until the memory holds BATCH
+    assert run(30) == 30 and learnt == list(range(bench.BATCH + 1, 81))

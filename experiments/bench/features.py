@@ -7,7 +7,8 @@ is importable (`make setup-bench` installs it; or the interpreter named by AODJA
 separate venv with torch and torchvision): torchvision's model where torchvision imports, else the same
 layers built from torch.nn (`torch_resnet`); otherwise the reference is None. Target: at least as fast
 as torchvision (ratio >= 1).
-Also records precompute_total_s from the last pipeline run's meta.json (data/bundles/synthetic-avd).
+The time of rendering and precompute is measured by `aodjax train-all`, stage by stage, into the
+train_all entry of results/bench.json.
 
 This module imports neither jax nor torch at the top, so the torch side runs in a torch-only venv:
     python -m experiments.bench.features --torch-rate resnet18 112 32
@@ -22,11 +23,9 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-BUNDLE_META = Path("data/bundles/synthetic-avd/meta.json")
 BATCH = 32
 
 
@@ -88,8 +87,8 @@ def torch_resnet(name: str):
 
 
 def torch_rate(name: str, size: int, batch: int, repeats: int) -> dict:
+    """PyTorch's images per second at its best thread count of 1..cores (each measured, all recorded)."""
     import torch
-    torch.set_num_threads(os.cpu_count())
     try:
         import torchvision
         model, built_by = getattr(torchvision.models, name)(weights=None).eval(), f"torchvision {torchvision.__version__}"
@@ -101,8 +100,13 @@ def torch_rate(name: str, size: int, batch: int, repeats: int) -> dict:
         with torch.inference_mode():
             model(images)
 
-    return {"torch": torch.__version__, "model": built_by, "threads": torch.get_num_threads(),
-            "images_per_s": _median_rate(forward, batch, repeats)}
+    by_threads = {}
+    for threads in range(1, len(os.sched_getaffinity(0)) + 1):
+        torch.set_num_threads(threads)
+        by_threads[threads] = _median_rate(forward, batch, repeats)
+    best = max(by_threads, key=by_threads.get)
+    return {"torch": torch.__version__, "model": built_by, "threads": best, "images_per_s": by_threads[best],
+            "images_per_s_by_threads": by_threads}
 
 
 def _in_subprocess(python: str, flag: str, name: str, size: int, repeats: int, env: dict) -> dict:
@@ -140,21 +144,13 @@ def main(quick: bool = False) -> dict:
         entry = record_bench(f"features_{name}", ours[2], reference_rate, "images / s",
                              f"PyTorch {reference['torch']} CPU forward ({reference['model']}), same batch" if reference else
                              "PyTorch CPU forward (torch not installed, `make setup-bench` installs it: no reference)", 1.0,
+                             devices=2, reference_processes=1 if reference else None,
+                             reference_threads=reference["threads"] if reference else None,
+                             reference_by_threads=reference["images_per_s_by_threads"] if reference else None,
                              image_size=size, batch=BATCH, one_device=ours[1], two_devices=ours[2],
                              median_of=repeats)
         ratios[name] = entry["ratio"]
 
-    if BUNDLE_META.is_file():
-        meta = json.loads(BUNDLE_META.read_text())
-        total = meta["timings"]["total_s"]
-        print(f"precompute_total_s: {total:.0f} s ({meta['backbone']['name']} at {meta['image_size']}, "
-              f"{meta['dataset']['views']} views)")
-        record_bench("precompute_total_s", total, None, "s", "none (the budget: rendering + precompute <= 600 s "
-                     "on a fresh 2-core machine)", None, backbone=meta["backbone"]["name"],
-                     image_size=meta["image_size"], views=meta["dataset"]["views"],
-                     timings=meta["timings"])
-    else:
-        print(f"precompute_total_s: no {BUNDLE_META} (run `make precompute` first)")
     return ratios
 
 

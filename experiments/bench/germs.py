@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.bench.parallel import ReferencePool, cores, serve
+
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "germs_fig7.toml"
 BELIEFS = Path("data/germs-beliefs/synthetic-germs")
 SEEDS = 20
@@ -70,14 +72,11 @@ class Clock:
         return elapsed
 
 
-def worker(quick: bool) -> dict:
-    """Both measurements, in this process (started with JAX_NUM_CPU_DEVICES set)."""
-    import jax
-
+def setup(quick: bool):
+    """(config, hparams, data, trainer, data source) of germs_fig7's settings on the right arm."""
     from aodjax.agents import dql
     from aodjax.config import dataclass_from_table
     from aodjax.envs import germs
-    from aodjax.sweep import run_sweep
 
     cfg = tomllib.loads(CONFIG.read_text())
     config = dataclass_from_table(dql.Config, cfg["dql"], f"{CONFIG}: [dql]")
@@ -86,7 +85,46 @@ def worker(quick: bool) -> dict:
         config = dql.Config(**{**config.__dict__, "iterations": config.iterations // 5})
     train_set, test_set, source = bench_tracks()
     data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
-    trainer = dql.make_train(config)
+    return config, hparams, data, dql.make_train(config), source
+
+
+def serve_reference(args: list[str]) -> None:
+    """One process of the seed-loop pool: `QUICK INDEX`, one whole seed (init and every chunk of the
+    single-seed jitted Trainer.chunk) per round, seeds INDEX, INDEX + 100, ..."""
+    import jax
+    quick, index = map(int, args)
+    _, hparams, data, trainer, _ = setup(bool(quick))
+    chunk, init, seeds = jax.jit(trainer.chunk), jax.jit(trainer.init), [index]
+
+    def one_seed() -> int:
+        state = init(jax.random.key(seeds[0]), hparams, data)
+        for _ in range(trainer.num_chunks):
+            state, _ = chunk(state, hparams, data)
+        jax.block_until_ready(state.params)
+        seeds[0] += 100
+        return 1
+    serve(one_seed)
+
+
+def pool_seed_seconds(quick: bool, processes: int) -> dict:
+    """Seconds per seed of the seed loop run one process per core at once (one XLA device each): the
+    median round after a compiling one, its wall span over the seeds the processes trained together."""
+    with ReferencePool("experiments.bench.germs", "loop", processes, (int(quick),),
+                       {"JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "1"}) as pool:
+        pool.round()
+        rounds = [pool.round() for _ in range(2 if quick else 3)]
+    return {"processes": processes, "seconds_per_seed": statistics.median(r.wall / r.items for r in rounds),
+            "cpu_seconds_per_seed": statistics.median(r.cpu / r.items for r in rounds),
+            "round_seconds": [round(r.wall, 3) for r in rounds]}
+
+
+def worker(quick: bool) -> dict:
+    """Both measurements, in this process (started with JAX_NUM_CPU_DEVICES set)."""
+    import jax
+
+    from aodjax.sweep import run_sweep
+
+    config, hparams, data, trainer, source = setup(quick)
 
     # ours: the sweep, one lap per chunk (the first includes compilation, the last the evaluation)
     laps = []
@@ -126,15 +164,25 @@ def worker(quick: bool) -> dict:
         "reference_seed_seconds": [round(w, 3) for w, _ in per_seed]}
 
 
-def record(r: dict, quick: bool, results_dir=None) -> dict:
-    """The germs_train entry of bench.json from the worker's measurements `r` (module docstring)."""
+def record(r: dict, pool: dict, quick: bool, results_dir=None) -> dict:
+    """The germs_train entry of bench.json from the worker's measurements `r` and the seed-loop pool's
+    (module docstring): the reference is the faster of the loop in one process and in the pool."""
     from aodjax.results import record_bench
     seconds = r["sweep_seconds"]
+    pool_seconds = SEEDS * pool["seconds_per_seed"]
+    in_pool = pool_seconds < r["reference_seconds"]
+    reference_seconds = pool_seconds if in_pool else r["reference_seconds"]
+    reference_cpu = SEEDS * pool["cpu_seconds_per_seed"] if in_pool else r["reference_cpu_seconds"]
     return record_bench(
-        "germs_train", ours=SEEDS / seconds, reference=SEEDS / r["reference_seconds"], unit="seed-trainings/s",
-        reference_is=f"the same jitted single-seed Trainer.chunk run seed by seed in a Python loop "
-                     f"({SEEDS} x median of {len(r['reference_seed_seconds'])} seeds; compilation excluded)",
-        target=None, results_dir=results_dir, seconds_20_seeds=round(seconds, 2),
+        "germs_train", ours=SEEDS / seconds, reference=SEEDS / reference_seconds, unit="seed-trainings/s",
+        reference_is=f"the same jitted single-seed Trainer.chunk run seed by seed in a Python loop, the faster "
+                     f"of one process ({SEEDS} x median of {len(r['reference_seed_seconds'])} seeds) and "
+                     f"{pool['processes']} processes at once (one seed each per round, one XLA device each); "
+                     f"compilation excluded",
+        target=None, results_dir=results_dir, devices=r["devices"],
+        reference_processes=pool["processes"] if in_pool else 1,
+        ratio_cpu_time=reference_cpu / r["sweep_cpu_seconds"], seed_loop_processes=pool,
+        seconds_20_seeds=round(seconds, 2),
         cpu_seconds_20_seeds=round(r["sweep_cpu_seconds"], 2),
         compile_seconds=round(r["sweep_compile_seconds"], 2),
         reference_seconds_20_seeds=round(r["reference_seconds"], 2),
@@ -143,7 +191,7 @@ def record(r: dict, quick: bool, results_dir=None) -> dict:
         sweep_chunk_seconds=r["sweep_chunk_seconds"], reference_seed_seconds=r["reference_seed_seconds"],
         sweep_total_seconds=round(r["sweep_total_seconds"], 2),
         sweep_total_cpu_seconds=round(r["sweep_total_cpu_seconds"], 2), budget_seconds=BUDGET_SECONDS,
-        within_budget=r["sweep_total_seconds"] < BUDGET_SECONDS, devices=r["devices"],
+        within_budget=r["sweep_total_seconds"] < BUDGET_SECONDS,
         iterations=r["iterations"], hidden=r["hidden"], batch_size=r["batch_size"], data=r["source"],
         quick=quick)
 
@@ -155,13 +203,15 @@ def main(quick: bool = False) -> dict:
     if done.returncode != 0:
         raise RuntimeError(f"germs_train bench worker failed:\n{done.stderr[-2000:]}")
     r = json.loads(done.stdout.strip().splitlines()[-1])
-    entry = record(r, quick)
+    pool = pool_seed_seconds(quick, cores())
+    entry = record(r, pool, quick)
     seconds = r["sweep_seconds"]
     print(f"germs_train: {SEEDS} seeds in {r['sweep_total_seconds']:.1f} s wall all told; "
           f"{seconds:.1f} s wall / {r['sweep_cpu_seconds']:.1f} s CPU after "
           f"{r['sweep_compile_seconds']:.1f} s compilation (sweep, {r['devices']} devices) vs "
-          f"{r['reference_seconds']:.1f} s wall / {r['reference_cpu_seconds']:.1f} s CPU seed by seed "
-          f"(x{entry['ratio']:.2f}); budget {BUDGET_SECONDS:.0f} s")
+          f"{r['reference_seconds']:.1f} s wall / {r['reference_cpu_seconds']:.1f} s CPU seed by seed, "
+          f"{SEEDS * pool['seconds_per_seed']:.1f} s wall over {pool['processes']} processes (x{entry['ratio']:.2f}, "
+          f"per CPU-second x{entry['ratio_cpu_time']:.2f}); budget {BUDGET_SECONDS:.0f} s")
     return entry
 
 
@@ -170,8 +220,11 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--serve-reference", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.worker:
+    if args.serve_reference:
+        serve_reference(args.serve_reference[1:])
+    elif args.worker:
         print(json.dumps(worker(args.quick)))
     else:
         main(args.quick)

@@ -2,7 +2,9 @@
 
 Ours: `jit(vmap(Trainer.chunk))` over 1 and over 8 seeds. Reference, measured in the same run, in turn
 with ours in every round (experiments.bench.timing): the same policy and chunk, jitted for one seed,
-called once per seed in a Python loop (how seeds are run without vmap). Both on the synthetic bundle's
+called once per seed in a Python loop (how seeds are run without vmap), both in this process and in one
+process per core at once, each on its share of the seeds (experiments.bench.parallel); the faster is the
+entry's reference. Ratios per wall second and per CPU second (process CPU time, every process summed). Both on the synthetic bundle's
 pooled maps when it exists, else on a random graph of the same feature shape. Also Table I's updates
 (3 splits x 4 learned methods x 5 seeds) timed at the measured Ours3 8-seed rate: not Table I's training
 time, since each method trains at its own rate (RM has no LSTM, Ours2 encodes its fictional views again
@@ -12,6 +14,7 @@ in the gradient pass) and compilation and test episodes come on top; the issue's
 
 from __future__ import annotations
 
+import statistics
 import tomllib
 from pathlib import Path
 
@@ -23,6 +26,7 @@ from aodjax.agents import history
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
+from experiments.bench.parallel import ReferencePool, cores, serve
 from experiments.bench.timing import median_times
 
 BUNDLE = Path("data/bundles/synthetic-avd")
@@ -61,15 +65,34 @@ def bench_data(pooled: tuple[int, int], views: int = 600):
     return history.make_data(env, history.pool_feature_maps(maps, pooled), (tasks[0][:8], tasks[1][:8]))
 
 
+def setup(quick: bool):
+    """(config, trainer, data, hparams) of the benchmark: Ours3 with Table I's agent settings."""
+    agent, pooled, _ = table1_settings()
+    config = history.Config(**{**agent, "method": "Ours3", "updates_per_chunk": 2 if quick else 10})
+    return config, history.make_train(config), bench_data(pooled), history.HParams()
+
+
+def serve_reference(args: list[str]) -> None:
+    """One process of the seed-loop pool: `QUICK SEEDS PROCESSES INDEX`, the jitted single-seed chunk
+    called in turn for this process's share of the SEEDS seeds (every PROCESSES-th from INDEX) per round."""
+    quick, seeds, processes, index = map(int, args)
+    config, trainer, data, hparams = setup(bool(quick))
+    chunk = jax.jit(trainer.chunk)
+    share = jax.random.split(jax.random.key(0), seeds)[index::processes]
+    states = [trainer.init(k, hparams, data) for k in share]
+
+    def loop() -> int:
+        jax.block_until_ready([chunk(s, hparams, data) for s in states])
+        return len(states) * config.updates_per_chunk * config.batch_episodes
+    serve(loop)
+
+
 def main(quick: bool = False) -> dict:
-    updates = 2 if quick else 10
     repeats = 3 if quick else 7
-    agent, pooled, table1_updates = table1_settings()
-    config = history.Config(**{**agent, "method": "Ours3", "updates_per_chunk": updates})
-    trainer = history.make_train(config)
-    data = bench_data(pooled)
-    hparams = history.HParams()
-    episodes_per_chunk = updates * config.batch_episodes
+    _, _, table1_updates = table1_settings()
+    config, trainer, data, hparams = setup(quick)
+    episodes_per_chunk = config.updates_per_chunk * config.batch_episodes
+    seeds, processes = 8, cores()
 
     def vmapped(seeds: int):
         keys = jax.random.split(jax.random.key(0), seeds)
@@ -78,27 +101,47 @@ def main(quick: bool = False) -> dict:
         chunk = jax.jit(jax.vmap(trainer.chunk, (0, 0, None)))
         return lambda: jax.block_until_ready(chunk(state, batched, data))
 
-    # Reference: one seed at a time, the same jitted chunk, a Python loop over the 8 seeds.
+    # References: one seed at a time, the same jitted chunk, a Python loop over the 8 seeds, in this process
+    # and over one process per core at once (each its share of the seeds, one XLA device each).
     chunk = jax.jit(trainer.chunk)
-    states = [trainer.init(k, hparams, data) for k in jax.random.split(jax.random.key(0), 8)]
-    seconds_1, seconds_8, loop_seconds = median_times(
-        (vmapped(1), vmapped(8), lambda: jax.block_until_ready([chunk(s, hparams, data) for s in states])),
-        repeats)
-    rate_1, rate_8 = episodes_per_chunk / seconds_1, 8 * episodes_per_chunk / seconds_8
-    loop_rate = 8 * episodes_per_chunk / loop_seconds
+    states = [trainer.init(k, hparams, data) for k in jax.random.split(jax.random.key(0), seeds)]
+    with ReferencePool("experiments.bench.history", "loop", processes, (int(quick), seeds, processes),
+                       {"JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "1"}) as pool:
+        pool_rounds = []
+        (seconds_1, _), (seconds_8, cpu_8), (loop_seconds, loop_cpu), _ = median_times(
+            (vmapped(1), vmapped(8), lambda: jax.block_until_ready([chunk(s, hparams, data) for s in states]),
+             lambda: pool_rounds.append(pool.round())), repeats)
+    pool_rounds = pool_rounds[1:]                          # the first was the warm-up (compilation)
+    pool_rate = statistics.median(r.per_s for r in pool_rounds)
+    pool_cpu_rate = statistics.median(r.per_cpu_s for r in pool_rounds)
+    rate_1, rate_8 = episodes_per_chunk / seconds_1, seeds * episodes_per_chunk / seconds_8
+    loop_rate, loop_cpu_rate = seeds * episodes_per_chunk / loop_seconds, seeds * episodes_per_chunk / loop_cpu
+    fair = max(loop_rate, pool_rate)
+    reference_processes = processes if pool_rate >= loop_rate else 1
 
     table1_at_ours3_rate_s = 3 * 4 * 5 * table1_updates * config.batch_episodes / rate_8
-    entry = record_bench("history_train", rate_8, loop_rate, "episodes/s",
-                         "the same jitted single-seed training chunk called once per seed in a Python loop "
-                         "(8 seeds, same run)", None, seeds_1=rate_1, seeds_8=rate_8,
+    entry = record_bench("history_train", rate_8, fair, "episodes/s",
+                         f"the same jitted single-seed training chunk called once per seed in a Python loop "
+                         f"({seeds} seeds, same run), the faster of one process (on every XLA device) and "
+                         f"{processes} processes at once (one XLA device each, each its share of the seeds)",
+                         None, devices=jax.device_count(), reference_processes=reference_processes,
+                         ratio_cpu_time=(seeds * episodes_per_chunk / cpu_8)
+                         / (pool_cpu_rate if reference_processes > 1 else loop_cpu_rate),
+                         seeds_1=rate_1, seeds_8=rate_8, loop_one_process=loop_rate,
+                         loop_processes={"processes": processes, "per_s": pool_rate, "per_cpu_s": pool_cpu_rate},
                          table1_updates_at_ours3_rate_s=table1_at_ours3_rate_s, table1_budget_s=1200.0,
                          data="synthetic-avd bundle" if (BUNDLE / "meta.json").is_file() else "random graph")
-    print(f"history_train: 1 seed {rate_1:.0f} episodes/s, 8 seeds vmapped {rate_8:.0f} episodes/s, "
-          f"8 seeds in a Python loop {loop_rate:.0f} episodes/s (ratio {entry['ratio']:.2f}); "
-          f"Table I's updates at Ours3's rate {table1_at_ours3_rate_s:.0f} s (budget 1200 s)")
+    print(f"history_train: 1 seed {rate_1:.0f} episodes/s, 8 seeds vmapped {rate_8:.0f} episodes/s on "
+          f"{jax.device_count()} device(s); 8 seeds in a Python loop {loop_rate:.0f} episodes/s in one process, "
+          f"{pool_rate:.0f} over {processes} processes (ratio {entry['ratio']:.2f}, per CPU-second "
+          f"{entry['ratio_cpu_time']:.2f}); Table I's updates at Ours3's rate {table1_at_ours3_rate_s:.0f} s "
+          f"(budget 1200 s)")
     return entry
 
 
 if __name__ == "__main__":
     import sys
-    main(quick="--quick" in sys.argv)
+    if sys.argv[1:2] == ["--serve-reference"]:
+        serve_reference(sys.argv[3:])
+    else:
+        main(quick="--quick" in sys.argv)
