@@ -41,7 +41,7 @@ from precompute.target_position import target_positions
 
 DEFAULT_BACKBONE = "resnet18"
 NAMED_WEIGHTS = (SEEDED_INIT, TRAINED_ON_SYNTHETIC)   # the weights asked for by name, not by file
-DEFAULT_WEIGHTS = SEEDED_INIT           # docs/decisions.md, "Trained-on-synthetic backbone": which and why
+DEFAULT_WEIGHTS = TRAINED_ON_SYNTHETIC  # docs/decisions.md, "Trained-on-synthetic backbone": which and why
 DEFAULT_IMAGE_SIZE = {"resnet18": 112, "resnet50": 224, "alexnet": 224}
 DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, rendering included, in "
                   "<= 10 min on 2 CPU cores; ResNet-50 at 224 (TAM's setting) is available by config")

@@ -15,7 +15,7 @@ from precompute.pipeline import precompute_avd
 
 WIDTH, HEIGHT = 64, 48
 INSTANCE_COLOURS = {1: (220, 30, 30), 2: (30, 200, 40), 3: (40, 60, 230)}
-SMALL = dict(image_size=32, crop_size=32, batch_size=4, chunk_views=3, progress=False)
+SMALL = dict(image_size=32, crop_size=32, batch_size=4, chunk_views=3, progress=False, weights="seeded-init")
 
 
 def object_patch(rng, instance_id, h, w):
@@ -130,7 +130,7 @@ def test_corrupt_jpeg_missing_depth_and_bad_weights_are_one_line_errors(avd, tmp
     weights = tmp_path / "resnet18.npz"
     np.savez(weights, **{"conv1.weight": np.zeros((64, 3, 7, 7), np.float32)})
     with pytest.raises(BackboneError, match="missing tensor 'bn1.running_mean'"):
-        precompute_avd(root, out, objects_root=objects, weights=weights, **SMALL)
+        precompute_avd(root, out, objects_root=objects, **{**SMALL, "weights": weights})
 
     (root / "Home_001_1" / "high_res_depth" / depth_name(jpeg.name)).unlink()
     with pytest.raises(AVDFormatError, match="missing") as error:

@@ -13,9 +13,9 @@ TINY_TRAINING = SyntheticTraining(steps=30, batch_size=8, train_size=16, calibra
 
 def test_trained_on_synthetic_learns_the_objects_and_records_its_accuracies(avd, tmp_path):  # noqa: F811
     root, objects = avd
-    precompute_avd(root, tmp_path / "trained", objects_root=objects, weights="trained-on-synthetic",
-                   synthetic_training=TINY_TRAINING, **SMALL)
-    precompute_avd(root, tmp_path / "seeded", objects_root=objects, weights="seeded-init", **SMALL)
+    precompute_avd(root, tmp_path / "trained", objects_root=objects, synthetic_training=TINY_TRAINING,
+                   **{**SMALL, "weights": None})                  # the default: trained-on-synthetic
+    precompute_avd(root, tmp_path / "seeded", objects_root=objects, **SMALL)   # SMALL: seeded-init
     trained, seeded = load_avd_bundle(tmp_path / "trained"), load_avd_bundle(tmp_path / "seeded")
     backbone = trained.meta["backbone"]
     assert backbone["weights"] == "trained-on-synthetic" and seeded.meta["backbone"]["weights"] == "seeded-init"
