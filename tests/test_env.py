@@ -13,7 +13,7 @@ from aodjax.envs.aod import EnvConfig, EnvParams, auto_reset, make_env_params, o
 from test_views_gmes import corridor_graph, shuffled_random_graph
 
 step_jit = jax.jit(step, static_argnums=4)
-reset_to_jit = jax.jit(reset_to, static_argnums=1)
+reset_to_jit = jax.jit(reset_to, static_argnums=2)
 reset_batch = jax.jit(jax.vmap(reset, in_axes=(0, None, None)), static_argnums=2)
 
 CONFIGS = [EnvConfig(reward="tam"), EnvConfig(reward="tam", end_on_revisit=True, history_len=2),
@@ -113,7 +113,7 @@ def test_step_matches_python_on_a_random_graph(config):
     for episode in range(25):
         task = rng.integers(params.task_view.shape[0])
         view, target = int(params.task_view[task]), int(params.task_target[task])
-        obs, state = reset_to_jit(params, config, view, target, key)
+        obs, state = reset_to_jit(key, params, config, view, target)
         assert_obs_equal(obs, python_env.reset_to(view, target))
         done = False
         while not done:
@@ -143,7 +143,7 @@ def corridor_params(tasks="gmes", max_steps=100):
 
 
 def run(params, config, view, actions):
-    obs, state = reset_to_jit(params, config, view, 0, jax.random.key(0))
+    obs, state = reset_to_jit(jax.random.key(0), params, config, view, 0)
     out = []
     for action in actions:
         obs, state, reward, terminated, truncated, info = step_jit(jax.random.key(0), state, action, params, config)
@@ -245,7 +245,7 @@ def test_reset_draws_tasks_and_auto_reset_restarts():
     _, states = reset_batch(keys, params, config)
     assert set(np.asarray(states.view).tolist()) == {0, 1, 2, 3}
     assert (np.asarray(states.end_view) == 4).all() and (np.asarray(states.steps) == 0).all()
-    obs, state = reset_to_jit(params, config, 2, 0, jax.random.key(1))
+    obs, state = reset_to_jit(jax.random.key(1), params, config, 2, 0)
     obs, state, reward, terminated, truncated, info = jax.jit(auto_reset, static_argnums=4)(
         jax.random.key(2), state, FORWARD, params, config)
     assert bool(truncated) and int(info["final_obs"].view) == 3
@@ -255,7 +255,7 @@ def test_reset_draws_tasks_and_auto_reset_restarts():
 def test_config_is_static_and_hashable():
     assert hash(EnvConfig(reward="history")) == hash(dataclasses.replace(EnvConfig(), reward="history"))
     params = corridor_params()
-    _, state = reset_to_jit(params, EnvConfig(), 0, 0, jax.random.key(0))
+    _, state = reset_to_jit(jax.random.key(0), params, EnvConfig(), 0, 0)
     with pytest.raises(ValueError, match="reward"):
         jax.eval_shape(functools.partial(step, config=EnvConfig(reward="other")), jax.random.key(0), state, 0, params)
 
@@ -284,7 +284,7 @@ def test_auto_reset_restarts_only_the_ended_envs():
         for i in np.flatnonzero(np.asarray(terminated | truncated)):
             view, target = int(new_states.view[i]), int(new_states.target[i])
             assert (view, target) in tasks
-            expected = reset_to_jit(params, config, view, target, jax.random.key(0))
+            expected = reset_to_jit(jax.random.key(0), params, config, view, target)
             jax.tree.map(lambda a, b: np.testing.assert_array_equal(a[i], b), (obs, new_states), expected)
             restarted += 1
         states = new_states

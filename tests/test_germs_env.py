@@ -73,7 +73,7 @@ def test_step_follows_track_and_rewards():
     params = germs.make_env_params(tracks)
     for reward_kind in ("paper", "margin"):
         config = germs.EnvConfig(reward=reward_kind)
-        _, state = germs.reset_to(params, config, 0, 1)       # frame 1 (pose 100) says class 1
+        _, state = germs.reset_to(jax.random.key(0), params, config, 0, 1)       # frame 1 (pose 100) says class 1
         _, state, reward, term, trunc, info = germs.step(jax.random.key(0), state, 7, params, config)  # +128
         assert int(state.frame) == 2 and int(state.steps) == 1 and not bool(term)
         fused = np.array([0.1 * 0.1, 0.8 * 0.1, 0.1 * 0.8])   # tie between classes 1 and 2: argmax picks 1
@@ -97,7 +97,7 @@ def test_margin_reward_off_a_tie_against_hand_values():
     for label, reward in ((1, 10 * 0.63 / 0.66), (0, -10.0)):   # right: 10 x margin; wrong: -10
         params = params.replace(labels=jnp.array([label], jnp.int32))
         config = germs.EnvConfig(reward="margin")
-        _, state = germs.reset_to(params, config, 0, 1)
+        _, state = germs.reset_to(jax.random.key(0), params, config, 0, 1)
         _, state, got, *_ = germs.step(jax.random.key(0), state, 5, params, config)   # +32: pose 132 -> frame 1
         assert int(state.frame) == 1
         np.testing.assert_allclose(np.exp(state.log_belief), fused, rtol=1e-5)
@@ -124,7 +124,7 @@ def test_fusion_rules_against_direct_product(fusion):
     params = germs.make_env_params(tracks)
     config = germs.EnvConfig(fusion=fusion)
     actions = [4, 0, 4, 4, 7, 7, 0]            # -512, -32, -512, -512, +128, +128, -32 ticks
-    _, state = germs.reset_to(params, config, 0, 3)
+    _, state = germs.reset_to(jax.random.key(0), params, config, 0, 3)
     frames = [3]
     for a in actions:                          # each move starts from the pose of the frame reached
         _, state, *_ = germs.step(jax.random.key(0), state, a, params, config)
@@ -142,7 +142,7 @@ def test_moves_to_new_frames_and_pose_observation_against_python():
     params = germs.make_env_params(tracks)
     for rule in ("clamp", "wrap"):
         config = germs.EnvConfig(range_rule=rule, fusion="new_frames", observation="belief_and_pose")
-        _, state = germs.reset_to(params, config, 0, 8)
+        _, state = germs.reset_to(jax.random.key(0), params, config, 0, 8)
         for a in (0, 2, 7):                    # fused: 8, 7, 6 (or as the range rule takes it), ...
             _, state, *_ = germs.step(jax.random.key(0), state, a, params, config)
         fused = set(np.asarray(state.fused).nonzero()[0].tolist())
@@ -178,3 +178,23 @@ def test_random_on_the_masked_action_set_always_reaches_a_new_frame():
     assert float(uniform["distinct_frames"][3]) < 4
     with pytest.raises(ValueError, match="revisits"):
         germs_baselines.random_curves(jax.random.key(0), params, config, 3, revisits="never")
+
+
+def test_auto_reset_truncates_at_max_steps_and_restarts_from_reset():
+    """max_steps is a leaf: the episode is truncated after it (never terminated) and the next state is
+    reset(key)'s, the observation before it in info["final_obs"]; before that auto_reset is step."""
+    params = germs.make_env_params(line_tracks(), max_steps=2)
+    config = germs.EnvConfig()
+    auto_reset = jax.jit(germs.auto_reset, static_argnums=4)
+    _, state = germs.reset_to(jax.random.key(0), params, config, 0, 3)
+    key = jax.random.key(5)
+    obs, state, _, terminated, truncated, info = auto_reset(key, state, 7, params, config)
+    assert not terminated and not truncated and int(state.steps) == 1
+    np.testing.assert_array_equal(np.asarray(obs), np.asarray(info["final_obs"]))
+    stepped = germs.step(key, state, 7, params, config)
+    obs, state, _, terminated, truncated, info = auto_reset(key, state, 7, params, config)
+    assert not terminated and truncated and int(state.steps) == 0
+    reset_obs, reset_state = germs.reset(key, params, config)
+    np.testing.assert_array_equal(np.asarray(obs), np.asarray(reset_obs))
+    assert int(state.frame) == int(reset_state.frame) and int(state.track) == int(reset_state.track)
+    np.testing.assert_array_equal(np.asarray(info["final_obs"]), np.asarray(stepped[0]))

@@ -239,7 +239,7 @@ def test_replacement_and_revisit_against_plain_python():
         if not (graph.next[view] >= 0).any():
             continue
         trace, reward = plain_python_episode(graph.next, scores, target, view, actions)
-        obs, state = aod.reset_to(env, train_env, view, target, jax.random.key(0))
+        obs, state = aod.reset_to(jax.random.key(0), env, train_env, view, target)
         recorded = [view]
         total = 0.0
         for a in actions:

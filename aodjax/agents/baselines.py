@@ -102,7 +102,7 @@ def run_tasks(act: Policy, key: jax.Array, params: aod.EnvParams, config: aod.En
 
     def one(task_key, view, target):
         reset_key, run_key = jax.random.split(task_key)
-        obs, state = aod.reset_to(params, config, view, target, reset_key)
+        obs, state = aod.reset_to(reset_key, params, config, view, target)
         return rollout(act, begin(obs), run_key, obs, state, params, config, num_moves)[1]
 
     return jax.vmap(one)(jax.random.split(key, views.shape[0]), views, targets)

@@ -64,8 +64,8 @@ class Config:
 
     @property
     def env(self) -> germs.EnvConfig:
-        return germs.EnvConfig(range_rule=self.range_rule, reward=self.reward, max_steps=self.eval_steps,
-                               fusion=self.fusion, observation=self.observation)
+        return germs.EnvConfig(range_rule=self.range_rule, reward=self.reward, fusion=self.fusion,
+                               observation=self.observation)
 
 
 def public_code_config(**overrides) -> Config:

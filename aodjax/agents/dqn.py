@@ -504,7 +504,7 @@ def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, views, target
 
     def run_task(task_key, view, target):
         reset_key, walk_key = jax.random.split(task_key)
-        obs, env_state = aod.reset_to(env_params, ENV_CONFIG, view, target, reset_key)
+        obs, env_state = aod.reset_to(reset_key, env_params, ENV_CONFIG, view, target)
 
         def move(carry, step_key):
             obs, env_state, steps, arrived = carry

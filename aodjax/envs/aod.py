@@ -165,8 +165,8 @@ def _observe(key: jax.Array, state: EnvState, params: EnvParams) -> Obs:
                mask=_lookup(params.next, state.view) >= 0, past_views=state.past_views, past_moves=state.past_moves)
 
 
-def reset_to(params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.Array,
-             key: jax.Array) -> tuple[Obs, EnvState]:
+def reset_to(key: jax.Array, params: EnvParams, config: EnvConfig, view: jax.Array, target: jax.Array
+             ) -> tuple[Obs, EnvState]:
     """Start the task (view, target); key draws the ODA noise of the first observation."""
     view = jnp.asarray(view, jnp.int32)
     target = jnp.asarray(target, jnp.int32)
@@ -189,7 +189,7 @@ def _draw_task(key: jax.Array, params: EnvParams) -> jax.Array:
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
     """Start a task drawn uniformly from params.task_view / task_target."""
     task = _draw_task(key, params)
-    return reset_to(params, config, params.task_view[task], params.task_target[task], jax.random.fold_in(key, 0))
+    return reset_to(jax.random.fold_in(key, 0), params, config, params.task_view[task], params.task_target[task])
 
 
 def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
@@ -245,8 +245,8 @@ def auto_reset(key: jax.Array, state: EnvState, action: jax.Array, params: EnvPa
     # Envs that go on pass (view 0, target 0) through reset_to and discard the result: its gathers then
     # all read the same few cache lines, and only the envs that start a task read random places of the
     # large tables (cache misses that were the largest part of a step when every env read them).
-    _, reset_state = reset_to(params, config, jnp.where(done, params.task_view[task], 0),
-                              jnp.where(done, params.task_target[task], 0), reset_key)
+    _, reset_state = reset_to(reset_key, params, config, jnp.where(done, params.task_view[task], 0),
+                              jnp.where(done, params.task_target[task], 0))
     pick = lambda fresh, old: jnp.where(done, fresh, old)  # noqa: E731
     state = jax.tree.map(pick, reset_state, next_state)
     # the observation of the state kept, with the key its own step or reset would have used: the same

@@ -71,7 +71,6 @@ class TrackSet:
 class EnvConfig:
     range_rule: str = "clamp"   # "clamp" (the paper's wrist range) | "wrap" (the public code's DataLoader rule)
     reward: str = "paper"       # "paper": +-10 on the fused prediction | "margin": +10 x (top1 - top2) if right
-    max_steps: int = 30
     fusion: str = "every_move"  # "every_move" (Alg. 1 as written) | "new_frames": a frame already fused adds nothing
     observation: str = "belief"  # "belief" (Sec. 3.1: B_t) | "belief_and_pose": B_t and the wrist's place in its range
 
@@ -85,6 +84,11 @@ class EnvParams:
     labels: jax.Array         # int32 [T]
     start_track: jax.Array    # int32 [M]: every real frame is a start state
     start_frame: jax.Array    # int32 [M]
+    max_steps: jax.Array      # int32 []: truncation (Fig. 7 tests 30 moves)
+
+    @property
+    def max_steps_in_episode(self) -> jax.Array:   # gymnax's name (agents written for gymnax read it)
+        return self.max_steps
 
 
 @struct.dataclass
@@ -96,7 +100,7 @@ class EnvState:
     steps: jax.Array          # int32: moves taken
 
 
-def make_env_params(tracks: TrackSet) -> EnvParams:
+def make_env_params(tracks: TrackSet, max_steps: int = 30) -> EnvParams:
     last = tracks.lengths - 1
     start_track, start_frame = tracks.frames()
     log_beliefs = np.maximum(np.log(np.maximum(tracks.beliefs, 1e-38)), LOG_FLOOR).astype(np.float32)
@@ -105,7 +109,8 @@ def make_env_params(tracks: TrackSet) -> EnvParams:
         pose_min=jnp.asarray(tracks.poses[:, 0], jnp.int32),
         pose_max=jnp.asarray(tracks.poses[np.arange(tracks.num_tracks), last], jnp.int32),
         labels=jnp.asarray(tracks.labels, jnp.int32),
-        start_track=jnp.asarray(start_track), start_frame=jnp.asarray(start_frame))
+        start_track=jnp.asarray(start_track), start_frame=jnp.asarray(start_frame),
+        max_steps=jnp.asarray(max_steps, jnp.int32))
 
 
 # ------------------------------------------------------------------------------------------ belief
@@ -184,8 +189,9 @@ def reward_of(log_belief: jax.Array, label, kind: str) -> jax.Array:
 
 
 # ------------------------------------------------------------------------------------------ gymnax API
-def reset_to(params: EnvParams, config: EnvConfig, track, frame) -> tuple[jax.Array, EnvState]:
+def reset_to(key: jax.Array, params: EnvParams, config: EnvConfig, track, frame) -> tuple[jax.Array, EnvState]:
     """Start from a given frame: the state is that frame's belief alone (Alg. 1 lines 6-9)."""
+    del key  # the start is given and the observation exact
     fused = jnp.zeros(params.poses.shape[1], bool).at[frame].set(True)
     state = EnvState(track=jnp.asarray(track, jnp.int32), frame=jnp.asarray(frame, jnp.int32),
                      log_belief=normalise_log(params.log_beliefs[track, frame]), fused=fused, steps=jnp.int32(0))
@@ -195,7 +201,7 @@ def reset_to(params: EnvParams, config: EnvConfig, track, frame) -> tuple[jax.Ar
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, EnvState]:
     """A start frame drawn uniformly from all frames of the set (Alg. 1 line 4)."""
     i = jax.random.randint(key, (), 0, params.start_track.shape[0])
-    return reset_to(params, config, params.start_track[i], params.start_frame[i])
+    return reset_to(key, params, config, params.start_track[i], params.start_frame[i])
 
 
 def next_frame(state: EnvState, action, params: EnvParams, config: EnvConfig) -> jax.Array:
@@ -222,8 +228,19 @@ def step(key: jax.Array, state: EnvState, action, params: EnvParams, config: Env
     new_state = EnvState(track=t, frame=frame, log_belief=log_belief, fused=fused, steps=state.steps + 1)
     reward = reward_of(log_belief, params.labels[t], config.reward)
     correct, _ = correct_and_margin(log_belief, params.labels[t])
-    truncated = new_state.steps >= config.max_steps
+    truncated = new_state.steps >= params.max_steps
     return observe(new_state, params, config), new_state, reward, jnp.bool_(False), truncated, {"correct": correct}
+
+
+def auto_reset(key: jax.Array, state: EnvState, action, params: EnvParams, config: EnvConfig):
+    """step, then (as gymnax) a start frame from reset(key) where the episode ended (truncated: GERMS has no
+    end state); the observation before the reset is info["final_obs"]."""
+    final_obs, next_state, reward, terminated, truncated, info = step(key, state, action, params, config)
+    done = terminated | truncated
+    reset_obs, reset_state = reset(key, params, config)
+    state = jax.tree.map(lambda fresh, old: jnp.where(done, fresh, old), reset_state, next_state)
+    obs = jnp.where(done, reset_obs, final_obs)
+    return obs, state, reward, terminated, truncated, {**info, "final_obs": final_obs}
 
 
 # ------------------------------------------------------------------------------------------ evaluation
@@ -235,7 +252,7 @@ def evaluate_policy(key: jax.Array, params: EnvParams, config: EnvConfig, steps:
     frame alone), "distinct_frames": float32 [steps + 1], the mean number of distinct frames seen}."""
 
     def rollout(key, track, frame):
-        _, state = reset_to(params, config, track, frame)
+        _, state = reset_to(key, params, config, track, frame)
 
         def move(state, key):
             k_act, k_step = jax.random.split(key)
