@@ -70,7 +70,7 @@ def precompute(args, stages: Stages | None = None) -> None:
                 germs_render.render_and_precompute(frames_root=SYNTHETIC_GERMS, beliefs_root=GERMS_BELIEFS,
                                                    workers=args.workers)
         else:
-            from precompute.germs_io import read_belief_files
+            from aodjax.germs_io import read_belief_files
             with stages.stage(f"check GERMS belief files in {args.germs_beliefs}"):
                 read_belief_files(args.germs_beliefs)
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from aodjax.envs.germs import PAD_POSE
-from precompute.germs_io import GermsFormatError, read_germs, read_germs_pickle, write_germs_pickle
+from aodjax.germs_io import GermsFormatError, read_germs, read_germs_pickle, write_germs_pickle
 
 FIXTURES = Path(__file__).parent / "fixtures"
 _spec = importlib.util.spec_from_file_location("make_germs_fixtures", FIXTURES / "make_germs_fixtures.py")

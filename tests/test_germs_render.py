@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from precompute.germs_io import read_germs
+from aodjax.germs_io import read_germs
 from precompute.synth.germs_render import (MARK_HALF_ANGLE_DEGREES, TICKS_PER_TURN, BeliefConfig, RenderConfig,
                                            Scene, object_catalog, precompute_beliefs, render,
                                            render_and_precompute, track_plan)

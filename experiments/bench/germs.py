@@ -44,7 +44,7 @@ BUDGET_SECONDS = 120.0
 def bench_tracks():
     from aodjax.envs import germs
     if (BELIEFS / "meta.json").is_file():
-        from precompute.germs_io import read_germs
+        from aodjax.germs_io import read_germs
         sets = read_germs(BELIEFS, "right", splits=("train", "test"))
         return sets["train"], sets["test"], f"{BELIEFS} (right arm)"
     rng = np.random.default_rng(0)

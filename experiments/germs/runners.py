@@ -25,7 +25,7 @@ def load_data(settings: DataSettings, arm: str, where: str):
     """(train TrackSet, test TrackSet, dataset description) of one arm, building synthetic beliefs if asked.
 
     where: the config's [data] table, named in the error when `beliefs` holds another origin's files."""
-    from precompute.germs_io import pickle_name, read_germs
+    from aodjax.germs_io import pickle_name, read_germs
     root = Path(settings.beliefs)
     if settings.synthetic and not (root / "meta.json").is_file():
         from precompute.synth.germs_render import NotASyntheticFolder, render_and_precompute

@@ -25,7 +25,7 @@ Layout of data/synthetic-germs/ (written by `render`):
     tracks.json              [{"track", "split", "arm", "object", "grasp", "frames", "file", "mark_tick"}]
     meta.json                seed, sizes, counts, timings (written last: a folder without it is incomplete)
 `precompute_beliefs` turns it into data/germs-beliefs/synthetic-germs/{train,val,test}-{left,right}.pickle
-in the public format (precompute/germs_io.py): frozen AlexNet fc7 features of the box crop, reduced by
+in the public format (aodjax/germs_io.py): frozen AlexNet fc7 features of the box crop, reduced by
 PCA fitted on the training frames, and a softmax classifier trained on the training tracks only, each
 training frame also pasted on fresh backgrounds (so that the classifier cannot tell objects apart by
 the clutter behind them); its L2 penalty chosen and its temperature fitted on the validation tracks.
@@ -57,7 +57,7 @@ from tqdm import tqdm
 
 from aodjax.envs.germs import ARMS, TICKS_PER_TURN
 from aodjax.atomic import save_npz_atomic, write_json_atomic
-from precompute.germs_io import SPLITS, pickle_name, write_germs_pickle
+from aodjax.germs_io import SPLITS, pickle_name, write_germs_pickle
 from precompute.synth.workers import exit_with_parent
 
 MEMBERS = ("plain", "dark", "light")     # colour of the recessed plate: the object's own, dark, light
