@@ -20,6 +20,7 @@ the JAX calls timed back to back.
     the pairs where the target is visible, the only ones a walk reaches; results copied to host numpy)
     against a plain-Python GMES over the same annotations dictionary, in pairs per second; compile time
     excluded, reported as first_call_s. Target >= 60x.
+(c) the gymnasium adapter at 1 and 64 envs against the same jitted step without it (bench/gym_adapter.py).
 The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() (~3000 views, 34 instances).
 """
 
@@ -378,6 +379,7 @@ def main(quick: bool = False) -> dict:
 
     from aodjax.gmes import box_gmes, task_pairs
     from aodjax.results import record_bench
+    from experiments.bench import gym_adapter
 
     graph = benchmark_graph()
     width, height = graph.image_size
@@ -453,8 +455,10 @@ def main(quick: bool = False) -> dict:
                  ratio_no_parallel_tasks=no_parallel_tasks["ratio"], no_parallel_tasks_xla_flags=NO_PARALLEL_TASKS,
                  num_envs=NUM_ENVS, steps_per_call=STEPS_PER_CALL, views=graph.num_views,
                  tasks=len(task_pairs(result)[0]))
+    adapter = gym_adapter.record(quick)   # the gymnasium adapter's cost, beside env_step
     return {"gmes": gmes_rates["ratio"], "env_step": rates[2]["ratio"],
-            "env_step_one_device": rates[1]["ratio"], "env_step_no_parallel_tasks": no_parallel_tasks["ratio"]}
+            "env_step_one_device": rates[1]["ratio"], "env_step_no_parallel_tasks": no_parallel_tasks["ratio"],
+            "env_gym_adapter": adapter["ratio"]}
 
 
 if __name__ == "__main__":
