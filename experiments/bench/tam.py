@@ -130,6 +130,8 @@ def worker(quick: bool) -> dict:
             out[key][str(seeds)] = seeds * chunk_steps / (chunk_times[clock]
                                                           + sync_times[clock] * chunk_steps / config.target_sync)
 
+    out["profile"] = profile(config, sharded_run, data, repeats)
+
     # (b) the update alone: learn steps over many seeds, replay filled by init
     updates = 20 if quick else 50
 
@@ -171,6 +173,43 @@ def worker(quick: bool) -> dict:
     matmul = jax.jit(lambda x: x @ x)
     out["matmul"] = {"n": n, "flop_per_s": 2 * n ** 3 / _median_time(lambda: matmul(a).block_until_ready(),
                                                                       repeats + 3)}
+    return out
+
+
+def profile(config, sharded_run, data, repeats: int) -> dict:
+    """Where an agent step's time goes, per seed: the whole step (Trainer.chunk's), its environment half
+    alone (dqn.interact: action selection, env step, replay write, action memory) and its update half
+    alone (dqn.learn: minibatch, targets, gradient, RMSProp, the sync check), each a lax.scan of
+    chunk_steps under jit(vmap), timed in turn in every round, at 1 seed and at 32 (on this worker's
+    devices; 1 seed only on one). Microseconds per seed per step."""
+    import jax
+
+    from aodjax.agents import dqn
+
+    def scanned(step):
+        body = lambda s, h, d: jax.lax.scan(lambda s, _: (step(s, h, d), None), s, None, config.chunk_steps)[0]  # noqa: E731
+        return jax.jit(jax.vmap(body, in_axes=(0, 0, None)), donate_argnums=0)
+    halves = {"step": lambda s, h, d: dqn.learn(dqn.interact(s, h, d, config), h, d, config)[0],  # agent_step
+              "interact": lambda s, h, d: dqn.interact(s, h, d, config),
+              "learn": lambda s, h, d: dqn.learn(s, h, d, config)[0]}
+    out = {}
+    devices = len(jax.devices())
+    for seeds in (1, 32):
+        if seeds % devices:
+            continue
+        calls = []
+        for name, step in halves.items():
+            state, hparams = sharded_run(seeds)
+            holder, compiled = [state], scanned(step)
+
+            def call(holder=holder, compiled=compiled, hparams=hparams):
+                holder[0] = compiled(holder[0], hparams, data)
+                jax.block_until_ready(holder[0].params)
+            calls.append(call)
+        times = median_times(calls, repeats)
+        out[str(seeds)] = {name: {"us_per_seed_step": 1e6 * wall / (seeds * config.chunk_steps),
+                                  "cpu_us_per_seed_step": 1e6 * cpu / (seeds * config.chunk_steps)}
+                           for name, (wall, cpu) in zip(halves, times)}
     return out
 
 
@@ -424,6 +463,11 @@ def main(quick: bool = False) -> dict:
     print(f"update: {update['flop_per_s'] / 1e9:.2f} GFLOP/s ({update['seeds']} seeds), dense matmul "
           f"{matmul / 1e9:.2f} GFLOP/s; the update's two matmuls alone {ceiling / 1e9:.2f} GFLOP/s = "
           f"{ceiling / matmul:.2f} of the dense matmul, the ceiling; the update reaches {update['flop_per_s'] / ceiling:.2f} of it")
+    for devices, r in results.items():
+        for seeds, parts in r["profile"].items():
+            print(f"profile, {devices} device(s), {seeds} seed(s): " + ", ".join(
+                f"{name} {t['us_per_seed_step']:.0f} us ({t['cpu_us_per_seed_step']:.0f} CPU-us)"
+                for name, t in parts.items()) + " per seed per step")
     sync = results[2]["sync_seconds"].get("32")
     print(f"target sync alone (32 seeds, 2 devices; added pro rata, once per {results[2]['target_sync']} steps): "
           f"{sync:.3f} s")
@@ -439,7 +483,8 @@ def main(quick: bool = False) -> dict:
                  throughput_per_cpu_s={f"{d}_devices": r["throughput_per_cpu_s"] for d, r in results.items()},
                  references=references, data=source, feature_dim=FEATURE_DIM,
                  sync_seconds={f"{d}_devices": r["sync_seconds"] for d, r in results.items()},
-                 target_sync=results[2]["target_sync"], quick=quick)
+                 target_sync=results[2]["target_sync"],
+                 profile={f"{d}_devices": r["profile"] for d, r in results.items()}, quick=quick)
     # A diagnostic, no target: its own matmuls alone reach only ceiling_ratio of the dense matmul.
     record_bench("tam_update_flops", update["flop_per_s"], matmul, "FLOP/s",
                  f"dense float32 matmul ({results[1]['matmul']['n']}^2), best of 1 and 2 XLA devices; a diagnostic "
