@@ -113,6 +113,8 @@ def adapter_rates(steps: int, repeats: int) -> dict:
 
 
 def record(quick: bool) -> dict:
+    import jax
+
     from aodjax.results import record_bench
 
     steps, repeats = (200, 3) if quick else (1000, 7)
@@ -126,7 +128,7 @@ def record(quick: bool) -> dict:
         f"the same jitted step without the adapter: jit(vmap(env.step)) of AVD-TAM-v0 over {VECTOR_ENVS} envs called "
         "once per step (key split inside), outputs left as JAX arrays; ours: aodjax.gym.GymVectorEnv, NumPy actions in and NumPy "
         "out; one_env: GymEnv against jit(env.step); ratio = median over rounds timed back to back; compile "
-        "excluded", None, ratio=r["ratio_64"], ratio_cpu_time=r["ratio_64_cpu"], num_envs=VECTOR_ENVS,
+        "excluded", None, devices=jax.device_count(), ratio=r["ratio_64"], ratio_cpu_time=r["ratio_64_cpu"], num_envs=VECTOR_ENVS,
         one_env=rate["adapter_1"], one_env_reference=rate["jax_1"], ratio_one_env=r["ratio_1"],
         ratio_cpu_time_one_env=r["ratio_1_cpu"], ours_per_cpu_s=r["cpu_rate"]["adapter_64"],
         one_env_per_cpu_s=r["cpu_rate"]["adapter_1"], steps_per_round=steps, rounds=repeats, views=r["views"],
