@@ -82,7 +82,9 @@ def setup(quick: bool):
     config = dataclass_from_table(dql.Config, cfg["dql"], f"{CONFIG}: [dql]")
     hparams = dataclass_from_table(dql.HParams, cfg["hparams"], f"{CONFIG}: [hparams]")
     if quick:
-        config = dql.Config(**{**config.__dict__, "iterations": config.iterations // 5})
+        # a fifth of the iterations, still a whole number per chunk
+        quick_iterations = max(1, config.iterations // 5 // config.num_chunks) * config.num_chunks
+        config = dql.Config(**{**config.__dict__, "iterations": quick_iterations})
     train_set, test_set, source = bench_tracks()
     data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
     return config, hparams, data, dql.make_train(config), source
