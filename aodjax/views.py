@@ -56,7 +56,7 @@ def view_scores(next_view: jax.Array, boxes: jax.Array, visible: jax.Array,
     possible = next_view >= 0                                                   # [N, 6]
     after = jnp.where(possible, next_view, 0)                                   # s' = T(s, a), [N, 6]
     # one gather of (Sb, D, visible) of s' straight into the [N, K, 6] layout, by row of the flattened
-    # [N * K, 3] table: three gathers and transposes took twice as long
+    # [N * K, 3] table
     num_targets = area.shape[1]
     per_pair = jnp.stack([area, distance, visible.astype(jnp.float32)], -1).reshape(-1, 3)   # [N * K, 3]
     at_after = per_pair[after[:, None, :] * num_targets + jnp.arange(num_targets)[None, :, None]]  # [N, K, 6, 3]

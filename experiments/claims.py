@@ -15,7 +15,7 @@ HISTORY_TABLE1 = "history_table1"
 HISTORY_TABLE2 = "history_table2"
 HISTORY_FIG3 = "history_fig3"
 GERMS_FIG7 = "germs_fig7_paper"
-GERMS_TABLE2 = "germs_table2"
+GERMS_TABLE2 = "germs_table2_paper"
 GERMS_HORIZON = 30   # test moves of Fig. 7 and Table 2; a level not reached within them counts as 31
 
 SR_AVERAGE = {"scan": "average", "budget": 100}

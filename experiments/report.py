@@ -9,9 +9,11 @@ from pathlib import Path
 from aodjax.atomic import write_text_atomic
 from aodjax.results import ResultsError, machine, read_experiment, versions
 from aodjax.textfile import read_text
+from experiments.claims import CLAIMS
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
 from experiments.tam.report import report_section as tam_section
+from experiments.verdicts import VERDICTS, judge_all, markdown_table
 
 PAPER_TITLES = {
     "TAM": "TAM: DQN active object detection with a training algorithm based on memory (Liu et al. 2023)",
@@ -75,11 +77,26 @@ def header(results_dir: Path, data_metas: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def what_reproduces(results_dir: Path) -> str:
+    """The "What reproduces" section: experiments.claims judged by experiments.verdicts from the results files."""
+    docs = {doc.get("experiment", ""): doc for doc in _results(results_dir)}
+    verdicts = judge_all(CLAIMS, docs)
+    counts = ", ".join(f"{sum(v.verdict == name for v in verdicts)} {name}" for name in VERDICTS)
+    return "\n".join([
+        "## What reproduces", "",
+        f"One row per claim of the three papers ({len(verdicts)} claims: {counts}), each judged by rule from "
+        "the results of the paper's protocol (experiments/claims.py, experiments/verdicts.py): A - B is the "
+        "paired difference over the same seeds with its 95% interval; *reproduced* = every interval excludes "
+        "0 in the paper's direction. All of it is on this project's synthetic data, so a verdict says what "
+        "the method does here, not whether the published numbers hold on the real datasets.", "",
+        markdown_table(verdicts), ""])
+
+
 def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict] | None = None) -> Path:
     results_dir = Path(results_dir)
     bench = results_dir / "bench.json"
     bench_doc = _bench(bench) if bench.is_file() else None
-    parts = [header(results_dir, data_metas or {})]
+    parts = [header(results_dir, data_metas or {}), what_reproduces(results_dir)]
     for paper, section in REPORT_SECTIONS.items():
         parts.append(f"## {PAPER_TITLES[paper]}\n")
         parts.append(section(results_dir).rstrip() + "\n")

@@ -93,6 +93,7 @@ class Verdict:
     verdict: str
     reason: str
     evidence: tuple[Evidence, ...] = ()
+    departures: tuple[str, ...] = ()   # labels of the settings of the files read that are not the paper's
 
 
 class MissingRow(LookupError):
@@ -158,12 +159,14 @@ def judge(claim: Claim, docs: Mapping[str, dict]) -> Verdict:
             return Verdict(claim, NOT_TESTABLE, f"{comparison.label()}: {found}", tuple(evidence))
         evidence.append(found)
     evidence = tuple(evidence)
+    departures = tuple(dict.fromkeys(label for e in evidence for label in
+                                     (docs[e.comparison.experiment].get("departures") or {}).values()))
     failing = [e for e in evidence if not e.holds()]
     if not failing:
-        return Verdict(claim, REPRODUCED, "every interval excludes 0 in the paper's direction", evidence)
+        return Verdict(claim, REPRODUCED, "every interval excludes 0 in the paper's direction", evidence, departures)
     worst = next((e for e in failing if e.opposite()), failing[0])
     why = "the opposite holds" if worst.opposite() else "the interval includes 0"
-    return Verdict(claim, NOT_REPRODUCED, f"{why}: {worst.comparison.label()}", evidence)
+    return Verdict(claim, NOT_REPRODUCED, f"{why}: {worst.comparison.label()}", evidence, departures)
 
 
 def judge_all(claims: Sequence[Claim], docs: Mapping[str, dict]) -> list[Verdict]:
@@ -176,6 +179,8 @@ def markdown_table(verdicts: Sequence[Verdict]) -> str:
              "|---|---|---|---|"]
     for v in verdicts:
         evidence = "<br>".join(e.text() for e in v.evidence) or "-"
+        if v.departures:
+            evidence += "<br>(run with settings not in the paper: " + "; ".join(v.departures) + ")"
         cell = f"**{v.verdict}**" + ("" if v.verdict == REPRODUCED else f": {v.reason}")
         lines.append(f"| {v.claim.paper} | {v.claim.statement} ({v.claim.source}) | {evidence} | {cell} |")
     return "\n".join(lines)

@@ -6,10 +6,9 @@ conv weights OIHW -> HWIO, linear weights (out, in) -> (in, out), BatchNorm weig
 running_var -> scale/bias/mean/var. Inference only: BatchNorm applies its running statistics.
 
 Without a weights file the networks get a seeded initialisation ("seeded-init"): He-normal conv and
-linear weights, zero biases (drawn with NumPy: compiling JAX's RNG for ~100 tensors takes longer than the
-forward pass), then every BatchNorm's running statistics calibrated on one seeded noise batch, so that
-activations stay O(1) through the residual stages (uncalibrated, they grow ~2x per block and the
-float16 feature files would carry values in the hundreds).
+linear weights, zero biases (drawn with NumPy), then every BatchNorm's running statistics calibrated on
+one seeded noise batch, so that activations stay O(1) through the residual stages (uncalibrated, they
+grow with every block, and the float16 feature files must hold them).
 
     backbone = load_backbone("resnet18", weights="resnet18.safetensors")
     backbone.embed(images)      # [B, H, W, 3] in [0, 1] -> [B, 512]
@@ -59,8 +58,8 @@ class Conv2d(nn.Module):
         padding = ((self.padding, self.padding),) * 2
         dimensions = ("NHWC", "HWIO", "NHWC")
         if min(x.shape[1:3]) < k:
-            # XLA:CPU's convolution is ~50x slower than im2col + matmul on maps smaller than the kernel
-            # (layer4 of a ResNet at 2x2, i.e. 64x64 crops). Patch features are ordered (c, kh, kw).
+            # on maps smaller than the kernel (layer4 of a ResNet at 2x2, i.e. 64x64 crops) the
+            # convolution runs as im2col + matmul. Patch features are ordered (c, kh, kw).
             patches = jax.lax.conv_general_dilated_patches(x, (k, k), (s, s), padding, dimension_numbers=dimensions)
             y = patches @ kernel.transpose(2, 0, 1, 3).reshape(-1, self.features)
         else:

@@ -126,3 +126,11 @@ def test_markdown_table_has_one_row_per_claim_with_its_verdict():
     lines = markdown_table(verdicts).splitlines()
     assert len(lines) == 4 and "**reproduced**" in lines[2] and "**not testable on this data**: other data" in lines[3]
     assert "A - B = +0.5 ± 0 (2 seeds)" in lines[2]
+
+
+def test_a_verdict_names_the_settings_of_its_files_that_are_not_the_papers():
+    rows = docs(row("A", [0.75, 0.5], scan="average"), row("B", [0.25, 0.0], scan="average"))
+    rows["exp"]["departures"] = {"dql.hidden": "hidden width 64"}
+    verdict = judge(claim(A_OVER_B), rows)
+    assert verdict.departures == ("hidden width 64",)
+    assert "(run with settings not in the paper: hidden width 64)" in markdown_table([verdict])

@@ -45,8 +45,7 @@ class Config:
     range_rule: Literal["clamp", "wrap"] = "clamp"
     reward: Literal["paper", "margin"] = "paper"
     # Sec. 3.2 updates with "the sum of their gradients" over the minibatch's games; with lr 0.01 that is a
-    # step 128 x the mean's, which in a one-off study on synthetic GERMS left every ReLU unit dead (Q = the
-    # output biases, one action everywhere). "mean": the minibatch mean (as DQL.py's RMSE).
+    # step 128 x the mean's. "mean": the minibatch mean (as DQL.py's RMSE).
     batch_gradient: Literal["sum", "mean"] = "sum"
     fusion: Literal["every_move", "new_frames"] = "every_move"            # germs.EnvConfig.fusion
     observation: Literal["belief", "belief_and_pose"] = "belief"         # germs.EnvConfig.observation

@@ -67,7 +67,7 @@ from flax import struct
 from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import no_undo_moves
 from aodjax.envs import aod
-from aodjax.gmes import exclusion_counts, graph_gmes
+from aodjax.gmes import difficulty5_end_count, exclusion_counts, graph_gmes
 from aodjax.graph import ViewGraph
 from aodjax.metrics import spl_terms
 from aodjax.oracle import optimal_steps
@@ -90,6 +90,7 @@ METHODS = {
     "TAM_literal": dict(double=False, dueling=False, action_memory=MEMORY_LITERAL),
 }
 TEST_POLICIES = ("argmax", "argmax_no_undo")
+NO_TRUNCATION = np.iinfo(np.int32).max   # train_episode_steps = 0: episodes end only at the end state
 TEST_NETWORKS = ("online", "target")
 # state space -> the bundle's frozen view features it concatenates; "box" has none (a constant column),
 # "oracle" none either: its view part is the move mask, and the target's position in the camera frame
@@ -169,9 +170,8 @@ class TamData:
 # - "none": as they are (the paper's printed model: concat(CNN feature, box));
 # - "per_dimension": each feature dimension standardised, the box as it is (in [0, 1]);
 # - "balanced": each feature dimension and each box coordinate standardised, then each group divided by
-#   the square root of its size, so both groups carry the same total variance (1). Without it the 512
-#   feature dimensions give the hidden layer ~2500x the input variance of the 4 box numbers (box stds
-#   0.03-0.27), and the box, which alone predicts a_max (the rewarded move) best, is drowned out.
+#   the square root of its size, so both groups carry the same total variance (1), where otherwise the D
+#   feature dimensions outweigh the 4 box numbers in the hidden layer's input.
 # All statistics come from the training scans' views and tasks only.
 NORMALISATIONS = ("none", "per_dimension", "balanced")
 
@@ -214,15 +214,18 @@ def state_features(graph: ViewGraph, features: dict[str, np.ndarray], state_spac
 
 def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str, train_scans, test_scans,
               scores: np.ndarray | None = None, train_episode_steps: int = 100,
-              normalisation: str = "balanced", target_position: np.ndarray | None = None) -> tuple[TamData, dict]:
+              normalisation: str = "balanced", target_position: np.ndarray | None = None,
+              visibility: str = "any_box") -> tuple[TamData, dict]:
     """TamData for the TAM split: training tasks = every (start view, target) of train_scans with a GMES end
     state, test tasks the same on test_scans (test_group = index in test_scans), optimal moves by BFS.
 
     features: {"rgb": [N, D], "depth": [N, D]} (the bundle's frozen features); state_space one of
     STATE_SPACES ("oracle" needs target_position [N, K, 3], the bundle's); normalisation one of NORMALISATIONS
     (statistics from the training scans only). The oracle state is exact: use it with ODA 1 only (the ODA
-    noise draws a wrong box, not a wrong position).
-    Returns the data and a summary (task counts, GMES exclusions)."""
+    noise draws a wrong box, not a wrong position). train_episode_steps: truncation of a training episode,
+    0 = none (Algorithm 1 runs to the end state); visibility: the GMES visibility rule
+    (aodjax.gmes.VISIBILITY_RULES).
+    Returns the data and a summary (task counts, GMES exclusions, end states seen only at difficulty 5)."""
     if state_space not in STATE_SPACES:
         raise ValueError(f"state_space {state_space!r}, expected one of {', '.join(STATE_SPACES)}")
     unknown = sorted((set(train_scans) | set(test_scans)) - set(graph.scan_names))
@@ -230,8 +233,11 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
         raise ValueError(f"scan {unknown[0]!r} is not in the bundle (it has {', '.join(graph.scan_names)})")
     if state_space == "oracle" and target_position is None:
         raise ValueError("state_space 'oracle' needs the bundle's target positions (target_position)")
+    if train_episode_steps < 0:
+        raise ValueError(f"train_episode_steps = {train_episode_steps}: 0 (no truncation) or more")
     state = state_features(graph, features, state_space)
-    env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps)
+    env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps or NO_TRUNCATION,
+                              visibility=visibility)
     if state_space == "oracle":
         env = env.replace(box=jnp.asarray(oracle_box(target_position)))
     views, targets = np.asarray(env.task_view), np.asarray(env.task_target)
@@ -253,9 +259,11 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
                    test_view=jnp.asarray(views[test]),
                    test_target=jnp.asarray(targets[test]), test_group=jnp.asarray(test_group[test], jnp.int32),
                    test_optimal=jnp.asarray(optimal_steps(graph.next, views[test], end)))
+    gmes_result = graph_gmes(graph, visibility=visibility)
     summary = {"train_tasks": int(train.sum()), "feature_dim": int(state.shape[1]),
                "test_tasks": {scan: int((test_group == g).sum()) for g, scan in enumerate(test_scans)},
-               "gmes_pairs": exclusion_counts(graph_gmes(graph))}
+               "gmes_visibility": visibility, "gmes_pairs": exclusion_counts(gmes_result),
+               "gmes_end_states_only_at_difficulty_5": difficulty5_end_count(graph, gmes_result)}
     return data, summary
 
 

@@ -50,8 +50,8 @@ Decisions (the paper leaves them open):
   and the LSTM reads the cached embeddings (Ours2's fictional views are encoded once at the start).
 - An update (`update`) is two passes: a sampled rollout without gradients, then the log-probabilities
   of the drawn moves recomputed with gradients in one batch (the T views of each episode encoded
-  together, the memory rebuilt from those embeddings), which XLA runs far faster than
-  differentiating through the sequential rollout.
+  together, the memory rebuilt from those embeddings), rather than differentiating through the
+  sequential rollout.
 """
 
 from __future__ import annotations
@@ -139,8 +139,8 @@ class Memory(NamedTuple):
 # ---------------------------------------------------------------------------------------- network
 class Conv5x5(nn.Module):
     """A 5x5 convolution, stride 1, zero "same" padding: the function of nn.Conv(features, (5, 5)), as
-    matmuls: XLA:CPU's kernel-gradient convolution is slow inside the while loop of a scanned training
-    chunk (a one-off comparison, not a project command), matmuls are not. On a map where one_matrix holds
+    matmuls (in place of XLA:CPU's kernel-gradient convolution inside the scanned training chunk). On a
+    map where one_matrix holds
     (the 4x4 pooled maps of the configs, the 2x2 maps of the second block) it is one matmul with the
     [h*w*C, h*w*F] matrix of the whole convolution (conv_matrix), which copies no input; on a larger map,
     the sum of its 25 shifted 1x1 convolutions."""

@@ -30,8 +30,7 @@ Options of the history paper's training strategy (apply to both rewards):
   place counts) terminates it. Visits are remembered in a ring of the last max_visited views.
 terminated (the task ended) and truncated (step count reached max_steps without termination) are apart.
 Keys: auto_reset's key gives fold_in 0 to the step's ODA draw, 1 to the task draw, 2 to the reset's ODA
-draw; reset's key gives 1 to the task draw and 0 to the ODA draw (fold_in is several times cheaper than
-split on the CPU).
+draw; reset's key gives 1 to the task draw and 0 to the ODA draw (fold_in, not split).
 """
 
 from __future__ import annotations
@@ -133,9 +132,8 @@ def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
 
 def _lookup(table: jax.Array, view: jax.Array, target: jax.Array | None = None) -> jax.Array:
     """table[view] of a [N, ...] table, or table[view, target] of a [N, K, ...] one, gathered one element
-    at a time from the flattened table: on the CPU XLA's gather of a short row (a box of 4, the 6 moves)
-    took about twice as long as one single-element gather per entry of the row, and the 2-D index
-    costs a clamp per coordinate. The lookups are most of an auto_reset step under vmap."""
+    at a time from the flattened table (one single-element gather per entry of the row, by flat index:
+    a 2-D index costs a clamp per coordinate)."""
     index = view if target is None else view * table.shape[1] + target
     row_shape = table.shape[1 if target is None else 2:]
     row_size = math.prod(row_shape)

@@ -9,6 +9,7 @@ import numpy as np
 
 from aodjax.agents import dql
 from aodjax.results import mean_ci95, read_experiment, save_figure
+from experiments.departures import title_suffix
 from experiments.germs.settings import METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, RANDOM_NEW, TRAINING_METRICS
 
 
@@ -62,7 +63,8 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
                if departures else "")
     lines += [f"### {doc['reproduces']} on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
               f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
-              f"`{doc['config']['reward']}`, DQL variant `{dql_config['variant']}`{changed})", "",
+              f"`{doc['config']['reward']}`, DQL variant `{dql_config['variant']}`{changed})"
+              f"{title_suffix(doc.get('departures'))}", "",
               f"![Fig. 7]({image})", "",
               "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
               "|---|---|" + "---|" * len(steps_shown)]
@@ -87,9 +89,16 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
         lines += [f"| {arm} | {method} | " + " | ".join(f"{frames[(arm, method, k)]['mean']:.1f}"
                                                        for k in steps_shown) + " |"
                   for arm in doc["dataset"]["arms"] for method in METHODS if (arm, method, 0) in frames]
-    lines += ["", "DQL settings that differ from the defaults of aodjax/agents/dql.py (the defaults are the "
-              "paper's, the width the public code's; the config file says why each differs): "
-              + (", ".join(departures) or "none") + "."]
+    lines += ["", "DQL settings that differ from the defaults of aodjax/agents/dql.py (the config file says why "
+              "each differs): " + (", ".join(departures) or "none") + ". Where those defaults come from "
+              "(docs/decisions.md D5.2): the paper gives the layers, actions, reward, game length, minibatch, "
+              "learning-rate schedule and iterations; gamma = 0.9, the width 512 and the weight initialisation "
+              "come from the public code; Boltzmann selection at temperature 1 and greedy test moves are this "
+              "project's readings of \"probabilistic action selection\" and of a test the paper does not "
+              "describe."]
+    labels = doc.get("departures", {})
+    if labels:
+        lines += ["", "Not in the paper: " + "; ".join(labels[k] for k in sorted(labels)) + "."]
     if "all_frames_accuracy" in doc:
         lines += ["", "Every frame of a test track fused (Sequential to the track's end, the most any policy "
                   "sees): " + ", ".join(f"{arm} {100 * a:.1f}%" for arm, a in doc["all_frames_accuracy"].items())
@@ -123,43 +132,52 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
     return lines
 
 
+def _table2_lines(doc: dict) -> list[str]:
+    """Markdown of one Table 2 result: steps to the paper's accuracy levels and to fractions of the best."""
+    data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
+    suffix = title_suffix(doc.get("departures"))
+    rows = [r for r in doc["rows"] if r.get("target") == "accuracy"]
+    levels = sorted({r["level"] for r in rows})
+    head = "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in levels) + " |"
+    rule = "|---|---|" + "---|" * len(levels)
+    lines = [f"### Table 2 on {data}{suffix}: steps to reach an accuracy (mean curve over {doc['seeds']} seeds; "
+             f"- = not within {doc['eval_steps']} steps)", "", head, rule]
+    for arm in doc["dataset"]["arms"]:
+        for method in METHODS:
+            cells = {r["level"]: r for r in rows if r["arm"] == arm and r["method"] == method}
+            lines.append(f"| {arm} | {method} | " + " | ".join(
+                _fmt_steps(cells[l]["steps_of_mean_curve"]) for l in levels) + " |")
+    fractions = [r for r in doc["rows"] if r.get("target") == "fraction_of_best"]
+    levels = sorted({r["level"] for r in fractions})
+    lines += ["", f"### Table 2 on {data}{suffix}, relative: steps to reach a fraction of each arm's best mean "
+              "accuracy (mean curve; in brackets the per-seed mean ± 95% interval over the seeds that reach "
+              "it, and how many of the seeds do; Sequential is deterministic: one value)", "",
+              "| arm | method | " + " | ".join(f"{100 * l:g}% of best" for l in levels) + " |",
+              "|---|---|" + "---|" * len(levels)]
+    for arm in doc["dataset"]["arms"]:
+        for method in METHODS:
+            cells = {r["level"]: r for r in fractions if r["arm"] == arm and r["method"] == method}
+            lines.append(f"| {arm} | {method} | " + " | ".join(
+                _fmt_steps(cells[l]["steps_of_mean_curve"]) if method == "Sequential" else
+                f"{_fmt_steps(cells[l]['steps_of_mean_curve'])} ({_fmt_steps(cells[l]['mean'])}"
+                + (f" ± {cells[l]['ci95']:.1f}" if np.isfinite(cells[l]["ci95"]) else "")
+                + f", {cells[l]['reached']} of {len(cells[l]['per_seed'])} seeds)" for l in levels) + " |")
+    return lines + [""]
+
+
 def report_section(results_dir) -> str:
+    """The paper's protocol first (germs_fig7_paper, germs_table2_paper), then the variants."""
     results_dir = Path(results_dir)
     lines = []
-    table_path = results_dir / "germs_table2.json"
-    for name in ("germs_fig7", "germs_fig7_paper"):
+    for name in ("germs_fig7_paper", "germs_fig7"):
         if (results_dir / f"{name}.json").is_file():
             lines += _fig7_lines(read_experiment(results_dir / f"{name}.json"), f"{name}.png")
-    if table_path.is_file():
-        doc = read_experiment(table_path)
-        data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
-        rows = [r for r in doc["rows"] if r.get("target") == "accuracy"]
-        levels = sorted({r["level"] for r in rows})
-        head = "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in levels) + " |"
-        rule = "|---|---|" + "---|" * len(levels)
-        lines += [f"### Table 2 on {data}: steps to reach an accuracy (mean curve over {doc['seeds']} seeds; "
-                  f"- = not within {doc['eval_steps']} steps)", "", head, rule]
-        for arm in doc["dataset"]["arms"]:
-            for method in METHODS:
-                cells = {r["level"]: r for r in rows if r["arm"] == arm and r["method"] == method}
-                lines.append(f"| {arm} | {method} | " + " | ".join(
-                    _fmt_steps(cells[l]["steps_of_mean_curve"]) for l in levels) + " |")
-        fractions = [r for r in doc["rows"] if r.get("target") == "fraction_of_best"]
-        levels = sorted({r["level"] for r in fractions})
-        lines += ["", f"### Table 2 on {data}, relative: steps to reach a fraction of each arm's best mean "
-                  "accuracy (mean curve; in brackets the per-seed mean ± 95% interval over the seeds that reach "
-                  "it, and how many of the seeds do; Sequential is deterministic: one value)", "",
-                  "| arm | method | " + " | ".join(f"{100 * l:g}% of best" for l in levels) + " |",
-                  "|---|---|" + "---|" * len(levels)]
-        for arm in doc["dataset"]["arms"]:
-            for method in METHODS:
-                cells = {r["level"]: r for r in fractions if r["arm"] == arm and r["method"] == method}
-                lines.append(f"| {arm} | {method} | " + " | ".join(
-                    _fmt_steps(cells[l]["steps_of_mean_curve"]) if method == "Sequential" else
-                    f"{_fmt_steps(cells[l]['steps_of_mean_curve'])} ({_fmt_steps(cells[l]['mean'])}"
-                    + (f" ± {cells[l]['ci95']:.1f}" if np.isfinite(cells[l]["ci95"]) else "")
-                    + f", {cells[l]['reached']} of {len(cells[l]['per_seed'])} seeds)" for l in levels) + " |")
-        lines += ["", "### Table 2 as published (real GERMS, 136 objects, VGG/AlexNet beliefs; not comparable "
+    tables = [results_dir / f"{name}.json" for name in ("germs_table2_paper", "germs_table2")]
+    for path in tables:
+        if path.is_file():
+            lines += _table2_lines(read_experiment(path))
+    if any(path.is_file() for path in tables):
+        lines += ["### Table 2 as published (real GERMS, 136 objects, VGG/AlexNet beliefs; not comparable "
                   "to the synthetic numbers above)", "",
                   "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in PAPER_THRESHOLDS) + " |",
                   "|---|---|" + "---|" * len(PAPER_THRESHOLDS)]

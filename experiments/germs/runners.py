@@ -132,7 +132,8 @@ def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list)
                        "range_rule": run["config"].range_rule, "reward": run["config"].reward},
             "train_seconds_per_arm": run["train_seconds"], "train_cpu_seconds_per_arm": run["train_cpu_seconds"],
             "devices": run["devices"], "all_frames_accuracy": run["all_frames_accuracy"],
-            "eval_steps": run["config"].eval_steps, "rows": rows + training_rows(run), "published": published}
+            "eval_steps": run["config"].eval_steps, "departures": dict(cfg.get("departures", {})),
+            "rows": rows + training_rows(run), "published": published}
 
 
 def fig7(cfg: dict, out_dir: Path) -> Path:

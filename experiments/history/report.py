@@ -8,6 +8,7 @@ import numpy as np
 
 from aodjax.agents import history
 from aodjax.results import read_experiment, save_figure
+from experiments.departures import title_suffix
 from experiments.history.settings import SPLITS
 
 
@@ -74,13 +75,18 @@ def report_section(results_dir) -> str:
     words = data_words(next(iter(docs.values())).get("dataset", {}).get("synthetic", True))
     out = [f"Ours: mean ± 95% interval over seeds on {words}; published: the paper on the real AVD (a "
            "reference only, other data). Success = target detector score > 0.8. Random and Forward are not "
-           "trained (one rollout per seed).", ""]
+           "trained (one rollout per seed). RM = the reference policy of the AVD authors: the same image "
+           "encoder, box and move-mask inputs and move scores without the history branch, trained the same "
+           "way (docs/decisions.md D1.4). The history branch is an LSTM over vectors (each past view's "
+           "encoder output, flattened, with its move), where the paper describes a ConvLSTM: a departure "
+           "(docs/decisions.md D4.1).", ""]
     any_doc = next(iter(docs.values()))
     out += [_choices(any_doc), ""]
     if "history_table1" in docs:
         doc = docs["history_table1"]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        out += [f"**Table I ({words}): SR at T = 16 per test scan, {doc['seeds']} seeds** "
+        out += [f"**Table I ({words}): SR at T = 16 per test scan, {doc['seeds']} seeds"
+                f"{title_suffix(doc.get('departures'))}** "
                 "(ours / published real-AVD)", "",
                 "| split | scan | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
         for split, scans in SPLITS.items():
@@ -106,7 +112,8 @@ def report_section(results_dir) -> str:
     if "history_table2" in docs:
         doc = docs["history_table2"]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        out += [f"**Table II ({words}): APL and final score at T = 10, {doc['seeds']} seeds** "
+        out += [f"**Table II ({words}): APL and final score at T = 10, {doc['seeds']} seeds"
+                f"{title_suffix(doc.get('departures'))}** "
                 "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
                 "beyond the paper)", "",
                 "The paper does not say what its score averages; we read it as the mean final score of the "
@@ -132,7 +139,8 @@ def report_section(results_dir) -> str:
                 f"{_cell(doc['rows'], method=methods[0], scenes='unknown', metric='optimal_AS')}.", ""]
     if "history_fig3" in docs:
         doc = docs["history_fig3"]
-        out += [f"**Fig. 3 ({words}): SR against the number of moves** — ![fig3]({doc.get('plot')})", ""]
+        out += [f"**Fig. 3 ({words}): SR against the number of moves{title_suffix(doc.get('departures'))}** "
+                f"— ![fig3]({doc.get('plot')})", ""]
         methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
         for scenes in ("known", "unknown"):
             out += [f"{scenes} scenes:", "", "| moves | " + " | ".join(methods) + " |",
@@ -172,9 +180,9 @@ def _choices(doc: dict) -> str:
             "(its training tasks, its training scans' views; not in the paper), so that each input reaches "
             "the network at unit scale. The entropy bonus and the step size work against an early collapse "
             "of the softmax onto one move (the training-entropy curves below show how far from the uniform "
-            "1.79 nats it stays). They were chosen in a one-off study (not a project command) with RM and "
-            "Ours3 trained on split 1's training scans less two held out for validation (Home_002_1, Home_014_2; every scan is "
-            "some split's test scan, these are split 3's), not on any test result; step-size decay and "
+            "1.79 nats it stays). No project command chose them: they were set by hand on runs that held "
+            "out Home_002_1 and Home_014_2, which are split 3's test scans, so split 3's numbers are not free "
+            "of that choice (docs/decisions.md D4.6). Step-size decay and "
             "standardised advantages are offered and off. The paper's settings remain available "
             "(entropy_coef = 0, final_lr_fraction = 1, standardise_advantage = false). All splits and seeds "
             "of a method train in one compiled program (the split is a vmapped task-set index)." + cost)

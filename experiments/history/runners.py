@@ -183,7 +183,7 @@ def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list, 
             "seeds": len(s.seeds),
             "settings": {"data": dataclasses.asdict(s.data), "agent": s.agent,
                          "hparams": dataclasses.asdict(s.hparams)},
-            "rows": rows, "published": published}
+            "departures": s.departures, "rows": rows, "published": published}
 
 
 def table1(cfg: dict, out_dir: Path) -> Path:

@@ -77,11 +77,12 @@ class Settings:
     table: TableSettings
     seeds: list[int]
     base_seed: int
+    departures: dict       # [departures]: label of each setting that differs from the paper (experiments.departures)
 
 
 def read_settings(cfg: dict) -> Settings:
     where = cfg.get("_path", "config")
-    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "table", "_path"}, where)
+    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "table", "departures", "_path"}, where)
     agent = dict(cfg.get("agent", {}))
     if "method" in agent:
         raise ConfigError(f"{where}: [agent] method is set per row of the table ([table] methods)")
@@ -96,5 +97,6 @@ def read_settings(cfg: dict) -> Settings:
                     {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},
                     dataclass_from_table(history.HParams, cfg.get("hparams"), f"{where}: [hparams]"),
                     dataclass_from_table(TableSettings, cfg.get("table"), f"{where}: [table]"),
-                    seeds_of_slice(run["seeds"], run.get("slice")), int(run.get("base_seed", 0)))
+                    seeds_of_slice(run["seeds"], run.get("slice")), int(run.get("base_seed", 0)),
+                    dict(cfg.get("departures", {})))
 

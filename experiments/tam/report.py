@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from aodjax.results import read_experiment, save_figure
+from experiments.departures import title_suffix
 from experiments.tam.settings import DEFAULT_BUDGET
 
 
@@ -132,7 +133,11 @@ def _caption(doc) -> str:
             f"(aodjax.agents.dqn.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
             f"(aodjax.agents.dqn.TEST_POLICIES) of the {doc.get('test_network', 'online')} network; {tasks.get('train_tasks', '?')} training tasks, test tasks "
             f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {doc.get('budget', DEFAULT_BUDGET)} moves "
-            f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s.")
+            f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s. "
+            "TAM = the per_state reading of the action memory (docs/decisions.md D3.5); RTA = DQN. "
+            f"GMES visibility rule {tasks.get('gmes_visibility', 'any_box')!r}"
+            + (f", {tasks['gmes_end_states_only_at_difficulty_5']} tasks end at a view that shows the target only "
+               "at difficulty 5" if "gmes_end_states_only_at_difficulty_5" in tasks else "") + ".")
 
 
 def paired_difference_lines(doc) -> list[str]:
@@ -181,23 +186,23 @@ def report_section(results_dir) -> str:
             continue   # its own section, last (it compares with Table 3)
         methods = list(dict.fromkeys(r["method"] for r in rows))
         reproduces = doc.get("reproduces", "")
-        if name == "tam_table5_oda":
+        if name.startswith("tam_table5_oda"):
             labels = sorted({r["oda"] for r in rows if "oda" in r})
             table = []
             for method in methods:
                 for reading in dict.fromkeys(r["oda_reading"] for r in rows if "oda_reading" in r):
                     table += [f"{method}, ODA {'at test only' if reading == 'test' else 'in training and test'}:", ""]
                     table += methods_table_lines(doc, "oda", labels, {"method": method, "oda_reading": reading}) + [""]
-        elif name == "tam_table6_state":
+        elif name.startswith("tam_table6_state"):
             labels = list(dict.fromkeys(r["state_space"] for r in rows if "state_space" in r))
             table = methods_table_lines(doc, "state_space", labels)
-        elif name == "tam_table7_fig8":
+        elif name.startswith("tam_table7_fig8"):
             table = methods_table_lines(doc, "method", [m for m in methods if any(
                 r.get("selection") == "best" and r["method"] == m for r in rows)], {"selection": "best"})
             table += ["", "Best evaluation of each seed by average SR; learning steps of the best: " + ", ".join(
                 f"{m} {_cell(rows, method=m, metric='best_learning_steps')}" for m in methods
                 if _cell(rows, method=m, metric='best_learning_steps'))]
-        elif name == "tam_fig7":
+        elif name.startswith("tam_fig7"):
             table = ["| method | PTPM mean over steps | PTPB at the last step | PT at the last step |",
                      "|---|---|---|---|"]
             for m in methods:
@@ -208,7 +213,8 @@ def report_section(results_dir) -> str:
         else:
             table = methods_table_lines(doc, "method", methods)
         table += paired_difference_lines(doc)
-        out += [f"### {reproduces or name} on {words} ({name})", "", _caption(doc), ""] + table + [""]
+        title = f"### {reproduces or name} on {words} ({name}){title_suffix(doc.get('departures'))}"
+        out += [title, "", _caption(doc), ""] + table + [""]
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]
     if "tam_ceilings" in docs:

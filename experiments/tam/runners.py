@@ -42,7 +42,7 @@ def _load(data: DataSettings, state_space: str | None = None):
     tam_data, summary = dqn.make_data(
         bundle.graph, bundle.features, state_space, data.train_scans, data.test_scans,
         scores=bundle.scores, train_episode_steps=data.train_episode_steps,
-        normalisation=data.normalisation,
+        normalisation=data.normalisation, visibility=data.visibility,
         target_position=bundle.require_target_position() if state_space == "oracle" else None)
     return bundle, tam_data, summary
 
@@ -233,7 +233,8 @@ def methods_table(cfg: dict, out_dir: Path) -> Path:
     payload = _payload(reproduces, bundle, data, agent, seeds, rows, published, summary, trained.seconds,
                        learning_steps=agent.chunk_steps * agent.num_chunks, paired_differences=paired,
                        reused_cached_training=trained.reused, **extra)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
 
 
 def paired_difference_rows(rows: list[dict], method: str, baselines_: list[str], budget: int) -> list[dict]:
@@ -287,7 +288,8 @@ def table5_oda(cfg: dict, out_dir: Path) -> Path:
                               agent.budgets, oda=test_oda, oda_reading=reading)
     payload = _payload("Table 5", bundle, data, agent, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
                        summary, seconds)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
 
 
 def table6_state(cfg: dict, out_dir: Path) -> Path:
@@ -305,7 +307,8 @@ def table6_state(cfg: dict, out_dir: Path) -> Path:
     payload = _payload("Table 6", bundle, data, agent, seeds, rows,
                        published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
     payload["dataset"]["state_space"] = list(sweep.state_spaces)       # the file covers every swept space
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
 
 
 def table7_fig8(cfg: dict, out_dir: Path) -> Path:
@@ -328,11 +331,13 @@ def table7_fig8(cfg: dict, out_dir: Path) -> Path:
             rows += [r for r in test_rows(at, m, data.test_scans, agent.budgets, step=step)
                      if r["metric"] == "SR" and r["budget"] == default_budget(agent.budgets)]
     out = Path(out_dir)
-    plot_fig8(rows, list(data.test_scans) + ["average"], sweep.methods, out / "tam_fig8.png")
+    plot = f"{cfg['experiment']['name'].replace('tam_table7_fig8', 'tam_fig8')}.png"   # one per variant
+    plot_fig8(rows, list(data.test_scans) + ["average"], sweep.methods, out / plot)
     payload = _payload("Table 7, Fig. 8", bundle, data, agent, seeds, rows,
                        published_rows("Table 7", "method", data.test_scans), summary, seconds,
-                       plots=["tam_fig8.png"], evaluation_steps=steps)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+                       plots=[plot], evaluation_steps=steps)
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
 
 
 def fig7(cfg: dict, out_dir: Path) -> Path:
@@ -353,9 +358,11 @@ def fig7(cfg: dict, out_dir: Path) -> Path:
         for metric, values in curves.items():
             rows += [row(m, metric, values[:, k], step=int(t[k])) for k in range(len(t))]
     out = Path(out_dir)
-    plot_fig7(rows, sweep.methods, out / "tam_fig7.png")
-    payload = _payload("Fig. 7", bundle, data, agent, seeds, rows, [], summary, seconds, plots=["tam_fig7.png"])
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+    plot = f"{cfg['experiment']['name']}.png"
+    plot_fig7(rows, sweep.methods, out / plot)
+    payload = _payload("Fig. 7", bundle, data, agent, seeds, rows, [], summary, seconds, plots=[plot])
+    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
 
 
 def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dict, seeds, base_seed: int,

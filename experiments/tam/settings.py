@@ -12,6 +12,7 @@ import dataclasses
 
 from aodjax.agents import baselines, dqn
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
+from aodjax.gmes import VISIBILITY_RULES
 
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
                    "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2")
@@ -29,12 +30,17 @@ class DataSettings:
     state_space: str = "rgb+box"
     train_scans: tuple[str, ...] = TAM_TRAIN_SCANS
     test_scans: tuple[str, ...] = TAM_TEST_SCANS
-    train_episode_steps: int = 100       # truncation of a training episode (Algorithm 1 has none)
-    normalisation: str = "balanced"     # dqn.NORMALISATIONS; "none" is the paper's printed model
+    train_episode_steps: int = 0         # truncation of a training episode; 0 = none (Algorithm 1)
+    normalisation: str = "none"          # dqn.NORMALISATIONS; "none" is the paper's printed model
+    visibility: str = "any_box"          # the GMES visibility rule (aodjax.gmes.VISIBILITY_RULES)
 
     def __post_init__(self):
         if self.normalisation not in dqn.NORMALISATIONS:
             raise ValueError(f"normalisation {self.normalisation!r} is not one of {', '.join(dqn.NORMALISATIONS)}")
+        if self.train_episode_steps < 0:
+            raise ValueError(f"train_episode_steps = {self.train_episode_steps}: 0 (no truncation) or more")
+        if self.visibility not in VISIBILITY_RULES:
+            raise ValueError(f"visibility {self.visibility!r} is not one of {', '.join(VISIBILITY_RULES)}")
         if self.state_space not in dqn.STATE_SPACES:
             raise ValueError(f"state_space {self.state_space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
 
