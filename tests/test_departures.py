@@ -8,7 +8,8 @@ import pytest
 from aodjax.config import load_config
 from experiments.departures import PAPER_PROTOCOL, SETTINGS_CLASSES, check, departures, effective_value, title_suffix
 
-CONFIGS = sorted((Path(__file__).parent.parent / "experiments" / "configs").glob("*.toml"))
+EXPERIMENTS = Path(__file__).parent.parent / "experiments"
+CONFIGS = sorted(EXPERIMENTS.glob("configs/*.toml")) + sorted(EXPERIMENTS.glob("tuning/*.toml"))
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])

@@ -19,6 +19,7 @@ from aodjax import metrics, oracle
 from aodjax.agents import baselines, history
 from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
+from aodjax.config import dataclass_from_table
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
 from aodjax.sweep import run_sweep, stack_settings
@@ -26,7 +27,7 @@ from experiments.history import settings as history_settings
 from experiments.history.report import plot_fig3
 from experiments.history.settings import (METHODS, PUBLISHED_TABLE1, PUBLISHED_TABLE2, SPLITS, SUCCESS_SCORE,
                                           TABLE1_MOVES, TABLE2_MOVES, TRAINING_CURVES, DataSettings, Settings,
-                                          read_settings)
+                                          TuneSettings, read_settings, validation_scans)
 
 # The code whose source decides the cached per-task results (the agent, the environment, the baselines,
 # the sweep's seeding and chunk loop, this package's settings and data preparation): a change to any is a new cache key.
@@ -42,10 +43,12 @@ class SplitData:
     scans' views (they standardise the maps), and the known- and unknown-scene evaluation tasks with
     their scans and oracle distances."""
 
-    def __init__(self, bundle, maps: np.ndarray, split: int, data: DataSettings):
+    def __init__(self, bundle, maps: np.ndarray, split: int, data: DataSettings, validation=()):
+        """validation: scans held out of the split's training scans; given, they take the test scans'
+        place as the "unknown" scenes, and the split's test scans are in neither set (tuning)."""
         graph, scores = bundle.graph, bundle.scores
-        test_scans = SPLITS[split]
-        train_scans = [s for s in graph.scan_names if s not in test_scans]
+        test_scans = tuple(validation) or SPLITS[split]
+        train_scans = [s for s in graph.scan_names if s not in test_scans and s not in SPLITS[split]]
         train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
         self.env = aod.make_env_params(graph, scores, tasks=train_tasks, success_score=SUCCESS_SCORE)
         self.maps = maps
@@ -258,4 +261,40 @@ def fig3(cfg: dict, out_dir: Path) -> Path:
     return write_experiment(name, payload, out_dir)
 
 
-EXPERIMENTS = {"table1": table1, "table2": table2, "fig3": fig3}
+def tune(cfg: dict, out_dir: Path) -> Path:
+    """The settings not in the paper chosen on validation scans only (docs/decisions.md D4.6): for each
+    split, [tune] validation_count scans drawn from its training scans are held out; each [tune] method
+    trains on the rest with each entropy_coef and is tested greedily (T = 16, the config's test policy) on
+    the held-out scans. The chosen value has the best validation SR averaged over the splits and methods."""
+    s = read_settings(cfg)
+    t = dataclass_from_table(TuneSettings, cfg.get("tune"), f"{cfg.get('_path', 'config')}: [tune]")
+    bundle, maps = load_bundle(s.data)
+    held_out = {split: validation_scans(bundle.graph.scan_names, split, t.validation_count, t.validation_seed)
+                for split in s.table.splits}
+    splits = {split: SplitData(bundle, maps, split, s.data, validation=held_out[split]) for split in s.table.splits}
+    rows, score, timing = [], {}, {}
+    for coef in t.entropy_coefs:
+        tried = dataclasses.replace(s, hparams=s.hparams.replace(entropy_coef=float(coef)))
+        checkpoint = cfg["run"].get("checkpoint_dir")
+        run = {**cfg["run"], "checkpoint_dir": None if checkpoint is None else str(Path(checkpoint) / f"entropy_{coef:g}")}
+        for method in t.methods:
+            wall, cpu = time.perf_counter(), time.process_time()
+            out = run_method(tried, splits, method, {**cfg, "run": run})
+            timing[f"{method} entropy_coef={coef:g}"] = {"wall_s": time.perf_counter() - wall,
+                                                          "cpu_s": time.process_time() - cpu}
+            per_split = [per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), out[f"{split}-unknown"])
+                         for split in s.table.splits]
+            rows += [row(method, "SR", sr, split=split, scenes="validation", entropy_coef=float(coef))
+                     for split, sr in zip(s.table.splits, per_split)]
+            average = np.mean(per_split, axis=0)
+            rows.append(row(method, "SR", average, split="average", scenes="validation", entropy_coef=float(coef)))
+            score.setdefault(float(coef), []).append(float(average.mean()))
+    chosen = max(score, key=lambda coef: (np.mean(score[coef]), -coef))   # ties: the smaller bonus
+    payload = _payload(s, bundle, "settings chosen on validation scans (not a table of the paper)", rows, [],
+                       timing)
+    payload.update(validation_scans={str(k): list(v) for k, v in held_out.items()},
+                   chosen={"entropy_coef": chosen}, tune=dataclasses.asdict(t))
+    return write_experiment(cfg["run"].get("results_name", "history_tune"), payload, out_dir)
+
+
+EXPERIMENTS = {"table1": table1, "table2": table2, "fig3": fig3, "tune": tune}

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from aodjax.agents import history
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
 from aodjax.sweep import seeds_of_slice
@@ -57,6 +59,32 @@ class DataSettings:
             raise ValueError("max_eval_tasks must be positive")
 
 
+def validation_scans(scan_names, split: int, count: int, seed: int = 0) -> tuple[str, ...]:
+    """`count` scans drawn (seeded) from split `split`'s training scans among `scan_names` (a bundle's):
+    the held-out validation scans settings are chosen on, never a test scan of the split (D4.6)."""
+    training = sorted(scan for scan in scan_names if scan not in SPLITS[split])
+    rng = np.random.default_rng([seed, split])
+    return tuple(sorted(rng.choice(training, size=count, replace=False).tolist()))
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    """[tune] of history_tune.toml: entropy_coef values tried, the methods trained on each, the number of
+    validation scans held out of each split's training scans and the seed of their draw."""
+    entropy_coefs: tuple[float, ...] = (0.0, 0.03, 0.1)
+    methods: tuple[str, ...] = ("RM", "Ours3")
+    validation_count: int = 2
+    validation_seed: int = 0
+
+    def __post_init__(self):
+        if not self.entropy_coefs or min(self.entropy_coefs) < 0:
+            raise ValueError(f"entropy_coefs must be non-negative values, not {self.entropy_coefs}")
+        if not set(self.methods) <= set(history.METHODS):
+            raise ValueError(f"methods must be among {', '.join(history.METHODS)}, not {self.methods}")
+        if not 1 <= self.validation_count <= 5:
+            raise ValueError(f"validation_count must lie in 1..5, not {self.validation_count}")
+
+
 @dataclasses.dataclass(frozen=True)
 class TableSettings:
     splits: tuple[int, ...] = (1, 2, 3)
@@ -82,7 +110,8 @@ class Settings:
 
 def read_settings(cfg: dict) -> Settings:
     where = cfg.get("_path", "config")
-    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "table", "departures", "_path"}, where)
+    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "table", "tune", "departures", "_path"},
+               where)
     agent = dict(cfg.get("agent", {}))
     if "method" in agent:
         raise ConfigError(f"{where}: [agent] method is set per row of the table ([table] methods)")
