@@ -4,7 +4,7 @@ A claim is one or more comparisons, each "method A minus method B on one metric,
 direction", read from a results file's rows (results/<experiment>.json, docs/results.md). Each
 comparison is a paired difference over the seeds (seed i of A against seed i of B; a deterministic
 method with one value is a constant), with the mean and half-width of its 95% Student-t interval
-(aodjax.results.mean_ci95 of the per-seed differences). The verdict (docs/decisions.md D6):
+(aodjax.results.paired_difference). The verdict (docs/decisions.md D6):
 
 - "reproduced": every comparison's interval excludes 0 on the paper's side;
 - "not reproduced": some comparison's interval includes 0, or excludes it on the other side;
@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from aodjax.results import mean_ci95
+from aodjax.results import paired_difference
 
 REPRODUCED, NOT_REPRODUCED, NOT_TESTABLE = "reproduced", "not reproduced", "not testable on this data"
 VERDICTS = (REPRODUCED, NOT_REPRODUCED, NOT_TESTABLE)
@@ -138,11 +138,11 @@ def paired_evidence(comparison: Comparison, docs: Mapping[str, dict]) -> Evidenc
         return Evidence(comparison, difference, 0.0, 1) if math.isfinite(difference) else "no value"
     if a.size != b.size and 1 not in (a.size, b.size):
         return f"{a.size} seeds against {b.size}: not paired"
-    differences = (a - b)[np.isfinite(a - b)]     # a constant side broadcasts over the other's seeds
-    if differences.size < 2:
-        return f"{differences.size} paired seed(s)"
-    mean, half = mean_ci95(differences)
-    return Evidence(comparison, mean, half, int(differences.size))
+    a, b = np.broadcast_arrays(a, b)              # a constant side stands against each of the other's seeds
+    mean, half, pairs = paired_difference(a, b)
+    if pairs < 2:
+        return f"{pairs} paired seed(s)"
+    return Evidence(comparison, mean, half, pairs)
 
 
 def judge(claim: Claim, docs: Mapping[str, dict]) -> Verdict:
