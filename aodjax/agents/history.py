@@ -490,8 +490,9 @@ def make_train(config: Config) -> Trainer:
         env = data["env"].replace(max_steps=jnp.asarray(config.episode_len, jnp.int32))
         batch, steps = config.batch_episodes, config.episode_len
         tasks = jax.random.randint(task_key, (batch,), 0, data["num_train"])     # uniform over the set
+        views, targets = data["train_view"][tasks], data["train_target"][tasks]
         obs, env_state = jax.vmap(aod.reset_to, (0, None, None, 0, 0))(
-            jax.random.split(reset_key, batch), env, train_env, data["train_view"][tasks], data["train_target"][tasks])
+            jax.random.split(reset_key, batch), env, train_env, views, targets)
         act = policy(state.params, data, greedy=False)
         run = lambda k, o, s: rollout(act, begin(state.params, data, steps, o.view), k, o, s,  # noqa: E731
                                       env, train_env, steps)

@@ -187,7 +187,8 @@ def _draw_task(key: jax.Array, params: EnvParams) -> jax.Array:
 def reset(key: jax.Array, params: EnvParams, config: EnvConfig) -> tuple[Obs, EnvState]:
     """Start a task drawn uniformly from params.task_view / task_target."""
     task = _draw_task(key, params)
-    return reset_to(jax.random.fold_in(key, 0), params, config, params.task_view[task], params.task_target[task])
+    view, target = params.task_view[task], params.task_target[task]
+    return reset_to(jax.random.fold_in(key, 0), params, config, view, target)
 
 
 def step(key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams, config: EnvConfig
