@@ -47,9 +47,10 @@ def load_config(path: str | Path) -> dict:
         raise ConfigError(f"{path}: [experiment] paper = {experiment['paper']!r}, expected one of {PAPERS}")
     run = cfg.setdefault("run", {})
     check_keys(run, RUN_KEYS, f"{path}: [run]")
-    seeds = run.setdefault("seeds", 10)
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError(f"{path}: [run] seeds = {seeds!r}, expected a positive integer")
+    for key, default, least in (("seeds", 10, 1), ("base_seed", 0, 0), ("checkpoint_every", 1, 1)):
+        value = run.setdefault(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ConfigError(f"{path}: [run] {key} = {value!r}, expected an integer >= {least}")
     cfg["_path"] = str(path)
     return cfg
 

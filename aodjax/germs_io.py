@@ -186,8 +186,13 @@ def read_germs(root: str | os.PathLike, arm: str, splits=SPLITS) -> dict[str, Tr
     train_path = root / pickle_name("train", arm)
     train_data = _load_tuple(train_path)                      # unpickled once, also when train is not asked
     train = _track_set(train_path, train_data, arm, obj2label=None)   # validates its obj2label
-    return {split: train if split == "train" else
+    sets = {split: train if split == "train" else
             read_germs_pickle(root / pickle_name(split, arm), arm, obj2label=train_data[4]) for split in splits}
+    for split, tracks in sets.items():
+        if tracks.beliefs.shape[-1] != train.beliefs.shape[-1]:
+            raise GermsFormatError(f"{root / pickle_name(split, arm)}: x: beliefs over {tracks.beliefs.shape[-1]} "
+                                   f"objects, {train_path.name} has {train.beliefs.shape[-1]}")
+    return sets
 
 
 def read_belief_files(root: str | os.PathLike) -> dict[str, dict[str, TrackSet]]:

@@ -19,6 +19,7 @@ global array sharded over the processes. Checkpointing is for one process.
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import math
 import re
@@ -32,6 +33,10 @@ import numpy as np
 from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
 RUN_AXIS = "runs"
+
+
+# True while `aodjax eval` runs a config (experiments.run): a sweep then tests a finished checkpoint, never trains.
+evaluate_only = contextvars.ContextVar("evaluate_only", default=False)
 
 
 class CheckpointMismatch(ValueError):
@@ -184,6 +189,9 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
         else:
             _check_like(manager.directory, stored_evaluations, trim(evaluations), "evaluations", done)
             evaluations = pad(stored_evaluations)
+    if evaluate_only.get() and done < num_chunks:
+        raise CheckpointMismatch(f"{checkpoint_dir}: no finished checkpoint to evaluate (chunk {done} of "
+                                 f"{num_chunks}); `aodjax train --resume` finishes the run")
     if on_chunk is not None:
         on_chunk(done, num_chunks)
 

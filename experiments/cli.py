@@ -107,12 +107,9 @@ def train(args) -> None:
 
 def evaluate(args) -> None:
     from experiments.run import run_config
-    from aodjax.config import load_config
     for config in args.configs:
-        name = load_config(config)["experiment"]["name"]
-        if not (Path(args.checkpoints) / name).is_dir():
-            raise FileNotFoundError(f"{config}: no checkpoints in {Path(args.checkpoints) / name}; run `aodjax train` first")
-        run_config(config, args.out, seeds=args.seeds, resume=True, checkpoint_root=args.checkpoints)
+        run_config(config, args.out, seeds=args.seeds, resume=True, evaluate_only=True,
+                   checkpoint_root=args.checkpoints)
 
 
 def merge(args) -> None:

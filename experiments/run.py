@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
+import shutil
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from aodjax import sweep
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
@@ -31,17 +35,25 @@ def experiment_configs(config_dir: str | Path = CONFIG_DIR) -> list[Path]:
 
 
 def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int | None = None,
-               slice_: tuple[int, int] | None = None, resume: bool = False,
+               slice_: tuple[int, int] | None = None, resume: bool = False, evaluate_only: bool = False,
                checkpoint_root: str | Path | None = "checkpoints") -> Path:
     """Run one experiment config; returns the results file it wrote.
 
     seeds overrides [run] seeds; slice_ = (i, n) runs the i-th of n seed blocks and writes
     results/<name>.slice-<i>-of-<n>.json for `merge_slices`; checkpoints go to
-    <checkpoint_root>/<name>[.slice-i-of-n]/<part> and resume=True continues from them."""
+    <checkpoint_root>/<name>[.slice-i-of-n]/<part> and resume=True continues from them, after checking that
+    they are of the same run (identity.json: run_identity); evaluate_only (`aodjax eval`) requires them.
+    The results file carries the run's identity as its "fingerprint"."""
     cfg = load_config(path)
     name = cfg["experiment"]["name"]
     if seeds is not None:
+        if seeds < 1:
+            raise ConfigError(f"--seeds {seeds}: expected a positive number of seeds")
         cfg["run"]["seeds"] = seeds
+    if slice_ is not None and slice_[1] > cfg["run"]["seeds"]:
+        raise ConfigError(f"--slice {slice_[0]}/{slice_[1]}: {cfg['run']['seeds']} seeds leave slice {slice_[0]} "
+                          f"without seeds; use at most {cfg['run']['seeds']} slices")
+    identity = run_identity(cfg)
     suffix = f".slice-{slice_[0]}-of-{slice_[1]}" if slice_ else ""
     cfg["run"]["slice"] = slice_
     cfg["run"]["resume"] = resume
@@ -53,10 +65,100 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
         raise ConfigError(f"{path}: [experiment] runner = {runner!r} is not one of "
                           f"{', '.join(sorted(experiments))}")
     Path(out_dir).mkdir(parents=True, exist_ok=True)
+    if checkpoint_root is not None:
+        _claim_checkpoints(Path(cfg["run"]["checkpoint_dir"]), identity, resume, evaluate_only)
     start = time.perf_counter()
-    written = experiments[runner](cfg, Path(out_dir))
+    token = sweep.evaluate_only.set(evaluate_only)
+    try:
+        written = Path(experiments[runner](cfg, Path(out_dir)))
+    finally:
+        sweep.evaluate_only.reset(token)
+    write_json_atomic(written, {**json.loads(written.read_text()), "fingerprint": identity})
     print(f"{name}: {time.perf_counter() - start:.1f} s -> {written}")
-    return Path(written)
+    return written
+
+
+IDENTITY_FILE = "identity.json"
+# Settings that change only how the trained networks are tested: `aodjax eval` may change them.
+TEST_ONLY_KEYS = {"budgets", "test_policy", "test_network", "eval_steps", "max_eval_tasks"}
+CODE_DIRS = ("aodjax", "experiments")
+
+
+def code_version() -> str:
+    """sha256 of the project's Python source (the agents, envs, sweep and runners) that makes the numbers."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for file in sorted(f for d in CODE_DIRS for f in (root / d).rglob("*.py") if "bench" not in f.parts):
+        digest.update(str(file.relative_to(root)).encode() + b"\0" + file.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _data_checksums(folder: Path) -> dict | None:
+    """The sha256 of every file a data folder's meta.json lists (an AVD bundle), else of its files (GERMS
+    belief pickles); None where the folder is not built yet (a runner may build it)."""
+    meta = folder / "meta.json"
+    if not meta.is_file():
+        return None
+    listed = json.loads(meta.read_text()).get("files")
+    if isinstance(listed, dict):
+        return {name: record.get("sha256") for name, record in sorted(listed.items())}
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(folder.iterdir())
+            if f.is_file() and not f.name.startswith(".")}
+
+
+def run_identity(cfg: dict) -> dict:
+    """What decides a run's numbers: the resolved config (seeds included, the slice and CLI state not:
+    the slices of one sweep share it), the checksums of the data it reads, the code version."""
+    config = {table: values for table, values in cfg.items() if table not in ("_path", "experiment")}
+    config["experiment"] = {k: cfg["experiment"][k] for k in ("name", "paper", "runner")}
+    data = {key: _data_checksums(Path(folder)) for key, folder in sorted(cfg.get("data", {}).items())
+            if key in ("bundle", "beliefs") and isinstance(folder, str)}
+    # The device count changes the float results of history's sweeps (measured: 1 and 2 XLA devices give
+    # other per_seed values), so it is part of what a results file depends on; a checkpoint resumes on any.
+    return json.loads(json.dumps({"config": config, "data": data, "code": code_version(),
+                                  "devices": jax.device_count()}, default=str))
+
+
+def _flatten(tree, prefix: str = "") -> dict:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    return {k: v for key, value in tree.items() for k, v in _flatten(value, f"{prefix}.{key}" if prefix else key).items()}
+
+
+def identity_difference(stored: dict, current: dict, ignore=frozenset()) -> str | None:
+    """The first setting where two run identities differ, in words (None: the same run)."""
+    old, new = _flatten(stored), _flatten(current)
+    for key in sorted(set(old) | set(new)):
+        if key.split(".")[-1] in ignore or key.startswith("data.") and (old.get(key) is None or new.get(key) is None):
+            continue
+        if old.get(key) != new.get(key):
+            what = {"code": "the code (aodjax, experiments)"}.get(key, key.replace("config.", "[", 1).replace(".", "] ", 1)
+                                                                  if key.startswith("config.") else key)
+            return f"{what}: {old.get(key, '(absent)')!r} in the checkpoint, {new.get(key, '(absent)')!r} now"
+    return None
+
+
+def _claim_checkpoints(folder: Path, identity: dict, resume: bool, evaluate_only: bool) -> None:
+    """A fresh run empties the folder and records its identity; --resume continues only the same run
+    (eval: the same training, test-only settings may differ) and says so when there is nothing to resume."""
+    stored_file = folder / IDENTITY_FILE
+    if resume and not folder.is_dir():
+        if evaluate_only:
+            raise FileNotFoundError(f"{folder}: no checkpoints to evaluate; run `aodjax train` first")
+        print(f"--resume: no checkpoint in {folder}; training from the start", flush=True)
+    elif resume:
+        if not stored_file.is_file():
+            raise ConfigError(f"{folder}: checkpoints without {IDENTITY_FILE} (an older aodjax): their run cannot "
+                              f"be checked; rerun without --resume")
+        stored = json.loads(stored_file.read_text())
+        differs = identity_difference(stored, identity, (TEST_ONLY_KEYS if evaluate_only else set()) | {"devices"})
+        if differs:
+            raise ConfigError(f"{folder}: --resume: the checkpoints are of another run ({differs}); rerun "
+                              f"without --resume")
+        return
+    if not resume and folder.exists():
+        shutil.rmtree(folder)   # a fresh run: earlier checkpoints of this experiment are stale
+    write_json_atomic(stored_file, identity)
 
 
 SLICE_NAME = re.compile(r"^(?P<name>.+)\.slice-(?P<index>\d+)-of-(?P<count>\d+)$")

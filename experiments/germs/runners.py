@@ -78,7 +78,7 @@ def accuracy_curves(cfg: dict) -> dict:
         checkpoints = run.get("checkpoint_dir")
         result = run_sweep(dql.make_train(config), data, [hparams], seeds, base_seed=run.get("base_seed", 0),
                            checkpoint_dir=None if checkpoints is None else Path(checkpoints) / arm,
-                           resume=run.get("resume", False),
+                           resume=run.get("resume", False), checkpoint_every=run["checkpoint_every"],
                            on_chunk=lambda done, total, arm=arm: print(f"\rGERMS DQL {arm} arm: chunk {done}/{total}",
                                                                        end="\n" if done == total else "", flush=True))
         timings[arm] = round(time.perf_counter() - start, 1)

@@ -96,7 +96,7 @@ def _cache_key(s: Settings, method: str, bundle) -> str:
                      for name in ("scores.npy", "graph.npz", bundle.meta.get("spatial"))]
     source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
     text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), s.seeds, s.base_seed,
-                       s.table.splits, method, bundle_hashes, source], sort_keys=True, default=str)
+                       s.table.splits, method, bundle_hashes, source, jax.device_count()], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -122,7 +122,7 @@ def run_method(s: Settings, splits: dict[int, SplitData], method: str, cfg: dict
     checkpoint = cfg["run"].get("checkpoint_dir")
     result = run_sweep(trainer, data["unknown"], settings, s.seeds, base_seed=s.base_seed,
                        checkpoint_dir=None if checkpoint is None else Path(checkpoint) / method,
-                       resume=bool(cfg["run"].get("resume")))
+                       resume=bool(cfg["run"].get("resume")), checkpoint_every=cfg["run"]["checkpoint_every"])
     evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
     hparams = stack_settings(settings, result.runs)
     scores = {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
