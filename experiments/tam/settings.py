@@ -102,7 +102,7 @@ def read_settings(cfg: dict):
     """The config's tables, checked; [sweep] may hold only the keys its runner uses (RUNNER_SWEEP_KEYS)."""
     path = cfg.get("_path", "config")
     sweep_keys, required = RUNNER_SWEEP_KEYS[cfg["experiment"]["runner"]]
-    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "_path"}, path)
+    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "departures", "_path"}, path)
     data = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
     check_keys(cfg.get("sweep", {}), sweep_keys, f"{path}: [sweep] ({cfg['experiment']['runner']} runner)")
     sweep = dataclass_from_table(SweepSettings, cfg.get("sweep"), f"{path}: [sweep]")
