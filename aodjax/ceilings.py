@@ -166,7 +166,7 @@ def gmes_policy(scores: jax.Array, test_policy: str):
 
 def test_metrics(policy, key: jax.Array, data: dqn.TamData, budgets: tuple[int, ...], num_groups: int) -> dict:
     """The Table 3 metrics (dqn.evaluation_metrics) of `policy` from every test task of data."""
-    steps = dqn.steps_to_end(policy, key, data.env, data.test_view, data.test_target, max(budgets))
+    steps = dqn.steps_to_end(policy, key, data.env, dqn.Config().env, data.test_view, data.test_target, max(budgets))
     return dqn.evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
 
 

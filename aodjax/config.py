@@ -18,17 +18,30 @@ from aodjax.textfile import read_text
 
 PAPERS = ("TAM", "history", "GERMS")
 EXPERIMENT_KEYS = {"name", "paper", "reproduces", "runner", "description"}
-RUN_KEYS = {"seeds", "base_seed", "checkpoint_every"}
 
 
 class ConfigError(ValueError):
     """A config file that cannot be run; the message is one line naming file, table and key."""
 
 
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """[run]: the seeds 0..seeds-1 of every sweep, the base of their keys, and the chunks between checkpoints."""
+    seeds: int = 10
+    base_seed: int = 0
+    checkpoint_every: int = 1
+
+    def __post_init__(self):
+        for key, least in (("seeds", 1), ("base_seed", 0), ("checkpoint_every", 1)):
+            if getattr(self, key) < least:
+                raise ValueError(f"{key} = {getattr(self, key)!r}, expected an integer >= {least}")
+
+
 def load_config(path: str | Path) -> dict:
     """Read and check the common part of an experiment config; returns the whole table tree.
 
-    The dict gains `"_path"` (the file), so runners can name it in their own errors."""
+    The dict gains `"_path"` (the file), so runners can name it in their own errors; its "run" is the
+    checked RunSettings."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such config file")
@@ -45,12 +58,7 @@ def load_config(path: str | Path) -> dict:
             raise ConfigError(f"{path}: [experiment] {key} must be a non-empty string")
     if experiment["paper"] not in PAPERS:
         raise ConfigError(f"{path}: [experiment] paper = {experiment['paper']!r}, expected one of {PAPERS}")
-    run = cfg.setdefault("run", {})
-    check_keys(run, RUN_KEYS, f"{path}: [run]")
-    for key, default, least in (("seeds", 10, 1), ("base_seed", 0, 0), ("checkpoint_every", 1, 1)):
-        value = run.setdefault(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or value < least:
-            raise ConfigError(f"{path}: [run] {key} = {value!r}, expected an integer >= {least}")
+    cfg["run"] = dataclass_from_table(RunSettings, cfg.get("run"), f"{path}: [run]")
     cfg["_path"] = str(path)
     return cfg
 

@@ -75,9 +75,10 @@ def plan_runs(num_settings: int, seeds: list[int]) -> list[Run]:
     return [Run(setting, seed) for setting in range(num_settings) for seed in seeds]
 
 
-def run_keys(base_seed: int, runs: list[Run]) -> jax.Array:
+def run_keys(base_seed: int, seeds: list[int]) -> jax.Array:
+    """The key of each seed's run: fold_in(key(base_seed), seed). Every draw of a seed starts here."""
     base = jax.random.key(base_seed)
-    return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.asarray([r.seed for r in runs]))
+    return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.asarray(seeds))
 
 
 def stack_settings(settings: list[Any], runs: list[Run]):
@@ -150,7 +151,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     padded_runs = runs + [runs[-1]] * (padded - len(runs))
     per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
     replicated = NamedSharding(mesh, PartitionSpec())
-    keys = _put(run_keys(base_seed, padded_runs), per_run)
+    keys = _put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
     hparams = _put(stack_settings(settings, padded_runs), per_run)
     data = _put(data, replicated)
 

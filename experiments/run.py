@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import re
@@ -16,13 +17,14 @@ from aodjax import sweep
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
+from experiments.context import RunContext
 from experiments.germs.runners import EXPERIMENTS as GERMS_EXPERIMENTS
 from experiments.history.runners import EXPERIMENTS as HISTORY_EXPERIMENTS
 from experiments.tam.ceilings import tam_ceilings
 from experiments.tam.runners import EXPERIMENTS as TAM_EXPERIMENTS
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-# [experiment] paper -> {[experiment] runner -> function(cfg, out_dir) -> results file}, in train-all order
+# [experiment] paper -> {[experiment] runner -> function(cfg, run: RunContext) -> results file}, in train-all order
 RUNNERS = {"TAM": {**TAM_EXPERIMENTS, "ceilings": tam_ceilings}, "history": HISTORY_EXPERIMENTS,
            "GERMS": GERMS_EXPERIMENTS}
 
@@ -46,19 +48,18 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     The results file carries the run's identity as its "fingerprint"."""
     cfg = load_config(path)
     name = cfg["experiment"]["name"]
+    settings = cfg.pop("run")
     if seeds is not None:
         if seeds < 1:
             raise ConfigError(f"--seeds {seeds}: expected a positive number of seeds")
-        cfg["run"]["seeds"] = seeds
-    if slice_ is not None and slice_[1] > cfg["run"]["seeds"]:
-        raise ConfigError(f"--slice {slice_[0]}/{slice_[1]}: {cfg['run']['seeds']} seeds leave slice {slice_[0]} "
-                          f"without seeds; use at most {cfg['run']['seeds']} slices")
-    identity = run_identity(cfg)
+        settings = dataclasses.replace(settings, seeds=seeds)
+    if slice_ is not None and slice_[1] > settings.seeds:
+        raise ConfigError(f"--slice {slice_[0]}/{slice_[1]}: {settings.seeds} seeds leave slice {slice_[0]} "
+                          f"without seeds; use at most {settings.seeds} slices")
+    identity = run_identity({**cfg, "run": dataclasses.asdict(settings)})
     suffix = f".slice-{slice_[0]}-of-{slice_[1]}" if slice_ else ""
-    cfg["run"]["slice"] = slice_
-    cfg["run"]["resume"] = resume
-    cfg["run"]["checkpoint_dir"] = None if checkpoint_root is None else str(Path(checkpoint_root) / f"{name}{suffix}")
-    cfg["run"]["results_name"] = name + suffix
+    run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume,
+                     None if checkpoint_root is None else Path(checkpoint_root) / f"{name}{suffix}")
     experiments = RUNNERS[cfg["experiment"]["paper"]]
     runner = cfg["experiment"]["runner"]
     if runner not in experiments:
@@ -66,11 +67,11 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
                           f"{', '.join(sorted(experiments))}")
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     if checkpoint_root is not None:
-        _claim_checkpoints(Path(cfg["run"]["checkpoint_dir"]), identity, resume, evaluate_only)
+        _claim_checkpoints(run.checkpoint_dir, identity, resume, evaluate_only)
     start = time.perf_counter()
     token = sweep.evaluate_only.set(evaluate_only)
     try:
-        written = Path(experiments[runner](cfg, Path(out_dir)))
+        written = Path(experiments[runner](cfg, run))
     finally:
         sweep.evaluate_only.reset(token)
     write_json_atomic(written, {**json.loads(written.read_text()), "fingerprint": identity})

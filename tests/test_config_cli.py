@@ -37,7 +37,7 @@ GOOD = '[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "table3"\n[run]\nsee
 
 def test_good_config_and_dataclass_tables(tmp_path):
     cfg = load_config(write(tmp_path, GOOD))
-    assert cfg["run"]["seeds"] == 3
+    assert cfg["run"].seeds == 3 and cfg["run"].base_seed == 0
     agent = dataclass_from_table(ToyConfig, {**cfg["agent"], "scans": ["a", "b"]}, "exp.toml: [agent]")
     assert agent == ToyConfig(hidden=8, scans=("a", "b"))
 
@@ -45,7 +45,7 @@ def test_good_config_and_dataclass_tables(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\ncolour = 1\n', r"\[experiment\]: unknown key 'colour'"),
     ('[experiment]\nname = "toy"\npaper = "DQN"\nrunner = "x"\n', r"paper = 'DQN'"),
-    ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\n[run]\nseeds = 0\n', r"\[run\] seeds = 0"),
+    ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\n[run]\nseeds = 0\n', r"\[run\]: seeds = 0, expected a positive integer"),
     ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "x"\n[run]\nsed = 1\n', r"unknown key 'sed'"),
     ('[experiment\nname = "toy"', r"not valid TOML"),
     ('name = "toy"\n', r"missing \[experiment\]"),

@@ -15,6 +15,7 @@ from aodjax.config import ConfigError, load_config
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import row, write_experiment
+from experiments.context import RunContext
 from experiments.history import report as history_report
 from experiments.history import runners as history_runners
 from experiments.history.settings import read_settings
@@ -447,16 +448,17 @@ def test_results_cache_key_follows_the_sweep_and_trainer_sources(tmp_path, monke
     import types
     names = {path.name for path in history_runners.RESULT_SOURCES}
     assert {"history.py", "aod.py", "baselines.py", "sweep.py", "trainer.py"} <= names
-    s = read_settings(load_config("experiments/configs/history_table1.toml"))
+    cfg = load_config("experiments/configs/history_table1.toml")
+    s, run = read_settings(cfg), RunContext(cfg["run"], tmp_path, "history_table1")
     bundle = types.SimpleNamespace(meta={"files": {}, "spatial": None})
     sources = [tmp_path / "a.py", tmp_path / "b.py"]
     for path in sources:
         path.write_text("x = 1\n")
     monkeypatch.setattr(history_runners, "RESULT_SOURCES", tuple(sources))
-    before = history_runners._cache_key(s, "Ours3", bundle)
-    assert history_runners._cache_key(s, "Ours3", bundle) == before
+    before = history_runners._cache_key(s, run, "Ours3", bundle)
+    assert history_runners._cache_key(s, run, "Ours3", bundle) == before
     sources[1].write_text("x = 2\n")
-    assert history_runners._cache_key(s, "Ours3", bundle) != before
+    assert history_runners._cache_key(s, run, "Ours3", bundle) != before
 
 
 def test_table2_report_puts_score_given_success_beside_the_paper(tmp_path):

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from aodjax.agents import dqn
+from aodjax.config import RunSettings
 from aodjax.results import row
+from experiments.context import RunContext
 from experiments.tam.report import paired_difference_lines
 from experiments.tam.runners import cached_sweep, paired_difference_rows
 from experiments.tam.settings import DataSettings
@@ -21,8 +23,9 @@ def sweep(tmp_path, num_chunks, evaluate_every):
     data, _, _ = probe("chain")
     settings = [dqn.hparams_for(m) for m in ("DQN", "TAM")]
     bundle = types.SimpleNamespace(meta={"files": {"graph.npz": {"sha256": "abc"}}})
-    return cached_sweep({"run": {"seeds": 2}}, dqn.Config(num_chunks=num_chunks, **CONFIG), data, settings,
-                        "probe", evaluate_every, DataSettings(), bundle, tmp_path)
+    run = RunContext(RunSettings(seeds=2), tmp_path, "probe")
+    return cached_sweep(run, dqn.Config(num_chunks=num_chunks, **CONFIG), data, settings, "probe", evaluate_every,
+                        DataSettings(), bundle)
 
 
 def test_a_shorter_run_reads_the_cached_prefix_of_a_longer_one(tmp_path):

@@ -76,8 +76,6 @@ from aodjax.trainer import Trainer
 
 MEMORY_NONE, MEMORY_LITERAL, MEMORY_PER_STATE = 0, 1, 2
 READINGS = {"literal": MEMORY_LITERAL, "per_state": MEMORY_PER_STATE}
-ENV_CONFIG = aod.EnvConfig(reward="tam", max_visited=1)  # Eq. 8 reward, impossible move = stay with -1, no
-# replacement; TAM has no revisit rule, so the ring of visited views is one slot (unused)
 
 METHODS = {
     "DQN": dict(double=False, dueling=False, action_memory=MEMORY_NONE),
@@ -125,6 +123,12 @@ class Config:
         if self.test_network not in TEST_NETWORKS:
             raise ValueError(f"test_network {self.test_network!r}, expected one of {', '.join(TEST_NETWORKS)}")
 
+    @property
+    def env(self) -> aod.EnvConfig:
+        """The env's static settings: Eq. 8 reward, an impossible move stays with -1 (no replacement); TAM has
+        no revisit rule, so the ring of visited views is one slot (unused)."""
+        return aod.EnvConfig(reward="tam", max_visited=1)
+
 
 @struct.dataclass
 class HParams:
@@ -139,6 +143,22 @@ class HParams:
     action_memory: Any = MEMORY_NONE  # MEMORY_NONE (RTA and the baselines), MEMORY_LITERAL, MEMORY_PER_STATE
     end_reward: Any = 1.0             # reward of the move that reaches the end state (end_state_reward);
     # 1.0 = Eq. 8 as printed
+
+
+SHARED_HPARAMS = {"lr": (0.0, None), "gamma": (0.0, 1.0), "epsilon": (0.0, 1.0), "oda": (0.0, 1.0),
+                  "test_oda": (0.0, 1.0)}   # the scalars a config sets (the method sets the rest): lr > 0, others in [0, 1]
+
+
+def check_hparams(hparams: HParams) -> HParams:
+    """ValueError naming the first shared scalar that is not a number in its range (SHARED_HPARAMS). A
+    function, not __post_init__: jit and vmap rebuild HParams from tracers, which cannot be compared."""
+    for key, (low, high) in SHARED_HPARAMS.items():
+        value = getattr(hparams, key)
+        if not isinstance(value, (int, float, np.floating)) or isinstance(value, bool):
+            raise ValueError(f"{key} = {value!r} is not a number")
+        if not (value > low if high is None else low <= value <= high):
+            raise ValueError(f"{key} = {value!r} is out of range ({'> 0' if high is None else f'[{low:g}, {high:g}]'})")
+    return hparams
 
 
 def hparams_for(method: str, **overrides) -> HParams:
@@ -420,7 +440,7 @@ def interact(state: TrainState, hparams: HParams, data: TamData, config: Config)
     state = state.replace(env_steps=env_steps)
     action = select_action(k_action, state, hparams, data, config)                   # lines 11-18
     obs, env_state, reward, terminated, truncated, info = aod.auto_reset(            # lines 19-29
-        k_env, state.env_state, action, training_env(hparams, data), ENV_CONFIG)
+        k_env, state.env_state, action, training_env(hparams, data), config.env)
     after = info["final_obs"]                                                        # s_{t+1}
     reward = end_state_reward(reward, terminated, hparams.end_reward)
     transition = Transition(view=state.obs.view, box=state.obs.box, action=action, reward=reward,
@@ -463,7 +483,7 @@ def make_train(config: Config = Config()) -> Trainer:
         """Line 1-2 (networks, N_s = 0), then N_s = 1..learning_starts: steps that only fill the memory."""
         k_params, k_env, key = jax.random.split(key, 3)
         params = init_network(k_params, data.features.shape[-1], config.hidden)
-        obs, env_state = aod.reset(k_env, training_env(hparams, data), ENV_CONFIG)
+        obs, env_state = aod.reset(k_env, training_env(hparams, data), config.env)
         state = TrainState(params=params, target_params=params,
                            target_embedded=embed_views(params, data.features), opt_state=OPTIMIZER.init(params),
                            replay=replay_init(config.memory_size), env_state=env_state, obs=obs,
@@ -491,7 +511,7 @@ def make_train(config: Config = Config()) -> Trainer:
 
         key = jax.random.fold_in(state.key, 0x7e57)
         test_env = data.env.replace(oda=jnp.asarray(hparams.test_oda, jnp.float32))
-        steps = steps_to_end(greedy, key, test_env, data.test_view, data.test_target, max(config.budgets))
+        steps = steps_to_end(greedy, key, test_env, config.env, data.test_view, data.test_target, max(config.budgets))
         return evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups, config.budgets)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
@@ -505,20 +525,21 @@ def test_move(q: jax.Array, obs: aod.Obs, test_policy: str) -> jax.Array:
     return jnp.argmax(q)
 
 
-def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, views, targets, budget: int) -> jax.Array:
+def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, env_config: aod.EnvConfig, views, targets,
+                 budget: int) -> jax.Array:
     """Moves each task (views[m], targets[m]) needs to reach its end state under policy(key, obs, target)
     -> move, int32 [M]; budget + 1 where the end state is not reached within `budget` moves."""
     env_params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
 
     def run_task(task_key, view, target):
         reset_key, walk_key = jax.random.split(task_key)
-        obs, env_state = aod.reset_to(reset_key, env_params, ENV_CONFIG, view, target)
+        obs, env_state = aod.reset_to(reset_key, env_params, env_config, view, target)
 
         def move(carry, step_key):
             obs, env_state, steps, arrived = carry
             policy_key, env_key = jax.random.split(step_key)
             action = policy(policy_key, obs, target)
-            obs, env_state, _, terminated, _, _ = aod.step(env_key, env_state, action, env_params, ENV_CONFIG)
+            obs, env_state, _, terminated, _, _ = aod.step(env_key, env_state, action, env_params, env_config)
             return (obs, env_state, steps + ~arrived, arrived | terminated), None
 
         start = (obs, env_state, jnp.zeros((), jnp.int32), jnp.zeros((), bool))

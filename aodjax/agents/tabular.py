@@ -1,7 +1,7 @@
 """Tabular Q-learning over (view, target) on the TAM task: can its reward and end states be learnt at all?
 
 The check of the TAM ceilings (aodjax/ceilings.py) that needs no function approximation: one Q-value per
-(view, target, move), Watkins' Q-learning in the same environment as TAM (aodjax.agents.dqn.ENV_CONFIG:
+(view, target, move), Watkins' Q-learning in the same environment as TAM (aodjax.agents.dqn.Config.env:
 Eq. 8 reward, the GMES end state terminates, an impossible move stays with -1), `num_envs` environments
 stepping side by side (vmapped auto_reset), every step one epsilon-greedy move in each and one update per
 transition:
@@ -49,6 +49,11 @@ class Config:
         if self.test_policy not in dqn.TEST_POLICIES:
             raise ValueError(f"test_policy {self.test_policy!r}, expected one of {', '.join(dqn.TEST_POLICIES)}")
 
+    @property
+    def env(self) -> aod.EnvConfig:
+        """TAM's environment settings (dqn.Config.env)."""
+        return dqn.Config().env
+
 
 @struct.dataclass
 class HParams:
@@ -79,7 +84,7 @@ def make_train(config: Config = Config()) -> Trainer:
         k_env, key = jax.random.split(key)
         num_views, num_targets = data.env.visible.shape
         obs, env_state = jax.vmap(aod.reset, in_axes=(0, None, None))(
-            jax.random.split(k_env, config.num_envs), data.env, dqn.ENV_CONFIG)
+            jax.random.split(k_env, config.num_envs), data.env, config.env)
         return TrainState(q=jnp.zeros((num_views, num_targets, NUM_MOVES), jnp.float32), env_state=env_state,
                           obs=obs, key=key)
 
@@ -90,7 +95,7 @@ def make_train(config: Config = Config()) -> Trainer:
         action = jnp.where(explore, jax.random.randint(k_random, view.shape, 0, NUM_MOVES),
                            jnp.argmax(state.q[view, target], -1)).astype(jnp.int32)
         obs, env_state, reward, terminated, _, info = jax.vmap(aod.auto_reset, in_axes=(0, 0, 0, None, None))(
-            jax.random.split(k_env, config.num_envs), state.env_state, action, data.env, dqn.ENV_CONFIG)
+            jax.random.split(k_env, config.num_envs), state.env_state, action, data.env, config.env)
         reward = dqn.end_state_reward(reward, terminated, hparams.end_reward)
         after = info["final_obs"].view
         target_value = reward + hparams.gamma * (1.0 - terminated) * state.q[after, target].max(-1)
@@ -103,8 +108,8 @@ def make_train(config: Config = Config()) -> Trainer:
 
     def evaluate(state: TrainState, hparams: HParams, data: dqn.TamData) -> dict:
         policy = lambda key, obs, target: dqn.test_move(state.q[obs.view, target], obs, config.test_policy)  # noqa: E731
-        steps = dqn.steps_to_end(policy, jax.random.fold_in(state.key, 0x7e57), data.env, data.test_view,
-                                 data.test_target, max(config.budgets))
+        steps = dqn.steps_to_end(policy, jax.random.fold_in(state.key, 0x7e57), data.env, config.env,
+                                 data.test_view, data.test_target, max(config.budgets))
         return dqn.evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups,
                                       config.budgets)
 

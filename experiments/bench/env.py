@@ -5,7 +5,7 @@ share of the work: the machine's cores are the reference's too. Ratios are per w
 total work and per CPU second (process CPU time of both sides), medians of rounds of the reference pool and
 the JAX calls timed back to back.
 (a) env steps per second: jit(vmap(auto_reset)) over 1024 parallel envs with random moves drawn in JAX,
-    in the TAM agents' configuration (aodjax.agents.dqn.ENV_CONFIG)
+    in the TAM agents' configuration (aodjax.agents.dqn.Config.env)
     (a lax.scan of STEPS_PER_CALL steps per call; the moves and per-env keys of a call drawn up front in
     two batched calls; each step's observation and reward consumed), on one and on two XLA CPU devices
     (each in its own subprocess, JAX_NUM_CPU_DEVICES=1 / 2; with two, the env batch is split over a
@@ -260,7 +260,8 @@ def env_rollout(graph: ViewGraph, num_envs: int, steps_per_call: int):
     import jax.numpy as jnp
     from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
-    from aodjax.agents.dqn import ENV_CONFIG as config   # the TAM agents' env (reward "tam", no revisit ring)
+    from aodjax.agents.dqn import Config
+    config = Config().env           # the TAM agents' env (reward "tam", no revisit ring)
     from aodjax.envs.aod import auto_reset, make_env_params, reset
 
     params = make_env_params(graph, max_steps=MAX_STEPS)
@@ -442,7 +443,7 @@ def main(quick: bool = False) -> dict:
                  f"plain Python walk over the annotations dict (moves by random; TAM reward, end state, box and "
                  f"move mask of the new view, a new task at the end of an episode), {processes} processes (one "
                  "per core) walking at once; ours: aodjax.envs.aod.auto_reset under jit(vmap) over num_envs "
-                 "envs, the TAM agents' config (aodjax.agents.dqn.ENV_CONFIG), steps_per_call steps per jitted "
+                 "envs, the TAM agents' config (aodjax.agents.dqn.Config.env), steps_per_call steps per jitted "
                  "lax.scan with the moves and per-env keys of the call drawn up front, observation and reward "
                  "consumed each step, compile excluded; ours on two XLA CPU devices (one_device: on one); "
                  "ratio = median over rounds of a pool round and JAX calls timed back to back", 30.0,

@@ -15,7 +15,7 @@ from aodjax.agents import dql, germs_baselines
 from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.envs import germs
 from aodjax.results import row, write_experiment
-from aodjax.sweep import run_sweep, seeds_of_slice
+from experiments.context import RunContext
 from experiments.germs.report import plot_fig7
 from experiments.germs.settings import (METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, TRAINING_METRICS, DataSettings,
                                         Table2Settings)
@@ -54,7 +54,7 @@ def steps_to_reach(curve: np.ndarray, threshold: float) -> float:
 _CURVES: dict[str, dict] = {}
 
 
-def accuracy_curves(cfg: dict) -> dict:
+def accuracy_curves(cfg: dict, run: RunContext) -> dict:
     """Per arm and method, test accuracy [seeds, steps + 1]; cached so that Fig. 7 and Table 2 share one run."""
     path = cfg["_path"]
     data_settings = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
@@ -64,10 +64,9 @@ def accuracy_curves(cfg: dict) -> dict:
         dql.check_hparams(hparams)
     except ValueError as e:
         raise ConfigError(f"{path}: [hparams]: {e}") from None
-    run = cfg["run"]
-    seeds = seeds_of_slice(run["seeds"], run.get("slice"))
+    seeds = run.seeds
     cache_key = json.dumps([dataclasses.asdict(data_settings), dataclasses.asdict(config),
-                            dataclasses.asdict(hparams), seeds, run.get("base_seed", 0)], sort_keys=True)
+                            dataclasses.asdict(hparams), seeds, run.settings.base_seed], sort_keys=True)
     if cache_key in _CURVES:
         return _CURVES[cache_key]
     curves, distinct, all_frames, datasets, timings, cpu_timings, training = {}, {}, {}, {}, {}, {}, {}
@@ -75,16 +74,10 @@ def accuracy_curves(cfg: dict) -> dict:
         train_set, test_set, datasets[arm] = load_data(data_settings, arm, f"{path}: [data]")
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
         start, cpu_start = time.perf_counter(), time.process_time()
-        checkpoints = run.get("checkpoint_dir")
-        result = run_sweep(dql.make_train(config), data, [hparams], seeds, base_seed=run.get("base_seed", 0),
-                           checkpoint_dir=None if checkpoints is None else Path(checkpoints) / arm,
-                           resume=run.get("resume", False), checkpoint_every=run["checkpoint_every"],
-                           on_chunk=lambda done, total, arm=arm: print(f"\rGERMS DQL {arm} arm: chunk {done}/{total}",
-                                                                       end="\n" if done == total else "", flush=True))
+        result = run.sweep(dql.make_train(config), data, [hparams], arm, f"GERMS DQL {arm} arm")
         timings[arm] = round(time.perf_counter() - start, 1)
         cpu_timings[arm] = round(time.process_time() - cpu_start, 1)
-        random_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(run.get("base_seed", 0) + 1), s))(
-            np.asarray(seeds))
+        random_keys = run.keys(offset=1)        # the floors' draws, independent of DQL's
         # the test tracks are an argument, not a closed-over constant XLA would fold into the program
         random, random_new = (jax.jit(jax.vmap(
             lambda k, test, revisits=revisits: germs_baselines.random_curves(k, test, config.env, config.eval_steps,
@@ -110,54 +103,54 @@ def accuracy_curves(cfg: dict) -> dict:
     return _CURVES[cache_key]
 
 
-def training_rows(run: dict) -> list[dict]:
+def training_rows(curves: dict) -> list[dict]:
     """DQL's training loss and training accuracy (fused prediction right, over the moves of the chunk's
     games) per arm and chunk, over seeds; `iterations` = minibatches done at the chunk's end."""
-    per_chunk = run["config"].iterations // run["config"].num_chunks
+    per_chunk = curves["config"].iterations // curves["config"].num_chunks
     return [{**row("DQL", metric, values[:, c], arm=arm, chunk=c + 1), "iterations": (c + 1) * per_chunk}
-            for arm, metrics in run["training"].items() for metric, values in metrics.items()
+            for arm, metrics in curves["training"].items() for metric, values in metrics.items()
             for c in range(values.shape[1])]
 
 
-def _payload(cfg: dict, run: dict, reproduces: str, rows: list, published: list) -> dict:
-    arms = run["data"].arms
-    dataset = {"name": run["datasets"][arms[0]]["name"], "synthetic": run["datasets"][arms[0]]["synthetic"],
-               "beliefs": run["data"].beliefs, "arms": list(arms),
-               "summary": run["datasets"][arms[0]]["summary"],
-               "single_frame_accuracy": run["datasets"][arms[0]]["single_frame_accuracy"]}
+def _payload(cfg: dict, curves: dict, reproduces: str, rows: list, published: list) -> dict:
+    arms = curves["data"].arms
+    dataset = {"name": curves["datasets"][arms[0]]["name"], "synthetic": curves["datasets"][arms[0]]["synthetic"],
+               "beliefs": curves["data"].beliefs, "arms": list(arms),
+               "summary": curves["datasets"][arms[0]]["summary"],
+               "single_frame_accuracy": curves["datasets"][arms[0]]["single_frame_accuracy"]}
     return {"paper": "GERMS", "reproduces": reproduces, "dataset": dataset,
-            "backbone": run["datasets"][arms[0]]["backbone"], "seeds": len(run["seeds"]),
-            "config": {"dql": dataclasses.asdict(run["config"]),
-                       "hparams": {k: float(v) for k, v in dataclasses.asdict(run["hparams"]).items()},
-                       "range_rule": run["config"].range_rule, "reward": run["config"].reward},
-            "train_seconds_per_arm": run["train_seconds"], "train_cpu_seconds_per_arm": run["train_cpu_seconds"],
-            "devices": run["devices"], "all_frames_accuracy": run["all_frames_accuracy"],
-            "eval_steps": run["config"].eval_steps, "departures": dict(cfg.get("departures", {})),
-            "rows": rows + training_rows(run), "published": published}
+            "backbone": curves["datasets"][arms[0]]["backbone"], "seeds": len(curves["seeds"]),
+            "config": {"dql": dataclasses.asdict(curves["config"]),
+                       "hparams": {k: float(v) for k, v in dataclasses.asdict(curves["hparams"]).items()},
+                       "range_rule": curves["config"].range_rule, "reward": curves["config"].reward},
+            "train_seconds_per_arm": curves["train_seconds"], "train_cpu_seconds_per_arm": curves["train_cpu_seconds"],
+            "devices": curves["devices"], "all_frames_accuracy": curves["all_frames_accuracy"],
+            "eval_steps": curves["config"].eval_steps, "departures": dict(cfg.get("departures", {})),
+            "rows": rows + training_rows(curves), "published": published}
 
 
-def fig7(cfg: dict, out_dir: Path) -> Path:
+def fig7(cfg: dict, run: RunContext) -> Path:
     """Fig. 7: accuracy against the number of steps (0..30), per arm, DQL vs Random vs Sequential, + PNG."""
-    run = accuracy_curves(cfg)
+    curves = accuracy_curves(cfg, run)
     rows = []
-    for arm, by_method in run["curves"].items():
+    for arm, by_method in curves["curves"].items():
         for method in METHODS:
             for step in range(by_method[method].shape[1]):
                 rows.append(row(method, "accuracy", by_method[method][:, step], arm=arm, step=step))
-                rows.append(row(method, "distinct_frames", run["distinct_frames"][arm][method][:, step],
+                rows.append(row(method, "distinct_frames", curves["distinct_frames"][arm][method][:, step],
                                 arm=arm, step=step))
-    name = cfg["run"].get("results_name", cfg["experiment"]["name"])
+    name = run.results_name
     reproduces = cfg["experiment"].get("reproduces", "Fig. 7")
-    plot_fig7(run, out_dir / f"{name}.png", reproduces)
-    return write_experiment(name, _payload(cfg, run, reproduces, rows, []), out_dir)
+    plot_fig7(curves, run.out_dir / f"{name}.png", reproduces)
+    return write_experiment(name, _payload(cfg, curves, reproduces, rows, []), run.out_dir)
 
 
-def table2(cfg: dict, out_dir: Path) -> Path:
+def table2(cfg: dict, run: RunContext) -> Path:
     """Table 2: steps to reach fixed accuracies, and fixed fractions of each arm's best mean accuracy."""
-    run = accuracy_curves(cfg)
+    curves = accuracy_curves(cfg, run)
     settings = dataclass_from_table(Table2Settings, cfg.get("table2"), f"{cfg['_path']}: [table2]")
     rows = []
-    for arm, by_method in run["curves"].items():
+    for arm, by_method in curves["curves"].items():
         best = max(float(by_method[m].mean(0).max()) for m in METHODS)
         targets = [("accuracy", t, t) for t in settings.thresholds] + \
                   [("fraction_of_best", f, f * best) for f in settings.fractions]
@@ -171,8 +164,8 @@ def table2(cfg: dict, out_dir: Path) -> Path:
     published = [{"method": method, "arm": arm, "metric": "steps_to_accuracy", "target": "accuracy",
                   "level": level, "value": value, "dataset": "GERMS (real)"}
                  for (arm, method), values in PAPER_TABLE2.items() for level, value in zip(PAPER_THRESHOLDS, values)]
-    name = cfg["run"].get("results_name", cfg["experiment"]["name"])
-    return write_experiment(name, _payload(cfg, run, "Table 2", rows, published), out_dir)
+    name = run.results_name
+    return write_experiment(name, _payload(cfg, curves, "Table 2", rows, published), run.out_dir)
 
 
 EXPERIMENTS = {"fig7": fig7, "table2": table2}

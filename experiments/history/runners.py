@@ -22,7 +22,8 @@ from aodjax.bundle import load_avd_bundle
 from aodjax.config import dataclass_from_table
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
-from aodjax.sweep import run_sweep, stack_settings
+from aodjax.sweep import stack_settings
+from experiments.context import RunContext
 from experiments.history import settings as history_settings
 from experiments.history.report import plot_fig3
 from experiments.history.settings import (METHODS, PUBLISHED_TABLE1, PUBLISHED_TABLE2, SPLITS, SUCCESS_SCORE,
@@ -38,38 +39,50 @@ RESULT_SOURCES = tuple(Path(module.__file__) for module in (history, aod, baseli
 
 
 # ---------------------------------------------------------------------------------- data
+@dataclasses.dataclass(frozen=True)
+class EvalTasks:
+    """A fixed random subset of a split's tasks of one scene kind, for the test episodes."""
+    views: np.ndarray           # int32 [M]: start views
+    targets: np.ndarray         # int32 [M]: target instances
+    scan: np.ndarray            # str [M]: the scan of each start view
+    optimal: np.ndarray         # int [M]: the oracle's fewest moves to a good view, -1 where none
+
+
+@dataclasses.dataclass(frozen=True)
 class SplitData:
     """A bundle's arrays for one split: env params over the training tasks, pooled maps and the training
-    scans' views (they standardise the maps), and the known- and unknown-scene evaluation tasks with
-    their scans and oracle distances."""
-
-    def __init__(self, bundle, maps: np.ndarray, split: int, data: DataSettings, validation=()):
-        """validation: scans held out of the split's training scans; given, they take the test scans'
-        place as the "unknown" scenes, and the split's test scans are in neither set (tuning)."""
-        graph, scores = bundle.graph, bundle.scores
-        test_scans = tuple(validation) or SPLITS[split]
-        train_scans = [s for s in graph.scan_names if s not in test_scans and s not in SPLITS[split]]
-        train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
-        self.env = aod.make_env_params(graph, scores, tasks=train_tasks, success_score=SUCCESS_SCORE)
-        self.maps = maps
-        self.train_views = np.flatnonzero(np.isin(graph.scan_of_view,
-                                                  [graph.scan_names.index(s) for s in train_scans]))
-        distance = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)     # [N, K] BFS moves
-        rng = np.random.default_rng(split)
-        self.tasks = {}
-        for scenes, tasks in (("known", train_tasks), ("unknown", history.aod_tasks(graph, scores, test_scans,
-                                                                                     SUCCESS_SCORE))):
-            pick = np.sort(rng.permutation(tasks[0].size)[:data.max_eval_tasks])
-            views, targets = tasks[0][pick], tasks[1][pick]
-            self.tasks[scenes] = {"views": views, "targets": targets,
-                                  "scan": np.asarray(graph.scan_names)[graph.scan_of_view[views]],
-                                  "optimal": distance[views, targets]}
+    scans' views (they standardise the maps), and the known- and unknown-scene evaluation tasks."""
+    env: aod.EnvParams
+    maps: np.ndarray
+    train_views: np.ndarray
+    tasks: dict[str, EvalTasks]     # "known" (training scans), "unknown" (test scans)
 
     def eval_tasks(self, scenes: str) -> tuple[np.ndarray, np.ndarray]:
-        return self.tasks[scenes]["views"], self.tasks[scenes]["targets"]
+        return self.tasks[scenes].views, self.tasks[scenes].targets
 
     def train_tasks(self) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(self.env.task_view), np.asarray(self.env.task_target)
+
+
+def split_data(bundle, maps: np.ndarray, split: int, data: DataSettings, validation=()) -> SplitData:
+    """validation: scans held out of the split's training scans; given, they take the test scans' place
+    as the "unknown" scenes, and the split's test scans are in neither set (tuning)."""
+    graph, scores = bundle.graph, bundle.scores
+    test_scans = tuple(validation) or SPLITS[split]
+    train_scans = [s for s in graph.scan_names if s not in test_scans and s not in SPLITS[split]]
+    train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
+    distance = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)     # [N, K] BFS moves
+    rng = np.random.default_rng(split)
+    tasks = {}
+    for scenes, (views, targets) in (("known", train_tasks),
+                                     ("unknown", history.aod_tasks(graph, scores, test_scans, SUCCESS_SCORE))):
+        pick = np.sort(rng.permutation(views.size)[:data.max_eval_tasks])
+        views, targets = views[pick], targets[pick]
+        tasks[scenes] = EvalTasks(views, targets, np.asarray(graph.scan_names)[graph.scan_of_view[views]],
+                                  distance[views, targets])
+    return SplitData(aod.make_env_params(graph, scores, tasks=train_tasks, success_score=SUCCESS_SCORE), maps,
+                     np.flatnonzero(np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in train_scans])),
+                     tasks)
 
 
 def agent_data(splits: list[SplitData], scenes: str) -> dict:
@@ -88,19 +101,20 @@ def load_bundle(data: DataSettings):
 
 
 # ---------------------------------------------------------------------------------- runs
-def _cache_key(s: Settings, method: str, bundle) -> str:
+def _cache_key(s: Settings, run: RunContext, method: str, bundle) -> str:
     """A hash of what decides a (method)'s cached results: settings, bundle files (meta.json's sha256 of
     the scores, the graph and the spatial map used) and the source of RESULT_SOURCES."""
     files = bundle.meta.get("files", {})
     bundle_hashes = [files.get(name, {}).get("sha256")
                      for name in ("scores.npy", "graph.npz", bundle.meta.get("spatial"))]
     source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
-    text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), s.seeds, s.base_seed,
+    text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), run.seeds,
+                       run.settings.base_seed,
                        s.table.splits, method, bundle_hashes, source, jax.device_count()], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def run_method(s: Settings, splits: dict[int, SplitData], method: str, cfg: dict) -> dict:
+def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], method: str) -> dict:
     """Greedy test episodes of T = 16 moves: {"<split>-<scenes>": scores [seeds, M, 17]} (target score after
     each move). A learned method trains every split and seed in one sweep (the split is HParams.task_set)."""
     _, test_env = history.env_configs(history.Config(**s.agent))
@@ -108,50 +122,47 @@ def run_method(s: Settings, splits: dict[int, SplitData], method: str, cfg: dict
     data = {scenes: agent_data([splits[k] for k in order], scenes) for scenes in ("known", "unknown")}
     out = {}
     if method in baselines.BASELINES:
-        keys = jax.vmap(lambda seed: jax.random.fold_in(jax.random.key(s.base_seed), seed))(jnp.asarray(s.seeds))
+        keys = run.keys()
         for scenes in ("known", "unknown"):
             env = data[scenes]["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
             for i, split in enumerate(order):
                 views, targets = splits[split].eval_tasks(scenes)
-                run = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
+                episodes = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
                     baselines.BASELINES[method], key, env, test_env, views, targets, TABLE1_MOVES).views))
-                out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(run(keys)), targets[None, :, None]]
+                out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(episodes(keys)), targets[None, :, None]]
         return out
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
     settings = [s.hparams.replace(task_set=i) for i in range(len(order))]
-    checkpoint = cfg["run"].get("checkpoint_dir")
-    result = run_sweep(trainer, data["unknown"], settings, s.seeds, base_seed=s.base_seed,
-                       checkpoint_dir=None if checkpoint is None else Path(checkpoint) / method,
-                       resume=bool(cfg["run"].get("resume")), checkpoint_every=cfg["run"]["checkpoint_every"])
+    result = run.sweep(trainer, data["unknown"], settings, method, f"history {method}")
     evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
     hparams = stack_settings(settings, result.runs)
     scores = {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
               "known": np.asarray(evaluate(result.state, hparams, data["known"])["scores"])}
     for scenes, values in scores.items():                          # runs are setting-major: split, then seed
-        values = values.reshape((len(order), len(s.seeds)) + values.shape[1:])
+        values = values.reshape((len(order), len(run.seeds)) + values.shape[1:])
         for i, split in enumerate(order):
             out[f"{split}-{scenes}"] = values[i, :, :int(data[scenes]["num_eval"][i])]
     for name in TRAINING_CURVES:                                   # [runs, chunks]: mean over a chunk's updates
         curve = np.asarray(result.metrics[name.removeprefix("training_")]).mean(-1)
-        out[name] = curve.reshape(len(order), len(s.seeds), -1)
+        out[name] = curve.reshape(len(order), len(run.seeds), -1)
     return out
 
 
-def all_runs(cfg: dict, out_dir: Path) -> tuple[Settings, dict, dict, object, dict]:
+def all_runs(cfg: dict, run: RunContext) -> tuple[Settings, dict, dict, object, dict]:
     """{(split, method): {scenes: scores [seeds, M, 17]}}, the SplitData of each split, the bundle, and
     {method: {"wall_s", "cpu_s"}} of the runs done now (a cached run keeps the timing it was made with)."""
     s = read_settings(cfg)
     bundle, maps = load_bundle(s.data)
-    cache = Path(out_dir) / "cache"
+    cache = run.out_dir / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    splits = {split: SplitData(bundle, maps, split, s.data) for split in s.table.splits}
+    splits = {split: split_data(bundle, maps, split, s.data) for split in s.table.splits}
     runs, timing = {}, {}
     for method in s.table.methods:
-        path = cache / f"history-{method}-{_cache_key(s, method, bundle)}.npz"
+        path = cache / f"history-{method}-{_cache_key(s, run, method, bundle)}.npz"
         if not path.is_file():
-            print(f"history: {method}: splits {list(s.table.splits)} x {len(s.seeds)} seeds", flush=True)
+            print(f"history: {method}: splits {list(s.table.splits)} x {len(run.seeds)} seeds", flush=True)
             wall, cpu = time.perf_counter(), time.process_time()
-            out = run_method(s, splits, method, cfg)
+            out = run_method(s, run, splits, method)
             out["timing"] = np.asarray([time.perf_counter() - wall, time.process_time() - cpu])
             save_npz_atomic(path, **out)
         with np.load(path) as z:
@@ -178,25 +189,25 @@ def per_seed(fn, scores: np.ndarray, select=None) -> np.ndarray:
 
 
 
-def _payload(s: Settings, bundle, reproduces: str, rows: list, published: list, timing: dict) -> dict:
+def _payload(s: Settings, run: RunContext, bundle, reproduces: str, rows: list, published: list, timing: dict) -> dict:
     return {"timing": timing, "paper": "history", "reproduces": reproduces,
             "dataset": {"name": Path(s.data.bundle).name, "synthetic": bool(bundle.meta.get("synthetic", True)),
                         "splits": {str(k): list(v) for k, v in SPLITS.items() if k in s.table.splits}},
             "backbone": {"name": "resnet18 conv1..layer2", "weights": bundle.meta["backbone"]["weights"]},
-            "seeds": len(s.seeds),
+            "seeds": len(run.seeds),
             "settings": {"data": dataclasses.asdict(s.data), "agent": s.agent,
                          "hparams": dataclasses.asdict(s.hparams)},
             "departures": s.departures, "rows": rows, "published": published}
 
 
-def table1(cfg: dict, out_dir: Path) -> Path:
+def table1(cfg: dict, run: RunContext) -> Path:
     """Table I: SR at T = 16 per test scan and on average, three splits, six methods."""
-    s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
+    s, runs, splits, bundle, timing = all_runs(cfg, run)
     rows = []
     for method in s.table.methods:
         averages = []
         for split in s.table.splits:
-            scan_of_task = splits[split].tasks["unknown"]["scan"]
+            scan_of_task = splits[split].tasks["unknown"].scan
             scores = runs[split, method]["unknown"]
             per_scan = [per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), scores, scan_of_task == scan)
                         for scan in SPLITS[split]]
@@ -210,22 +221,21 @@ def table1(cfg: dict, out_dir: Path) -> Path:
                 rows += [row(method, name, curve[:, c], chunk=c + 1) for c in range(curve.shape[1])]
     published = [{"method": m, "scan": scan, "metric": "SR", "value": values[METHODS.index(m)], "data": "real AVD"}
                  for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods]
-    return write_experiment(cfg["run"].get("results_name", "history_table1"),
-                            _payload(s, bundle, "Table I", rows, published, timing), out_dir)
+    return write_experiment(run.results_name, _payload(s, run, bundle, "Table I", rows, published, timing), run.out_dir)
 
 
-def table2(cfg: dict, out_dir: Path) -> Path:
+def table2(cfg: dict, run: RunContext) -> Path:
     """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together).
     The paper does not define its score; its Random 0.928 is out of reach of a mean over all tasks (a
     failed task ends at 0.8 or below, and Random fails most), so "score_given_success" (mean final
     score of the successful episodes) stands beside it and "score_all_tasks" is kept. Beyond the paper
     SR, SPL and the oracle's fewest moves to a good view (one value: the oracle is deterministic)."""
-    s, runs, splits, bundle, timing = all_runs(cfg, out_dir)
+    s, runs, splits, bundle, timing = all_runs(cfg, run)
     rows = []
     for method in s.table.methods:
         for scenes in ("known", "unknown"):
             scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
-            optimal = np.concatenate([splits[split].tasks[scenes]["optimal"] for split in s.table.splits])
+            optimal = np.concatenate([splits[split].tasks[scenes].optimal for split in s.table.splits])
             success, steps = success_steps(scores, TABLE2_MOVES)
             final = scores[..., TABLE2_MOVES]                   # frozen after success: the good view's score
             for metric, values in (
@@ -240,28 +250,27 @@ def table2(cfg: dict, out_dir: Path) -> Path:
                  for m, values in PUBLISHED_TABLE2.items() if m in s.table.methods
                  for i, (scenes, metric) in enumerate([("known", "APL"), ("known", "score"),
                                                        ("unknown", "APL"), ("unknown", "score")])]
-    return write_experiment(cfg["run"].get("results_name", "history_table2"),
-                            _payload(s, bundle, "Table II", rows, published, timing), out_dir)
+    return write_experiment(run.results_name, _payload(s, run, bundle, "Table II", rows, published, timing),
+                            run.out_dir)
 
 
-def fig3(cfg: dict, out_dir: Path) -> Path:
+def fig3(cfg: dict, run: RunContext) -> Path:
     """Fig. 3: SR against the number of moves (1..16), known and unknown scenes; writes the PNG beside."""
-    s, runs, _, bundle, timing = all_runs(cfg, out_dir)
+    s, runs, _, bundle, timing = all_runs(cfg, run)
     rows = []
-    name = cfg["run"].get("results_name", "history_fig3")
     for scenes in ("known", "unknown"):
         for method in s.table.methods:
             scores = np.concatenate([runs[split, method][scenes] for split in s.table.splits], 1)
             curve = np.stack([success_steps(scores, k)[0].mean(-1) for k in range(1, TABLE1_MOVES + 1)], 1)
             rows += [row(method, "SR", curve[:, k], scenes=scenes, step=k + 1) for k in range(TABLE1_MOVES)]
-    png = plot_fig3(rows, s.table.methods, len(s.seeds), bool(bundle.meta.get("synthetic", True)),
-                    Path(out_dir) / f"{name}.png")
-    payload = _payload(s, bundle, "Fig. 3", rows, [], timing)
+    png = plot_fig3(rows, s.table.methods, len(run.seeds), bool(bundle.meta.get("synthetic", True)),
+                    run.out_dir / f"{run.results_name}.png")
+    payload = _payload(s, run, bundle, "Fig. 3", rows, [], timing)
     payload["plot"] = png.name
-    return write_experiment(name, payload, out_dir)
+    return write_experiment(run.results_name, payload, run.out_dir)
 
 
-def tune(cfg: dict, out_dir: Path) -> Path:
+def tune(cfg: dict, run: RunContext) -> Path:
     """The settings not in the paper chosen on validation scans only (docs/decisions.md D4.6): for each
     split, [tune] validation_count scans drawn from its training scans are held out; each [tune] method
     trains on the rest with each entropy_coef and is tested greedily (T = 16, the config's test policy) on
@@ -271,15 +280,15 @@ def tune(cfg: dict, out_dir: Path) -> Path:
     bundle, maps = load_bundle(s.data)
     held_out = {split: validation_scans(bundle.graph.scan_names, split, t.validation_count, t.validation_seed)
                 for split in s.table.splits}
-    splits = {split: SplitData(bundle, maps, split, s.data, validation=held_out[split]) for split in s.table.splits}
+    splits = {split: split_data(bundle, maps, split, s.data, validation=held_out[split]) for split in s.table.splits}
     rows, score, timing = [], {}, {}
     for coef in t.entropy_coefs:
         tried = dataclasses.replace(s, hparams=s.hparams.replace(entropy_coef=float(coef)))
-        checkpoint = cfg["run"].get("checkpoint_dir")
-        run = {**cfg["run"], "checkpoint_dir": None if checkpoint is None else str(Path(checkpoint) / f"entropy_{coef:g}")}
+        run_of_coef = dataclasses.replace(run, checkpoint_dir=None if run.checkpoint_dir is None
+                                          else run.checkpoint_dir / f"entropy_{coef:g}")
         for method in t.methods:
             wall, cpu = time.perf_counter(), time.process_time()
-            out = run_method(tried, splits, method, {**cfg, "run": run})
+            out = run_method(tried, run_of_coef, splits, method)
             timing[f"{method} entropy_coef={coef:g}"] = {"wall_s": time.perf_counter() - wall,
                                                           "cpu_s": time.process_time() - cpu}
             per_split = [per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), out[f"{split}-unknown"])
@@ -290,11 +299,11 @@ def tune(cfg: dict, out_dir: Path) -> Path:
             rows.append(row(method, "SR", average, split="average", scenes="validation", entropy_coef=float(coef)))
             score.setdefault(float(coef), []).append(float(average.mean()))
     chosen = max(score, key=lambda coef: (np.mean(score[coef]), -coef))   # ties: the smaller bonus
-    payload = _payload(s, bundle, "settings chosen on validation scans (not a table of the paper)", rows, [],
+    payload = _payload(s, run, bundle, "settings chosen on validation scans (not a table of the paper)", rows, [],
                        timing)
     payload.update(validation_scans={str(k): list(v) for k, v in held_out.items()},
                    chosen={"entropy_coef": chosen}, tune=dataclasses.asdict(t))
-    return write_experiment(cfg["run"].get("results_name", "history_tune"), payload, out_dir)
+    return write_experiment(run.results_name, payload, run.out_dir)
 
 
 EXPERIMENTS = {"table1": table1, "table2": table2, "fig3": fig3, "tune": tune}

@@ -12,7 +12,6 @@ import numpy as np
 
 from aodjax.agents import history
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
-from aodjax.sweep import seeds_of_slice
 
 SPLITS = {  # docs/decisions.md D1.3: the official splits (test scans; the other 11 of the 14 train)
     1: ("Home_001_1", "Home_001_2", "Home_008_1"),
@@ -103,8 +102,6 @@ class Settings:
     agent: dict            # history.Config fields except method
     hparams: history.HParams
     table: TableSettings
-    seeds: list[int]
-    base_seed: int
     departures: dict       # [departures]: label of each setting that differs from the paper (experiments.departures)
 
 
@@ -121,11 +118,9 @@ def read_settings(cfg: dict) -> Settings:
     dataclass_from_table(history.Config, agent, f"{where}: [agent]")           # checks keys and types
     if "task_set" in cfg.get("hparams", {}):
         raise ConfigError(f"{where}: [hparams] task_set is set per split of the table ([table] splits)")
-    run = cfg["run"]
     return Settings(dataclass_from_table(DataSettings, cfg.get("data"), f"{where}: [data]"),
                     {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},
                     dataclass_from_table(history.HParams, cfg.get("hparams"), f"{where}: [hparams]"),
                     dataclass_from_table(TableSettings, cfg.get("table"), f"{where}: [table]"),
-                    seeds_of_slice(run["seeds"], run.get("slice")), int(run.get("base_seed", 0)),
                     dict(cfg.get("departures", {})))
 

@@ -29,10 +29,10 @@ from aodjax import ceilings
 from aodjax.agents import dqn, tabular
 from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.results import row, write_experiment
-from aodjax.sweep import plan_runs, run_keys, run_sweep, seeds_of_slice, stack_settings
-from experiments.tam.runners import (_hparams, _load, _payload, _per_setting, _progress, _sweep, floor_rows,
-                                     test_rows)
-from experiments.tam.settings import read_settings
+from aodjax.sweep import stack_settings
+from experiments.context import RunContext
+from experiments.tam.runners import _load, _payload, _per_setting, _sweep, floor_rows, test_rows
+from experiments.tam.settings import method_hparams, read_settings
 
 GMES_WALK = "GMES walk"
 CLASSIFIER = "a_max classifier"
@@ -81,11 +81,11 @@ def _both_policies(trainer_for, state, hparams, data) -> dict:
         state, hparams, data)) for policy in dqn.TEST_POLICIES}
 
 
-def _classifier_rows(cfg, data, agent, classifier, settings, state_space, seeds):
+def _classifier_rows(run: RunContext, data, agent, classifier, settings, state_space):
     bundle, tam_data, summary = _load(data, state_space)
     ceiling_data = ceilings.make_ceiling_data(tam_data, bundle.graph.scan_of_view, bundle.graph.scan_names,
                                               data.train_scans, settings.validation_scans, data.test_scans)
-    keys = run_keys(cfg["run"].get("base_seed", 0), plan_runs(1, seeds))
+    keys = run.keys()
     out = jax.device_get(ceilings.classifier_ceilings(keys, ceiling_data, classifier, agent.budgets,
                                                       agent.num_test_groups))
     rows = []
@@ -111,11 +111,11 @@ def _gmes_rows(bundle, tam_data, agent, scans):
     return rows
 
 
-def _rl_rows(cfg, data, agent, sweep, shared, settings):
+def _rl_rows(run: RunContext, data, agent, sweep, shared, settings):
     _, tam_data, _ = _load(data, settings.rl_state_space)
     grid = [(method, end_reward) for end_reward in settings.end_rewards for method in sweep.methods]
-    hparams = [_hparams(method, shared, end_reward=end_reward) for method, end_reward in grid]
-    result, seeds, seconds = _sweep(cfg, agent, tam_data, hparams, f"rl_{settings.rl_state_space}")
+    hparams = [method_hparams(method, shared, end_reward=end_reward) for method, end_reward in grid]
+    result, seconds = _sweep(run, agent, tam_data, hparams, f"rl_{settings.rl_state_space}")
     evaluations = _both_policies(lambda p: dqn.make_train(dataclasses.replace(agent, test_policy=p)), result.state,
                                  stack_settings(hparams, result.runs), tam_data)
     rows = []
@@ -126,17 +126,16 @@ def _rl_rows(cfg, data, agent, sweep, shared, settings):
     return rows, tam_data, seconds
 
 
-def _tabular_rows(cfg, data, agent, shared, settings, tabular_settings, seeds):
+def _tabular_rows(run: RunContext, data, agent, shared, settings, tabular_settings):
     """Tabular Q-learning on the training tasks, tested from the same tasks (test group = training scan)."""
     bundle, tam_data, _ = _load(dataclasses.replace(data, test_scans=data.train_scans), "box")
     config = tabular.Config(num_envs=tabular_settings.num_envs, chunk_steps=tabular_settings.chunk_steps,
                             num_chunks=tabular_settings.num_chunks, budgets=agent.budgets,
                             num_test_groups=len(data.train_scans))
     hparams = [tabular.hparams(lr=tabular_settings.lr, epsilon=tabular_settings.epsilon,
-                               gamma=shared.get("gamma", dqn.HParams.gamma), end_reward=end_reward)
+                               gamma=shared.gamma, end_reward=end_reward)
                for end_reward in settings.end_rewards]
-    result = run_sweep(tabular.make_train(config), tam_data, hparams, seeds, base_seed=cfg["run"].get("base_seed", 0),
-                       on_chunk=_progress("tabular"))
+    result = run.sweep(tabular.make_train(config), tam_data, hparams, "tabular", "tabular")
     evaluations = _both_policies(lambda p: tabular.make_train(dataclasses.replace(config, test_policy=p)),
                                  result.state, stack_settings(hparams, result.runs), tam_data)
     rows = []
@@ -148,33 +147,31 @@ def _tabular_rows(cfg, data, agent, shared, settings, tabular_settings, seeds):
     return rows
 
 
-def tam_ceilings(cfg: dict, out_dir: Path) -> Path:
+def tam_ceilings(cfg: dict, run: RunContext) -> Path:
     data, agent, sweep, shared, classifier, settings, tabular_settings = read_ceiling_settings(cfg)
-    seeds = seeds_of_slice(cfg["run"]["seeds"], cfg["run"].get("slice"))
     start = time.perf_counter()
     rows, pairs, timings = [], {}, {}
     for state_space in sweep.state_spaces:
         lap = time.perf_counter()
         space_rows, bundle, tam_data, summary, pairs[state_space] = _classifier_rows(
-            cfg, data, agent, classifier, settings, state_space, seeds)
+            run, data, agent, classifier, settings, state_space)
         rows += space_rows
         timings[f"classifier {state_space}"] = round(time.perf_counter() - lap, 1)
     rows += _gmes_rows(bundle, tam_data, agent, data.test_scans)
     # a floor stands beside the test policy whose move rule it shares (Random_no_undo: argmax_no_undo's)
     rows += [{**r, "test_policy": "argmax_no_undo" if r["method"].endswith("_no_undo") else "argmax"}
-             for r in floor_rows(sweep.floors, tam_data, agent, shared, seeds, cfg["run"].get("base_seed", 0),
-                                 data.test_scans)]
-    rl_rows, _, timings["rl"] = _rl_rows(cfg, data, agent, sweep, shared, settings)
+             for r in floor_rows(sweep.floors, tam_data, agent, shared, run, data.test_scans)]
+    rl_rows, _, timings["rl"] = _rl_rows(run, data, agent, sweep, shared, settings)
     rows += rl_rows
     lap = time.perf_counter()
-    rows += _tabular_rows(cfg, data, agent, shared, settings, tabular_settings, seeds)
+    rows += _tabular_rows(run, data, agent, shared, settings, tabular_settings)
     timings["tabular"] = round(time.perf_counter() - lap, 1)
-    payload = _payload("ceilings (issue: TAM validity)", bundle, data, agent, seeds, rows, [], summary,
+    payload = _payload("ceilings (issue: TAM validity)", bundle, data, agent, run.seeds, rows, [], summary,
                        time.perf_counter() - start, classifier=dataclasses.asdict(classifier),
                        ceilings=dataclasses.asdict(settings), tabular=dataclasses.asdict(tabular_settings),
                        classifier_pairs=pairs, learning_steps=agent.chunk_steps * agent.num_chunks,
                        timings_s=timings)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]), payload, out_dir)
+    return write_experiment(run.results_name, payload, run.out_dir)
 
 
 # ------------------------------------------------------------------------------------------ report

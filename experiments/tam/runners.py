@@ -27,9 +27,11 @@ from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError
 from aodjax.envs import aod
 from aodjax.results import paired_difference, row, write_experiment
-from aodjax.sweep import plan_runs, run_sweep, seeds_of_slice
+from aodjax.sweep import plan_runs
+from experiments.context import RunContext
 from experiments.tam.report import plot_fig7, plot_fig8, plot_learning_curves
-from experiments.tam.settings import PUBLISHED, TAM_TEST_SCANS, DataSettings, default_budget, read_settings
+from experiments.tam.settings import (PUBLISHED, TAM_TEST_SCANS, DataSettings, default_budget, method_hparams,
+                                      read_settings)
 
 
 def _load(data: DataSettings, state_space: str | None = None):
@@ -47,31 +49,12 @@ def _load(data: DataSettings, state_space: str | None = None):
     return bundle, tam_data, summary
 
 
-def _progress(label: str):
-    from tqdm import tqdm
-    bar = tqdm(desc=label, unit="chunk", leave=False)
-
-    def on_chunk(done, total):
-        bar.total = total
-        bar.n = done
-        bar.refresh()
-        if done == total:
-            bar.close()
-    return on_chunk
-
-
-def _sweep(cfg, agent: dqn.Config, tam_data, settings: list[dqn.HParams], label: str, evaluate_every=0):
-    run = cfg["run"]
-    seeds = seeds_of_slice(run["seeds"], run.get("slice"))
-    checkpoint_dir = run.get("checkpoint_dir")
-    if checkpoint_dir is not None:
-        checkpoint_dir = Path(checkpoint_dir) / label.replace("+", "_")
+def _sweep(run: RunContext, agent: dqn.Config, tam_data, settings: list[dqn.HParams], label: str,
+           evaluate_every: int | None = None):
+    """(SweepResult, seconds it took); checkpoints of the sweep in <checkpoint_dir>/<label>."""
     start = time.perf_counter()
-    result = run_sweep(dqn.make_train(agent), tam_data, settings, seeds, base_seed=run.get("base_seed", 0),
-                       checkpoint_dir=checkpoint_dir, resume=run.get("resume", False),
-                       checkpoint_every=run.get("checkpoint_every", 1), evaluate_every=evaluate_every or None,
-                       on_chunk=_progress(label))
-    return result, seeds, time.perf_counter() - start
+    result = run.sweep(dqn.make_train(agent), tam_data, settings, label.replace("+", "_"), label, evaluate_every)
+    return result, time.perf_counter() - start
 
 
 # The code whose source decides a sweep's cached test evaluations (the agent, the environment, the sweep's
@@ -101,14 +84,13 @@ class Evaluations:
     reused: bool            # read from the cache, not trained now
 
 
-def cached_sweep(cfg, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data, bundle,
-                 out_dir: Path) -> Evaluations:
+def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data,
+                 bundle) -> Evaluations:
     """The sweep's evaluations after every `evaluate_every` chunks and the last, from the cache when a run
     with the same key (module docstring) holds them all, else trained and merged into the cache."""
-    seeds = seeds_of_slice(cfg["run"]["seeds"], cfg["run"].get("slice"))
-    runs = plan_runs(len(settings), seeds)
-    path = Path(out_dir) / "cache" / \
-        f"tam-sweep-{_cache_key(data, agent, settings, seeds, cfg['run'].get('base_seed', 0), bundle)}.npz"
+    runs = plan_runs(len(settings), run.seeds)
+    path = run.out_dir / "cache" / \
+        f"tam-sweep-{_cache_key(data, agent, settings, run.seeds, run.settings.base_seed, bundle)}.npz"
     wanted = aodjax.sweep.evaluation_points(agent.num_chunks, evaluate_every or None)
     cached, seconds = {}, 0.0
     if path.is_file():
@@ -119,7 +101,7 @@ def cached_sweep(cfg, agent: dqn.Config, tam_data, settings, label: str, evaluat
     if all(c in cached for c in wanted):
         print(f"{label}: evaluations after chunks {wanted[0]}..{wanted[-1]} from {path}", flush=True)
         return Evaluations(runs, _stacked(cached, wanted), wanted, seconds, True)
-    result, _, seconds = _sweep(cfg, agent, tam_data, settings, label, evaluate_every)
+    result, seconds = _sweep(run, agent, tam_data, settings, label, evaluate_every or None)
     new = jax.tree.map(np.asarray, result.evaluations)
     merged = {**cached, **{c: {n: v[:, e] for n, v in new.items()} for e, c in enumerate(result.evaluation_chunks)}}
     chunks = sorted(merged)
@@ -188,16 +170,12 @@ def _payload(reproduces: str, bundle, data: DataSettings, agent: dqn.Config, see
             "train_seconds": seconds, **extra}
 
 
-def _hparams(method: str, shared: dict, **overrides) -> dqn.HParams:
-    return dqn.hparams_for(method, **{**shared, **overrides})
-
-
 def _final(result) -> dict:
     return jax.tree.map(lambda x: np.asarray(x)[:, -1], result.evaluations)
 
 
 # ------------------------------------------------------------------------------------- experiments
-def methods_table(cfg: dict, out_dir: Path) -> Path:
+def methods_table(cfg: dict, run: RunContext) -> Path:
     """Methods trained side by side and tested after the last chunk, with the floors: Table 3 (the five
     DQN-based methods after 4650 learning steps, or k times as many) and the readings of the action memory.
     With [sweep] evaluate_every, also the learning curves (SR at the default budget after every
@@ -205,9 +183,8 @@ def methods_table(cfg: dict, out_dir: Path) -> Path:
     seeds: in `paired_differences` (paired_difference_rows)."""
     data, agent, sweep, shared = read_settings(cfg)
     bundle, tam_data, summary = _load(data)
-    settings = [_hparams(m, shared) for m in sweep.methods]
-    trained = cached_sweep(cfg, agent, tam_data, settings, "methods", sweep.evaluate_every, data, bundle, out_dir)
-    seeds = sorted({r.seed for r in trained.runs})
+    settings = [method_hparams(m, shared) for m in sweep.methods]
+    trained = cached_sweep(run, agent, tam_data, settings, "methods", sweep.evaluate_every, data, bundle)
     final = jax.tree.map(lambda x: x[:, -1], trained.evaluations)
     rows = [r for i, m in enumerate(sweep.methods)
             for r in test_rows(_per_setting(final, trained.runs, i), m, data.test_scans, agent.budgets)]
@@ -222,19 +199,19 @@ def methods_table(cfg: dict, out_dir: Path) -> Path:
                                               agent.budgets, step=step)
                          if r["metric"] == "SR" and r["budget"] == budget]
         plot = f"{cfg['experiment']['name']}_curves.png"
-        plot_learning_curves(rows, list(data.test_scans) + ["average"], sweep.methods, Path(out_dir) / plot,
+        plot_learning_curves(rows, list(data.test_scans) + ["average"], sweep.methods, run.out_dir / plot,
                              cfg["experiment"].get("reproduces", "") or cfg["experiment"]["name"])
         extra = {"plots": [plot], "evaluation_steps": steps}
     paired = paired_difference_rows(rows, "TAM", [m for m in sweep.methods if m != "TAM"], budget) \
         if "TAM" in sweep.methods else []
-    rows += floor_rows(sweep.floors, tam_data, agent, shared, seeds, cfg["run"].get("base_seed", 0), data.test_scans)
+    rows += floor_rows(sweep.floors, tam_data, agent, shared, run, data.test_scans)
     reproduces = cfg["experiment"].get("reproduces", "")
     published = published_rows("Table 3", "method", data.test_scans) if reproduces == "Table 3" else []
-    payload = _payload(reproduces, bundle, data, agent, seeds, rows, published, summary, trained.seconds,
+    payload = _payload(reproduces, bundle, data, agent, run.seeds, rows, published, summary, trained.seconds,
                        learning_steps=agent.chunk_steps * agent.num_chunks, paired_differences=paired,
                        reused_cached_training=trained.reused, **extra)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
-                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
+    return write_experiment(run.results_name,
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
 
 def paired_difference_rows(rows: list[dict], method: str, baselines_: list[str], budget: int) -> list[dict]:
@@ -260,7 +237,7 @@ def paired_difference_rows(rows: list[dict], method: str, baselines_: list[str],
     return out
 
 
-def table5_oda(cfg: dict, out_dir: Path) -> Path:
+def table5_oda(cfg: dict, run: RunContext) -> Path:
     """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in both ODA_READINGS. "test":
     one model per (method, seed), trained at [hparams] oda, tested at every ODA; "train_and_test": one
     model per (method, ODA, seed), trained and tested at that ODA."""
@@ -268,9 +245,9 @@ def table5_oda(cfg: dict, out_dir: Path) -> Path:
     bundle, tam_data, summary = _load(data)
     trained = [(m, reading, oda) for m in sweep.methods for reading in sweep.oda_readings
                for oda in ((None,) if reading == "test" else sweep.oda)]
-    settings = [_hparams(m, shared) if oda is None else _hparams(m, shared, oda=oda, test_oda=oda)
+    settings = [method_hparams(m, shared) if oda is None else method_hparams(m, shared, oda=oda, test_oda=oda)
                 for m, _, oda in trained]
-    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "oda")
+    result, seconds = _sweep(run, agent, tam_data, settings, "oda")
     final = _final(result)
     test_at = jax.jit(jax.vmap(dqn.make_train(agent).evaluate, in_axes=(0, 0, None)))
     rows = []
@@ -282,42 +259,42 @@ def table5_oda(cfg: dict, out_dir: Path) -> Path:
         index = np.asarray([k for k, r in enumerate(result.runs) if r.setting == i])
         states = jax.tree.map(lambda x: x[index], result.state)          # seeds in order (keys stay typed)
         for test_oda in sweep.oda:
-            hparams = jax.tree.map(lambda x: np.broadcast_to(x, (len(seeds),) + np.shape(x)),
+            hparams = jax.tree.map(lambda x: np.broadcast_to(x, (len(run.seeds),) + np.shape(x)),
                                    settings[i].replace(test_oda=np.float32(test_oda)))
             rows += test_rows(jax.device_get(test_at(states, hparams, tam_data)), m, data.test_scans,
                               agent.budgets, oda=test_oda, oda_reading=reading)
-    payload = _payload("Table 5", bundle, data, agent, seeds, rows, published_rows("Table 5", "oda", data.test_scans),
+    payload = _payload("Table 5", bundle, data, agent, run.seeds, rows, published_rows("Table 5", "oda", data.test_scans),
                        summary, seconds)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
-                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
+    return write_experiment(run.results_name,
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
 
-def table6_state(cfg: dict, out_dir: Path) -> Path:
+def table6_state(cfg: dict, run: RunContext) -> Path:
     """Table 6: the state space, rgb+box, depth+box, rgb+depth+box (one sweep each: the input width differs)."""
     data, agent, sweep, shared = read_settings(cfg)
     rows, seconds, summaries = [], 0.0, {}
     for space in sweep.state_spaces:
         bundle, tam_data, summaries[space] = _load(data, space)
-        settings = [_hparams(m, shared) for m in sweep.methods]
-        result, seeds, took = _sweep(cfg, agent, tam_data, settings, space)
+        settings = [method_hparams(m, shared) for m in sweep.methods]
+        result, took = _sweep(run, agent, tam_data, settings, space)
         seconds += took
         final = _final(result)
         rows += [r for i, m in enumerate(sweep.methods) for r in
                  test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, state_space=space)]
-    payload = _payload("Table 6", bundle, data, agent, seeds, rows,
+    payload = _payload("Table 6", bundle, data, agent, run.seeds, rows,
                        published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
     payload["dataset"]["state_space"] = list(sweep.state_spaces)       # the file covers every swept space
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
-                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
+    return write_experiment(run.results_name,
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
 
-def table7_fig8(cfg: dict, out_dir: Path) -> Path:
+def table7_fig8(cfg: dict, run: RunContext) -> Path:
     """Table 7 and Fig. 8: RTA vs TAM tested every `chunk_steps` (465) learning steps; Table 7 = the best
     evaluation of each seed (by average SR), Fig. 8 = SR against learning steps."""
     data, agent, sweep, shared = read_settings(cfg)
     bundle, tam_data, summary = _load(data)
-    settings = [_hparams(m, shared) for m in sweep.methods]
-    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "curves", sweep.evaluate_every or 1)
+    settings = [method_hparams(m, shared) for m in sweep.methods]
+    result, seconds = _sweep(run, agent, tam_data, settings, "curves", sweep.evaluate_every or 1)
     steps = [c * agent.chunk_steps for c in result.evaluation_chunks]
     rows = []
     for i, m in enumerate(sweep.methods):
@@ -330,23 +307,23 @@ def table7_fig8(cfg: dict, out_dir: Path) -> Path:
             at = jax.tree.map(lambda x: x[:, e], curve)
             rows += [r for r in test_rows(at, m, data.test_scans, agent.budgets, step=step)
                      if r["metric"] == "SR" and r["budget"] == default_budget(agent.budgets)]
-    out = Path(out_dir)
+    out = run.out_dir
     plot = f"{cfg['experiment']['name'].replace('tam_table7_fig8', 'tam_fig8')}.png"   # one per variant
     plot_fig8(rows, list(data.test_scans) + ["average"], sweep.methods, out / plot)
-    payload = _payload("Table 7, Fig. 8", bundle, data, agent, seeds, rows,
+    payload = _payload("Table 7, Fig. 8", bundle, data, agent, run.seeds, rows,
                        published_rows("Table 7", "method", data.test_scans), summary, seconds,
                        plots=[plot], evaluation_steps=steps)
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
-                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
+    return write_experiment(run.results_name,
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
 
-def fig7(cfg: dict, out_dir: Path) -> Path:
+def fig7(cfg: dict, run: RunContext) -> Path:
     """Fig. 7: per learning step t, transitions learnt T = t * n_bs, positive ones PT = sum Numb(PT_t),
     PTPM = Numb(PT_t) / n_bs (Eq. 13) and PTPB = PT / T (Eq. 14), for RTA and TAM."""
     data, agent, sweep, shared = read_settings(cfg)
     bundle, tam_data, summary = _load(data)
-    settings = [_hparams(m, shared) for m in sweep.methods]
-    result, seeds, seconds = _sweep(cfg, agent, tam_data, settings, "transitions")
+    settings = [method_hparams(m, shared) for m in sweep.methods]
+    result, seconds = _sweep(run, agent, tam_data, settings, "transitions")
     rows = []
     for i, m in enumerate(sweep.methods):
         positives = _per_setting(result.metrics["batch_positives"], result.runs, i)
@@ -357,26 +334,26 @@ def fig7(cfg: dict, out_dir: Path) -> Path:
                   "PTPB": positives.cumsum(1) / (t * agent.batch_size)}
         for metric, values in curves.items():
             rows += [row(m, metric, values[:, k], step=int(t[k])) for k in range(len(t))]
-    out = Path(out_dir)
+    out = run.out_dir
     plot = f"{cfg['experiment']['name']}.png"
     plot_fig7(rows, sweep.methods, out / plot)
-    payload = _payload("Fig. 7", bundle, data, agent, seeds, rows, [], summary, seconds, plots=[plot])
-    return write_experiment(cfg["run"].get("results_name", cfg["experiment"]["name"]),
-                            {**payload, "departures": dict(cfg.get("departures", {}))}, out_dir)
+    payload = _payload("Fig. 7", bundle, data, agent, run.seeds, rows, [], summary, seconds, plots=[plot])
+    return write_experiment(run.results_name,
+                            {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
 
-def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dict, seeds, base_seed: int,
+def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dqn.HParams, run: RunContext,
                scans) -> list[dict]:
     """The floors (aodjax.agents.baselines.BASELINES) from every test task, one evaluation per seed."""
     rows = []
-    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(base_seed), s))(np.asarray(seeds))
-    env = tam_data.env.replace(oda=np.float32(shared.get("test_oda", shared.get("oda", 1.0))))
+    keys = run.keys()
+    env = tam_data.env.replace(oda=np.float32(shared.test_oda))
     for name in floors:
         act = baselines.BASELINES[name]
 
         def evaluate(key, env, tam_data, act=act):
-            steps = dqn.steps_to_end(lambda k, obs, target: act(None, k, obs, 0)[1], key, env, tam_data.test_view,
-                                     tam_data.test_target, max(agent.budgets))
+            steps = dqn.steps_to_end(lambda k, obs, target: act(None, k, obs, 0)[1], key, env, agent.env,
+                                     tam_data.test_view, tam_data.test_target, max(agent.budgets))
             return dqn.evaluation_metrics(steps, tam_data.test_optimal, tam_data.test_group,
                                           agent.num_test_groups, agent.budgets)
 

@@ -17,8 +17,6 @@ from aodjax.gmes import VISIBILITY_RULES
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
                    "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2")
 TAM_TEST_SCANS = ("Home_001_2", "Home_005_2")
-HPARAM_RANGES = {"lr": (0.0, None), "gamma": (0.0, 1.0), "epsilon": (0.0, 1.0), "oda": (0.0, 1.0),
-                 "test_oda": (0.0, 1.0)}   # lr > 0; the others in [0, 1]
 DEFAULT_BUDGET = 100
 ODA_READINGS = ("test", "train_and_test")  # Table 5: boxes drawn at the ODA at test only (the paper's words:
 # "our model was tested with different ODAs"; one model trained at [hparams] oda), or in training and test
@@ -98,8 +96,11 @@ RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be give
     "ceilings": (("methods", "state_spaces", "floors"), ("state_spaces",))}
 
 
-def read_settings(cfg: dict):
-    """The config's tables, checked; [sweep] may hold only the keys its runner uses (RUNNER_SWEEP_KEYS)."""
+def read_settings(cfg: dict) -> tuple[DataSettings, dqn.Config, SweepSettings, dqn.HParams]:
+    """The config's tables, checked; [sweep] may hold only the keys its runner uses (RUNNER_SWEEP_KEYS).
+
+    [hparams] holds the scalars every method shares (dqn.SHARED_HPARAMS; test_oda is oda unless given);
+    method_hparams adds each method's own fields."""
     path = cfg.get("_path", "config")
     sweep_keys, required = RUNNER_SWEEP_KEYS[cfg["experiment"]["runner"]]
     check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "departures", "_path"}, path)
@@ -109,20 +110,24 @@ def read_settings(cfg: dict):
     for key in required:
         if not cfg.get("sweep", {}).get(key):
             raise ConfigError(f"{path}: [sweep] {key} is missing or empty ({cfg['experiment']['runner']} runner)")
-    hparams = dict(cfg.get("hparams", {}))
-    check_keys(hparams, HPARAM_RANGES, f"{path}: [hparams]")
-    for key, value in hparams.items():
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise ConfigError(f"{path}: [hparams] {key} = {value!r} is not a number")
-        low, high = HPARAM_RANGES[key]
-        if not (value > low if key == "lr" else low <= value <= high):
-            raise ConfigError(f"{path}: [hparams] {key} = {value!r} is out of range "
-                              f"({'> 0' if key == 'lr' else f'[{low:g}, {high:g}]'})")
-    agent_table = {"num_test_groups": len(data.test_scans), **cfg.get("agent", {})}
-    agent = dataclass_from_table(dqn.Config, agent_table, f"{path}: [agent]")
-    if agent.num_test_groups != len(data.test_scans):
-        raise ConfigError(f"{path}: [agent] num_test_groups must equal the number of test scans")
-    return data, agent, sweep, hparams
+    table = cfg.get("hparams", {})
+    check_keys(table, dqn.SHARED_HPARAMS, f"{path}: [hparams]")
+    hparams = dataclass_from_table(dqn.HParams, table, f"{path}: [hparams]")
+    if "test_oda" not in table:
+        hparams = hparams.replace(test_oda=hparams.oda)
+    try:
+        dqn.check_hparams(hparams)
+    except ValueError as e:
+        raise ConfigError(f"{path}: [hparams] {e}") from None
+    if "num_test_groups" in cfg.get("agent", {}):
+        raise ConfigError(f"{path}: [agent] num_test_groups is the number of [data] test_scans; leave it out")
+    agent = dataclass_from_table(dqn.Config, cfg.get("agent"), f"{path}: [agent]")
+    return data, dataclasses.replace(agent, num_test_groups=len(data.test_scans)), sweep, hparams
+
+
+def method_hparams(method: str, shared: dqn.HParams, **overrides) -> dqn.HParams:
+    """The HParams of one method (dqn.METHODS) with the shared scalars of [hparams], and overrides."""
+    return dqn.hparams_for(method, **{**{key: getattr(shared, key) for key in dqn.SHARED_HPARAMS}, **overrides})
 
 
 

@@ -1,0 +1,53 @@
+"""One run of an experiment config: its [run] settings and what the command adds, built once by
+experiments.run.run_config and handed to the runner; `sweep` is the one way the runners train."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from aodjax.config import RunSettings
+from aodjax.sweep import SweepResult, run_keys, run_sweep, seeds_of_slice
+
+
+@dataclasses.dataclass(frozen=True)
+class RunContext:
+    settings: RunSettings
+    out_dir: Path                           # the results folder
+    results_name: str                       # results/<results_name>.json: the experiment, or its seed slice
+    slice: tuple[int, int] | None = None    # (i, n): the i-th of n seed blocks (`aodjax sweep --slice`)
+    resume: bool = False                    # continue from the checkpoints in checkpoint_dir
+    checkpoint_dir: Path | None = None      # None: no checkpoints
+
+    @property
+    def seeds(self) -> list[int]:
+        return seeds_of_slice(self.settings.seeds, self.slice)
+
+    def keys(self, offset: int = 0) -> jax.Array:
+        """One key per seed of this run: the sweep's run keys (offset 0), or those of base_seed + offset
+        for a second, independent draw."""
+        return run_keys(self.settings.base_seed + offset, self.seeds)
+
+    def sweep(self, trainer, data, settings: list[Any], part: str, label: str,
+              evaluate_every: int | None = None) -> SweepResult:
+        """aodjax.sweep.run_sweep over these seeds, checkpointed in <checkpoint_dir>/<part>, with a progress bar."""
+        return run_sweep(trainer, data, settings, self.seeds, base_seed=self.settings.base_seed,
+                         checkpoint_dir=None if self.checkpoint_dir is None else self.checkpoint_dir / part,
+                         resume=self.resume, checkpoint_every=self.settings.checkpoint_every,
+                         evaluate_every=evaluate_every, on_chunk=_progress(label))
+
+
+def _progress(label: str):
+    from tqdm import tqdm
+    bar = tqdm(desc=label, unit="chunk", leave=False)
+
+    def on_chunk(done, total):
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+        if done == total:
+            bar.close()
+    return on_chunk
