@@ -14,7 +14,7 @@ from a state space is bounded by how well a_max can be read from that state, whi
   the classifier's training) is measured and the parameters of the best evaluation are kept (the number
   of steps is chosen on validation data, never on a test scan);
 - it is then run from every test task as a policy, its logits in place of Q-values, under both test
-  policies (dqn.test_move), with the Table 3 metrics (dqn.evaluation_metrics).
+  policies (dqn.test_move), with the Table 3 metrics (evaluation.evaluation_metrics).
 
 The GMES walk itself is the same rollout with the Eq. 10 scores as logits (gmes_policy): SR 1.0 under
 argmax_no_undo by construction, the sanity row of the ceilings; under plain argmax it is the greedy
@@ -31,8 +31,9 @@ import numpy as np
 import optax
 from flax import struct
 
-from aodjax.agents import dqn
+from aodjax.agents import dqn, dqn_data, dqn_network
 from aodjax.envs import aod
+from aodjax.evaluation import evaluation_metrics, steps_to_end, task_target
 from aodjax.views import visible_pair_scores
 
 
@@ -59,7 +60,7 @@ class Pairs:
 
 @struct.dataclass
 class CeilingData:
-    tam: dqn.TamData     # the state space (features, box normalisation, env with its a_max), the test tasks
+    tam: dqn_data.TamData     # the state space (features, box normalisation, env with its a_max), the test tasks
     train: Pairs         # the classifier's training pairs
     validation: Pairs    # pairs of the validation scans (its number of steps is chosen on them)
     test: Pairs          # pairs of the test scans (its reported a_max accuracy)
@@ -75,7 +76,7 @@ def labelled_pairs(env: aod.EnvParams, views: np.ndarray) -> Pairs:
                  label=jnp.asarray(a_max[view, target], jnp.int32))
 
 
-def make_ceiling_data(tam_data: dqn.TamData, scan_of_view: np.ndarray, scan_names, train_scans, validation_scans,
+def make_ceiling_data(tam_data: dqn_data.TamData, scan_of_view: np.ndarray, scan_names, train_scans, validation_scans,
                       test_scans) -> CeilingData:
     """The classifier's pairs: train_scans minus validation_scans, validation_scans, test_scans."""
     index = {name: i for i, name in enumerate(scan_names)}
@@ -94,13 +95,13 @@ def make_ceiling_data(tam_data: dqn.TamData, scan_of_view: np.ndarray, scan_name
                        test=labelled_pairs(tam_data.env, views_of(test_scans)))
 
 
-def pair_logits(params: dict, data: dqn.TamData, pairs: Pairs) -> jax.Array:
+def pair_logits(params: dict, data: dqn_data.TamData, pairs: Pairs) -> jax.Array:
     """The network's six outputs [P, 6] at the pairs, from their true boxes (ODA 1)."""
     box = data.env.box[pairs.view, pairs.target]
-    return dqn.q_values(params, data.features[pairs.view], dqn.network_box(data, box), False)
+    return dqn_network.q_values(params, data.features[pairs.view], dqn_data.network_box(data, box), False)
 
 
-def accuracy(params: dict, data: dqn.TamData, pairs: Pairs) -> jax.Array:
+def accuracy(params: dict, data: dqn_data.TamData, pairs: Pairs) -> jax.Array:
     """Fraction of the pairs whose argmax output is a_max."""
     return jnp.mean(jnp.argmax(pair_logits(params, data, pairs), -1) == pairs.label)
 
@@ -109,7 +110,7 @@ def train_classifier(key: jax.Array, data: CeilingData, config: ClassifierConfig
     """(parameters of the best validation evaluation, {"validation_accuracy": [rounds], "best_round": []}).
     Pure; the same key gives the same classifier."""
     k_init, k_steps = jax.random.split(key)
-    params = dqn.init_network(k_init, data.tam.features.shape[-1], config.hidden)
+    params = dqn_network.init_network(k_init, data.tam.features.shape[-1], config.hidden)
     optimizer = optax.adam(config.lr)
     num_train = data.train.label.shape[0]
 
@@ -139,13 +140,14 @@ def train_classifier(key: jax.Array, data: CeilingData, config: ClassifierConfig
     return best, {"validation_accuracy": curve, "best_round": best_round}
 
 
-def classifier_policy(params: dict, data: dqn.TamData, test_policy: str):
-    """policy(key, obs, target) -> move of the classifier under a dqn.TEST_POLICIES rule."""
-    embedded = dqn.embed_views(params, data.features)
+def classifier_policy(params: dict, data: dqn_data.TamData, test_policy: str):
+    """The aodjax.evaluation.Policy (carry: the target, evaluation.task_target) of the classifier under a
+    dqn.TEST_POLICIES rule."""
+    embedded = dqn_network.embed_views(params, data.features)
 
-    def policy(key, obs, target):
-        return dqn.test_move(dqn.q_head(params, embedded[obs.view], dqn.network_box(data, obs.box), False),
-                             obs, test_policy)
+    def policy(target, key, obs, t):
+        q = dqn_network.q_head(params, embedded[obs.view], dqn_data.network_box(data, obs.box), False)
+        return target, dqn.test_move(q, obs, test_policy), ()
     return policy
 
 
@@ -160,14 +162,16 @@ def gmes_scores(env: aod.EnvParams, image_size: tuple[int, int], boxes: np.ndarr
 
 
 def gmes_policy(scores: jax.Array, test_policy: str):
-    """policy(key, obs, target) -> move by the true Eq. 10 scores (the GMES walk under argmax_no_undo)."""
-    return lambda key, obs, target: dqn.test_move(scores[obs.view, target], obs, test_policy)
+    """The aodjax.evaluation.Policy (carry: the target, evaluation.task_target) that moves by the true Eq. 10
+    scores (the GMES walk under argmax_no_undo)."""
+    return lambda target, key, obs, t: (target, dqn.test_move(scores[obs.view, target], obs, test_policy), ())
 
 
-def test_metrics(policy, key: jax.Array, data: dqn.TamData, budgets: tuple[int, ...], num_groups: int) -> dict:
-    """The Table 3 metrics (dqn.evaluation_metrics) of `policy` from every test task of data."""
-    steps = dqn.steps_to_end(policy, key, data.env, dqn.Config().env, data.test_view, data.test_target, max(budgets))
-    return dqn.evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
+def test_metrics(policy, key: jax.Array, data: dqn_data.TamData, budgets: tuple[int, ...], num_groups: int) -> dict:
+    """The Table 3 metrics (evaluation.evaluation_metrics) of `policy` from every test task of data."""
+    steps = steps_to_end(policy, key, data.env, dqn.Config().env, data.test_view, data.test_target, max(budgets),
+                         begin=task_target)
+    return evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
 
 
 def classifier_ceilings(keys: jax.Array, data: CeilingData, config: ClassifierConfig, budgets: tuple[int, ...],

@@ -26,8 +26,8 @@ All starts walk in lock-step in one jitted lax.while_loop that stops when every 
 best and second best moves at every (view, target) are tabulated first (box_gmes, used by graph_gmes,
 scores only the pairs where the target is visible, the only ones a walk can be at), and each walk
 keeps its visited views as a bit set over the views of its start's connected component of the move
-graph (a walk cannot leave it): P * C / 8 bytes for P starts and components of at most C views (0.9 MB
-for 13k starts in AVD-sized scans of ~550 views, where a set over all N = 7548 views took 12.5 MB).
+graph (a walk cannot leave it): P * C / 8 bytes for P starts and components of at most C views, where a
+set over all N views would take P * N / 8.
 """
 
 from __future__ import annotations
@@ -187,9 +187,8 @@ def walk(next_view: jax.Array, best_two: jax.Array, visible: jax.Array, start_vi
 
 def _best_two_table(scores: jax.Array) -> jax.Array:
     """Both moves of each (view, target) packed in one byte, (a_max + 1) * 8 + (second + 1): the walk's
-    one gather per iteration is of one element from a table of N K bytes (two int32 tables of N K each
-    missed the cache on most lookups; an int8 row of two took the largest part of an iteration, as XLA's
-    CPU gather of a row costs several single-element ones)."""
+    one gather per iteration is of one element from a table of N K bytes, small enough to stay in cache,
+    rather than of a row (XLA's CPU gather of a row costs several single-element ones)."""
     best, second = _best_two_moves(scores)
     return ((best + 1) * 8 + second + 1).astype(jnp.uint8).reshape(-1)
 

@@ -25,8 +25,8 @@ from typing import Callable
 import jax.numpy as jnp
 import numpy as np
 
-from aodjax.agents.dqn import STATE_SPACES, normalise_state
-from aodjax.agents.history import aod_tasks
+from aodjax.agents.dqn_data import STATE_SPACES, normalise_state
+from aodjax.agents.history_data import aod_tasks
 from aodjax.bundle import AVDBundle, load_avd_bundle
 from aodjax.envs import aod, germs
 from aodjax.envs.gymnax_envs import AODEnv, AODParams, GermsEnv
@@ -60,7 +60,7 @@ def _avd_env(bundle: AVDBundle, config: aod.EnvConfig, name: str, split: str, tr
              test_tasks, state_space: str, normalisation: str, observation: str, **env_values
              ) -> tuple[AODEnv, AODParams]:
     """AODEnv and AODParams over the tasks of `split`; features of `state_space` normalised with the
-    statistics of the training scans' views and training tasks' boxes (aodjax.agents.dqn.normalise_state)."""
+    statistics of the training scans' views and training tasks' boxes (aodjax.agents.dqn_data.normalise_state)."""
     if split not in SPLITS:
         raise ValueError(f"split must be one of {', '.join(SPLITS)}, not {split!r}")
     if state_space not in STATE_SPACES:

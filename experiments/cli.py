@@ -64,10 +64,10 @@ def precompute(args, stages: Stages | None = None) -> None:
                            image_size=args.image_size, weights=args.weights,
                            detector_train_scans=args.detector_train_scans)
     if not args.skip_germs:
-        from precompute.synth import germs_render
+        from precompute.synth import germs_build
         if args.germs_beliefs is None:
             with stages.stage("render synthetic GERMS and its beliefs"):
-                germs_render.render_and_precompute(frames_root=SYNTHETIC_GERMS, beliefs_root=GERMS_BELIEFS,
+                germs_build.render_and_precompute(frames_root=SYNTHETIC_GERMS, beliefs_root=GERMS_BELIEFS,
                                                    workers=args.workers)
         else:
             from aodjax.germs_io import read_belief_files

@@ -8,8 +8,9 @@ import scipy.io
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax.graph import GRAPH_FORMAT_VERSION, BundleError, ViewGraph
-from precompute.avd_io import (AVDFormatError, MAT_STRUCT_FIELDS, ScanRecord, depth_name, difficulty_of_box,
-                               read_avd, read_instance_map, write_avd_scan, write_instance_map)
+from precompute.avd_io import (AVDFormatError, MAT_STRUCT_FIELDS, depth_name, difficulty_of_box, read_avd,
+                               read_instance_map)
+from precompute.avd_write import ScanRecord, write_avd_scan, write_instance_map
 
 WIDTH, HEIGHT = 32, 24
 INSTANCES = {0: "background", 1: "advil_liqui_gels", 2: "red_bull", 3: "red_cup"}

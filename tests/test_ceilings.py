@@ -11,12 +11,13 @@ import pytest
 
 from aodjax import ceilings
 from aodjax.actions import BACKWARD, FORWARD, ROTATE_CCW, ROTATE_CW
-from aodjax.agents import dqn, tabular
+from aodjax.agents import dqn, dqn_data, tabular
 from aodjax.bundle import META_FILE, load_avd_bundle
 from aodjax.graph import BundleError
 from aodjax.sweep import run_sweep
 from experiments.bench.env import random_graph
-from precompute.avd_io import read_avd, write_avd_scan, write_instance_map
+from precompute.avd_io import read_avd
+from precompute.avd_write import write_avd_scan, write_instance_map
 from precompute.target_position import (CAMERAS_FILE, PUBLISHED_INTRINSICS, CameraError, read_intrinsics,
                                         target_positions)
 from tests.test_features import SMALL, avd, tiny_scan  # noqa: F401 (the fixture)
@@ -99,7 +100,7 @@ def split_graph(seed=0):
 
 
 def ceiling_data(graph, state_space="box"):
-    data, _ = dqn.make_data(graph, {}, state_space, ["Home_001_1", "Home_002_1"], ["Home_003_1"])
+    data, _ = dqn_data.make_data(graph, {}, state_space, ["Home_001_1", "Home_002_1"], ["Home_003_1"])
     return data, ceilings.make_ceiling_data(data, graph.scan_of_view, graph.scan_names, ["Home_001_1", "Home_002_1"],
                                             ["Home_002_1"], ["Home_003_1"])
 
@@ -154,7 +155,7 @@ def corridor_with_turns(length=6):
 @pytest.mark.parametrize("test_policy", dqn.TEST_POLICIES)
 def test_tabular_q_learning_solves_a_graph_with_a_known_answer(test_policy):
     graph = corridor_with_turns()
-    data, _ = dqn.make_data(graph, {}, "box", ["Tiny_001_1"], ["Tiny_001_1"])
+    data, _ = dqn_data.make_data(graph, {}, "box", ["Tiny_001_1"], ["Tiny_001_1"])
     assert np.asarray(data.env.a_max)[::2][:-1, 0].tolist() == [FORWARD] * 5
     config = tabular.Config(num_envs=16, chunk_steps=200, num_chunks=2, test_policy=test_policy)
     result = run_sweep(tabular.make_train(config), data, [tabular.hparams()], [0, 1])

@@ -9,8 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from aodjax import jax_helpers
 from aodjax.actions import BACKWARD, FORWARD, LEFT, NUM_MOVES, RIGHT, ROTATE_CW
-from aodjax.agents import baselines, dqn
+from aodjax.agents import baselines, dqn, dqn_data, dqn_network
+from aodjax.evaluation import evaluation_metrics
 from aodjax.envs import aod
 from aodjax.replay import Transition
 
@@ -32,9 +34,9 @@ def env_params(next_view, a_max, end_view, starts, max_steps=20) -> aod.EnvParam
         oda=jnp.asarray(1.0), success_score=jnp.asarray(0.8))
 
 
-def tam_data(env: aod.EnvParams, features) -> dqn.TamData:
+def tam_data(env: aod.EnvParams, features) -> dqn_data.TamData:
     m = env.task_view.shape[0]
-    return dqn.TamData(env=env, features=jnp.asarray(features, jnp.float32), box_shift=jnp.zeros(4),
+    return dqn_data.TamData(env=env, features=jnp.asarray(features, jnp.float32), box_shift=jnp.zeros(4),
                        box_scale=jnp.ones(4), test_view=env.task_view,
                        test_target=env.task_target, test_group=jnp.zeros(m, jnp.int32),
                        test_optimal=jnp.ones(m, jnp.int32))
@@ -78,7 +80,7 @@ def test_every_variant_converges_on_the_probe(kind):
     data, states, q_star = probe(kind)
     hparams = jax.tree.map(lambda *x: jnp.stack(x), *[dqn.hparams_for(m, epsilon=0.5) for m in VARIANTS])
     state, metrics = probe_train()(jax.random.split(jax.random.key(0), len(VARIANTS)), hparams, data)
-    q = jax.vmap(lambda params, dueling: dqn.q_values(
+    q = jax.vmap(lambda params, dueling: dqn_network.q_values(
         params, data.features[states], data.env.box[states, 0], dueling))(state.params, hparams.dueling)
     error = np.abs(np.asarray(q) - q_star[None])
     tolerance = 0.1 + 0.06 * np.abs(q_star)
@@ -99,14 +101,14 @@ def test_double_q_and_plain_targets_by_hand():
 
 
 def test_dueling_head_by_hand():
-    params = dqn.init_network(jax.random.key(3), 5, 8)
+    params = dqn_network.init_network(jax.random.key(3), 5, 8)
     feature, box = jnp.arange(5.0) / 5, jnp.array([0.5, 0.4, 0.1, 0.2])
     kernel = np.concatenate([params["hidden"]["feature_kernel"].T, params["hidden"]["box_kernel"]])
     hidden = np.maximum(np.concatenate([feature, box]) @ kernel + params["hidden"]["bias"], 0)
     advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
     value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
-    np.testing.assert_allclose(dqn.q_values(params, feature, box, False), advantage, rtol=1e-5)
-    np.testing.assert_allclose(dqn.q_values(params, feature, box, True),
+    np.testing.assert_allclose(dqn_network.q_values(params, feature, box, False), advantage, rtol=1e-5)
+    np.testing.assert_allclose(dqn_network.q_values(params, feature, box, True),
                                value + advantage - advantage.mean(), rtol=1e-5, atol=1e-6)
 
 
@@ -156,7 +158,7 @@ def trace_functions():
     return jax.jit(trainer.init), step, jax.jit(trainer.evaluate)
 
 
-def trace_data() -> dqn.TamData:
+def trace_data() -> dqn_data.TamData:
     env = env_params(TRACE_GRAPH, TRACE_A_MAX[:, None], np.full((5, 1), 4), [0, 1, 2, 3], TRACE_MAX_STEPS)
     return tam_data(env, jax.random.normal(jax.random.key(7), (5, 6)))
 
@@ -169,7 +171,7 @@ def test_action_memory_follows_algorithm_1(reading):
     hparams = dqn.hparams_for("DQN", epsilon=0.0, action_memory=memory)
     init, step, _ = trace_functions()
     state = init(jax.random.key(1), hparams, data)
-    greedy = np.asarray(jnp.argmax(dqn.q_values(state.params, data.features, env.box[:, 0], False), -1))
+    greedy = np.asarray(jnp.argmax(dqn_network.q_values(state.params, data.features, env.box[:, 0], False), -1))
     view = int(state.obs.view)
     action_list = np.flatnonzero(np.asarray(state.action_list)).tolist()
     continue_search = bool(state.continue_search)
@@ -233,7 +235,7 @@ def test_evaluation_metrics_by_hand():
     steps = jnp.array([3, 101, 30, 10])       # 101 = not within the budget of 100
     optimal = jnp.array([2, 4, 10, 10])
     group = jnp.array([0, 0, 1, 1])
-    result = dqn.evaluation_metrics(steps, optimal, group, 2, (25, 100))
+    result = evaluation_metrics(steps, optimal, group, 2, (25, 100))
     np.testing.assert_allclose(result["SR"], [[0.5, 0.5], [0.5, 1.0]])
     np.testing.assert_allclose(result["AS"], [[3, 3], [10, 20]])
     np.testing.assert_allclose(result["SPL"], [[2 / 3 / 2, 2 / 3 / 2], [0.5, (10 / 30 + 1) / 2]], rtol=1e-6)
@@ -247,14 +249,14 @@ def test_balanced_normalisation_gives_box_and_feature_equal_variance_from_traini
     features[30:] += 100.0                                 # held-out views: must not move the statistics
     boxes = rng.uniform(0.0, 0.3, (25, 4)).astype(np.float32)
     train_views = np.arange(30)
-    scaled, shift, scale = dqn.normalise_state(features, train_views, boxes, "balanced")
+    scaled, shift, scale = dqn_data.normalise_state(features, train_views, boxes, "balanced")
     np.testing.assert_allclose(scaled[train_views].var(0).sum(), 1.0, rtol=1e-3)
     np.testing.assert_allclose((((boxes - shift) * scale) ** 2).mean(0).sum(), 1.0, rtol=1e-3)
     assert scaled[30:].mean() > 0.5     # (100 / 5) / sqrt(512) = 0.88 with training statistics, 0.07 with all
-    plain, shift, scale = dqn.normalise_state(features, train_views, boxes, "none")
+    plain, shift, scale = dqn_data.normalise_state(features, train_views, boxes, "none")
     np.testing.assert_array_equal(plain, features)
     np.testing.assert_array_equal(scale, np.ones(4))
-    per_dimension, _, scale = dqn.normalise_state(features, train_views, boxes, "per_dimension")
+    per_dimension, _, scale = dqn_data.normalise_state(features, train_views, boxes, "per_dimension")
     np.testing.assert_allclose(per_dimension[train_views].std(0), 1.0, rtol=1e-3)
     np.testing.assert_array_equal(scale, np.ones(4))
 
@@ -325,16 +327,16 @@ def test_where_any_matches_where_and_skips_fn_when_no_run_needs_it():
         return 2 * x
 
     x, otherwise = jnp.arange(6.0).reshape(3, 2), -jnp.ones((3, 2))
-    pick = jax.jit(jax.vmap(lambda p, x, o: dqn.where_any(p, doubled, (x,), o)))
+    pick = jax.jit(jax.vmap(lambda p, x, o: jax_helpers.where_any(p, doubled, (x,), o)))
     for pred in ([True, False, True], [False, False, False]):
         calls.clear()
         got = jax.block_until_ready(pick(jnp.asarray(pred), x, otherwise))
         np.testing.assert_array_equal(got, np.where(np.asarray(pred)[:, None], 2 * np.asarray(x), -1.0))
         assert bool(calls) == any(pred)
-    single = jax.jit(lambda p: dqn.where_any(p, doubled, (x[0],), otherwise[0]))
+    single = jax.jit(lambda p: jax_helpers.where_any(p, doubled, (x[0],), otherwise[0]))
     np.testing.assert_array_equal(single(True), 2 * np.asarray(x[0]))
     np.testing.assert_array_equal(single(False), [-1.0, -1.0])
-    shared = jax.jit(jax.vmap(lambda o: dqn.where_any(True, doubled, (x[1],), o)))   # only `otherwise` batched
+    shared = jax.jit(jax.vmap(lambda o: jax_helpers.where_any(True, doubled, (x[1],), o)))   # only `otherwise` batched
     np.testing.assert_array_equal(shared(otherwise), np.tile(2 * np.asarray(x[1]), (3, 1)))
 
 
@@ -347,18 +349,18 @@ def minibatch_and_networks(key):
                        next_view=jax.random.randint(keys[3], (8,), 0, 7), next_box=jax.random.uniform(keys[1], (8, 4)),
                        terminated=jnp.arange(8) % 3 == 0)
     env = env_params(-np.ones((7, NUM_MOVES)), np.zeros((7, 1)), -np.ones((7, 1)), [0])
-    return tam_data(env, features), batch, dqn.init_network(k_online, 5, 16), dqn.init_network(k_target, 5, 16)
+    return tam_data(env, features), batch, dqn_network.init_network(k_online, 5, 16), dqn_network.init_network(k_target, 5, 16)
 
 
 def test_minibatch_targets_skip_the_online_forward_only_where_it_is_not_used():
     data, batch, online, target = minibatch_and_networks(jax.random.key(5))
-    q_next = {name: np.asarray(dqn.q_values(p, data.features[batch.next_view], batch.next_box, False))
+    q_next = {name: np.asarray(dqn_network.q_values(p, data.features[batch.next_view], batch.next_box, False))
               for name, p in (("online", online), ("target", target))}
     reward, alive = np.asarray(batch.reward), 1.0 - np.asarray(batch.terminated)
     rows = np.arange(8)
     expected = {False: reward + GAMMA * alive * q_next["target"].max(-1),                          # DQN
                 True: reward + GAMMA * alive * q_next["target"][rows, q_next["online"].argmax(-1)]}  # DDQN
-    target_embedded = dqn.embed_views(target, data.features)
+    target_embedded = dqn_network.embed_views(target, data.features)
     targets = jax.jit(jax.vmap(dqn.minibatch_targets, in_axes=(None, None, None, None, None, 0)))
     for methods in (("DQN", "DQN"), ("DQN", "DDQN"), ("DDQN", "DDQN")):
         hparams = jax.tree.map(lambda *x: jnp.stack(x), *[dqn.hparams_for(m, gamma=GAMMA) for m in methods])
@@ -416,7 +418,7 @@ def test_random_actions_while_n_s_at_most_random_steps_then_greedy():
     config = dqn.Config(random_steps=50, learning_starts=1, memory_size=64, num_test_groups=1)
     data, hparams = trace_data(), dqn.hparams_for("DQN", epsilon=0.0)
     state = jax.jit(dqn.make_train(config).init)(jax.random.key(0), hparams, data)
-    greedy = int(jnp.argmax(dqn.q_values(state.params, data.features[state.obs.view], state.obs.box, False)))
+    greedy = int(jnp.argmax(dqn_network.q_values(state.params, data.features[state.obs.view], state.obs.box, False)))
     select = jax.jit(jax.vmap(lambda key, n_s: dqn.select_action(key, state.replace(env_steps=n_s), hparams,
                                                                   data, config), in_axes=(0, None)))
     keys = jax.random.split(jax.random.key(1), 300)
@@ -431,7 +433,7 @@ def test_nothing_is_learnt_until_n_s_exceeds_learning_starts():
     trainer = dqn.make_train(config)
     key = jax.random.key(3)
     state = jax.jit(trainer.init)(key, hparams, data)
-    initial = dqn.init_network(jax.random.split(key, 3)[0], data.features.shape[1], config.hidden)
+    initial = dqn_network.init_network(jax.random.split(key, 3)[0], data.features.shape[1], config.hidden)
     assert int(state.env_steps) == 40 and int(state.replay.writes) == 40      # N_s = 1..40 only fill S
     jax.tree.map(np.testing.assert_array_equal, state.params, initial)
     after, _ = jax.jit(trainer.chunk)(state, hparams, data)                   # N_s = 41: one update
@@ -444,7 +446,7 @@ def test_evaluation_tests_the_configured_network_at_the_test_oda():
     assert float(hparams.test_oda) == 1.0 and float(dqn.hparams_for("DQN", oda=0.7).test_oda) == np.float32(0.7)
     init, _, evaluate = trace_functions()
     state = init(jax.random.key(0), hparams, data)
-    other = dqn.init_network(jax.random.key(9), data.features.shape[1], TRACE_CONFIG.hidden)
+    other = dqn_network.init_network(jax.random.key(9), data.features.shape[1], TRACE_CONFIG.hidden)
     target_config = dataclasses.replace(TRACE_CONFIG, test_network="target")
     by_target = jax.jit(dqn.make_train(target_config).evaluate)(state.replace(target_params=other), hparams, data)
     by_online = evaluate(state.replace(params=other), hparams, data)

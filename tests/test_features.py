@@ -9,7 +9,8 @@ import pytest
 from aodjax.bundle import META_FILE, load_avd_bundle
 from aodjax.graph import BundleError
 from precompute import features
-from precompute.avd_io import AVDFormatError, ScanRecord, depth_name, write_avd_scan, write_instance_map
+from precompute.avd_io import AVDFormatError, depth_name
+from precompute.avd_write import ScanRecord, write_avd_scan, write_instance_map
 from precompute.backbones import BackboneError
 from precompute.pipeline import precompute_avd
 

@@ -9,7 +9,7 @@ from aodjax.config import ConfigError
 from experiments.germs.runners import load_data
 from experiments.germs.settings import DataSettings
 from aodjax.germs_io import write_germs_pickle
-from precompute.synth.germs_render import BUILD_MARKER, NotASyntheticFolder, claim_beliefs_folder
+from precompute.synth.germs_build import BUILD_MARKER, NotASyntheticFolder, claim_beliefs_folder
 
 NAMES = {"amoeba": 0, "bacterium": 1, "cancer": 2}
 

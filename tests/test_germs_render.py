@@ -6,9 +6,10 @@ import json
 import numpy as np
 
 from aodjax.germs_io import read_germs
-from precompute.synth.germs_render import (MARK_HALF_ANGLE_DEGREES, TICKS_PER_TURN, BeliefConfig, RenderConfig,
-                                           Scene, object_catalog, precompute_beliefs, render,
-                                           render_and_precompute, track_plan)
+from precompute.germs_beliefs import BeliefConfig
+from precompute.synth.germs_build import precompute_beliefs, render_and_precompute
+from precompute.synth.germs_render import (MARK_HALF_ANGLE_DEGREES, TICKS_PER_TURN, RenderConfig, Scene,
+                                           object_catalog, render, track_plan)
 
 TINY = RenderConfig(seed=3, families=1, frames=4, image_size=64, crop_size=64)
 

@@ -9,7 +9,9 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
+from aodjax import jax_helpers
 from aodjax.agents import history as hist
+from aodjax.agents import history_data
 from aodjax.agents.baselines import forward_policy, random_policy
 from aodjax.config import ConfigError, load_config
 from aodjax.envs import aod
@@ -50,10 +52,10 @@ SMALL = dict(conv_channels=(4, 4), lstm_size=8, embed_size=4, hidden_size=8, bat
 
 def small_data(seed=0):
     graph, scores = random_graph(seed)
-    tasks = hist.aod_tasks(graph, scores, ["Home_001_1"])
+    tasks = history_data.aod_tasks(graph, scores, ["Home_001_1"])
     env = aod.make_env_params(graph, scores, tasks=tasks)
     maps = np.random.default_rng(seed).standard_normal((graph.num_views, 4, 8, 16)).astype(np.float16)
-    return hist.make_data(env, maps, tasks)
+    return history_data.make_data(env, maps, tasks)
 
 
 # ----------------------------------------------------------------------------------- the fillings
@@ -86,7 +88,7 @@ def test_fictional_history_prefers_forward_and_walks_back():
     next_view[1, FORWARD], next_view[2, BACKWARD] = 2, 1
     next_view[1, LEFT], next_view[2, RIGHT] = 2, 1          # forward must win over left
     next_view[3, ROTATE_CW], next_view[0, ROTATE_CCW] = 0, 3
-    predecessor = jnp.asarray(hist.predecessor_table(next_view))
+    predecessor = jnp.asarray(history_data.predecessor_table(next_view))
     views, moves = hist.fictional_history(predecessor, 2, 3)
     # oldest first: 1 -backward-> 0 -forward-> 1 -forward-> 2 (backward comes before rotate_cw in the order)
     np.testing.assert_array_equal(views, [1, 0, 1])
@@ -120,7 +122,7 @@ def test_fictional_history_follows_one_way_edges():
     next_view[1, LEFT], next_view[0, RIGHT] = 0, 1
     next_view[2, ROTATE_CW], next_view[1, ROTATE_CCW] = 1, 2
     next_view[2, RIGHT] = next_view[4, RIGHT] = 5
-    predecessor = hist.predecessor_table(next_view)
+    predecessor = history_data.predecessor_table(next_view)
     expected = np.full((6, 6), -1)
     for u in range(6):
         for a in range(6):
@@ -203,7 +205,7 @@ def test_tap_indicator_against_a_plain_loop():
                     pi, pj = oi + i - 2, oj + j - 2
                     if 0 <= pi < height and 0 <= pj < width:
                         expected[pi * width + pj, oi * width + oj, i * 5 + j] = 1
-    np.testing.assert_array_equal(hist.tap_indicator(height, width), expected)
+    np.testing.assert_array_equal(jax_helpers.tap_indicator(height, width), expected)
 
 
 # ----------------------------------------------------------------------------------- the env rules
@@ -324,7 +326,7 @@ def probe_data():
         maps[s, ..., s] = 1.0
     tasks = (np.arange(6, dtype=np.int32), np.ones(6, np.int32))
     env = aod.make_env_params(graph, scores, tasks=tasks)
-    return hist.make_data(env, maps, tasks)
+    return history_data.make_data(env, maps, tasks)
 
 
 @pytest.mark.parametrize("method", ["Ours3"])
@@ -390,14 +392,14 @@ def test_task_sets_are_padded_and_selected():
     """make_data stacks one task set per split (padded with task (0, 0)); task_set picks one, with the box
     statistics of its own training tasks."""
     graph, scores = random_graph(5)
-    views, targets = hist.aod_tasks(graph, scores, ["Home_001_1"])
+    views, targets = history_data.aod_tasks(graph, scores, ["Home_001_1"])
     env = aod.make_env_params(graph, scores, tasks=(views, targets))
     maps = np.zeros((graph.num_views, 4, 4, 2), np.float16)
     first, second = (views[:3], targets[:3]), (views[3:8], targets[3:8])
-    data = hist.make_data(env, maps, [first, second], [second, first])
+    data = history_data.make_data(env, maps, [first, second], [second, first])
     np.testing.assert_array_equal(data["num_eval"], [3, 5])
     np.testing.assert_array_equal(data["eval_view"][0], list(views[:3]) + [0, 0])
-    chosen = hist.task_set(data, jnp.asarray(1))
+    chosen = history_data.task_set(data, jnp.asarray(1))
     np.testing.assert_array_equal(chosen["eval_view"], views[3:8])
     np.testing.assert_array_equal(chosen["train_target"][:int(chosen["num_train"])], targets[:3])
     boxes = graph.normalised_boxes()[views[:3], targets[:3]]
@@ -409,23 +411,23 @@ def test_feature_maps_are_standardised_with_the_training_views_only():
     """Per set, the channel mean and deviation of the maps come from that set's training views: changing
     the other (test) views' maps leaves them as they are, and they match NumPy over the training views."""
     graph, scores = random_graph(6)
-    views, targets = hist.aod_tasks(graph, scores, ["Home_001_1"])
+    views, targets = history_data.aod_tasks(graph, scores, ["Home_001_1"])
     env = aod.make_env_params(graph, scores, tasks=(views, targets))
     rng = np.random.default_rng(0)
     raw = rng.standard_normal((graph.num_views, 8, 6, 3)) * [1.0, 2.0, 5.0] + [3.0, -1.0, 10.0]
-    maps = hist.pool_feature_maps(raw, (4, 4))
+    maps = history_data.pool_feature_maps(raw, (4, 4))
     np.testing.assert_allclose(maps[:, 0, 0], raw[:, :2, :2].mean((1, 2)), rtol=1e-5)   # bins of 2 x 2
     train_views = [np.arange(0, 20), np.arange(10, 40)]
     tasks = [(views, targets)] * 2
-    data = hist.make_data(env, maps, tasks, tasks, train_views)
+    data = history_data.make_data(env, maps, tasks, tasks, train_views)
     for index, chosen in enumerate(train_views):
-        picked = hist.task_set(data, jnp.asarray(index))
+        picked = history_data.task_set(data, jnp.asarray(index))
         channels = maps[chosen].reshape(-1, 3)
         np.testing.assert_allclose(picked["feature_mean"], channels.mean(0), rtol=1e-5)
         np.testing.assert_allclose(picked["feature_std"], channels.std(0), rtol=1e-5)
     others = maps.copy()
     others[20:] += 100.0                                      # not a training view of set 0
-    changed = hist.make_data(env, others, tasks, tasks, train_views)
+    changed = history_data.make_data(env, others, tasks, tasks, train_views)
     np.testing.assert_array_equal(changed["feature_mean"][0], data["feature_mean"][0])
     np.testing.assert_array_equal(changed["feature_std"][0], data["feature_std"][0])
     assert not np.allclose(changed["feature_mean"][1], data["feature_mean"][1])

@@ -10,7 +10,7 @@ import pytest
 from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax.gmes import NOT_LABELLED, OK, graph_gmes
 from precompute import avd_io
-from precompute.synth import avd_homes, catalog
+from precompute.synth import avd_homes, avd_layout, catalog
 from precompute.synth.avd_render import CONTACT_SHEET_FILE, render_synthetic_avd
 
 PUBLIC_SCANS = ["Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_003_2", "Home_004_1", "Home_004_2",
@@ -44,8 +44,8 @@ def rendered(tmp_path_factory):
 def test_scans_are_the_public_ones_with_enough_points_and_targets(layouts):
     assert list(layouts) == PUBLIC_SCANS
     for scan in layouts.values():
-        assert len(scan.points) >= avd_homes.MIN_POINTS, scan.name
-        assert avd_homes.MIN_TARGETS <= len(scan.targets) <= avd_homes.MAX_TARGETS, scan.name
+        assert len(scan.points) >= avd_layout.MIN_POINTS, scan.name
+        assert avd_layout.MIN_TARGETS <= len(scan.targets) <= avd_layout.MAX_TARGETS, scan.name
         assert 1 <= len(scan.home.rooms) <= 3
         assert len({p.surface for p in scan.targets}) >= 2, f"{scan.name}: targets on one kind of surface only"
         assert max(p.z for p in scan.targets) - min(p.z for p in scan.targets) > 0.3
@@ -87,7 +87,7 @@ def test_moves_follow_the_lattice_and_invert(layouts):
             assert (moves[moves[ok, move], INVERSE[move]] == views[ok]).all()
             assert (moves[ok, move] % 12 == views[ok] % 12).all()
             step = scan.points[moves[ok, move] // 12] - scan.points[views[ok] // 12]
-            assert np.allclose(np.round(np.abs(step) / avd_homes.GRID_STEP), np.abs(step) / avd_homes.GRID_STEP)
+            assert np.allclose(np.round(np.abs(step) / avd_layout.GRID_STEP), np.abs(step) / avd_layout.GRID_STEP)
             assert np.abs(step).max() < 0.31 and np.linalg.norm(step, axis=1).min() > 0.29
         # forward goes to the neighbour closest to the heading: never more than 15 degrees off
         ok = moves[:, FORWARD] >= 0
@@ -103,7 +103,7 @@ def test_poses_follow_the_mat_conventions(layouts):
     assert np.allclose(R @ np.transpose(R, (0, 2, 1)), np.eye(3), atol=1e-9)
     assert np.allclose(np.einsum("nji,nj->ni", R, -t), poses["world_pos"])
     assert np.allclose(R[:, 2], poses["direction"])
-    assert np.allclose(poses["world_pos"][:, 1], avd_homes.CAMERA_HEIGHT)  # y is up, one camera height
+    assert np.allclose(poses["world_pos"][:, 1], avd_layout.CAMERA_HEIGHT)  # y is up, one camera height
     assert (poses["direction"][:, 1] < 0).all()  # aimed slightly down
     assert (poses["cluster_id"] == np.arange(len(t)) // 12).all()
 
@@ -123,11 +123,11 @@ def test_reader_loads_without_warning_and_round_trips(rendered, small_layouts):
         local = np.where(graph.next[views] >= 0, graph.next[views] - views[0], -1)
         assert (local == layout.moves).all()
         poses = layout.avd_poses()
-        assert np.allclose(graph.position[views], poses["world_pos"] * avd_homes.SCALE, atol=1e-2)
+        assert np.allclose(graph.position[views], poses["world_pos"] * avd_layout.SCALE, atol=1e-2)
         present = (root / name / avd_io.PRESENT_INSTANCES_FILE).read_text().split()
         seen = sorted(set(np.flatnonzero(graph.visible[views].any(0))))
         assert present == [catalog.NAMES_BY_ID[i] for i in seen] and set(seen) <= set(layout.present_ids)
-        assert len(seen) >= avd_homes.MIN_TARGETS
+        assert len(seen) >= avd_layout.MIN_TARGETS
         annotations = json.loads((root / name / avd_io.ANNOTATIONS_FILE).read_text())
         for v in views[::37]:
             for x0, y0, x1, y1, k, difficulty in annotations[graph.image_names[v]]["bounding_boxes"]:
@@ -152,7 +152,7 @@ def test_images_and_depth_are_real_pictures(rendered):
 def test_instances_are_seen_often_small_truncated_and_occluded(rendered):
     _, _, stats = rendered
     instances = stats["instances"]
-    assert len(instances) >= avd_homes.MIN_TARGETS
+    assert len(instances) >= avd_layout.MIN_TARGETS
     totals = {key: sum(c[key] for c in instances.values()) for key in ("small", "truncated", "occluded")}
     assert all(v > 0 for v in totals.values()), totals
     for name, counts in instances.items():  # on the reduced grid; the full set has hundreds per instance

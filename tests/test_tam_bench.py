@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from experiments.bench import tam as bench
+from experiments.bench import tam_reference
 from experiments.bench.timing import median_times
 
 
@@ -57,7 +58,7 @@ def test_reference_loop_continues_where_it_stopped():
          "task_target": np.array([1])}
     buf = {k: np.zeros(200) for k in ("view", "target", "action", "reward", "next", "done")}
     learnt = []
-    run = bench._reference_loop(t, buf, 200, np.random.default_rng(0), lambda view, goal: 0,
-                                lambda i, n_s: learnt.append(n_s))
+    run = tam_reference.reference_loop(t, buf, 200, np.random.default_rng(0), lambda view, goal: 0,
+                                       lambda i, n_s: learnt.append(n_s))
     assert run(50) == 50 and learnt == []                    # nothing learnt until the memory holds BATCH
-    assert run(30) == 30 and learnt == list(range(bench.BATCH + 1, 81))
+    assert run(30) == 30 and learnt == list(range(tam_reference.BATCH + 1, 81))

@@ -56,7 +56,7 @@ full list at random and lines 11-15 would never act again.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -66,11 +66,11 @@ from flax import struct
 
 from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import no_undo_moves
+from aodjax.agents.dqn_data import TamData, network_box
+from aodjax.agents.dqn_network import embed_views, init_network, q_head, q_values
 from aodjax.envs import aod
-from aodjax.gmes import difficulty5_end_count, exclusion_counts, graph_gmes
-from aodjax.graph import ViewGraph
-from aodjax.metrics import spl_terms
-from aodjax.oracle import optimal_steps
+from aodjax.evaluation import evaluation_metrics, steps_to_end
+from aodjax.jax_helpers import where_any
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
 from aodjax.trainer import Trainer
 
@@ -88,13 +88,7 @@ METHODS = {
     "TAM_literal": dict(double=False, dueling=False, action_memory=MEMORY_LITERAL),
 }
 TEST_POLICIES = ("argmax", "argmax_no_undo")
-NO_TRUNCATION = np.iinfo(np.int32).max   # train_episode_steps = 0: episodes end only at the end state
 TEST_NETWORKS = ("online", "target")
-# state space -> the bundle's frozen view features it concatenates; "box" has none (a constant column),
-# "oracle" none either: its view part is the move mask, and the target's position in the camera frame
-# (oracle_box) takes the box's place (the ceilings' oracle state, aodjax/ceilings.py)
-STATE_SPACES = {"box": (), "rgb+box": ("rgb",), "depth+box": ("depth",), "rgb+depth+box": ("rgb", "depth"),
-                "oracle": ()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,183 +165,6 @@ def hparams_for(method: str, **overrides) -> HParams:
     leaves = {f.name: values.get(f.name, getattr(defaults, f.name)) for f in dataclasses.fields(HParams)}
     dtypes = {"double": bool, "dueling": bool, "action_memory": np.int32}
     return HParams(**{k: np.asarray(v, dtypes.get(k, np.float32)) for k, v in leaves.items()})
-
-
-@struct.dataclass
-class TamData:
-    """Everything the Trainer reads, passed explicitly (never closed over)."""
-    env: aod.EnvParams         # the whole graph; task_view/task_target = the training tasks
-    features: jax.Array        # float32 [N, D]: the state-space feature of every view (already normalised)
-    box_shift: jax.Array       # float32 [4]: the network sees (box - box_shift) * box_scale
-    box_scale: jax.Array       # float32 [4]
-    test_view: jax.Array       # int32 [M]: start views of the test tasks
-    test_target: jax.Array     # int32 [M]
-    test_group: jax.Array      # int32 [M]: test scan of each task (0..num_test_groups-1)
-    test_optimal: jax.Array    # int32 [M]: shortest number of moves to the end state (oracle)
-
-
-# How the two input groups, the frozen feature [D] and the box [4], are scaled before concat (Fig. 2):
-# - "none": as they are (the paper's printed model: concat(CNN feature, box));
-# - "per_dimension": each feature dimension standardised, the box as it is (in [0, 1]);
-# - "balanced": each feature dimension and each box coordinate standardised, then each group divided by
-#   the square root of its size, so both groups carry the same total variance (1), where otherwise the D
-#   feature dimensions outweigh the 4 box numbers in the hidden layer's input.
-# All statistics come from the training scans' views and tasks only.
-NORMALISATIONS = ("none", "per_dimension", "balanced")
-
-
-def normalise_state(features: np.ndarray, train_views: np.ndarray, train_boxes: np.ndarray, normalisation: str
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(features [N, D], box_shift [4], box_scale [4]) for `normalisation` (NORMALISATIONS), statistics
-    over features[train_views] and train_boxes [T, 4] (the boxes of the training tasks' start views)."""
-    if normalisation not in NORMALISATIONS:
-        raise ValueError(f"normalisation {normalisation!r}, expected one of {', '.join(NORMALISATIONS)}")
-    box_shift, box_scale = np.zeros(4, np.float32), np.ones(4, np.float32)
-    if normalisation == "none":
-        return features, box_shift, box_scale
-    seen = features[train_views]
-    features = (features - seen.mean(0)) / np.maximum(seen.std(0), 1e-6)
-    if normalisation == "balanced":
-        features = features / np.sqrt(features.shape[1])
-        box_shift = train_boxes.mean(0)
-        box_scale = 1.0 / (np.maximum(train_boxes.std(0), 1e-6) * np.sqrt(4))
-    return features.astype(np.float32), box_shift.astype(np.float32), box_scale.astype(np.float32)
-
-
-def oracle_box(target_position: np.ndarray) -> np.ndarray:
-    """float32 [N, K, 4]: (X, Y, Z) metres of the target in the camera frame and its distance
-    sqrt(X^2 + Y^2 + Z^2), all zeros where it has no position (precompute's target_position.npy, mm): the
-    oracle state's per-(view, target) part. (Not a has-position flag: it is 1 at every training task's
-    start, so "balanced" would standardise it by a zero spread and blow up the 0 of a view without the target.)"""
-    position = np.asarray(target_position, np.float32) / 1000.0
-    return np.concatenate([position, np.linalg.norm(position, axis=-1, keepdims=True)], -1)
-
-
-def state_features(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str) -> np.ndarray:
-    """float32 [N, D]: the per-view part of a state space (STATE_SPACES)."""
-    if state_space == "oracle":
-        return (np.asarray(graph.next) >= 0).astype(np.float32)                     # the move mask
-    if not STATE_SPACES[state_space]:
-        return np.zeros((graph.num_views, 1), np.float32)
-    return np.concatenate([np.asarray(features[name], np.float32) for name in STATE_SPACES[state_space]], -1)
-
-
-def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: str, train_scans, test_scans,
-              scores: np.ndarray | None = None, train_episode_steps: int = 100,
-              normalisation: str = "balanced", target_position: np.ndarray | None = None,
-              visibility: str = "any_box") -> tuple[TamData, dict]:
-    """TamData for the TAM split: training tasks = every (start view, target) of train_scans with a GMES end
-    state, test tasks the same on test_scans (test_group = index in test_scans), optimal moves by BFS.
-
-    features: {"rgb": [N, D], "depth": [N, D]} (the bundle's frozen features); state_space one of
-    STATE_SPACES ("oracle" needs target_position [N, K, 3], the bundle's); normalisation one of NORMALISATIONS
-    (statistics from the training scans only). The oracle state is exact: use it with ODA 1 only (the ODA
-    noise draws a wrong box, not a wrong position). train_episode_steps: truncation of a training episode,
-    0 = none (Algorithm 1 runs to the end state); visibility: the GMES visibility rule
-    (aodjax.gmes.VISIBILITY_RULES).
-    Returns the data and a summary (task counts, GMES exclusions, end states seen only at difficulty 5)."""
-    if state_space not in STATE_SPACES:
-        raise ValueError(f"state_space {state_space!r}, expected one of {', '.join(STATE_SPACES)}")
-    unknown = sorted((set(train_scans) | set(test_scans)) - set(graph.scan_names))
-    if unknown:
-        raise ValueError(f"scan {unknown[0]!r} is not in the bundle (it has {', '.join(graph.scan_names)})")
-    if state_space == "oracle" and target_position is None:
-        raise ValueError("state_space 'oracle' needs the bundle's target positions (target_position)")
-    if train_episode_steps < 0:
-        raise ValueError(f"train_episode_steps = {train_episode_steps}: 0 (no truncation) or more")
-    state = state_features(graph, features, state_space)
-    env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps or NO_TRUNCATION,
-                              visibility=visibility)
-    if state_space == "oracle":
-        env = env.replace(box=jnp.asarray(oracle_box(target_position)))
-    views, targets = np.asarray(env.task_view), np.asarray(env.task_target)
-    scan_of_task = np.asarray(graph.scan_of_view)[views]
-    scan_index = {name: i for i, name in enumerate(graph.scan_names)}
-    train = np.isin(scan_of_task, [scan_index[s] for s in train_scans])
-    test_group = np.full(views.shape, -1)
-    for g, scan in enumerate(test_scans):
-        test_group[scan_of_task == scan_index[scan]] = g
-    test = test_group >= 0
-    if not train.any() or not test.any():
-        raise ValueError(f"no {'training' if not train.any() else 'test'} task with a GMES end state")
-    train_views = np.nonzero(np.isin(np.asarray(graph.scan_of_view), [scan_index[s] for s in train_scans]))[0]
-    train_boxes = np.asarray(env.box)[views[train], targets[train]]
-    state, box_shift, box_scale = normalise_state(state, train_views, train_boxes, normalisation)
-    end = np.asarray(env.end_view)[views[test], targets[test]]
-    data = TamData(env=env.replace(task_view=jnp.asarray(views[train]), task_target=jnp.asarray(targets[train])),
-                   features=jnp.asarray(state), box_shift=jnp.asarray(box_shift), box_scale=jnp.asarray(box_scale),
-                   test_view=jnp.asarray(views[test]),
-                   test_target=jnp.asarray(targets[test]), test_group=jnp.asarray(test_group[test], jnp.int32),
-                   test_optimal=jnp.asarray(optimal_steps(graph.next, views[test], end)))
-    gmes_result = graph_gmes(graph, visibility=visibility)
-    summary = {"train_tasks": int(train.sum()), "feature_dim": int(state.shape[1]),
-               "test_tasks": {scan: int((test_group == g).sum()) for g, scan in enumerate(test_scans)},
-               "gmes_visibility": visibility, "gmes_pairs": exclusion_counts(gmes_result),
-               "gmes_end_states_only_at_difficulty_5": difficulty5_end_count(graph, gmes_result)}
-    return data, summary
-
-
-# ------------------------------------------------------------------------------------------- network
-def init_network(key: jax.Array, feature_dim: int, hidden: int) -> dict:
-    """LeCun-normal weights (flax's Dense default), zero biases. The hidden layer's kernel is drawn for
-    concat(feature, box) and kept as its two row blocks, concat(f, b) @ W = f @ W_feature + b @ W_box, so
-    that neither the forward nor the gradient slices or concatenates the large feature block. The feature
-    block is stored transposed, [hidden, D]: its gradient d_hidden^T @ features is then a dot over the
-    minibatch's rows as they are gathered, with no transposed copy of the minibatch."""
-    k_hidden, k_advantage, k_value = jax.random.split(key, 3)
-    dense = jax.nn.initializers.lecun_normal()
-    kernel = dense(k_hidden, (feature_dim + 4, hidden))
-    return {"hidden": {"feature_kernel": kernel[:-4].T, "box_kernel": kernel[-4:], "bias": jnp.zeros(hidden)},
-            "advantage": {"kernel": dense(k_advantage, (hidden, NUM_MOVES)), "bias": jnp.zeros(NUM_MOVES)},
-            "value": {"kernel": dense(k_value, (hidden, 1)), "bias": jnp.zeros(1)}}
-
-
-def embed_views(params: dict, features: jax.Array) -> jax.Array:
-    """The feature part of the hidden layer, features [..., D] -> [..., hidden]."""
-    return features @ params["hidden"]["feature_kernel"].T
-
-
-def q_head(params: dict, embedded: jax.Array, box: jax.Array, dueling) -> jax.Array:
-    """Q-values [..., 6] from embed_views(...) and the normalised box [..., 4] (network_box)."""
-    hidden = jax.nn.relu(embedded + box @ params["hidden"]["box_kernel"] + params["hidden"]["bias"])
-    advantage = hidden @ params["advantage"]["kernel"] + params["advantage"]["bias"]
-    value = hidden @ params["value"]["kernel"] + params["value"]["bias"]
-    return jnp.where(dueling, value + advantage - advantage.mean(-1, keepdims=True), advantage)
-
-
-def q_values(params: dict, features: jax.Array, box: jax.Array, dueling) -> jax.Array:
-    return q_head(params, embed_views(params, features), box, dueling)
-
-
-def network_box(data: TamData, box: jax.Array) -> jax.Array:
-    """The observed box [..., 4] as the network sees it (NORMALISATIONS)."""
-    return (box - data.box_shift) * data.box_scale
-
-
-def where_any(pred, fn: Callable, operands: tuple, otherwise):
-    """jnp.where(pred, fn(*operands), otherwise) leaf by leaf, with fn computed only where some run needs
-    it: a lax.cond on pred for one run; under vmap (pred a flag per run), fn runs for every run when any
-    run's flag is set and not at all otherwise (a lax.cond on a batched flag would compute both sides
-    for every run at every step). fn and otherwise must not close over traced values (pass them in
-    operands)."""
-
-    @jax.custom_batching.custom_vmap
-    def pick(pred, operands, otherwise):
-        return jax.lax.cond(pred, lambda: fn(*operands), lambda: otherwise)
-
-    @pick.def_vmap
-    def pick_batched(axis_size, in_batched, pred, operands, otherwise):
-        pred_batched, operands_batched, otherwise_batched = in_batched
-        stack = lambda x, batched: x if batched else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x))  # noqa: E731
-        axes = lambda batched: jax.tree.map(lambda b: 0 if b else None, batched)  # noqa: E731
-        per_run = jax.vmap(lambda p, ops, other: jax.tree.map(lambda a, b: jnp.where(p, a, b), fn(*ops), other),
-                           in_axes=(axes(pred_batched), axes(operands_batched), axes(otherwise_batched)),
-                           axis_size=axis_size)
-        result = jax.lax.cond(jnp.any(pred), lambda: per_run(pred, operands, otherwise),
-                              lambda: jax.tree.map(stack, otherwise, otherwise_batched))
-        return result, jax.tree.map(lambda _: True, result)
-
-    return pick(pred, operands, otherwise)
 
 
 def td_target(reward, terminated, q_next_target, q_next_online, gamma, double) -> jax.Array:
@@ -505,13 +322,14 @@ def make_train(config: Config = Config()) -> Trainer:
         params = state.params if config.test_network == "online" else state.target_params
         embedded = embed_views(params, data.features)             # the feature part once per view
 
-        def greedy(key, obs, target):
-            return test_move(q_head(params, embedded[obs.view], network_box(data, obs.box), hparams.dueling),
-                             obs, config.test_policy)
+        def greedy(carry, key, obs, t):
+            return carry, test_move(q_head(params, embedded[obs.view], network_box(data, obs.box), hparams.dueling),
+                                    obs, config.test_policy), ()
 
         key = jax.random.fold_in(state.key, 0x7e57)
         test_env = data.env.replace(oda=jnp.asarray(hparams.test_oda, jnp.float32))
-        steps = steps_to_end(greedy, key, test_env, config.env, data.test_view, data.test_target, max(config.budgets))
+        steps = steps_to_end(greedy, key, test_env, config.env, data.test_view, data.test_target,
+                             max(config.budgets))
         return evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups, config.budgets)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
@@ -525,42 +343,3 @@ def test_move(q: jax.Array, obs: aod.Obs, test_policy: str) -> jax.Array:
     return jnp.argmax(q)
 
 
-def steps_to_end(policy: Callable, key, env_params: aod.EnvParams, env_config: aod.EnvConfig, views, targets,
-                 budget: int) -> jax.Array:
-    """Moves each task (views[m], targets[m]) needs to reach its end state under policy(key, obs, target)
-    -> move, int32 [M]; budget + 1 where the end state is not reached within `budget` moves."""
-    env_params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
-
-    def run_task(task_key, view, target):
-        reset_key, walk_key = jax.random.split(task_key)
-        obs, env_state = aod.reset_to(reset_key, env_params, env_config, view, target)
-
-        def move(carry, step_key):
-            obs, env_state, steps, arrived = carry
-            policy_key, env_key = jax.random.split(step_key)
-            action = policy(policy_key, obs, target)
-            obs, env_state, _, terminated, _, _ = aod.step(env_key, env_state, action, env_params, env_config)
-            return (obs, env_state, steps + ~arrived, arrived | terminated), None
-
-        start = (obs, env_state, jnp.zeros((), jnp.int32), jnp.zeros((), bool))
-        (_, _, steps, arrived), _ = jax.lax.scan(move, start, jax.random.split(walk_key, budget))
-        return jnp.where(arrived, steps, budget + 1)
-
-    return jax.vmap(run_task)(jax.random.split(key, views.shape[0]), views, targets)
-
-
-def evaluation_metrics(steps, optimal, group, num_groups: int, budgets: tuple[int, ...]) -> dict:
-    """Per test group g and budget b (leaves [G, len(budgets)]): SR = successes / tasks, AS = mean moves of
-    the successes (NaN with none), SPL = mean of metrics.spl_terms; optimal_AS [G] =
-    mean shortest path over the group's tasks."""
-    per_group = lambda x: jax.ops.segment_sum(x, group, num_groups)  # noqa: E731
-    tasks = per_group(jnp.ones_like(steps, jnp.float32))
-    sr, as_, spl = [], [], []
-    for budget in budgets:
-        success = (steps <= budget).astype(jnp.float32)
-        successes = per_group(success)
-        sr.append(successes / tasks)
-        as_.append(jnp.where(successes > 0, per_group(success * steps) / jnp.maximum(successes, 1), jnp.nan))
-        spl.append(per_group(spl_terms(steps <= budget, optimal, steps)) / tasks)
-    return {"SR": jnp.stack(sr, -1), "AS": jnp.stack(as_, -1), "SPL": jnp.stack(spl, -1),
-            "optimal_AS": per_group(optimal.astype(jnp.float32)) / tasks}

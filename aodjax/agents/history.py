@@ -5,7 +5,7 @@ reward="history").
 
 Read beside the paper:
 - Sec. III, Eq. 1-6, Fig. 2: `AODNetwork`. pi_img = frozen ResNet-18 conv1..layer2 (precomputed: the
-  bundle's spatial map, average-pooled down by `pool_feature_maps`) + two trainable {5x5 conv, ReLU,
+  bundle's spatial map, average-pooled down by `history_data.pool_feature_maps`) + two trainable {5x5 conv, ReLU,
   2x2 max-pool} blocks (`ViewEncoder`). pi_lstm = the same encoder per past view, its move one-hot, an
   LSTM over the H = 3 previous pairs. pi_box, pi_space = one dense ReLU layer each on the normalised box
   (Eq. 5) and the 6-bit mask of possible moves. pi_act = fully connected layers -> 6 move scores (Eq. 6);
@@ -28,19 +28,19 @@ Decisions (the paper leaves them open):
 - Ours3 at t = 0: the closest time step is the current one; its move is not taken yet, so the copies
   are (current view, no move). Ours2: going back from view v, the fictional pair is (u, a) for the first
   move a of the paper's order (forward, left, right, backward, cw, ccw) for which some view u has
-  next[u, a] = v (the lowest-numbered such u, one-way edges included: `predecessor_table`); where no
+  next[u, a] = v (the lowest-numbered such u, one-way edges included: `history_data.predecessor_table`); where no
   move leads to v, (v, no move). "No move" is the all-zero one-hot, as are Ours1's missing moves.
 - An entropy bonus (hparams.entropy_coef, not in the paper; 0 = Eq. 7) works against an early collapse
   of the softmax onto one move, after which the sampled episodes hold nothing else to learn from; the
   trainer's "entropy" metric records how far from uniform the policy stays. Also offered, not in the
   paper and off by default: a linear decay of Adam's step size
   (final_lr_fraction) and advantages divided by their batch deviation (standardise_advantage).
-- Inputs standardised with statistics of the training data only (make_data; not in the paper), so that
+- Inputs standardised with statistics of the training data only (history_data.make_data; not in the paper), so that
   each reaches the network at unit scale whatever its spread: the Eq. 5 box per coordinate over the
   training tasks' start views, the pooled feature maps per channel over the training scans' views (the
   frozen layer2 activations are all positive, and their shared mean would swamp the first conv).
-- Task sets: make_data stacks one set of training and evaluation tasks per split and HParams.task_set
-  picks one, so every split and seed of a method trains in one compiled program.
+- Task sets: history_data.make_data stacks one set of training and evaluation tasks per split and
+  HParams.task_set picks one, so every split and seed of a method trains in one compiled program.
 - Test (Tables I-II, Fig. 3): deterministic, impossible moves replaced as in training, no revisit ending,
   T = 16; Table II's T = 10 reads the same paths. Config.test_policy: "argmax" is Eq. 6; a memoryless
   argmax policy loops for ever once it revisits a view, so "argmax_unvisited" (the training's revisit rule
@@ -62,14 +62,14 @@ from typing import Literal, NamedTuple
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 from flax import struct
 
 from aodjax.actions import NUM_MOVES
-from aodjax.agents.baselines import rollout, run_tasks
+from aodjax.agents.history_data import task_set
 from aodjax.envs import aod
-from aodjax.graph import ViewGraph
+from aodjax.evaluation import rollout, run_tasks
+from aodjax.jax_helpers import conv_matrix, one_matrix
 from aodjax.trainer import Trainer
 
 METHODS = ("RM", "Ours1", "Ours2", "Ours3")
@@ -162,32 +162,6 @@ class Conv5x5(nn.Module):
         return sum(taps) + bias
 
 
-def one_matrix(height: int, width: int) -> bool:
-    """Whether a 5x5 convolution on an h x w map runs as one matmul (conv_matrix): at most 25 positions,
-    where its (h*w)^2 multiply-adds per channel pair are no more than the taps' 25 * h*w."""
-    return height * width <= 25
-
-
-def tap_indicator(height: int, width: int) -> np.ndarray:
-    """float32 [h*w, h*w, 25]: [p, o, 5i + j] = 1 where tap (i, j) of output position o reads input
-    position p (positions row-major), i.e. p = o + (i - 2, j - 2) inside the map."""
-    rows, cols = np.divmod(np.arange(height * width), width)
-    tap_row = rows[:, None] - rows[None, :] + 2               # [p, o]
-    tap_col = cols[:, None] - cols[None, :] + 2
-    p, o = np.nonzero((tap_row >= 0) & (tap_row < 5) & (tap_col >= 0) & (tap_col < 5))
-    indicator = np.zeros((height * width, height * width, 25), np.float32)
-    indicator[p, o, tap_row[p, o] * 5 + tap_col[p, o]] = 1.0
-    return indicator
-
-
-def conv_matrix(kernel: jax.Array, height: int, width: int) -> jax.Array:
-    """The 5x5 "same" convolution on an h x w map as one matrix [h*w*C, h*w*F] (rows (p, c), columns
-    (o, f)): kernel [5, 5, C, F] placed by tap_indicator, a matmul, so its gradient is one too."""
-    channels, features = kernel.shape[2:]
-    placed = jnp.einsum("pok,kcf->pcof", tap_indicator(height, width), kernel.reshape(25, channels, features))
-    return placed.reshape(height * width * channels, height * width * features)
-
-
 class ViewEncoder(nn.Module):
     """pi_img (Eq. 2) after the frozen ResNet-18 layers: two {5x5 conv, ReLU, 2x2 max-pool} blocks."""
     channels: tuple[int, ...]
@@ -264,21 +238,6 @@ def history_window(memory: Memory, t: jax.Array, history_len: int, filling: str 
     return pick @ memory.embeddings, jnp.where(known, memory.moves[slots], -1)
 
 
-def predecessor_table(next_view: np.ndarray) -> np.ndarray:
-    """int32 [N, 6]: predecessor[v, a] = the lowest-numbered view u with next[u, a] = v, -1 where no view
-    reaches v by move a. A search over all views, not the inverse move from v: real AVD has one-way
-    edges (u -a-> v without v -inverse(a)-> u)."""
-    next_view = np.asarray(next_view)
-    views, moves = next_view.shape
-    none = np.iinfo(np.int32).max
-    predecessor = np.full((views, moves), none, np.int64)
-    for move in range(moves):
-        leads = next_view[:, move] >= 0
-        # minimum.at, not fancy assignment: several u may lead to the same v, and the lowest must win.
-        np.minimum.at(predecessor[:, move], next_view[leads, move], np.flatnonzero(leads))
-    return np.where(predecessor == none, -1, predecessor).astype(np.int32)
-
-
 def fictional_history(predecessor: jax.Array, view: jax.Array, history_len: int):
     """Ours2: H fictional (view, move) pairs that lead to `view`, oldest first. From v, the pair before is
     (u, a) for the first a in REPLACEMENT_ORDER (forward first) that some view u = predecessor[v, a]
@@ -325,82 +284,6 @@ def learning_rate_at(hparams: HParams, update: jax.Array, total_updates: int) ->
     return hparams.learning_rate * (1.0 - (1.0 - hparams.final_lr_fraction) * update / total_updates)
 
 
-# ---------------------------------------------------------------------------------- data
-def pool_feature_maps(maps: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Average-pool spatial maps [N, h, w, C] to float32 [N, size[0], size[1], C] over near-equal bins
-    (make_data adds the per-channel statistics that standardise them)."""
-    maps = np.asarray(maps)
-    rows = np.array_split(np.arange(maps.shape[1]), size[0])
-    cols = np.array_split(np.arange(maps.shape[2]), size[1])
-    out = np.empty((maps.shape[0], size[0], size[1], maps.shape[3]), np.float32)
-    for i, r in enumerate(rows):
-        for j, c in enumerate(cols):
-            out[:, i, j] = maps[:, r[0]:r[-1] + 1, c[0]:c[-1] + 1].astype(np.float32).mean((1, 2))
-    return out
-
-
-def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float = 0.8,
-              max_difficulty: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Start tasks (view, target) in `scans`: the target is labelled in the view with a score at or below
-    the threshold, and some view of the same scan scores above it (a good view exists)."""
-    labelled = graph.labelled(max_difficulty)
-    good = labelled & (scores > success_score)
-    in_scans = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in scans])
-    scan_has_good = np.zeros((len(graph.scan_names), graph.num_instances), bool)
-    np.logical_or.at(scan_has_good, graph.scan_of_view, good)
-    start = labelled & ~good & in_scans[:, None] & scan_has_good[graph.scan_of_view]
-    views, targets = np.nonzero(start)
-    return views.astype(np.int32), targets.astype(np.int32)
-
-
-def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None, train_views=None) -> dict:
-    """The pytree every Trainer function takes: env params (the graph's tables) with Ours2's
-    predecessor_table, per-view feature maps [N, h, w, C], and task sets (one per split, so that one
-    compiled program trains every split; HParams.task_set picks one). eval_tasks and train_tasks are
-    (views, targets) or lists of them, one per set; train_tasks defaults to the env's tasks. Each set is
-    padded to the longest with task (0, 0); num_train / num_eval count its real tasks. Per set also the
-    statistics the network standardises its inputs with: the mean and deviation of each box coordinate
-    over its training tasks' start views, and of each feature channel over the views train_views (one
-    array of view indices per set: the split's training scans; default every view)."""
-    eval_sets = eval_tasks if isinstance(eval_tasks, list) else [eval_tasks]
-    if train_tasks is None:
-        train_tasks = [(np.asarray(env_params.task_view), np.asarray(env_params.task_target))] * len(eval_sets)
-    train_sets = train_tasks if isinstance(train_tasks, list) else [train_tasks]
-    feature_maps = np.asarray(feature_maps)
-    if train_views is None:
-        train_views = [np.arange(feature_maps.shape[0])] * len(eval_sets)
-    if not len(train_sets) == len(train_views) == len(eval_sets):
-        raise ValueError(f"make_data: {len(train_sets)} training task sets, {len(train_views)} training view "
-                         f"sets and {len(eval_sets)} evaluation sets")
-
-    def stack(sets):
-        size = max(len(views) for views, _ in sets)
-        pad = lambda a: np.pad(np.asarray(a, np.int32), (0, size - len(a)))  # noqa: E731
-        return (jnp.asarray(np.stack([pad(v) for v, _ in sets])), jnp.asarray(np.stack([pad(t) for _, t in sets])),
-                jnp.asarray([len(v) for v, _ in sets], jnp.int32))
-
-    boxes = [np.asarray(env_params.box)[np.asarray(v), np.asarray(t)] for v, t in train_sets]
-    channels = [feature_maps[np.asarray(views)].astype(np.float64).reshape(-1, feature_maps.shape[-1])
-                for views in train_views]
-    train_view, train_target, num_train = stack(train_sets)
-    eval_view, eval_target, num_eval = stack(eval_sets)
-    return {"env": env_params, "predecessor": jnp.asarray(predecessor_table(env_params.next)),
-            "features": jnp.asarray(feature_maps),
-            "train_view": train_view, "train_target": train_target, "num_train": num_train,
-            "eval_view": eval_view, "eval_target": eval_target, "num_eval": num_eval,
-            "box_mean": jnp.asarray(np.stack([b.mean(0) for b in boxes]), jnp.float32),
-            "box_std": jnp.asarray(np.stack([np.maximum(b.std(0), 1e-3) for b in boxes]), jnp.float32),
-            "feature_mean": jnp.asarray(np.stack([c.mean(0) for c in channels]), jnp.float32),
-            "feature_std": jnp.asarray(np.stack([np.maximum(c.std(0), 1e-6) for c in channels]), jnp.float32)}
-
-
-def task_set(data: dict, index: jax.Array) -> dict:
-    """`data` with the arrays of task set `index` in place of the stacked sets."""
-    per_set = ("train_view", "train_target", "num_train", "eval_view", "eval_target", "num_eval",
-               "box_mean", "box_std", "feature_mean", "feature_std")
-    return {**data, **{name: data[name][index] for name in per_set}}
-
-
 # ---------------------------------------------------------------------------------- trainer
 def env_configs(config: Config) -> tuple[aod.EnvConfig, aod.EnvConfig]:
     """(training, test) env settings: the paper's training strategy, and the test without revisit ending."""
@@ -440,7 +323,7 @@ def make_train(config: Config) -> Trainer:
         return net.apply(params, past_embeddings, past_moves, embedding, box, mask)
 
     def policy(params, data, greedy: bool):
-        """aodjax.agents.baselines.Policy of the network: each view encoded once, its embedding cached in
+        """aodjax.evaluation.Policy of the network: each view encoded once, its embedding cached in
         the memory; extras = (the move drawn, the observed box: the one input the env draws at random, ODA,
         and log pi of the move drawn: update checks the gradient pass against it)."""
         matrices = encoder_matrices(params, data["features"].shape[1:3])
@@ -530,7 +413,7 @@ def make_train(config: Config) -> Trainer:
         env = data["env"].replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
         episodes = run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
                              data["eval_view"], data["eval_target"], config.eval_len,
-                             begin=lambda obs: begin(state.params, data, config.eval_len, obs.view))
+                             begin=lambda obs, target: begin(state.params, data, config.eval_len, obs.view))
         return {"views": episodes.views, "scores": env.score[episodes.views, data["eval_target"][:, None]]}
 
     return Trainer(init, chunk, evaluate, config.num_chunks)

@@ -28,8 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from aodjax import evaluation
 from aodjax.actions import NUM_MOVES
-from aodjax.agents import dqn
+from aodjax.agents import dqn, dqn_data
 from aodjax.envs import aod
 from aodjax.trainer import Trainer
 
@@ -78,9 +79,9 @@ class TrainState:
 
 
 def make_train(config: Config = Config()) -> Trainer:
-    """data: a dqn.TamData (its env's tasks are trained on, its test tasks tested from)."""
+    """data: a dqn_data.TamData (its env's tasks are trained on, its test tasks tested from)."""
 
-    def init(key, hparams: HParams, data: dqn.TamData) -> TrainState:
+    def init(key, hparams: HParams, data: dqn_data.TamData) -> TrainState:
         k_env, key = jax.random.split(key)
         num_views, num_targets = data.env.visible.shape
         obs, env_state = jax.vmap(aod.reset, in_axes=(0, None, None))(
@@ -88,7 +89,7 @@ def make_train(config: Config = Config()) -> Trainer:
         return TrainState(q=jnp.zeros((num_views, num_targets, NUM_MOVES), jnp.float32), env_state=env_state,
                           obs=obs, key=key)
 
-    def step(state: TrainState, hparams: HParams, data: dqn.TamData):
+    def step(state: TrainState, hparams: HParams, data: dqn_data.TamData):
         key, k_explore, k_random, k_env = jax.random.split(state.key, 4)
         view, target = state.env_state.view, state.env_state.target
         explore = jax.random.uniform(k_explore, view.shape) < hparams.epsilon
@@ -102,15 +103,18 @@ def make_train(config: Config = Config()) -> Trainer:
         q = state.q.at[view, target, action].add(hparams.lr * (target_value - state.q[view, target, action]))
         return state.replace(q=q, env_state=env_state, obs=obs, key=key), terminated
 
-    def chunk(state: TrainState, hparams: HParams, data: dqn.TamData):
+    def chunk(state: TrainState, hparams: HParams, data: dqn_data.TamData):
         state, ended = jax.lax.scan(lambda s, _: step(s, hparams, data), state, None, config.chunk_steps)
         return state, {"end_states_reached": ended.sum().astype(jnp.int32)}
 
-    def evaluate(state: TrainState, hparams: HParams, data: dqn.TamData) -> dict:
-        policy = lambda key, obs, target: dqn.test_move(state.q[obs.view, target], obs, config.test_policy)  # noqa: E731
-        steps = dqn.steps_to_end(policy, jax.random.fold_in(state.key, 0x7e57), data.env, config.env,
-                                 data.test_view, data.test_target, max(config.budgets))
-        return dqn.evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups,
-                                      config.budgets)
+    def evaluate(state: TrainState, hparams: HParams, data: dqn_data.TamData) -> dict:
+        def policy(target, key, obs, t):
+            return target, dqn.test_move(state.q[obs.view, target], obs, config.test_policy), ()
+
+        steps = evaluation.steps_to_end(policy, jax.random.fold_in(state.key, 0x7e57), data.env, config.env,
+                                        data.test_view, data.test_target, max(config.budgets),
+                                        begin=evaluation.task_target)
+        return evaluation.evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups,
+                                             config.budgets)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)

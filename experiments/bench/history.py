@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aodjax.agents import history
+from aodjax.agents import history, history_data
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
@@ -60,9 +60,9 @@ def bench_data(pooled: tuple[int, int], views: int = 600):
         scores = np.where(visible, rng.random(visible.shape), 0).astype(np.float32)
         maps = rng.standard_normal((views, 14, 14, 128)).astype(np.float16)
         scans = ["Home_001_1"]
-    tasks = history.aod_tasks(graph, scores, scans)
+    tasks = history_data.aod_tasks(graph, scores, scans)
     env = aod.make_env_params(graph, scores, tasks=tasks)
-    return history.make_data(env, history.pool_feature_maps(maps, pooled), (tasks[0][:8], tasks[1][:8]))
+    return history_data.make_data(env, history_data.pool_feature_maps(maps, pooled), (tasks[0][:8], tasks[1][:8]))
 
 
 def setup(quick: bool):

@@ -57,7 +57,7 @@ def measure_size(views: int) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from aodjax.agents import dqn
+    from aodjax.agents import dqn, dqn_data
     from aodjax.gmes import box_gmes
     from experiments.bench.env import env_rollout, random_graph
 
@@ -98,7 +98,7 @@ def measure_size(views: int) -> dict:
 
         from aodjax.sweep import RUN_AXIS, run_mesh
         features = np.random.default_rng(0).normal(size=(graph.num_views, FEATURE_DIM)).astype(np.float32)
-        data, _ = dqn.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
+        data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
                                 normalisation="none")
         del features
         config = dqn.Config(chunk_steps=TAM_CHUNK_STEPS, learning_starts=64, random_steps=64, num_test_groups=1)

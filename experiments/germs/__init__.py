@@ -2,7 +2,7 @@
 sequential vs random) and Table 2 (steps to reach an accuracy), over seeds.
 
 Data: a folder of belief files {train,val,test}-{left,right}.pickle in the public format: the real
-GERMS VGG-Beliefs folder, or the synthetic one this project renders (precompute/synth/germs_render.py,
+GERMS VGG-Beliefs folder, or the synthetic one this project renders (precompute/synth/germs_build.py,
 built here when missing). One DQL model per arm is trained on the train split for every seed, all
 seeds in one sweep (aodjax.sweep: jit(vmap(...)) sharded over the XLA devices), and evaluated from
 every test frame; "step k" = k wrist moves after the first frame (k + 1 images fused).

@@ -28,7 +28,7 @@ def load_data(settings: DataSettings, arm: str, where: str):
     from aodjax.germs_io import pickle_name, read_germs
     root = Path(settings.beliefs)
     if settings.synthetic and not (root / "meta.json").is_file():
-        from precompute.synth.germs_render import NotASyntheticFolder, render_and_precompute
+        from precompute.synth.germs_build import NotASyntheticFolder, render_and_precompute
         try:
             render_and_precompute(frames_root=settings.frames, beliefs_root=root)
         except NotASyntheticFolder:

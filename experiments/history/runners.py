@@ -15,8 +15,8 @@ import numpy as np
 
 import aodjax.sweep
 import aodjax.trainer
-from aodjax import metrics, oracle
-from aodjax.agents import baselines, history
+from aodjax import evaluation, jax_helpers, metrics, oracle
+from aodjax.agents import baselines, history, history_data
 from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import dataclass_from_table
@@ -30,13 +30,12 @@ from experiments.history.settings import (METHODS, PUBLISHED_TABLE1, PUBLISHED_T
                                           TABLE1_MOVES, TABLE2_MOVES, TRAINING_CURVES, DataSettings, Settings,
                                           TuneSettings, read_settings, validation_scans)
 
-# The code whose source decides the cached per-task results (the agent, the environment, the baselines,
-# the sweep's seeding and chunk loop, this package's settings and data preparation): a change to any is a new cache key.
-# What is computed from the cache (oracle distances, metrics) is recomputed on every run.
-RESULT_SOURCES = tuple(Path(module.__file__) for module in (history, aod, baselines, aodjax.sweep, aodjax.trainer)
-                       ) + (Path(__file__), Path(history_settings.__file__))
-# Per chunk of training, mean over its updates: success of the sampled episodes (T = 5, revisit rule) and
-
+# The code whose source decides the cached per-task results (the agent and its data preparation, the
+# environment, the baselines and the rollout, the sweep's seeding and chunk loop, this package's settings and data preparation): a change to
+# any is a new cache key. What is computed from the cache (oracle distances, metrics) is recomputed every run.
+RESULT_SOURCES = tuple(Path(module.__file__) for module in (history, history_data, jax_helpers, aod, baselines,
+                                                             evaluation, aodjax.sweep, aodjax.trainer,
+                                                             history_settings)) + (Path(__file__),)
 
 # ---------------------------------------------------------------------------------- data
 @dataclasses.dataclass(frozen=True)
@@ -70,12 +69,12 @@ def split_data(bundle, maps: np.ndarray, split: int, data: DataSettings, validat
     graph, scores = bundle.graph, bundle.scores
     test_scans = tuple(validation) or SPLITS[split]
     train_scans = [s for s in graph.scan_names if s not in test_scans and s not in SPLITS[split]]
-    train_tasks = history.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
+    train_tasks = history_data.aod_tasks(graph, scores, train_scans, SUCCESS_SCORE)
     distance = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)     # [N, K] BFS moves
     rng = np.random.default_rng(split)
     tasks = {}
     for scenes, (views, targets) in (("known", train_tasks),
-                                     ("unknown", history.aod_tasks(graph, scores, test_scans, SUCCESS_SCORE))):
+                                     ("unknown", history_data.aod_tasks(graph, scores, test_scans, SUCCESS_SCORE))):
         pick = np.sort(rng.permutation(views.size)[:data.max_eval_tasks])
         views, targets = views[pick], targets[pick]
         tasks[scenes] = EvalTasks(views, targets, np.asarray(graph.scan_names)[graph.scan_of_view[views]],
@@ -86,9 +85,9 @@ def split_data(bundle, maps: np.ndarray, split: int, data: DataSettings, validat
 
 
 def agent_data(splits: list[SplitData], scenes: str) -> dict:
-    """history.make_data with one task set per split (in `splits` order): the split's training tasks and
+    """history_data.make_data with one task set per split (in `splits` order): the split's training tasks and
     its `scenes` evaluation tasks. The graph's tables are the same in every split's env."""
-    return history.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
+    return history_data.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
                              [sd.train_tasks() for sd in splits], [sd.train_views for sd in splits])
 
 
@@ -97,7 +96,7 @@ def load_bundle(data: DataSettings):
     if bundle.spatial is None:
         raise ValueError(f"{data.bundle}: the bundle has no spatial map (spatial_rgb_resnet18.npy); "
                          "rerun `make precompute`")
-    return bundle, history.pool_feature_maps(bundle.spatial, tuple(data.pooled_size))
+    return bundle, history_data.pool_feature_maps(bundle.spatial, tuple(data.pooled_size))
 
 
 # ---------------------------------------------------------------------------------- runs
@@ -127,7 +126,7 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
             env = data[scenes]["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
             for i, split in enumerate(order):
                 views, targets = splits[split].eval_tasks(scenes)
-                episodes = jax.jit(jax.vmap(lambda key: baselines.run_tasks(
+                episodes = jax.jit(jax.vmap(lambda key: evaluation.run_tasks(
                     baselines.BASELINES[method], key, env, test_env, views, targets, TABLE1_MOVES).views))
                 out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(episodes(keys)), targets[None, :, None]]
         return out

@@ -10,7 +10,6 @@ sharded over the XLA devices), tests them from every test task with the configur
 (docs/results.md) with the paper's numbers beside ours in `published`. The paper's numbers come from the
 real AVD; on the synthetic bundle they are a reference only, and every title says which data ours come from.
 
-Runs of the same setting and seed in two experiments (TAM in Table 3 and in Table 7, say) draw the same
-random numbers, but their float results can differ in the last bits with what they are batched with (the
-batched matmuls reassociate), and training amplifies that: such rows agree as samples, not digit for digit.
+The same setting and seed in two experiments (TAM in Table 3 and in Table 7, say) agree as samples, not
+digit for digit (aodjax.sweep).
 """

@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from aodjax import ceilings
-from aodjax.agents import dqn, tabular
+from aodjax.agents import dqn, dqn_data, tabular
 from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.results import row, write_experiment
 from aodjax.sweep import stack_settings
@@ -46,8 +46,8 @@ class CeilingSettings:
     end_rewards: tuple[float, ...] = (1.0,)     # 1.0 = Eq. 8; others are variants, not in the paper
 
     def __post_init__(self):
-        if self.rl_state_space not in dqn.STATE_SPACES:
-            raise ValueError(f"rl_state_space {self.rl_state_space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
+        if self.rl_state_space not in dqn_data.STATE_SPACES:
+            raise ValueError(f"rl_state_space {self.rl_state_space!r} is not one of {', '.join(dqn_data.STATE_SPACES)}")
         if not self.end_rewards:
             raise ValueError("end_rewards is empty")
 

@@ -130,7 +130,7 @@ def _caption(doc) -> str:
         tasks = next(iter(tasks.values()))
     return (f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features "
             f"({doc['backbone']['weights']}), inputs normalised {d.get('normalisation', 'per_dimension')!r} "
-            f"(aodjax.agents.dqn.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
+            f"(aodjax.agents.dqn_data.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
             f"(aodjax.agents.dqn.TEST_POLICIES) of the {doc.get('test_network', 'online')} network; {tasks.get('train_tasks', '?')} training tasks, test tasks "
             f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {doc.get('budget', DEFAULT_BUDGET)} moves "
             f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s. "

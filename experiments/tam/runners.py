@@ -21,11 +21,13 @@ import numpy as np
 
 import aodjax.sweep
 import aodjax.trainer
-from aodjax.agents import baselines, dqn
+from aodjax import evaluation, jax_helpers
+from aodjax.agents import baselines, dqn, dqn_data, dqn_network
 from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
 from aodjax.config import ConfigError
 from aodjax.envs import aod
+from aodjax.evaluation import evaluation_metrics, steps_to_end
 from aodjax.results import paired_difference, row, write_experiment
 from aodjax.sweep import plan_runs
 from experiments.context import RunContext
@@ -37,11 +39,11 @@ from experiments.tam.settings import (PUBLISHED, TAM_TEST_SCANS, DataSettings, d
 def _load(data: DataSettings, state_space: str | None = None):
     bundle = load_avd_bundle(data.bundle)
     state_space = state_space or data.state_space
-    missing = [m for m in dqn.STATE_SPACES[state_space] if m not in bundle.features]
+    missing = [m for m in dqn_data.STATE_SPACES[state_space] if m not in bundle.features]
     if missing:
         raise ConfigError(f"{data.bundle}: state space {state_space!r} needs {missing[0]!r} features; the bundle "
                           f"has {', '.join(sorted(bundle.features)) or 'none'}")
-    tam_data, summary = dqn.make_data(
+    tam_data, summary = dqn_data.make_data(
         bundle.graph, bundle.features, state_space, data.train_scans, data.test_scans,
         scores=bundle.scores, train_episode_steps=data.train_episode_steps,
         normalisation=data.normalisation, visibility=data.visibility,
@@ -57,9 +59,11 @@ def _sweep(run: RunContext, agent: dqn.Config, tam_data, settings: list[dqn.HPar
     return result, time.perf_counter() - start
 
 
-# The code whose source decides a sweep's cached test evaluations (the agent, the environment, the sweep's
-# seeding and chunk loop, this file's data preparation): a change to any is a new cache key.
-RESULT_SOURCES = tuple(Path(module.__file__) for module in (dqn, aod, aodjax.sweep, aodjax.trainer)
+# The code whose source decides a sweep's cached test evaluations (the agent, its data preparation and
+# network, the environment, the rollout, the sweep's seeding and chunk loop, this file): a change to any is a
+# new cache key.
+RESULT_SOURCES = tuple(Path(module.__file__) for module in (dqn, dqn_data, dqn_network, jax_helpers, aod, evaluation,
+                                                             baselines, aodjax.sweep, aodjax.trainer)
                        ) + (Path(__file__),)
 
 
@@ -342,7 +346,7 @@ def fig7(cfg: dict, run: RunContext) -> Path:
                             {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
 
-def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dqn.HParams, run: RunContext,
+def floor_rows(floors, tam_data: dqn_data.TamData, agent: dqn.Config, shared: dqn.HParams, run: RunContext,
                scans) -> list[dict]:
     """The floors (aodjax.agents.baselines.BASELINES) from every test task, one evaluation per seed."""
     rows = []
@@ -352,15 +356,14 @@ def floor_rows(floors, tam_data: dqn.TamData, agent: dqn.Config, shared: dqn.HPa
         act = baselines.BASELINES[name]
 
         def evaluate(key, env, tam_data, act=act):
-            steps = dqn.steps_to_end(lambda k, obs, target: act(None, k, obs, 0)[1], key, env, agent.env,
-                                     tam_data.test_view, tam_data.test_target, max(agent.budgets))
-            return dqn.evaluation_metrics(steps, tam_data.test_optimal, tam_data.test_group,
-                                          agent.num_test_groups, agent.budgets)
+            steps = steps_to_end(act, key, env, agent.env, tam_data.test_view, tam_data.test_target,
+                                 max(agent.budgets))
+            return evaluation_metrics(steps, tam_data.test_optimal, tam_data.test_group, agent.num_test_groups,
+                                      agent.budgets)
 
         evaluations = jax.jit(jax.vmap(evaluate, in_axes=(0, None, None)))(keys, env, tam_data)
         rows += test_rows(evaluations, name, scans, agent.budgets)
     return rows
-
 
 
 EXPERIMENTS = {"table3": methods_table, "readings": methods_table, "table5_oda": table5_oda,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from aodjax.agents import baselines, dqn
+from aodjax.agents import baselines, dqn, dqn_data
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
 from aodjax.gmes import VISIBILITY_RULES
 
@@ -29,18 +29,18 @@ class DataSettings:
     train_scans: tuple[str, ...] = TAM_TRAIN_SCANS
     test_scans: tuple[str, ...] = TAM_TEST_SCANS
     train_episode_steps: int = 0         # truncation of a training episode; 0 = none (Algorithm 1)
-    normalisation: str = "none"          # dqn.NORMALISATIONS; "none" is the paper's printed model
+    normalisation: str = "none"          # dqn_data.NORMALISATIONS; "none" is the paper's printed model
     visibility: str = "any_box"          # the GMES visibility rule (aodjax.gmes.VISIBILITY_RULES)
 
     def __post_init__(self):
-        if self.normalisation not in dqn.NORMALISATIONS:
-            raise ValueError(f"normalisation {self.normalisation!r} is not one of {', '.join(dqn.NORMALISATIONS)}")
+        if self.normalisation not in dqn_data.NORMALISATIONS:
+            raise ValueError(f"normalisation {self.normalisation!r} is not one of {', '.join(dqn_data.NORMALISATIONS)}")
         if self.train_episode_steps < 0:
             raise ValueError(f"train_episode_steps = {self.train_episode_steps}: 0 (no truncation) or more")
         if self.visibility not in VISIBILITY_RULES:
             raise ValueError(f"visibility {self.visibility!r} is not one of {', '.join(VISIBILITY_RULES)}")
-        if self.state_space not in dqn.STATE_SPACES:
-            raise ValueError(f"state_space {self.state_space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
+        if self.state_space not in dqn_data.STATE_SPACES:
+            raise ValueError(f"state_space {self.state_space!r} is not one of {', '.join(dqn_data.STATE_SPACES)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,8 +68,8 @@ class SweepSettings:
             if floor not in baselines.BASELINES:
                 raise ValueError(f"floor {floor!r} is not one of {', '.join(baselines.BASELINES)}")
         for space in self.state_spaces:
-            if space not in dqn.STATE_SPACES:
-                raise ValueError(f"state space {space!r} is not one of {', '.join(dqn.STATE_SPACES)}")
+            if space not in dqn_data.STATE_SPACES:
+                raise ValueError(f"state space {space!r} is not one of {', '.join(dqn_data.STATE_SPACES)}")
 
 
 # Published numbers (real AVD): (SR Home_001_2, SR Home_005_2, SR average, AS ..., AS ..., AS average)

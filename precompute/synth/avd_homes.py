@@ -20,27 +20,13 @@ right) are exact inverses.
 
 from __future__ import annotations
 
-import dataclasses
-import zlib
-
 import numpy as np
 
 from precompute.synth import catalog
-
-SCANS = ("Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_003_2", "Home_004_1", "Home_004_2",
-         "Home_005_1", "Home_005_2", "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2", "Office_001_1")
-
-GRID_STEP = 0.3
-NUM_HEADINGS = 12
-CAMERA_HEIGHT = 1.1
-CAMERA_PITCH = np.deg2rad(-15.0)   # aimed slightly down, so that floor and table tops are in view
-ROBOT_RADIUS = 0.25                 # a grid point this close to an obstacle is not reachable
-WALL_THICKNESS = 0.05               # each room's own wall, inside its boundary (shared walls are 0.1)
-WALL_HEIGHT = 2.5
-MIN_POINTS, MAX_POINTS = 40, 48     # grid points per scan (the render budget decides the maximum)
-MIN_TARGETS, MAX_TARGETS = 8, 15
-SCALE = 1000.0                      # image_structs world units are metres: world_pos * scale = mm
-MAX_VIEW_DISTANCE = 3.0             # targets go where some grid point sees them from closer than this
+from precompute.synth.avd_layout import (GRID_STEP, MAX_POINTS, MAX_TARGETS, MAX_VIEW_DISTANCE, MIN_POINTS,
+                                         MIN_TARGETS, NUM_HEADINGS, ROBOT_RADIUS, SCANS, WALL_THICKNESS, Home, Light,
+                                         Placement, Rect, Room, ScanLayout, Surface, rng_for, tint)
+from precompute.synth.furniture import place_furniture, surfaces_of
 
 # Lattice neighbour offsets by direction (multiples of 45 degrees, counter-clockwise from +x).
 _NEIGHBOURS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
@@ -49,164 +35,6 @@ _MOVE_OFFSET_DEG = {2: 90.0, 3: -90.0, 4: 0.0, 5: 180.0}
 
 
 # ====================================================================== data
-@dataclasses.dataclass(frozen=True)
-class Rect:
-    """Oriented rectangle on the floor: centre, half extents along its own axes, yaw."""
-    cx: float
-    cy: float
-    hx: float
-    hy: float
-    yaw: float = 0.0
-
-    def to_local(self, points: np.ndarray) -> np.ndarray:
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        d = np.asarray(points, np.float64) - (self.cx, self.cy)
-        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-
-    def to_world(self, local: np.ndarray) -> np.ndarray:
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        local = np.asarray(local, np.float64)
-        return np.stack([self.cx + c * local[..., 0] - s * local[..., 1],
-                         self.cy + s * local[..., 0] + c * local[..., 1]], -1)
-
-    def distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance from each point to the rectangle (0 inside)."""
-        local = np.abs(self.to_local(points)) - (self.hx, self.hy)
-        return np.linalg.norm(np.maximum(local, 0.0), axis=-1)
-
-
-@dataclasses.dataclass(frozen=True)
-class Surface:
-    """Where objects can stand: a rectangle at height z, objects up to max_height tall."""
-    rect: Rect
-    z: float
-    kind: str                   # "floor", "under_table", "table", "cabinet", "shelf", "sofa", "stand"
-    max_height: float = np.inf
-
-
-@dataclasses.dataclass(frozen=True)
-class Room:
-    x0: float
-    y0: float
-    x1: float
-    y1: float
-    floor_texture: str
-    floor_rgba: tuple
-    wall_texture: str
-    wall_rgba: tuple
-
-
-@dataclasses.dataclass(frozen=True)
-class Furniture:
-    """kind: dining_table, side_table, shelf (kiva), bookcase, cabinet, sofa, tv_stand, partition, carton.
-
-    footprint: the floor it blocks (local -y is its front); scale: of the pybullet_data model
-    (tables, shelf); size: (w, d, h) of the generated ones."""
-    kind: str
-    footprint: Rect
-    height: float
-    scale: float
-    texture: str
-    rgba: tuple
-
-
-@dataclasses.dataclass(frozen=True)
-class Placement:
-    """An object standing on a surface: a target instance (instance_id >= 1) or clutter (shape only)."""
-    instance_id: int            # 0 for clutter
-    shape: catalog.Shape
-    x: float
-    y: float
-    z: float
-    yaw: float
-    surface: str
-
-
-@dataclasses.dataclass(frozen=True)
-class Light:
-    direction: tuple            # towards the light (pybullet lightDirection)
-    color: tuple
-    ambient: float
-    diffuse: float
-    specular: float
-    exposure: float             # camera gain applied to the rendered image
-
-
-@dataclasses.dataclass(frozen=True)
-class Home:
-    name: str                   # "Home_001", "Office_001"
-    rooms: tuple[Room, ...]
-    walls: tuple[tuple[Rect, int], ...]   # wall boxes (footprint, index of the room whose texture it wears)
-    doors: tuple[Rect, ...]     # door openings (kept free of furniture)
-    furniture: tuple[Furniture, ...]
-    surfaces: tuple[Surface, ...]
-
-
-@dataclasses.dataclass(frozen=True)
-class ScanLayout:
-    name: str                   # "Home_001_1"
-    home: Home
-    targets: tuple[Placement, ...]
-    clutter: tuple[Placement, ...]
-    light: Light
-    points: np.ndarray          # float [P, 2] grid points (x, y)
-    moves: np.ndarray           # int32 [P * 12, 6] local view index per move, -1 impossible
-
-    @property
-    def num_views(self) -> int:
-        return len(self.points) * NUM_HEADINGS
-
-    @property
-    def present_ids(self) -> list[int]:
-        return sorted(p.instance_id for p in self.targets)
-
-    def image_names(self) -> list[str]:
-        return [image_name(self.name, v + 1) for v in range(self.num_views)]
-
-    def camera(self, view: int) -> tuple[np.ndarray, np.ndarray]:
-        """(eye [3], forward unit vector [3]) of a view, in pybullet coordinates."""
-        point, heading = divmod(view, NUM_HEADINGS)
-        yaw = heading * 2 * np.pi / NUM_HEADINGS
-        eye = np.array([*self.points[point], CAMERA_HEIGHT])
-        forward = np.array([np.cos(yaw) * np.cos(CAMERA_PITCH), np.sin(yaw) * np.cos(CAMERA_PITCH),
-                            np.sin(CAMERA_PITCH)])
-        return eye, forward
-
-    def avd_poses(self) -> dict[str, np.ndarray]:
-        """world_pos, direction, R, t, cluster_id of every view in the .mat convention (y up, metres).
-
-        R maps world to camera (x right, y down, z along the optical axis); world_pos = -R^T t,
-        direction = R^T [0, 0, 1]."""
-        n = self.num_views
-        out = {"world_pos": np.zeros((n, 3)), "direction": np.zeros((n, 3)), "R": np.zeros((n, 3, 3)),
-               "t": np.zeros((n, 3)), "cluster_id": np.arange(n) // NUM_HEADINGS}
-        for v in range(n):
-            eye, forward = self.camera(v)
-            right = np.cross(forward, (0.0, 0.0, 1.0))
-            right /= np.linalg.norm(right)
-            down = np.cross(forward, right)
-            R = np.stack([_to_avd(right), _to_avd(down), _to_avd(forward)])
-            out["R"][v] = R
-            out["world_pos"][v] = _to_avd(eye)
-            out["t"][v] = -R @ _to_avd(eye)
-            out["direction"][v] = _to_avd(forward)
-        return out
-
-
-def _to_avd(v: np.ndarray) -> np.ndarray:
-    """pybullet (z up) -> the .mat frame (y up, right-handed): (x, y, z) -> (x, z, -y)."""
-    return np.array([v[0], v[2], -v[1]])
-
-
-def image_name(scan: str, index: int) -> str:
-    """AVD RGB name: scene type, scene number, scan, image index (1..n), camera 01, type 01."""
-    kind, number, scan_number = scan.split("_")
-    return f"{0 if kind == 'Home' else 1}{int(number):03d}{int(scan_number)}{index:06d}0101.jpg"
-
-
-def rng_for(seed: int, *names: str) -> np.random.Generator:
-    """A generator that depends only on the seed and the names (stable across processes and runs)."""
-    return np.random.default_rng([seed, *(zlib.crc32(name.encode()) for name in names)])
 
 
 # ====================================================================== rooms
@@ -269,149 +97,6 @@ def _walls(rooms, doors) -> list[tuple[Rect, int]]:
 
 
 # ====================================================================== furniture
-# (kind, weight at home, weight in the office)
-_FURNITURE_KINDS = (("dining_table", 2, 3), ("side_table", 2, 1), ("shelf", 1, 1), ("bookcase", 2, 2), ("cabinet", 3, 2),
-                    ("sofa", 2, 0), ("tv_stand", 1, 0), ("partition", 0, 2), ("carton", 0, 2))
-
-
-def _furniture_size(kind: str, rng: np.random.Generator) -> tuple[float, float, float, float]:
-    """(w, d, h, scale) of one piece."""
-    if kind == "dining_table":   # table/table.urdf: 1.5 x 1.0 x 0.625 at scale 1
-        s = rng.uniform(0.6, 0.85)
-        return 1.5 * s, 1.0 * s, 0.625 * s, s
-    if kind == "side_table":     # table_square: 0.6 x 0.6 x 0.64
-        s = rng.uniform(0.8, 1.05)
-        return 0.6 * s, 0.6 * s, 0.64 * s, s
-    if kind == "shelf":          # kiva_shelf: 0.91 x 0.88 x 2.32
-        s = rng.uniform(0.6, 0.75)
-        return 0.91 * s, 0.88 * s, 2.32 * s, s
-    if kind == "bookcase":
-        return rng.uniform(0.7, 1.0), rng.uniform(0.3, 0.38), rng.uniform(1.5, 1.9), 1.0
-    if kind == "cabinet":
-        return rng.uniform(0.7, 1.4), rng.uniform(0.4, 0.55), rng.uniform(0.7, 0.95), 1.0
-    if kind == "sofa":
-        return rng.uniform(1.4, 1.9), rng.uniform(0.75, 0.9), 0.8, 1.0
-    if kind == "tv_stand":
-        return rng.uniform(1.0, 1.4), 0.42, 0.5, 1.0
-    if kind == "partition":
-        return rng.uniform(0.9, 1.4), 0.06, rng.uniform(1.3, 1.7), 1.0
-    return rng.uniform(0.35, 0.55), rng.uniform(0.3, 0.45), rng.uniform(0.3, 0.55), 1.0  # carton
-
-
-def _surfaces_of(piece: Furniture) -> list[Surface]:
-    """Where objects stand on a piece (in its own frame: -y is the front)."""
-    f, h = piece.footprint, piece.height
-
-    def sub(cx, cy, hx, hy):
-        return Rect(*f.to_world(np.array([cx, cy])), hx, hy, f.yaw)
-
-    if piece.kind in ("dining_table", "side_table"):
-        return [Surface(sub(0, 0, f.hx - 0.05, f.hy - 0.05), h, "table"),
-                Surface(sub(0, 0, f.hx - 0.12, f.hy - 0.12), 0.0, "under_table", max_height=h - 0.1)]
-    if piece.kind == "shelf":  # kiva_shelf boards (at scale 1), the ones a camera at 1.1 m sees into
-        boards = (0.384, 0.814, 1.074, 1.304, 1.544)
-        return [Surface(sub(0, 0, f.hx - 0.06, f.hy - 0.06), z * piece.scale, "shelf",
-                        max_height=(top - z) * piece.scale - 0.03)
-                for z, top in zip(boards, boards[1:] + (1.794,)) if z * piece.scale < 1.25]
-    if piece.kind == "bookcase":
-        return [Surface(sub(0, 0, f.hx - BOOKCASE_BOARD - 0.02, f.hy - 0.04), z + BOOKCASE_BOARD, "shelf",
-                        max_height=top - z - BOOKCASE_BOARD - 0.03)
-                for z, top in zip(bookcase_boards(h), bookcase_boards(h)[1:]) if z < 1.25]
-    if piece.kind == "cabinet":
-        return [Surface(sub(0, 0, f.hx - 0.05, f.hy - 0.05), h, "cabinet")]
-    if piece.kind == "sofa":   # seat in front of the back rest, between the arms
-        return [Surface(sub(0, -0.12, f.hx - 0.2, f.hy - 0.3), 0.42, "sofa")]
-    if piece.kind == "tv_stand":  # the screen stands at the back
-        return [Surface(sub(0, -0.1, f.hx - 0.05, 0.08), h, "stand")]
-    if piece.kind == "carton":
-        return [Surface(sub(0, 0, f.hx - 0.04, f.hy - 0.04), h, "cabinet")]
-    return []
-
-
-BOOKCASE_BOARD = 0.025   # board thickness
-
-
-def bookcase_boards(height: float) -> list[float]:
-    """Heights of the bottom of each board, floor to top, about 0.36 m apart."""
-    count = int(round(height / 0.36))
-    return [float(z) for z in np.linspace(0.06, height - BOOKCASE_BOARD, count + 1)]
-
-
-def _place_furniture(rng, rooms, doors, office: bool) -> list[Furniture]:
-    weights = np.array([k[2] if office else k[1] for k in _FURNITURE_KINDS], np.float64)
-    pieces: list[Furniture] = []
-    repeats = {"cabinet": 2, "carton": 2}
-    keep_clear = [Rect(d.cx, d.cy, d.hx + 0.5, d.hy + 0.5) for d in doors]
-    for x0, y0, x1, y1 in rooms:
-        area = (x1 - x0) * (y1 - y0)
-        wanted = int(np.clip(round(area / 3.0 + rng.uniform(0, 1.5)), 2, 5))
-        placed, attempts, in_room = 0, 0, []
-        while placed < wanted and attempts < 60:
-            attempts += 1
-            kind = _FURNITURE_KINDS[rng.choice(len(weights), p=weights / weights.sum())][0]
-            if in_room.count(kind) >= repeats.get(kind, 1) or (
-                    kind == "shelf" and any(p.kind == "shelf" for p in pieces)):  # 10k triangles: one per home
-                continue
-            w, d, h, scale = _furniture_size(kind, rng)
-            inner = WALL_THICKNESS + 0.02
-            middle = kind in ("dining_table", "partition", "carton") and rng.random() < 0.5
-            if middle:
-                yaw = float(rng.choice([0.0, np.pi / 2]) + rng.uniform(-0.15, 0.15))
-                cx, cy = rng.uniform(x0 + 1.0, x1 - 1.0), rng.uniform(y0 + 1.0, y1 - 1.0)
-            else:  # back to a wall, front (local -y) towards the room
-                side = int(rng.integers(4))
-                yaw = (np.pi, 0.0, np.pi / 2, -np.pi / 2)[side]
-                along = rng.uniform(0.0, 1.0)
-                if side in (0, 1):   # south, north wall
-                    cx = x0 + inner + w / 2 + along * max(0.0, x1 - x0 - 2 * inner - w)
-                    cy = y0 + inner + d / 2 if side == 0 else y1 - inner - d / 2
-                else:                # west, east wall
-                    cy = y0 + inner + w / 2 + along * max(0.0, y1 - y0 - 2 * inner - w)
-                    cx = x0 + inner + d / 2 if side == 2 else x1 - inner - d / 2
-            rect = Rect(float(cx), float(cy), w / 2, d / 2, float(yaw))
-            corners = rect.to_world(np.array([[-w, -d], [w, -d], [w, d], [-w, d]]) / 2)
-            inside = ((corners[:, 0] >= x0 + inner - 1e-6) & (corners[:, 0] <= x1 - inner + 1e-6)
-                      & (corners[:, 1] >= y0 + inner - 1e-6) & (corners[:, 1] <= y1 - inner + 1e-6)).all()
-            if not inside or any(_rects_overlap(rect, other.footprint, 0.1) for other in pieces) \
-                    or any(_rects_overlap(rect, zone, 0.0) for zone in keep_clear):
-                continue
-            texture, rgba = _furniture_look(kind, rng)
-            pieces.append(Furniture(kind, rect, h, scale, texture, rgba))
-            in_room.append(kind)
-            placed += 1
-    return pieces
-
-
-def _furniture_look(kind: str, rng) -> tuple[str, tuple]:
-    if kind in ("sofa", "partition"):
-        texture = str(rng.choice(catalog.FABRIC_TEXTURES))
-        return texture, tint(rng, rng.uniform(0.45, 0.9))
-    if kind == "carton":
-        return "tray/tray.jpg", (0.85, 0.65, 0.42, 1.0)
-    if kind == "tv_stand":
-        return str(rng.choice(catalog.WOOD_TEXTURES)), tint(rng, rng.uniform(0.35, 0.6))
-    if kind in ("cabinet", "dining_table", "side_table", "bookcase"):
-        return str(rng.choice(catalog.WOOD_TEXTURES)), tint(rng, rng.uniform(0.6, 1.0))
-    return "", tint(rng, rng.uniform(0.7, 1.0))  # the shelf keeps its own material, tinted
-
-
-def tint(rng, brightness: float) -> tuple:
-    """A colour near grey/wood tones, times a brightness (room light baked into the surface)."""
-    hue = rng.uniform(0.75, 1.0, 3)
-    return tuple(float(v) for v in np.clip(hue * brightness, 0, 1)) + (1.0,)
-
-
-def _rects_overlap(a: Rect, b: Rect, margin: float) -> bool:
-    """Separating-axis test of two oriented rectangles grown by margin."""
-    def corners(r):
-        return r.to_world(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (r.hx + margin / 2, r.hy + margin / 2))
-    ca, cb = corners(a), corners(b)
-    for r in (a, b):
-        for axis in (np.array([np.cos(r.yaw), np.sin(r.yaw)]), np.array([-np.sin(r.yaw), np.cos(r.yaw)])):
-            pa, pb = ca @ axis, cb @ axis
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return False
-    return True
 
 
 # ====================================================================== grid
@@ -561,7 +246,7 @@ def _make_home(seed: int, name: str, wanted_points: int) -> tuple[Home, list, np
     for _ in range(200):
         rooms, doors = _make_rooms(rng, office)
         walls = _walls(rooms, doors)
-        furniture = _place_furniture(rng, rooms, doors, office)
+        furniture = place_furniture(rng, rooms, doors, office)
         obstacles = [(rect, 0.0) for rect, _ in walls] + [(piece.footprint, 0.0) for piece in furniture]
         points = _grid(rng, rooms, doors, obstacles, wanted_points)
         if len(points) >= min(wanted_points, MIN_POINTS + 4):  # room for points lost to objects on the floor
@@ -574,7 +259,7 @@ def _make_home(seed: int, name: str, wanted_points: int) -> tuple[Home, list, np
         looks.append((str(rng.choice(catalog.FLOOR_TEXTURES)), tint(rng, brightness * rng.uniform(0.7, 1.0)),
                       str(rng.choice(catalog.WALL_TEXTURES)), tint(rng, brightness)))
     rooms = tuple(Room(*r, *look) for r, look in zip(rooms, looks))
-    surfaces = [s for piece in furniture for s in _surfaces_of(piece)] + _floor_surfaces(rooms_xy(rooms))
+    surfaces = [s for piece in furniture for s in surfaces_of(piece)] + _floor_surfaces(rooms_xy(rooms))
     return Home(name, rooms, tuple(walls), tuple(doors), tuple(furniture), tuple(surfaces)), obstacles, points, rng
 
 

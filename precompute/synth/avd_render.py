@@ -11,7 +11,7 @@ Everything random is seeded by (seed, scan or instance, view), so results do not
 of processes or their order. A scan already rendered with the same settings is skipped.
 
 Camera: the published AVD intrinsics (fx 1070 at 1920x1080: 53.6 degrees vertical field of view), the
-principal point at the image centre, 1.1 m high, 15 degrees down (avd_homes.CAMERA_PITCH).
+principal point at the image centre, 1.1 m high, 15 degrees down (avd_layout.CAMERA_PITCH).
 Depth: z along the optical axis; 0 (missing) below 0.4 m (the Kinect's near limit), beyond 10 m, and on
 about half of the pixels at depth edges, as a structured-light sensor loses them.
 RGB: exposure per scan and view, a slight blur (the renderer has no anti-aliasing) and sensor noise.
@@ -39,10 +39,11 @@ import numpy as np
 import pybullet as p
 from tqdm import tqdm
 
-from aodjax.atomic import write_bytes_atomic, write_json_atomic
-from precompute import avd_io
-from precompute.synth import avd_homes, catalog
-from precompute.synth.avd_homes import Placement, Rect, ScanLayout
+from aodjax.atomic import write_json_atomic
+from precompute import avd_io, avd_write
+from precompute.synth import avd_homes, avd_layout, catalog
+from precompute.synth.avd_layout import Placement, Rect, ScanLayout
+from precompute.synth.avd_report import gmes_end_states, summarise, write_contact_sheet
 from precompute.synth.scene import SceneBuilder
 from precompute.synth.workers import exit_with_parent
 
@@ -65,7 +66,7 @@ def _projection(image_size) -> list[float]:
     return p.computeProjectionMatrixFOV(VERTICAL_FOV_DEG, w / h, NEAR, FAR)
 
 
-def render_rgbd_seg(client: int, eye, forward, image_size, light: avd_homes.Light, projection):
+def render_rgbd_seg(client: int, eye, forward, image_size, light: avd_layout.Light, projection):
     """(rgb uint8 [H, W, 3] as rendered, depth metres [H, W] (inf where nothing), segmentation int [H, W])."""
     w, h = image_size
     view = p.computeViewMatrix(list(eye), list(np.asarray(eye) + forward), [0, 0, 1], physicsClientId=client)
@@ -142,7 +143,7 @@ def render_scan(layout: ScanLayout, root: str, image_size, seed: int, progress=N
         for view in range(n):
             eye, forward = layout.camera(view)
             rgb, depth_m, seg = render_rgbd_seg(client, eye, forward, image_size, layout.light, projection)
-            rng = avd_homes.rng_for(seed, layout.name, str(view))
+            rng = avd_layout.rng_for(seed, layout.name, str(view))
             rgb_all[view] = camera_finish(rgb, layout.light.exposure, rng)
             depth_all[view] = depth_sensor(depth_m, rng)
             found = instance_boxes(lut[seg + 1], depth_m, image_size)
@@ -156,12 +157,12 @@ def render_scan(layout: ScanLayout, root: str, image_size, seed: int, progress=N
         p.disconnect(client)
     render_seconds = time.perf_counter() - started
     poses = layout.avd_poses()
-    record = avd_io.ScanRecord(
+    record = avd_write.ScanRecord(
         name=layout.name, image_names=layout.image_names(), rgb=list(rgb_all), depth=list(depth_all),
         moves=layout.moves, boxes=boxes, world_pos=poses["world_pos"], direction=poses["direction"],
-        R=poses["R"], t=poses["t"], cluster_id=poses["cluster_id"], scale=avd_homes.SCALE,
+        R=poses["R"], t=poses["t"], cluster_id=poses["cluster_id"], scale=avd_layout.SCALE,
         present_instances=[catalog.NAMES_BY_ID[i] for i in _seen_instances(boxes)])
-    avd_io.write_avd_scan(root, record)
+    avd_write.write_avd_scan(root, record)
     stats = _scan_stats(layout, flags, image_size)
     stats.update(render_seconds=round(render_seconds, 2), total_seconds=round(time.perf_counter() - started, 2))
     return stats
@@ -210,7 +211,7 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
     """`count` images of one instance alone: half on a plain background, half among clutter on a
     textured floor before a textured wall; viewpoint, distance, yaw and light vary. Returns annotations."""
     instance = catalog.INSTANCES[instance_id - 1]
-    rng = avd_homes.rng_for(seed, "objects", instance.name)
+    rng = avd_layout.rng_for(seed, "objects", instance.name)
     folder = Path(objects_root) / instance.name
     folder.mkdir(parents=True, exist_ok=True)
     for stale in folder.glob("*.jpg"):  # from a run with other settings
@@ -246,7 +247,7 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
                 for body, textures in ((floor, catalog.FLOOR_TEXTURES), (wall, catalog.WALL_TEXTURES)):
                     texture = str(rng.choice([t for t in textures if t]))
                     p.changeVisualShape(body, -1, textureUniqueId=builder.texture(texture),
-                                        rgbaColor=list(avd_homes.tint(rng, rng.uniform(0.6, 1.0))),
+                                        rgbaColor=list(avd_layout.tint(rng, rng.uniform(0.6, 1.0))),
                                         physicsClientId=client)
             distance = rng.uniform(0.25, 1.4) * extent / 0.15
             elevation, azimuth = rng.uniform(0.1, 0.9), rng.uniform(-np.pi, np.pi)
@@ -309,7 +310,7 @@ def _run_task(task):
 
 def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic-avd-objects",
                          image_size=(384, 216), seed=0, scans=None, workers=2,
-                         max_points=avd_homes.MAX_POINTS,
+                         max_points=avd_layout.MAX_POINTS,
                          objects_per_instance=OBJECT_IMAGES_PER_INSTANCE, gmes=True) -> dict:
     """Render the synthetic AVD root (scans skipped when already rendered with these settings) and the
     object images; write instance_id_map.txt, render_info.json (settings, per-scan quality), a contact
@@ -319,11 +320,11 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     root, objects_root = Path(root), Path(objects_root)
     image_size = (int(image_size[0]), int(image_size[1]))
     layouts = avd_homes.dataset_layout(seed, max_points=max_points)
-    scans = list(avd_homes.SCANS if scans is None else scans)
+    scans = list(avd_layout.SCANS if scans is None else scans)
     unknown = [s for s in scans if s not in layouts]
     if unknown:
-        raise ValueError(f"unknown scan {unknown[0]!r}; the synthetic scans are {', '.join(avd_homes.SCANS)}")
-    avd_io.write_instance_map(root, catalog.NAMES_BY_ID)
+        raise ValueError(f"unknown scan {unknown[0]!r}; the synthetic scans are {', '.join(avd_layout.SCANS)}")
+    avd_write.write_instance_map(root, catalog.NAMES_BY_ID)
     for stale in root.glob(".*.tmp"):   # the half-written scan folders of a killed render
         shutil.rmtree(stale, ignore_errors=True)
     settings = _settings(image_size, seed, max_points)
@@ -385,83 +386,6 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     print(f"synthetic AVD: {total} images in {seconds:.1f} s ({stats['images_per_second']} images/s, "
           f"{workers} processes); {len(stats['skipped_scans'])} scans already present")
     return stats
-
-
-def summarise(info: dict, scans: list[str]) -> dict:
-    """Dataset-level quality numbers from the per-scan statistics of render_info.json."""
-    per_scan = {s: info["scans"][s] for s in scans if s in info.get("scans", {})}
-    instances: dict[str, dict] = {}
-    for scan in per_scan.values():
-        for name, counts in scan["instances"].items():
-            total = instances.setdefault(name, {"scans": 0, "views": 0, "labelled": 0, "small": 0,
-                                                "truncated": 0, "occluded": 0})
-            total["scans"] += 1
-            for key in ("views", "labelled", "small", "truncated", "occluded"):
-                total[key] += counts[key]
-    return {"scans": len(per_scan), "views": sum(s["views"] for s in per_scan.values()),
-            "points_per_scan": {s: v["points"] for s, v in per_scan.items()},
-            "present_per_scan": {s: v["present"] for s, v in per_scan.items()},
-            "forward_box_grows": {s: v["forward_box_grows"] for s, v in per_scan.items()},
-            "instances": dict(sorted(instances.items()))}
-
-
-def gmes_end_states(root: Path, scans: list[str]) -> dict:
-    """Read the scans back with the AVD reader (warnings are errors) and run GMES: per scan, the fraction
-    of (start view, target) pairs with a labelled target whose end state differs from the start."""
-    import warnings
-
-    from aodjax.gmes import NOT_LABELLED, OK, exclusion_counts, graph_gmes  # jax: only when asked
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        graph = avd_io.read_avd(root, scans)
-    result = graph_gmes(graph)
-    status = np.asarray(result.status)
-    starts = status != NOT_LABELLED
-    per_scan = {}
-    for index, scan in enumerate(graph.scan_names):
-        in_scan = starts & (graph.scan_of_view == index)[:, None]
-        per_scan[scan] = round(float((status[in_scan] == OK).mean()), 3) if in_scan.any() else 0.0
-    return {"fraction_with_end_state": round(float((status[starts] == OK).mean()), 3), "starts": int(starts.sum()),
-            "per_scan": per_scan, "counts": exclusion_counts(result)}
-
-
-def write_contact_sheet(root: Path, scans: list[str], objects_root: Path, path: Path, columns: int = 6) -> None:
-    """A grid of sample views with their boxes: per scan its busiest view and a view half-way through,
-    then a row of object images."""
-    tiles = []
-    for scan in scans:
-        annotations_path = root / scan / avd_io.ANNOTATIONS_FILE
-        if not annotations_path.is_file():
-            continue
-        annotations = json.loads(annotations_path.read_text())
-        names = sorted(annotations)
-        busiest = max(names, key=lambda n: len(annotations[n]["bounding_boxes"]))
-        for name in (busiest, names[len(names) // 2]):
-            image = cv2.imread(str(root / scan / avd_io.RGB_DIR / name))
-            tiles.append(_draw(image, [b[:5] for b in annotations[name]["bounding_boxes"]], f"{scan} {name[5:11]}"))
-    objects_file = objects_root / "annotations.json"
-    if objects_file.is_file():
-        objects = json.loads(objects_file.read_text())
-        for name in sorted(objects)[::max(1, len(objects) // columns)][:columns]:
-            image = cv2.imread(str(objects_root / name))
-            tiles.append(_draw(image, [objects[name]["box"] + [objects[name]["instance_id"]]], name.split("/")[0]))
-    if not tiles:
-        return
-    h, w = tiles[0].shape[:2]
-    tiles = [cv2.resize(t, (w, h)) for t in tiles]
-    tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % columns)
-    rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
-    write_bytes_atomic(path, cv2.imencode(".png", np.vstack(rows))[1].tobytes())
-
-
-def _draw(image: np.ndarray, boxes, caption: str) -> np.ndarray:
-    image = image.copy()
-    for x0, y0, x1, y1, instance_id in boxes:
-        cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), (0, 255, 0), 1)
-        cv2.putText(image, str(instance_id), (x0, max(y0 - 2, 8)), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 255, 255), 1)
-    cv2.putText(image, caption, (3, image.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1)
-    return image
 
 
 def main(argv=None) -> None:

@@ -14,8 +14,8 @@ import numpy as np
 import pybullet as p
 
 from precompute.synth import catalog
-from precompute.synth.avd_homes import (BOOKCASE_BOARD, WALL_HEIGHT, WALL_THICKNESS, Furniture, Placement, Rect,
-                                        ScanLayout, bookcase_boards)
+from precompute.synth.avd_layout import WALL_HEIGHT, WALL_THICKNESS, Furniture, Placement, Rect, ScanLayout
+from precompute.synth.furniture import BOOKCASE_BOARD, bookcase_boards
 
 FLOOR_TILE = 0.6   # metres per texture repeat on floors
 WALL_TILE = 1.2
