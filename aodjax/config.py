@@ -32,9 +32,10 @@ class RunSettings:
     checkpoint_every: int = 1
 
     def __post_init__(self):
-        for key, least in (("seeds", 1), ("base_seed", 0), ("checkpoint_every", 1)):
+        for key, least, kind in (("seeds", 1, "positive"), ("base_seed", 0, "non-negative"),
+                                 ("checkpoint_every", 1, "positive")):
             if getattr(self, key) < least:
-                raise ValueError(f"{key} = {getattr(self, key)!r}, expected an integer >= {least}")
+                raise ValueError(f"{key} = {getattr(self, key)!r}, expected a {kind} integer")
 
 
 def load_config(path: str | Path) -> dict:

@@ -18,7 +18,7 @@ def plain_steps(act, key, params, config, views, targets, budget):
     out = []
     for task_key, view, target in zip(jax.random.split(key, len(views)), views, targets):
         reset_key, run_key = jax.random.split(task_key)
-        obs, state = aod.reset_to(params, config, view, target, reset_key)
+        obs, state = aod.reset_to(reset_key, params, config, view, target)
         steps = budget + 1
         for t, step_key in enumerate(jax.random.split(run_key, budget)):
             act_key, env_key = jax.random.split(step_key)
