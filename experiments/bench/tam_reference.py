@@ -11,14 +11,8 @@ import numpy as np
 
 
 BUNDLE = Path("data/bundles/synthetic-avd")
-
-
 FEATURE_DIM = 512
-
-
 BATCH = 64
-
-
 HIDDEN = 64
 
 
