@@ -52,7 +52,22 @@ def _with_flags(info: dict, terminated, truncated, final_observation) -> dict:
     return {**info, "terminated": terminated, "truncated": truncated, "final_observation": final_observation}
 
 
-class AODEnv(environment.Environment):
+class _NamedEnvironment(environment.Environment):
+    """What both envs share: a name and the params they were made with."""
+
+    _name: str
+    _default_params: object
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @property
+    def default_params(self):
+        return self._default_params
+
+
+class AODEnv(_NamedEnvironment):
     """Active object detection over an AVD view graph (aodjax/envs/aod.py): 6 moves, TAM or history reward."""
 
     def __init__(self, config: aod.EnvConfig, params: AODParams, observation: Literal["vector", "index"] = "vector",
@@ -63,14 +78,6 @@ class AODEnv(environment.Environment):
         self.observation = observation
         self._default_params = params
         self._name = name
-
-    @property
-    def name(self) -> str:
-        return self._name
-
-    @property
-    def default_params(self) -> AODParams:
-        return self._default_params
 
     @property
     def num_actions(self) -> int:
@@ -123,21 +130,13 @@ class AODEnv(environment.Environment):
                             "past_moves": spaces.Box(-1, NUM_MOVES - 1, (history,), jnp.int32)})
 
 
-class GermsEnv(environment.Environment):
+class GermsEnv(_NamedEnvironment):
     """Active recognition on GERMS (aodjax/envs/germs.py): 10 wrist rotations over one arm's tracks."""
 
     def __init__(self, config: germs.EnvConfig, params: germs.EnvParams, name: str = "GERMS"):
         self.config = config
         self._default_params = params
         self._name = name
-
-    @property
-    def name(self) -> str:
-        return self._name
-
-    @property
-    def default_params(self) -> germs.EnvParams:
-        return self._default_params
 
     @property
     def num_actions(self) -> int:
