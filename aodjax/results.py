@@ -93,14 +93,19 @@ class ResultsError(ValueError):
 ROW_KEYS = ("method", "metric", "mean", "ci95", "n", "per_seed")
 
 
+def read_json(path: str | os.PathLike):
+    """The JSON document of a results or bench file; ResultsError (one line naming the file) if it is not JSON."""
+    try:
+        return json.loads(read_text(path))
+    except json.JSONDecodeError as e:
+        raise ResultsError(f"{path}: not JSON (line {e.lineno}, column {e.colno}: {e.msg}); truncated?") from None
+
+
 def read_experiment(path: str | os.PathLike) -> dict:
     """A results/<experiment>.json as written, with the rows' nulls (non-finite statistics,
     write_json_atomic) back as NaN, so that a report computes and formats them as numbers.
     ResultsError (one line naming the file and the entry) on a file that is not one."""
-    try:
-        doc = json.loads(read_text(path))
-    except json.JSONDecodeError as e:
-        raise ResultsError(f"{path}: not JSON (line {e.lineno}, column {e.colno}: {e.msg}); truncated?") from None
+    doc = read_json(path)
     if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
         raise ResultsError(f"{path}: not an aodjax results file (no list of rows)")
     for i, r in enumerate(doc["rows"]):

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import datetime
-import json
 from pathlib import Path
 
 from aodjax.atomic import write_text_atomic
-from aodjax.results import ResultsError, machine, read_experiment, versions
-from aodjax.textfile import read_text
+from aodjax.results import ResultsError, machine, read_experiment, read_json, versions
 from experiments.claims import CLAIMS
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
@@ -30,10 +28,7 @@ def _results(results_dir: Path) -> list[dict]:
 
 
 def _bench(path: Path) -> dict:
-    try:
-        doc = json.loads(read_text(path))
-    except json.JSONDecodeError as e:
-        raise ResultsError(f"{path}: not JSON (line {e.lineno}, column {e.colno}: {e.msg}); truncated?") from None
+    doc = read_json(path)
     if not isinstance(doc, dict) or not isinstance(doc.get("entries"), list):
         raise ResultsError(f"{path}: not a bench file (no \"entries\" list)")
     return doc
