@@ -1,6 +1,8 @@
 """bench/scale's pieces: the steepest fall between sizes and the caches it crosses, peak memory per stage,
 and the report's notes below the bench table."""
 
+import mmap
+
 import numpy as np
 
 from experiments.bench import scale
@@ -23,9 +25,10 @@ def test_steepest_fall_names_the_step_and_the_caches_its_tables_outgrow():
 def test_peak_memory_restarts_at_the_current_size():
     scale.reset_peak_memory()
     before = scale.memory_mb()
-    block = np.ones(64 * 2 ** 20 // 8)          # 64 MB touched
+    block = mmap.mmap(-1, 64 * 2 ** 20)          # fresh pages: a freed heap block could be reused unseen
+    block.write(b"\1" * len(block))             # 64 MB touched
     grown = scale.memory_mb()
-    del block
+    block.close()
     scale.reset_peak_memory()
     after = scale.memory_mb()
     assert grown["peak_mb"] >= before["rss_mb"] + 60 and after["peak_mb"] < grown["peak_mb"] - 30
