@@ -12,6 +12,7 @@ from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
 from aodjax import jax_helpers
 from aodjax.agents import history as hist
 from aodjax.agents import history_data
+from aodjax.agents import baselines
 from aodjax.agents.baselines import forward_policy, random_policy
 from aodjax.config import ConfigError, load_config
 from aodjax.envs import aod
@@ -388,6 +389,29 @@ def test_argmax_unvisited_skips_moves_back_into_the_history():
     assert int(hist.argmax_unvisited(scores, obs, blocked)) == BACKWARD  # all seen: plain argmax
 
 
+def unvisited_reference(view, mask, past_views, next_view):
+    """Plain Python: the possible moves whose next view is neither `view` nor in past_views (all when none)."""
+    seen = set(past_views) | {view}
+    allowed = [bool(m) and next_view[view][a] not in seen for a, m in enumerate(mask)]
+    return allowed if any(allowed) else [True] * len(mask)
+
+
+def test_random_unvisited_floor_draws_uniformly_over_the_unvisited_moves():
+    rng = np.random.default_rng(0)
+    next_view = rng.integers(0, 8, (8, 6)).astype(np.int32)
+    for _ in range(30):
+        view, mask, past = int(rng.integers(8)), rng.random(6) < 0.7, [int(v) for v in rng.integers(-1, 8, 3)]
+        obs = aod.Obs(jnp.int32(view), jnp.zeros(4), jnp.asarray(mask), jnp.asarray(past), jnp.full(3, -1))
+        allowed = unvisited_reference(view, mask, past, next_view)
+        np.testing.assert_array_equal(baselines.unvisited_moves(obs, jnp.asarray(next_view)), allowed)
+        floor = baselines.floor_policy("Random_unvisited", jnp.asarray(next_view))
+        draws = jax.vmap(lambda k: floor(None, k, obs, 0)[1])(jax.random.split(jax.random.key(1), 600))
+        counts = np.bincount(np.asarray(draws), minlength=6)
+        expected = 600 * np.asarray(allowed, float) / sum(allowed)
+        assert (counts[expected == 0] == 0).all(), (allowed, counts)
+        assert (np.abs(counts - expected)[expected > 0] < 5 * np.sqrt(expected[expected > 0])).all(), counts
+
+
 def test_task_sets_are_padded_and_selected():
     """make_data stacks one task set per split (padded with task (0, 0)); task_set picks one, with the box
     statistics of its own training tasks."""
@@ -481,3 +505,24 @@ def test_table2_report_puts_score_given_success_beside_the_paper(tmp_path):
     assert line[2] == f"0.920 ± {half:.3f} / 0.929"              # score given success, known / published
     assert line[5].startswith("0.650 ± ")                          # score all tasks, known: no published
     assert "known 2.274, unknown 2.165." in text
+
+
+def test_report_shows_each_table_under_the_paper_protocol_then_its_variant_and_the_tuning(tmp_path):
+    """The paper-protocol Table I comes first, its variant after with its departures in the title and the
+    matched floor as a column; the validation run that chose the variant's bonus is summarised."""
+    rows = [row(m, "SR", [0.2, 0.3], scan="average") for m in ("Random", "Ours3")]
+    write_experiment("history_table1", {"paper": "history", "seeds": 2, "rows": rows, "published": []}, tmp_path)
+    write_experiment("history_table1_variant", {
+        "paper": "history", "seeds": 2, "published": [],
+        "rows": rows + [row("Random_unvisited", "SR", [0.4, 0.5], scan="average")],
+        "departures": {"agent.test_policy": "test rule argmax_unvisited (floor: Random_unvisited)"}}, tmp_path)
+    tune_rows = [row("RM", "SR", [0.1, 0.2], split="average", scenes="validation", entropy_coef=c) for c in (0.0, 0.1)]
+    write_experiment("history_tune", {"paper": "history", "seeds": 2, "rows": tune_rows, "published": [],
+                                      "validation_scans": {"1": ["Home_004_1", "Home_005_1"]},
+                                      "chosen": {"entropy_coef": 0.1}}, tmp_path)
+    text = history_report.report_section(tmp_path)
+    titles = [x for x in text.splitlines() if x.startswith("**Table I ")]
+    assert len(titles) == 2 and "argmax_unvisited" not in titles[0] and "argmax_unvisited" in titles[1]
+    assert "| Random_unvisited |" not in text.split(titles[1])[0]
+    assert "Random_unvisited" in text.split(titles[1])[1].splitlines()[2]        # the variant's header row
+    assert "split 1: Home_004_1 and Home_005_1" in text and "Chosen: entropy_coef = 0.1" in text

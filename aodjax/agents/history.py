@@ -66,6 +66,7 @@ import optax
 from flax import struct
 
 from aodjax.actions import NUM_MOVES
+from aodjax.agents.baselines import unvisited_moves
 from aodjax.agents.history_data import task_set
 from aodjax.envs import aod
 from aodjax.evaluation import rollout, run_tasks
@@ -256,13 +257,9 @@ def fictional_history(predecessor: jax.Array, view: jax.Array, history_len: int)
 
 
 def argmax_unvisited(scores: jax.Array, obs: aod.Obs, next_view: jax.Array) -> jax.Array:
-    """The best-scoring move that does not lead back to the current view or a view of the observed
-    history (the training's revisit rule carried to test); plain argmax when every move does. An
-    impossible move is skipped too: the env would replace it by a possible move, and each possible move
-    is a candidate of its own."""
-    after = jnp.where(obs.mask, next_view[obs.view], obs.view)        # impossible: counted as the current view
-    seen = (after[:, None] == jnp.append(obs.past_views, obs.view)[None]).any(-1)
-    return jnp.argmax(jnp.where(seen & ~seen.all(), -jnp.inf, scores))
+    """The best-scoring of baselines.unvisited_moves (plain argmax when every move leads back). An
+    impossible move is skipped: the env would replace it by a possible move, a candidate of its own."""
+    return jnp.argmax(jnp.where(unvisited_moves(obs, next_view), scores, -jnp.inf))
 
 
 # ---------------------------------------------------------------------------------- policy gradient

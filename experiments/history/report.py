@@ -45,6 +45,9 @@ def plot_fig3(rows: list[dict], methods, seeds: int, synthetic: bool, path: Path
 
 
 # ---------------------------------------------------------------------------------- report
+RESULTS = ("history_table1", "history_table1_variant", "history_table2", "history_table2_variant",
+           "history_fig3", "history_fig3_variant")
+
 def _cell(rows, **where) -> str:
     for r in rows:
         if all(r.get(k) == v for k, v in where.items()):
@@ -63,7 +66,7 @@ def _published(doc, **where) -> str:
 def report_section(results_dir) -> str:
     results_dir = Path(results_dir)
     docs = {}
-    for name in ("history_table1", "history_table2", "history_fig3"):
+    for name in RESULTS:                     # each table under the paper's protocol, then its variant
         path = results_dir / f"{name}.json"
         if path.is_file():
             try:
@@ -80,76 +83,86 @@ def report_section(results_dir) -> str:
            "way (docs/decisions.md D1.4). The history branch is an LSTM over vectors (each past view's "
            "encoder output, flattened, with its move), where the paper describes a ConvLSTM: a departure "
            "(docs/decisions.md D4.1).", ""]
-    any_doc = next(iter(docs.values()))
-    out += [_choices(any_doc), ""]
-    if "history_table1" in docs:
-        doc = docs["history_table1"]
-        methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        out += [f"**Table I ({words}): SR at T = 16 per test scan, {doc['seeds']} seeds"
-                f"{title_suffix(doc.get('departures'))}** "
-                "(ours / published real-AVD)", "",
-                "| split | scan | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
-        for split, scans in SPLITS.items():
-            for scan in scans:
-                out.append(f"| {split} | {scan} | " + " | ".join(
-                    f"{_cell(doc['rows'], method=m, scan=scan)} / {_published(doc, method=m, scan=scan)}"
-                    for m in methods) + " |")
-        for split in SPLITS:
-            out.append(f"| {split} | split average | " + " | ".join(
-                _cell(doc["rows"], method=m, scan="split average", split=split) for m in methods) + " |")
-        out.append("| | average | " + " | ".join(
-            f"{_cell(doc['rows'], method=m, scan='average')} / {_published(doc, method=m, scan='average')}"
-            for m in methods) + " |")
-        for metric, what in (("training_success", "Training success (episodes of T = 5, the revisit rule"),
-                             ("training_entropy", "Policy entropy in training (nats, uniform = 1.79")):
-            chunks = sorted({r["chunk"] for r in doc["rows"] if r["metric"] == metric})
-            if chunks:
-                out += ["", f"{what}; mean over the splits and seeds), after each chunk of updates: " + "; ".join(
-                    f"{m} " + ", ".join(_cell(doc["rows"], method=m, metric=metric, chunk=c).split(" ")[0]
-                                         for c in chunks)
-                    for m in methods if _cell(doc["rows"], method=m, metric=metric, chunk=chunks[0]))]
-        out.append("")
-    if "history_table2" in docs:
-        doc = docs["history_table2"]
-        methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        out += [f"**Table II ({words}): APL and final score at T = 10, {doc['seeds']} seeds"
-                f"{title_suffix(doc.get('departures'))}** "
-                "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
-                "beyond the paper)", "",
-                "The paper does not say what its score averages; we read it as the mean final score of the "
-                "successful episodes: over all tasks Random's 0.928 is out of reach (its SR is 0.298 at T = 16 "
-                "in Table I, and a failed task ends at 0.8 or below), so the mean over all tasks is beside it.", "",
-                "| method | APL known | score given success, known | APL unknown | score given success, unknown "
-                "| score all tasks, known | score all tasks, unknown | SR unknown | SPL unknown |",
-                "|---|---|---|---|---|---|---|---|---|"]
-        for m in methods:
-            cells = [f"{_cell(doc['rows'], method=m, scenes=sc, metric=me)} / "
-                     f"{_published(doc, method=m, scenes=sc, metric=paper_metric)}"
-                     for sc, me, paper_metric in (("known", "APL", "APL"),
-                                                  ("known", "score_given_success", "score"),
-                                                  ("unknown", "APL", "APL"),
-                                                  ("unknown", "score_given_success", "score"))]
-            cells += [_cell(doc["rows"], method=m, scenes=sc, metric=me)
-                      for sc, me in (("known", "score_all_tasks"), ("unknown", "score_all_tasks"),
-                                     ("unknown", "SR"), ("unknown", "SPL"))]
-            out.append(f"| {m} | " + " | ".join(cells) + " |")
-        out += ["", "Oracle (BFS) fewest moves to a good view, mean over the evaluation tasks that have one: "
-                "known "
-                f"{_cell(doc['rows'], method=methods[0], scenes='known', metric='optimal_AS')}, unknown "
-                f"{_cell(doc['rows'], method=methods[0], scenes='unknown', metric='optimal_AS')}.", ""]
-    if "history_fig3" in docs:
-        doc = docs["history_fig3"]
-        out += [f"**Fig. 3 ({words}): SR against the number of moves{title_suffix(doc.get('departures'))}** "
-                f"— ![fig3]({doc.get('plot')})", ""]
-        methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
-        for scenes in ("known", "unknown"):
-            out += [f"{scenes} scenes:", "", "| moves | " + " | ".join(methods) + " |",
-                    "|---|" + "---|" * len(methods)]
-            for k in (1, 2, 4, 8, 12, 16):
-                out.append(f"| {k} | " + " | ".join(_cell(doc["rows"], method=m, scenes=scenes, step=k)
-                                                   for m in methods) + " |")
-            out.append("")
+    out += [_choices(next(iter(docs.values()))), ""]
+    tune = _tune_line(results_dir)
+    if tune:
+        out += [tune, ""]
+    for name, doc in docs.items():
+        out += {"table1": _table1_lines, "table2": _table2_lines, "fig3": _fig3_lines}[name.split("_")[1]](doc, words)
     return "\n".join(out)
+
+
+def _table1_lines(doc: dict, words: str) -> list[str]:
+    methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+    out = [f"**Table I ({words}): SR at T = 16 per test scan, {doc['seeds']} seeds"
+            f"{title_suffix(doc.get('departures'))}** "
+            "(ours / published real-AVD)", "",
+            "| split | scan | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+    for split, scans in SPLITS.items():
+        for scan in scans:
+            out.append(f"| {split} | {scan} | " + " | ".join(
+                f"{_cell(doc['rows'], method=m, scan=scan)} / {_published(doc, method=m, scan=scan)}"
+                for m in methods) + " |")
+    for split in SPLITS:
+        out.append(f"| {split} | split average | " + " | ".join(
+            _cell(doc["rows"], method=m, scan="split average", split=split) for m in methods) + " |")
+    out.append("| | average | " + " | ".join(
+        f"{_cell(doc['rows'], method=m, scan='average')} / {_published(doc, method=m, scan='average')}"
+        for m in methods) + " |")
+    for metric, what in (("training_success", "Training success (episodes of T = 5, the revisit rule"),
+                         ("training_entropy", "Policy entropy in training (nats, uniform = 1.79")):
+        chunks = sorted({r["chunk"] for r in doc["rows"] if r["metric"] == metric})
+        if chunks:
+            out += ["", f"{what}; mean over the splits and seeds), after each chunk of updates: " + "; ".join(
+                f"{m} " + ", ".join(_cell(doc["rows"], method=m, metric=metric, chunk=c).split(" ")[0]
+                                     for c in chunks)
+                for m in methods if _cell(doc["rows"], method=m, metric=metric, chunk=chunks[0]))]
+    out.append("")
+    return out
+
+
+def _table2_lines(doc: dict, words: str) -> list[str]:
+    methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+    out = [f"**Table II ({words}): APL and final score at T = 10, {doc['seeds']} seeds"
+            f"{title_suffix(doc.get('departures'))}** "
+            "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
+            "beyond the paper)", "",
+            "The paper does not say what its score averages; we read it as the mean final score of the "
+            "successful episodes: over all tasks Random's 0.928 is out of reach (its SR is 0.298 at T = 16 "
+            "in Table I, and a failed task ends at 0.8 or below), so the mean over all tasks is beside it.", "",
+            "| method | APL known | score given success, known | APL unknown | score given success, unknown "
+            "| score all tasks, known | score all tasks, unknown | SR unknown | SPL unknown |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for m in methods:
+        cells = [f"{_cell(doc['rows'], method=m, scenes=sc, metric=me)} / "
+                 f"{_published(doc, method=m, scenes=sc, metric=paper_metric)}"
+                 for sc, me, paper_metric in (("known", "APL", "APL"),
+                                              ("known", "score_given_success", "score"),
+                                              ("unknown", "APL", "APL"),
+                                              ("unknown", "score_given_success", "score"))]
+        cells += [_cell(doc["rows"], method=m, scenes=sc, metric=me)
+                  for sc, me in (("known", "score_all_tasks"), ("unknown", "score_all_tasks"),
+                                 ("unknown", "SR"), ("unknown", "SPL"))]
+        out.append(f"| {m} | " + " | ".join(cells) + " |")
+    out += ["", "Oracle (BFS) fewest moves to a good view, mean over the evaluation tasks that have one: "
+            "known "
+            f"{_cell(doc['rows'], method=methods[0], scenes='known', metric='optimal_AS')}, unknown "
+            f"{_cell(doc['rows'], method=methods[0], scenes='unknown', metric='optimal_AS')}.", ""]
+    return out
+
+
+def _fig3_lines(doc: dict, words: str) -> list[str]:
+    out = [f"**Fig. 3 ({words}): SR against the number of moves{title_suffix(doc.get('departures'))}** "
+            f"— ![fig3]({doc.get('plot')})", ""]
+    methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+    for scenes in ("known", "unknown"):
+        out += [f"{scenes} scenes:", "", "| moves | " + " | ".join(methods) + " |",
+                "|---|" + "---|" * len(methods)]
+        for k in (1, 2, 4, 8, 12, 16):
+            out.append(f"| {k} | " + " | ".join(_cell(doc["rows"], method=m, scenes=scenes, step=k)
+                                               for m in methods) + " |")
+        out.append("")
+    return out
 
 
 def _choices(doc: dict) -> str:
@@ -170,22 +183,38 @@ def _choices(doc: dict) -> str:
             f"{doc.get('backbone', {}).get('weights')}) average-pooled to {tuple(data.get('pooled_size', ()))} "
             f"and standardised per channel; conv widths {a.conv_channels}, LSTM {a.lstm_size}, FC "
             f"{a.hidden_size}; {updates} REINFORCE updates of {a.batch_episodes} episodes (T = {a.episode_len}), "
-            f"Adam lr {hp.get('learning_rate')}{_lr_schedule(hp)}, entropy bonus {hp.get('entropy_coef')} (not in "
-            f"the paper), baseline = leave-one-out batch mean"
-            f"{', advantages divided by their batch deviation' if hp.get('standardise_advantage') else ''}; test moves {a.test_policy!r} (\"argmax_unvisited\" is not in "
-            f"the paper: argmax over the moves that do not lead back into the observed history); "
-            f"{data.get('max_eval_tasks')} test tasks per split and scene kind. Why: the budget went into "
-            "episodes and updates at a 4x4 map and narrow convs; the box (Eq. 5, per coordinate) and the "
-            "pooled maps (per channel) are standardised with statistics of the split's training data only "
-            "(its training tasks, its training scans' views; not in the paper), so that each input reaches "
-            "the network at unit scale. The entropy bonus and the step size work against an early collapse "
-            "of the softmax onto one move (the training-entropy curves below show how far from the uniform "
-            "1.79 nats it stays). No project command chose them: they were set by hand on runs that held "
-            "out Home_002_1 and Home_014_2, which are split 3's test scans, so split 3's numbers are not free "
-            "of that choice (docs/decisions.md D4.6). Step-size decay and "
-            "standardised advantages are offered and off. The paper's settings remain available "
-            "(entropy_coef = 0, final_lr_fraction = 1, standardise_advantage = false). All splits and seeds "
-            "of a method train in one compiled program (the split is a vmapped task-set index)." + cost)
+            f"Adam lr {hp.get('learning_rate')}{_lr_schedule(hp)}, entropy bonus {hp.get('entropy_coef')}"
+            f"{' (the paper has none)' if hp.get('entropy_coef') else ''}, baseline = leave-one-out batch mean"
+            f"{', advantages divided by their batch deviation' if hp.get('standardise_advantage') else ''}; "
+            f"test moves {a.test_policy!r}; {data.get('max_eval_tasks')} test tasks per split and scene kind. "
+            "Why: the budget went into episodes and updates at a 4x4 map and narrow convs; the box (Eq. 5, per "
+            "coordinate) and the pooled maps (per channel) are standardised with statistics of the split's "
+            "training data only (its training tasks, its training scans' views; not in the paper), so that each "
+            "input reaches the network at unit scale. Each table comes first under the paper's protocol (plain "
+            "argmax, Eq. 6; no entropy bonus), then as a variant (not in the paper): the test rule "
+            "\"argmax_unvisited\" (argmax over the moves that do not lead back into the observed history; a "
+            "memoryless argmax loops once it revisits a view) with its matched floor Random_unvisited (a "
+            "uniform draw over the same moves), and an entropy bonus against an early collapse of the softmax "
+            "onto one move, its value chosen by `aodjax train experiments/tuning/history_tune.toml` on "
+            "validation scans drawn from each split's training scans, never a test scan (docs/decisions.md "
+            "D4.6). All splits and seeds of a method train in one compiled program (the split is a vmapped "
+            "task-set index)." + cost)
+
+
+def _tune_line(results_dir: Path) -> str:
+    """The history_tune result in one paragraph: validation SR per entropy_coef and the value chosen."""
+    path = results_dir / "history_tune.json"
+    if not path.is_file():
+        return ("_The variant's entropy bonus has no validation run yet: run `aodjax train "
+                "experiments/tuning/history_tune.toml`._")
+    doc = read_experiment(path)
+    average = [r for r in doc["rows"] if r.get("split") == "average"]
+    cells = "; ".join(f"{r['method']} at {r['entropy_coef']:g}: {_cell(average, method=r['method'], entropy_coef=r['entropy_coef'])}"
+                      for r in average)
+    scans = ", ".join(f"split {k}: {' and '.join(v)}" for k, v in doc.get("validation_scans", {}).items())
+    return (f"**Settings chosen on validation scans** (results/history_tune.json, {doc['seeds']} seeds; held out "
+            f"of the training scans: {scans}): validation SR at T = 16, {cells}. Chosen: entropy_coef = "
+            f"{doc['chosen']['entropy_coef']:g}, used by the variant tables.")
 
 
 def _lr_schedule(hp: dict) -> str:

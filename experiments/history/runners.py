@@ -120,14 +120,15 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
     order = list(splits)
     data = {scenes: agent_data([splits[k] for k in order], scenes) for scenes in ("known", "unknown")}
     out = {}
-    if method in baselines.BASELINES:
+    if method in baselines.FLOORS:
         keys = run.keys()
         for scenes in ("known", "unknown"):
             env = data[scenes]["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+            policy = baselines.floor_policy(method, env.next)
             for i, split in enumerate(order):
                 views, targets = splits[split].eval_tasks(scenes)
                 episodes = jax.jit(jax.vmap(lambda key: evaluation.run_tasks(
-                    baselines.BASELINES[method], key, env, test_env, views, targets, TABLE1_MOVES).views))
+                    policy, key, env, test_env, views, targets, TABLE1_MOVES).views))
                 out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(episodes(keys)), targets[None, :, None]]
         return out
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
@@ -219,7 +220,7 @@ def table1(cfg: dict, run: RunContext) -> Path:
                 curve = np.mean([runs[split, method][name] for split in s.table.splits], 0)
                 rows += [row(method, name, curve[:, c], chunk=c + 1) for c in range(curve.shape[1])]
     published = [{"method": m, "scan": scan, "metric": "SR", "value": values[METHODS.index(m)], "data": "real AVD"}
-                 for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods]
+                 for scan, values in PUBLISHED_TABLE1.items() for m in s.table.methods if m in METHODS]
     return write_experiment(run.results_name, _payload(s, run, bundle, "Table I", rows, published, timing), run.out_dir)
 
 

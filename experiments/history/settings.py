@@ -18,7 +18,9 @@ SPLITS = {  # docs/decisions.md D1.3: the official splits (test scans; the other
     2: ("Home_003_1", "Home_003_2", "Office_001_1"),
     3: ("Home_002_1", "Home_014_1", "Home_014_2"),
 }
-METHODS = ("Random", "Forward") + history.METHODS
+METHODS = ("Random", "Forward") + history.METHODS           # the paper's rows
+# and the floor matched to the test rule "argmax_unvisited" (not in the paper)
+TABLE_METHODS = METHODS + ("Random_unvisited",)
 SUCCESS_SCORE = 0.8      # Sec. IV-C: a detection task succeeds when the classifier's score passes 0.8
 TABLE1_MOVES, TABLE2_MOVES = 16, 10
 # the policy's mean entropy (nats; log 6 = 1.79 is uniform), Trainer metrics "success" and "entropy".
@@ -92,8 +94,8 @@ class TableSettings:
     def __post_init__(self):
         if not set(self.splits) <= set(SPLITS):
             raise ValueError(f"splits must be among {sorted(SPLITS)}, not {self.splits}")
-        if not set(self.methods) <= set(METHODS):
-            raise ValueError(f"methods must be among {', '.join(METHODS)}, not {self.methods}")
+        if not set(self.methods) <= set(TABLE_METHODS):
+            raise ValueError(f"methods must be among {', '.join(TABLE_METHODS)}, not {self.methods}")
 
 
 @dataclasses.dataclass(frozen=True)
