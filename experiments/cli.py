@@ -271,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
-    p.add_argument("--only", nargs="*", help="benchmarks to run (experiments/bench/<name>.py): env, features, germs, history, tam")
+    p.add_argument("--only", nargs="*", help="benchmarks to run (experiments/bench/<name>.py): env, features, germs, history, tam, scale")
     p.set_defaults(func=bench)
 
     p = sub.add_parser("train-all", formatter_class=fmt,
