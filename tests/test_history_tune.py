@@ -25,3 +25,17 @@ def test_the_tuning_config_reads_and_checks_its_table():
     cfg["tune"] = {"entropy_coefs": [-1.0]}
     with pytest.raises(ConfigError, match="entropy_coefs"):
         dataclass_from_table(TuneSettings, cfg["tune"], "history_tune.toml: [tune]")
+
+
+def test_the_variant_tables_use_the_value_the_committed_tuning_chose_and_the_paper_tables_none():
+    """The entropy bonus of every history variant is the one results/history_tune.json chose on validation
+    scans; the paper-protocol tables have none, and test with plain argmax."""
+    import json
+    from pathlib import Path
+    chosen = json.loads(Path("results/history_tune.json").read_text())["chosen"]["entropy_coef"]
+    for name in ("history_table1", "history_table2", "history_fig3"):
+        paper = read_settings(load_config(f"experiments/configs/{name}.toml"))
+        variant = read_settings(load_config(f"experiments/configs/{name}_variant.toml"))
+        assert paper.hparams.entropy_coef == 0.0 and paper.agent["test_policy"] == "argmax"
+        assert variant.hparams.entropy_coef == chosen and variant.agent["test_policy"] == "argmax_unvisited"
+        assert "Random_unvisited" in variant.table.methods and "Random_unvisited" not in paper.table.methods
