@@ -47,12 +47,12 @@ class Stages:
 def precompute(args, stages: Stages | None = None) -> None:
     stages = stages or Stages()
     from precompute.pipeline import precompute_avd
-
+    check_precompute_flags(args)
     if args.avd_root is None:
         from precompute.synth.avd_render import render_synthetic_avd
         with stages.stage("render synthetic AVD homes"):
             render_synthetic_avd(root=SYNTHETIC_AVD, objects_root=SYNTHETIC_AVD_OBJECTS, workers=args.workers)
-        avd_root, objects_root, bundle = SYNTHETIC_AVD, SYNTHETIC_AVD_OBJECTS, AVD_BUNDLE
+        avd_root, objects_root, bundle = SYNTHETIC_AVD, SYNTHETIC_AVD_OBJECTS, Path(args.bundle or AVD_BUNDLE)
     else:
         avd_root, objects_root = Path(args.avd_root), args.objects_root
         bundle = Path(args.bundle or DATA / "bundles" / Path(args.avd_root).name)
@@ -73,6 +73,24 @@ def precompute(args, stages: Stages | None = None) -> None:
             from aodjax.germs_io import read_belief_files
             with stages.stage(f"check GERMS belief files in {args.germs_beliefs}"):
                 read_belief_files(args.germs_beliefs)
+
+
+MIN_IMAGE_SIZE = 32   # the spatial map is ResNet-18's layer2 (stride 8) average-pooled to at least 4x4
+
+
+def check_precompute_flags(args) -> None:
+    """The flags that cannot work together or at all, refused before any rendering or reading."""
+    if args.avd_root is None and args.objects_root is not None:
+        raise ValueError(f"--objects-root {args.objects_root}: object images go with a given --avd-root (the "
+                         f"synthetic homes bring their own)")
+    if args.image_size is not None and args.image_size < MIN_IMAGE_SIZE:
+        raise ValueError(f"--image-size {args.image_size}: at least {MIN_IMAGE_SIZE} pixels")
+    if args.workers < 1:
+        raise ValueError(f"--workers {args.workers}: at least 1 process")
+    for flag, folder in (("--avd-root", args.avd_root), ("--objects-root", args.objects_root),
+                         ("--germs-beliefs", args.germs_beliefs)):
+        if folder is not None and not Path(folder).is_dir():
+            raise FileNotFoundError(f"{flag} {folder}: no such folder")
 
 
 def _complete_bundle(bundle: Path, args) -> bool:

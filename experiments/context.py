@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 
@@ -21,6 +21,7 @@ class RunContext:
     slice: tuple[int, int] | None = None    # (i, n): the i-th of n seed blocks (`aodjax sweep --slice`)
     resume: bool = False                    # continue from the checkpoints in checkpoint_dir
     checkpoint_dir: Path | None = None      # None: no checkpoints
+    start_checkpoints: Callable[[], None] | None = None   # a fresh run's claim of checkpoint_dir, at its first sweep
 
     @property
     def seeds(self) -> list[int]:
@@ -34,6 +35,8 @@ class RunContext:
     def sweep(self, trainer, data, settings: list[Any], part: str, label: str,
               evaluate_every: int | None = None) -> SweepResult:
         """aodjax.sweep.run_sweep over these seeds, checkpointed in <checkpoint_dir>/<part>, with a progress bar."""
+        if self.start_checkpoints is not None:
+            self.start_checkpoints()
         return run_sweep(trainer, data, settings, self.seeds, base_seed=self.settings.base_seed,
                          checkpoint_dir=None if self.checkpoint_dir is None else self.checkpoint_dir / part,
                          resume=self.resume, checkpoint_every=self.settings.checkpoint_every,

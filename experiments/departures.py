@@ -19,6 +19,7 @@ from experiments.tam.settings import DataSettings as TamData
 PAPER_PROTOCOL = {
     "TAM": {   # Table 2, Algorithm 1, Sec. 3.1; docs/decisions.md D3
         "data.state_space": "rgb+box", "data.normalisation": "none", "data.train_episode_steps": 0,
+        "data.allow_overlap": False,
         "agent.hidden": 64, "agent.batch_size": 64, "agent.memory_size": 2000, "agent.random_steps": 200,
         "agent.learning_starts": 2000, "agent.target_sync": 2000, "agent.test_policy": "argmax",
         "agent.test_network": "target", "hparams.lr": 0.001, "hparams.gamma": 0.9,

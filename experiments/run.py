@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
+import os
 import re
 import shutil
 import time
@@ -18,15 +20,34 @@ from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
 from experiments.context import RunContext
+from experiments.germs import settings as germs_settings
 from experiments.germs.runners import EXPERIMENTS as GERMS_EXPERIMENTS
+from experiments.history import settings as history_settings
 from experiments.history.runners import EXPERIMENTS as HISTORY_EXPERIMENTS
-from experiments.tam.ceilings import tam_ceilings
+from experiments.tam import settings as tam_settings
+from experiments.tam.ceilings import read_ceiling_settings, tam_ceilings
 from experiments.tam.runners import EXPERIMENTS as TAM_EXPERIMENTS
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 # [experiment] paper -> {[experiment] runner -> function(cfg, run: RunContext) -> results file}, in train-all order
 RUNNERS = {"TAM": {**TAM_EXPERIMENTS, "ceilings": tam_ceilings}, "history": HISTORY_EXPERIMENTS,
            "GERMS": GERMS_EXPERIMENTS}
+# [experiment] paper -> function(cfg) reading the tables of its runners (a ConfigError names the file and key)
+SETTINGS_READERS = {
+    "TAM": lambda cfg: (read_ceiling_settings if cfg["experiment"]["runner"] == "ceilings"
+                        else tam_settings.read_settings)(cfg),
+    "history": history_settings.read_settings, "GERMS": germs_settings.read_settings}
+
+
+def check_config(cfg: dict):
+    """A loaded config's runner and every table of it checked, cross-field rules included: what run_config
+    does before it reads or builds any data, writes any output or compiles anything. Returns the settings."""
+    experiments = RUNNERS[cfg["experiment"]["paper"]]
+    runner = cfg["experiment"]["runner"]
+    if runner not in experiments:
+        raise ConfigError(f"{cfg['_path']}: [experiment] runner = {runner!r} is not one of "
+                          f"{', '.join(sorted(experiments))}")
+    return SETTINGS_READERS[cfg["experiment"]["paper"]](cfg)
 
 
 def experiment_configs(config_dir: str | Path = CONFIG_DIR) -> list[Path]:
@@ -56,27 +77,40 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     if slice_ is not None and slice_[1] > settings.seeds:
         raise ConfigError(f"--slice {slice_[0]}/{slice_[1]}: {settings.seeds} seeds leave slice {slice_[0]} "
                           f"without seeds; use at most {settings.seeds} slices")
+    check_config(cfg)
     identity = run_identity({**cfg, "run": dataclasses.asdict(settings)})
     suffix = f".slice-{slice_[0]}-of-{slice_[1]}" if slice_ else ""
-    run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume,
-                     None if checkpoint_root is None else Path(checkpoint_root) / f"{name}{suffix}")
-    experiments = RUNNERS[cfg["experiment"]["paper"]]
-    runner = cfg["experiment"]["runner"]
-    if runner not in experiments:
-        raise ConfigError(f"{path}: [experiment] runner = {runner!r} is not one of "
-                          f"{', '.join(sorted(experiments))}")
+    checkpoint_dir = None if checkpoint_root is None else Path(checkpoint_root) / f"{name}{suffix}"
+    check_writable(Path(out_dir), "--out")
+    start_checkpoints = None
+    if checkpoint_dir is not None:
+        if not evaluate_only:
+            check_writable(Path(checkpoint_root), "--checkpoints")
+        if _check_checkpoints(checkpoint_dir, identity, resume, evaluate_only):
+            start_checkpoints = functools.cache(functools.partial(_start_checkpoints, checkpoint_dir, identity))
+    run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume, checkpoint_dir, start_checkpoints)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    if checkpoint_root is not None:
-        _claim_checkpoints(run.checkpoint_dir, identity, resume, evaluate_only)
     start = time.perf_counter()
     token = sweep.evaluate_only.set(evaluate_only)
     try:
-        written = Path(experiments[runner](cfg, run))
+        written = Path(RUNNERS[cfg["experiment"]["paper"]][cfg["experiment"]["runner"]](cfg, run))
     finally:
         sweep.evaluate_only.reset(token)
     write_json_atomic(written, {**json.loads(written.read_text()), "fingerprint": identity})
     print(f"{name}: {time.perf_counter() - start:.1f} s -> {written}")
     return written
+
+
+def check_writable(folder: Path, flag: str) -> None:
+    """An output folder that cannot take the results or checkpoints, refused before training rather than
+    found after it; nothing is created. flag: the command's option that names the folder."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(f"{flag} {folder}: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {folder}: {existing} is not writable")
 
 
 IDENTITY_FILE = "identity.json"
@@ -139,15 +173,16 @@ def identity_difference(stored: dict, current: dict, ignore=frozenset()) -> str 
     return None
 
 
-def _claim_checkpoints(folder: Path, identity: dict, resume: bool, evaluate_only: bool) -> None:
-    """A fresh run empties the folder and records its identity; --resume continues only the same run
-    (eval: the same training, test-only settings may differ) and says so when there is nothing to resume."""
+def _check_checkpoints(folder: Path, identity: dict, resume: bool, evaluate_only: bool) -> bool:
+    """--resume continues only the same run (eval: the same training, test-only settings may differ) and
+    says so when there is nothing to resume. Returns whether the run starts afresh (_start_checkpoints)."""
     stored_file = folder / IDENTITY_FILE
     if resume and not folder.is_dir():
         if evaluate_only:
             raise FileNotFoundError(f"{folder}: no checkpoints to evaluate; run `aodjax train` first")
         print(f"--resume: no checkpoint in {folder}; training from the start", flush=True)
-    elif resume:
+        return True
+    if resume:
         if not stored_file.is_file():
             raise ConfigError(f"{folder}: checkpoints without {IDENTITY_FILE} (an older aodjax): their run cannot "
                               f"be checked; rerun without --resume")
@@ -156,10 +191,16 @@ def _claim_checkpoints(folder: Path, identity: dict, resume: bool, evaluate_only
         if differs:
             raise ConfigError(f"{folder}: --resume: the checkpoints are of another run ({differs}); rerun "
                               f"without --resume")
-        return
-    if not resume and folder.exists():
-        shutil.rmtree(folder)   # a fresh run: earlier checkpoints of this experiment are stale
-    write_json_atomic(stored_file, identity)
+        return False
+    return True
+
+
+def _start_checkpoints(folder: Path, identity: dict) -> None:
+    """A fresh run empties the folder (earlier checkpoints of this experiment are stale) and records its
+    identity, at its first sweep: a run refused on its data leaves the folder as it was."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    write_json_atomic(folder / IDENTITY_FILE, identity)
 
 
 SLICE_NAME = re.compile(r"^(?P<name>.+)\.slice-(?P<index>\d+)-of-(?P<count>\d+)$")

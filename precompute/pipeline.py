@@ -32,7 +32,7 @@ from precompute.avd_io import read_avd
 from precompute.backbones import SEEDED_INIT, backbone_from_variables, load_backbone
 from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
                                  true_class_scores)
-from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, Extractor, FeatureConfig, assemble,
+from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, PARTIAL_DIR, Extractor, FeatureConfig, assemble,
                                  check_finite, check_not_constant, embed_in_batches, extract_chunks,
                                  remove_partial, view_name)
 from precompute.synthetic_backbone import TRAINED_ON_SYNTHETIC, SyntheticTraining, train_on_synthetic
@@ -99,7 +99,8 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
     weights = weights or DEFAULT_WEIGHTS
     if weights == TRAINED_ON_SYNTHETIC:
         if objects_root is None:
-            raise DetectorError("trained-on-synthetic weights learn from the object images: give objects_root")
+            raise DetectorError("--weights trained-on-synthetic learns from the object images: give --objects-root "
+                                "(or --weights seeded-init, or a weights file)")
         object_images = object_crops(objects_root, crop_size, workers=config.workers)
         trained = train_on_synthetic(backbone, *object_images, synthetic_training, progress)
         main = backbone_from_variables(backbone, trained.variables, TRAINED_ON_SYNTHETIC)
@@ -202,7 +203,8 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
 
 
 # What a bundle folder may hold: a rebuild replaces only such a folder.
-_BUNDLE_NAMES = re.compile(r"^(meta\.json|graph\.npz|scores\.npy|(features|spatial)_\w+\.npy|\.partial-features|.*\.tmp)$")
+_BUNDLE_NAMES = re.compile("^(" + "|".join(map(re.escape, (META_FILE, GRAPH_FILE, SCORES_FILE, TARGET_POSITION_FILE,
+                                                              PARTIAL_DIR))) + r"|(features|spatial)_\w+\.npy|.*\.tmp)$")
 
 
 def check_target(out_dir: Path) -> None:

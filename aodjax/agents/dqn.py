@@ -110,6 +110,9 @@ class Config:
     def __post_init__(self):
         if min(self.hidden, self.batch_size, self.memory_size, self.chunk_steps, self.num_chunks) < 1:
             raise ValueError("hidden, batch_size, memory_size, chunk_steps and num_chunks must be >= 1")
+        if self.memory_size < self.batch_size:
+            raise ValueError(f"memory_size = {self.memory_size} is smaller than batch_size = {self.batch_size}: "
+                             f"the replay memory must hold at least one minibatch")
         if not 1 <= self.learning_starts or self.target_sync < 1 or not self.budgets:
             raise ValueError("learning_starts and target_sync must be >= 1 and budgets not empty")
         if self.test_policy not in TEST_POLICIES:

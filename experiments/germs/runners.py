@@ -12,13 +12,13 @@ import jax
 import numpy as np
 
 from aodjax.agents import dql, germs_baselines
-from aodjax.config import ConfigError, dataclass_from_table
+from aodjax.config import ConfigError
 from aodjax.envs import germs
 from aodjax.results import row, write_experiment
 from experiments.context import RunContext
 from experiments.germs.report import plot_fig7
 from experiments.germs.settings import (METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, TRAINING_METRICS, DataSettings,
-                                        Table2Settings)
+                                        read_settings)
 
 
 def load_data(settings: DataSettings, arm: str, where: str):
@@ -56,22 +56,16 @@ _CURVES: dict[str, dict] = {}
 
 def accuracy_curves(cfg: dict, run: RunContext) -> dict:
     """Per arm and method, test accuracy [seeds, steps + 1]; cached so that Fig. 7 and Table 2 share one run."""
-    path = cfg["_path"]
-    data_settings = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
-    config = dataclass_from_table(dql.Config, cfg.get("dql"), f"{path}: [dql]")
-    hparams = dataclass_from_table(dql.HParams, cfg.get("hparams"), f"{path}: [hparams]")
-    try:
-        dql.check_hparams(hparams)
-    except ValueError as e:
-        raise ConfigError(f"{path}: [hparams]: {e}") from None
+    data_settings, config, hparams, _ = read_settings(cfg)
     seeds = run.seeds
     cache_key = json.dumps([dataclasses.asdict(data_settings), dataclasses.asdict(config),
                             dataclasses.asdict(hparams), seeds, run.settings.base_seed], sort_keys=True)
     if cache_key in _CURVES:
         return _CURVES[cache_key]
     curves, distinct, all_frames, datasets, timings, cpu_timings, training = {}, {}, {}, {}, {}, {}, {}
-    for arm in data_settings.arms:
-        train_set, test_set, datasets[arm] = load_data(data_settings, arm, f"{path}: [data]")
+    # every arm's files read before any training: a bad one is found before the first arm has trained
+    loaded = {arm: load_data(data_settings, arm, f"{cfg['_path']}: [data]") for arm in data_settings.arms}
+    for arm, (train_set, test_set, datasets[arm]) in loaded.items():
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
         start, cpu_start = time.perf_counter(), time.process_time()
         result = run.sweep(dql.make_train(config), data, [hparams], arm, f"GERMS DQL {arm} arm")
@@ -148,7 +142,7 @@ def fig7(cfg: dict, run: RunContext) -> Path:
 def table2(cfg: dict, run: RunContext) -> Path:
     """Table 2: steps to reach fixed accuracies, and fixed fractions of each arm's best mean accuracy."""
     curves = accuracy_curves(cfg, run)
-    settings = dataclass_from_table(Table2Settings, cfg.get("table2"), f"{cfg['_path']}: [table2]")
+    settings = read_settings(cfg)[3]
     rows = []
     for arm, by_method in curves["curves"].items():
         best = max(float(by_method[m].mean(0).max()) for m in METHODS)

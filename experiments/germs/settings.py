@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 
+from aodjax.agents import dql
+from aodjax.config import ConfigError, check_keys, dataclass_from_table
+
 METHODS = ("DQL", "Random", "Sequential", "Random-new")
 # Random-new: uniform over the rotations that reach a frame not fused yet: Random on DQL's action set when
 # [dql] revisits = "masked" (beyond the paper, which compares with Random and Sequential only).
@@ -39,3 +42,17 @@ class DataSettings:
 class Table2Settings:
     thresholds: tuple[float, ...] = PAPER_THRESHOLDS
     fractions: tuple[float, ...] = (0.8, 0.9, 0.95, 0.99)  # of each arm's best mean accuracy
+
+
+def read_settings(cfg: dict) -> tuple[DataSettings, dql.Config, dql.HParams, Table2Settings]:
+    """The config's tables, checked (an unknown table, key or impossible value names the file and key)."""
+    path = cfg.get("_path", "config")
+    check_keys(cfg, {"experiment", "run", "data", "dql", "hparams", "table2", "departures", "_path"}, path)
+    data = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
+    config = dataclass_from_table(dql.Config, cfg.get("dql"), f"{path}: [dql]")
+    hparams = dataclass_from_table(dql.HParams, cfg.get("hparams"), f"{path}: [hparams]")
+    try:
+        dql.check_hparams(hparams)
+    except ValueError as e:
+        raise ConfigError(f"{path}: [hparams]: {e}") from None
+    return data, config, hparams, dataclass_from_table(Table2Settings, cfg.get("table2"), f"{path}: [table2]")

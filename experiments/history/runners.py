@@ -19,7 +19,6 @@ from aodjax import evaluation, jax_helpers, metrics, oracle
 from aodjax.agents import baselines, history, history_data
 from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
-from aodjax.config import dataclass_from_table
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
 from aodjax.sweep import stack_settings
@@ -28,7 +27,7 @@ from experiments.history import settings as history_settings
 from experiments.history.report import plot_fig3
 from experiments.history.settings import (METHODS, PUBLISHED_TABLE1, PUBLISHED_TABLE2, SPLITS, SUCCESS_SCORE,
                                           TABLE1_MOVES, TABLE2_MOVES, TRAINING_CURVES, DataSettings, Settings,
-                                          TuneSettings, read_settings, validation_scans)
+                                          read_settings, validation_scans)
 
 # The code whose source decides the cached per-task results (the agent and its data preparation, the
 # environment, the baselines and the rollout, the sweep's seeding and chunk loop, this package's settings and data preparation): a change to
@@ -194,7 +193,7 @@ def _payload(s: Settings, run: RunContext, bundle, reproduces: str, rows: list, 
             "dataset": {"name": Path(s.data.bundle).name, "synthetic": bool(bundle.meta.get("synthetic", True)),
                         "splits": {str(k): list(v) for k, v in SPLITS.items() if k in s.table.splits}},
             "backbone": {"name": "resnet18 conv1..layer2", "weights": bundle.meta["backbone"]["weights"]},
-            "seeds": len(run.seeds),
+            "seeds": len(run.seeds), "devices": jax.device_count(),   # the per_seed values depend on it (README)
             "settings": {"data": dataclasses.asdict(s.data), "agent": s.agent,
                          "hparams": dataclasses.asdict(s.hparams)},
             "departures": s.departures, "rows": rows, "published": published}
@@ -276,7 +275,7 @@ def tune(cfg: dict, run: RunContext) -> Path:
     trains on the rest with each entropy_coef and is tested greedily (T = 16, the config's test policy) on
     the held-out scans. The chosen value has the best validation SR averaged over the splits and methods."""
     s = read_settings(cfg)
-    t = dataclass_from_table(TuneSettings, cfg.get("tune"), f"{cfg.get('_path', 'config')}: [tune]")
+    t = s.tune
     bundle, maps = load_bundle(s.data)
     held_out = {split: validation_scans(bundle.graph.scan_names, split, t.validation_count, t.validation_seed)
                 for split in s.table.splits}

@@ -105,6 +105,7 @@ class Settings:
     hparams: history.HParams
     table: TableSettings
     departures: dict       # [departures]: label of each setting that differs from the paper (experiments.departures)
+    tune: TuneSettings     # [tune]: read by the tune runner only
 
 
 def read_settings(cfg: dict) -> Settings:
@@ -124,5 +125,6 @@ def read_settings(cfg: dict) -> Settings:
                     {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},
                     dataclass_from_table(history.HParams, cfg.get("hparams"), f"{where}: [hparams]"),
                     dataclass_from_table(TableSettings, cfg.get("table"), f"{where}: [table]"),
-                    dict(cfg.get("departures", {})))
+                    dict(cfg.get("departures", {})),
+                    dataclass_from_table(TuneSettings, cfg.get("tune"), f"{where}: [tune]"))
 

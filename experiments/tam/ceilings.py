@@ -128,7 +128,7 @@ def _rl_rows(run: RunContext, data, agent, sweep, shared, settings):
 
 def _tabular_rows(run: RunContext, data, agent, shared, settings, tabular_settings):
     """Tabular Q-learning on the training tasks, tested from the same tasks (test group = training scan)."""
-    bundle, tam_data, _ = _load(dataclasses.replace(data, test_scans=data.train_scans), "box")
+    bundle, tam_data, _ = _load(dataclasses.replace(data, test_scans=data.train_scans, allow_overlap=True), "box")
     config = tabular.Config(num_envs=tabular_settings.num_envs, chunk_steps=tabular_settings.chunk_steps,
                             num_chunks=tabular_settings.num_chunks, budgets=agent.budgets,
                             num_test_groups=len(data.train_scans))

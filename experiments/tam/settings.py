@@ -31,8 +31,15 @@ class DataSettings:
     train_episode_steps: int = 0         # truncation of a training episode; 0 = none (Algorithm 1)
     normalisation: str = "none"          # dqn_data.NORMALISATIONS; "none" is the paper's printed model
     visibility: str = "any_box"          # the GMES visibility rule (aodjax.gmes.VISIBILITY_RULES)
+    allow_overlap: bool = False          # true: train_scans and test_scans may share scans (not a test on new scans)
 
     def __post_init__(self):
+        if not self.train_scans or not self.test_scans:
+            raise ValueError("train_scans and test_scans must each name at least one scan")
+        shared = [scan for scan in self.test_scans if scan in self.train_scans]
+        if shared and not self.allow_overlap:
+            raise ValueError(f"test scan {shared[0]!r} is also in train_scans: the test would be on a scan trained "
+                             f"on; remove it, or set allow_overlap = true to mean it")
         if self.normalisation not in dqn_data.NORMALISATIONS:
             raise ValueError(f"normalisation {self.normalisation!r} is not one of {', '.join(dqn_data.NORMALISATIONS)}")
         if self.train_episode_steps < 0:
