@@ -16,6 +16,15 @@ HISTORY_TABLE2 = "history_table2"
 HISTORY_FIG3 = "history_fig3"
 GERMS_FIG7 = "germs_fig7_paper"
 GERMS_TABLE2 = "germs_table2_paper"
+# the named variant of each (its settings not in the paper, labelled in its config's [departures])
+VARIANTS = {TAM_TABLE3: "tam_table3_variant", TAM_TABLE5: "tam_table5_oda_variant",
+            TAM_TABLE6: "tam_table6_state_variant", TAM_TABLE7: "tam_table7_fig8_variant",
+            TAM_FIG7: "tam_fig7_variant", HISTORY_TABLE1: "history_table1_variant",
+            HISTORY_TABLE2: "history_table2_variant", HISTORY_FIG3: "history_fig3_variant",
+            GERMS_FIG7: "germs_fig7", GERMS_TABLE2: "germs_table2"}
+# the floor of each variant matched to its test rule, where the paper's floor has one
+MATCHED_FLOORS = {variant: {"Random": "Random_unvisited"} for variant in
+                  ("history_table1_variant", "history_table2_variant", "history_fig3_variant")}
 GERMS_HORIZON = 30   # test moves of Fig. 7 and Table 2; a level not reached within them counts as 31
 
 SR_AVERAGE = {"scan": "average", "budget": 100}

@@ -7,11 +7,11 @@ from pathlib import Path
 
 from aodjax.atomic import write_text_atomic
 from aodjax.results import ResultsError, machine, read_experiment, read_json, versions
-from experiments.claims import CLAIMS
+from experiments.claims import CLAIMS, MATCHED_FLOORS, VARIANTS
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
 from experiments.tam.report import report_section as tam_section
-from experiments.verdicts import VERDICTS, judge_all, markdown_table
+from experiments.verdicts import VERDICTS, judge_all, judge_variants, markdown_table
 
 PAPER_TITLES = {
     "TAM": "TAM: DQN active object detection with a training algorithm based on memory (Liu et al. 2023)",
@@ -76,15 +76,21 @@ def what_reproduces(results_dir: Path) -> str:
     """The "What reproduces" section: experiments.claims judged by experiments.verdicts from the results files."""
     docs = {doc.get("experiment", ""): doc for doc in _results(results_dir)}
     verdicts = judge_all(CLAIMS, docs)
+    on_variants = judge_variants(CLAIMS, docs, VARIANTS, MATCHED_FLOORS)
     counts = ", ".join(f"{sum(v.verdict == name for v in verdicts)} {name}" for name in VERDICTS)
+    judged = [v for v in on_variants if v is not None]
+    variant_counts = ", ".join(f"{sum(v.verdict == name for v in judged)} {name}" for name in VERDICTS)
     return "\n".join([
         "## What reproduces", "",
         f"One row per claim of the three papers ({len(verdicts)} claims: {counts}), each judged by rule from "
         "the results of the paper's protocol (experiments/claims.py, experiments/verdicts.py): A - B is the "
         "paired difference over the same seeds with its 95% interval; *reproduced* = every interval excludes "
         "0 in the paper's direction. All of it is on this project's synthetic data, so a verdict says what "
-        "the method does here, not whether the published numbers hold on the real datasets.", "",
-        markdown_table(verdicts), ""])
+        "the method does here, not whether the published numbers hold on the real datasets. The last "
+        f"column applies the same rule to the named variant of each table ({len(judged)} claims: "
+        f"{variant_counts}): settings not in the paper (listed in that table's title below), which say "
+        "whether a claim holds once the project's departures are in, never in place of the paper's protocol.",
+        "", markdown_table(verdicts, on_variants), ""])
 
 
 def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict] | None = None) -> Path:

@@ -173,14 +173,55 @@ def judge_all(claims: Sequence[Claim], docs: Mapping[str, dict]) -> list[Verdict
     return [judge(claim, docs) for claim in claims]
 
 
-def markdown_table(verdicts: Sequence[Verdict]) -> str:
-    """One row per claim: paper, where it says so, the statement, our evidence, the verdict and its reason."""
-    lines = ["| paper | claim (where) | our evidence: paired difference A - B, 95% interval | verdict |",
-             "|---|---|---|---|"]
-    for v in verdicts:
+def on_variant(claim: Claim, variants: Mapping[str, str],
+               matched_floors: Mapping[str, Mapping[str, str]] | None = None) -> Claim | None:
+    """The claim with every comparison read from the variant of its experiment (variants: paper-protocol
+    experiment -> the experiment of its named variant); None where one has no variant. A comparison against
+    a floor that the variant matches to its test rule (matched_floors: variant -> {floor: matched floor})
+    is followed by the same comparison against the matched floor."""
+    if claim.untestable or not all(c.experiment in variants for c in claim.comparisons):
+        return None
+    comparisons = []
+    for c in claim.comparisons:
+        moved = dataclasses.replace(c, experiment=variants[c.experiment])
+        comparisons.append(moved)
+        matched = (matched_floors or {}).get(moved.experiment, {}).get(c.b[0])
+        if matched:
+            comparisons.append(dataclasses.replace(moved, b=(matched, c.b[1])))
+    return dataclasses.replace(claim, comparisons=tuple(comparisons))
+
+
+def judge_variants(claims: Sequence[Claim], docs: Mapping[str, dict], variants: Mapping[str, str],
+                   matched_floors: Mapping[str, Mapping[str, str]] | None = None) -> list[Verdict | None]:
+    """Each claim judged by the same rule on the variants' results (on_variant; None: no variant, or its
+    results are missing)."""
+    out = []
+    for claim in claims:
+        moved = on_variant(claim, variants, matched_floors)
+        verdict = None if moved is None else judge(moved, docs)
+        out.append(None if verdict is None or (verdict.verdict == NOT_TESTABLE and not verdict.evidence)
+                   else verdict)
+    return out
+
+
+def _verdict_cell(v: Verdict) -> str:
+    return f"**{v.verdict}**" + ("" if v.verdict == REPRODUCED else f": {v.reason}")
+
+
+def markdown_table(verdicts: Sequence[Verdict], variant_verdicts: Sequence[Verdict | None] | None = None) -> str:
+    """One row per claim: paper, where it says so, the statement, our evidence, the verdict and its reason;
+    with variant_verdicts, a last column with the same rule on the named variants (not in the paper)."""
+    header = "| paper | claim (where) | our evidence: paired difference A - B, 95% interval | verdict |"
+    lines = [header + (" under the variant (not in the paper): evidence and verdict |" if variant_verdicts else ""),
+             "|---|---|---|---|" + ("---|" if variant_verdicts else "")]
+    for i, v in enumerate(verdicts):
         evidence = "<br>".join(e.text() for e in v.evidence) or "-"
         if v.departures:
             evidence += "<br>(run with settings not in the paper: " + "; ".join(v.departures) + ")"
-        cell = f"**{v.verdict}**" + ("" if v.verdict == REPRODUCED else f": {v.reason}")
-        lines.append(f"| {v.claim.paper} | {v.claim.statement} ({v.claim.source}) | {evidence} | {cell} |")
+        line = f"| {v.claim.paper} | {v.claim.statement} ({v.claim.source}) | {evidence} | {_verdict_cell(v)} |"
+        if variant_verdicts:
+            w = variant_verdicts[i]
+            line += " - |" if w is None else \
+                " " + "<br>".join([e.text() for e in w.evidence] + [_verdict_cell(w)]) + " |"
+        lines.append(line)
     return "\n".join(lines)

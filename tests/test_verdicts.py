@@ -5,8 +5,8 @@ import pytest
 from scipy import stats
 
 from experiments.claims import CLAIMS
-from experiments.verdicts import (NOT_REPRODUCED, NOT_TESTABLE, REPRODUCED, Claim, Comparison, judge,
-                                  markdown_table, select_row)
+from experiments.verdicts import (NOT_REPRODUCED, NOT_TESTABLE, REPRODUCED, Claim, Comparison, judge, judge_all,
+                                  judge_variants, markdown_table, select_row)
 
 
 def row(method, per_seed, metric="SR", **where):
@@ -134,3 +134,34 @@ def test_a_verdict_names_the_settings_of_its_files_that_are_not_the_papers():
     verdict = judge(claim(A_OVER_B), rows)
     assert verdict.departures == ("hidden width 64",)
     assert "(run with settings not in the paper: hidden width 64)" in markdown_table([verdict])
+
+
+def test_a_claim_is_judged_again_on_the_variant_of_its_experiment():
+    """The same rule on the variant's rows: a claim that fails under the paper's protocol can hold under the
+    variant (and the table says which is which); no variant file, or no variant named, gives no verdict."""
+    paper = docs(row("A", [0.5, 0.5, 0.5], scan="average"), row("B", [0.5, 0.6, 0.4], scan="average"))
+    variant = docs(row("A", [0.8, 0.7, 0.9], scan="average"), row("B", [0.2, 0.3, 0.1], scan="average"))
+    both = {"exp": paper["exp"], "exp_variant": variant["exp"]}
+    claims = [claim(A_OVER_B), claim(untestable="other data")]
+    verdicts = judge_all(claims, both)
+    on_variants = judge_variants(claims, both, {"exp": "exp_variant"})
+    assert verdicts[0].verdict == NOT_REPRODUCED and on_variants[0].verdict == REPRODUCED
+    assert on_variants[0].evidence[0].comparison.experiment == "exp_variant" and on_variants[1] is None
+    assert judge_variants(claims, {"exp": paper["exp"]}, {"exp": "exp_variant"})[0] is None   # not run
+    assert judge_variants(claims, both, {})[0] is None                                        # none named
+    variant["exp"]["rows"].append(row("B_matched", [0.1, 0.2, 0.3], scan="average"))
+    matched = judge_variants(claims, both, {"exp": "exp_variant"}, {"exp_variant": {"B": "B_matched"}})[0]
+    assert [e.comparison.b[0] for e in matched.evidence] == ["B", "B_matched"] and matched.verdict == REPRODUCED
+    lines = markdown_table(verdicts, on_variants).splitlines()
+    assert "under the variant (not in the paper)" in lines[0] and lines[1].count("---") == 5
+    assert lines[2].endswith("exp_variant): A - B = +0.6 ± 0.5 (3 seeds)<br>**reproduced** |")
+    assert lines[3].endswith("| - |")
+
+
+def test_every_named_variant_is_a_shipped_config_of_the_same_paper():
+    from experiments.claims import VARIANTS
+    from aodjax.config import load_config
+    for paper_protocol, variant in VARIANTS.items():
+        a = load_config(f"experiments/configs/{paper_protocol}.toml")["experiment"]
+        b = load_config(f"experiments/configs/{variant}.toml")["experiment"]
+        assert (a["paper"], a["runner"]) == (b["paper"], b["runner"]), variant
