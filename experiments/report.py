@@ -162,6 +162,8 @@ def _bench_notes(e: dict) -> list[str]:
     for s in e["sizes"]:
         lines.append(f"| {s['views']:,} | " + " | ".join(f"{r['per_s']:,.0f} | {r['peak_mb']:,.0f}"
                                                         for r in s["stages"].values()) + " |")
+    lines += [f"| {s['views']:,} | skipped: a predicted peak of {s['predicted_peak_mb']:,} MB exceeds the "
+              f"{s['available_mb']:,} MB available |" for s in e.get("skipped", [])]
     lines.append("")
     for stage, f in e["steepest_fall"].items():
         outgrown = (f"they outgrow the {' and '.join(f['caches_outgrown'])} cache" if f["caches_outgrown"] else

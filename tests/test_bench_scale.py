@@ -54,3 +54,14 @@ def test_plot_draws_every_stage(tmp_path):
                         for s in ("env_step", "gmes", "tam_step")}} for i, v in enumerate((5_000, 20_000))]
     path = scale.plot({"devices": 2, "sizes": data}, tmp_path / "scale.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_size_is_predicted_from_the_two_before_it_and_skipped_in_the_report():
+    data = sizes([(5_000, (100.0, 2.0)), (20_000, (90.0, 8.0))])          # peaks 20 and 80 MB
+    assert np.isclose(scale.predicted_peak_mb(data, 100_000), 80.0 + 60.0 / 15_000 * 80_000)
+    assert 0 < scale.available_mb()
+    entry = {"name": "scale", "sizes": data, "caches_kb": {"L3": 32 * 1024}, "plot": "bench_scale.png",
+             "skipped": [{"views": 1_000_000, "predicted_peak_mb": 78_000, "available_mb": 19_000}],
+             "steepest_fall": {"env_step": scale.steepest_fall(data, "env_step", {"L3": 32 * 1024})}}
+    assert "| 1,000,000 | skipped: a predicted peak of 78,000 MB exceeds the 19,000 MB available |" in \
+        bench_table({"entries": [entry]})

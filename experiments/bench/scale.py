@@ -10,7 +10,8 @@ VmHWM, reset before each stage through /proc/self/clear_refs; the graph itself i
 - tam_step: TAM's Trainer.chunk for 8 seeds under jit(vmap), 512-d random features per view, agent steps / s.
 Beside each rate: the bytes of the stage's per-view tables, to set against the machine's caches (read from
 /sys). The report plots rates and peak memory against views (results/bench_scale.png) and names, per stage,
-the step between sizes where the rate falls most.
+the step between sizes where the rate falls most. A size whose peak, extrapolated linearly from the two
+sizes before it, exceeds the memory available is skipped and recorded as such (`skipped`).
 """
 
 from __future__ import annotations
@@ -121,6 +122,20 @@ def measure_size(views: int) -> dict:
     return out
 
 
+def predicted_peak_mb(sizes: list[dict], views: int) -> float:
+    """The peak resident memory a graph of `views` views would need, extrapolated linearly in views through
+    the largest stage peaks of the last two measured sizes."""
+    a, b = sizes[-2], sizes[-1]
+    peak_a, peak_b = (max(r["peak_mb"] for r in s["stages"].values()) for s in (a, b))
+    return peak_b + (peak_b - peak_a) / (b["views"] - a["views"]) * (views - b["views"])
+
+
+def available_mb() -> float:
+    """Memory the kernel can give a new process now, MB (Linux /proc/meminfo MemAvailable)."""
+    fields = dict(line.split(":", 1) for line in Path("/proc/meminfo").read_text().splitlines() if ":" in line)
+    return int(fields["MemAvailable"].split()[0]) / 1024
+
+
 def caches() -> dict:
     """The CPU's cache sizes by level, KB (Linux /sys; the largest of each level's caches)."""
     out = {}
@@ -178,8 +193,14 @@ def plot(doc: dict, path: Path) -> Path:
 def main(quick: bool = False) -> dict:
     from aodjax.results import RESULTS_DIR, record_bench
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "2"}
-    sizes = []
+    sizes, skipped = [], []
     for views in QUICK_SIZES if quick else SIZES:
+        if len(sizes) >= 2 and predicted_peak_mb(sizes, views) > available_mb():
+            skipped.append({"views": views, "predicted_peak_mb": round(predicted_peak_mb(sizes, views)),
+                            "available_mb": round(available_mb())})
+            print(f"scale {views:>9,} views: skipped, a predicted peak of {skipped[-1]['predicted_peak_mb']:,} MB "
+                  f"exceeds the {skipped[-1]['available_mb']:,} MB available", flush=True)
+            continue
         done = subprocess.run([sys.executable, "-m", "experiments.bench.scale", "--size", str(views)], env=env,
                               capture_output=True, text=True, check=False)
         if done.returncode != 0:
@@ -200,8 +221,8 @@ def main(quick: bool = False) -> dict:
     return record_bench("scale", largest["per_s"], sizes[0]["stages"]["tam_step"]["per_s"], "agent steps / s",
                         f"the TAM agent step on the smallest graph ({sizes[0]['views']:,} views); ratio: the "
                         f"largest graph's rate over it (all stages in `sizes`)", None, devices=doc["devices"],
-                        sizes=sizes, steepest_fall=falls, caches_kb=doc["caches_kb"], plot=figure.name,
-                        quick=quick)
+                        sizes=sizes, skipped=skipped, steepest_fall=falls, caches_kb=doc["caches_kb"],
+                        plot=figure.name, quick=quick)
 
 
 if __name__ == "__main__":
