@@ -9,7 +9,6 @@ import pickle
 import shutil
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import scipy.io
@@ -20,10 +19,9 @@ from aodjax.results import row, write_experiment
 from experiments import cli
 from experiments.run import IDENTITY_FILE, check_config, run_identity
 from precompute.avd_io import IMAGE_STRUCTS_FILE
-from precompute.avd_write import write_avd_scan, write_instance_map
 from precompute.backbones import expected_tensors
 from precompute.pipeline import precompute_avd
-from test_features import INSTANCE_COLOURS, SMALL, object_patch, tiny_scan
+from test_features import SMALL, write_tiny_avd
 
 GOOD_CONFIG = ('[experiment]\nname = "toy"\npaper = "TAM"\nrunner = "table3"\n[run]\nseeds = 3\n'
                '[data]\nbundle = "{bundle}"\n')
@@ -59,20 +57,7 @@ def _write(path, content):
 def good(tmp_path_factory):
     """A tiny AVD root, its object images and a complete bundle (built once), for the cases to break."""
     base = tmp_path_factory.mktemp("good")
-    rng = np.random.default_rng(0)
-    root = base / "avd"
-    write_instance_map(root, {0: "background", 1: "advil_liqui_gels", 2: "red_bull", 3: "red_cup"})
-    write_avd_scan(root, tiny_scan(rng))
-    objects = base / "objects"
-    annotations = {}
-    for k in INSTANCE_COLOURS:
-        (objects / f"object{k}").mkdir(parents=True)
-        for i in range(4):
-            image = rng.integers(60, 120, (40, 40, 3), dtype=np.uint8)
-            image[8:32, 10:30] = object_patch(rng, k, 24, 20)
-            cv2.imwrite(str(objects / f"object{k}/{i}.jpg"), image[..., ::-1])
-            annotations[f"object{k}/{i}.jpg"] = {"instance_id": k, "box": [10, 8, 30, 32]}
-    (objects / "annotations.json").write_text(json.dumps(annotations))
+    root, objects = write_tiny_avd(base)
     precompute_avd(root, base / "bundles" / "avd", objects_root=objects, **SMALL)
     return base
 

@@ -50,13 +50,13 @@ def tiny_scan(rng, views=8) -> ScanRecord:
         cluster_id=np.zeros(views, int), scale=1000.0, present_instances=["advil_liqui_gels", "red_bull", "red_cup"])
 
 
-@pytest.fixture
-def avd(tmp_path):
+def write_tiny_avd(base):
+    """A one-scan AVD root (base/avd) and its object images with annotations.json (base/objects)."""
     rng = np.random.default_rng(0)
-    root = tmp_path / "avd"
+    root = base / "avd"
     write_instance_map(root, {0: "background", 1: "advil_liqui_gels", 2: "red_bull", 3: "red_cup"})
     write_avd_scan(root, tiny_scan(rng))
-    objects = tmp_path / "objects"
+    objects = base / "objects"
     annotations = {}
     for k in INSTANCE_COLOURS:
         (objects / f"object{k}").mkdir(parents=True)
@@ -67,6 +67,11 @@ def avd(tmp_path):
             annotations[f"object{k}/{i}.jpg"] = {"instance_id": k, "box": [10, 8, 30, 32]}
     (objects / "annotations.json").write_text(json.dumps(annotations))
     return root, objects
+
+
+@pytest.fixture
+def avd(tmp_path):
+    return write_tiny_avd(tmp_path)
 
 
 def bundle_arrays(out):
