@@ -195,9 +195,9 @@ def main(quick: bool = False) -> dict:
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "2"}
     sizes, skipped = [], []
     for views in QUICK_SIZES if quick else SIZES:
-        if len(sizes) >= 2 and predicted_peak_mb(sizes, views) > available_mb():
-            skipped.append({"views": views, "predicted_peak_mb": round(predicted_peak_mb(sizes, views)),
-                            "available_mb": round(available_mb())})
+        need, have = (predicted_peak_mb(sizes, views), available_mb()) if len(sizes) >= 2 else (0.0, 1.0)
+        if need > have:
+            skipped.append({"views": views, "predicted_peak_mb": round(need), "available_mb": round(have)})
             print(f"scale {views:>9,} views: skipped, a predicted peak of {skipped[-1]['predicted_peak_mb']:,} MB "
                   f"exceeds the {skipped[-1]['available_mb']:,} MB available", flush=True)
             continue
