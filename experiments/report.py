@@ -155,7 +155,9 @@ def _bench_notes(e: dict) -> list[str]:
         return []
     views = ", ".join(f"{s['views']:,}" for s in e["sizes"])
     caches = ", ".join(f"{k} {v:,} KB" for k, v in e["caches_kb"].items())
-    lines = ["", f"Cost growth on synthetic graphs ({views} views; caches {caches}):", "",
+    layout = (f" in scans of {e['positions_per_scan']} grid points x {e['headings']} headings"
+              if "positions_per_scan" in e else "")
+    lines = ["", f"Cost growth on synthetic graphs ({views} views{layout}; caches {caches}):", "",
              f"![steps/s and peak memory against views]({e['plot']})", "",
              "| views | " + " | ".join(f"{n} /s | {n} peak MB" for n in e["sizes"][0]["stages"]) + " |",
              "|---|" + "---|---|" * len(e["sizes"][0]["stages"])]

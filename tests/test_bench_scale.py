@@ -65,3 +65,14 @@ def test_a_size_is_predicted_from_the_two_before_it_and_skipped_in_the_report():
              "steepest_fall": {"env_step": scale.steepest_fall(data, "env_step", {"L3": 32 * 1024})}}
     assert "| 1,000,000 | skipped: a predicted peak of 78,000 MB exceeds the 19,000 MB available |" in \
         bench_table({"entries": [entry]})
+
+
+def test_scans_graph_is_disconnected_scans_of_the_given_size():
+    from experiments.bench.env import scans_graph
+    from aodjax.gmes import component_bit_index
+    graph = scans_graph(3 * 20 * 12, positions_per_scan=20)
+    assert graph.num_views == 3 * 20 * 12 and len(graph.scan_names) == 3
+    before, move = np.nonzero(graph.next >= 0)
+    assert (graph.scan_of_view[before] == graph.scan_of_view[graph.next[before, move]]).all()
+    assert np.array_equal(np.bincount(graph.scan_of_view), [240, 240, 240])
+    assert component_bit_index(graph.next)[1] <= 240          # the largest component is at most a scan

@@ -74,3 +74,22 @@ def test_metrics_on_hand_computed_episodes():
     assert np.isnan(average_steps([False, False], [3, 4]))
     metrics = episode_metrics(success, steps, 16, optimal)
     assert set(metrics) == {"SR", "AS", "APL", "SPL"}
+
+
+def test_optimal_steps_in_blocks_with_upper_bounds(monkeypatch):
+    """Blocks of one goal and searches cut at each task's bound give the exact distances; a bound below the
+    distance reports the goal as not reached."""
+    import aodjax.oracle
+    graph = shuffled_random_graph(3, num_positions=25, rewire=0.4)
+    rng = np.random.default_rng(3)
+    starts, ends = rng.integers(0, graph.num_views, 60), rng.integers(-1, graph.num_views, 60)
+    exact = optimal_steps(graph.next, starts, ends)
+    assert exact.tolist() == [python_bfs(graph.next, [e])[s] if e >= 0 else -1 for s, e in zip(starts, ends)]
+    monkeypatch.setattr(aodjax.oracle, "OPTIMAL_STEPS_ENTRIES", graph.num_views)   # one goal per block
+    bound = np.where(exact >= 0, exact + rng.integers(0, 3, exact.size), 5)
+    np.testing.assert_array_equal(optimal_steps(graph.next, starts, ends, bound), exact)
+    reachable = np.flatnonzero(exact > 0)
+    short = exact.copy()
+    short[reachable[0]] -= 1
+    cut = optimal_steps(graph.next, starts[reachable[:1]], ends[reachable[:1]], short[reachable[:1]])
+    assert cut.tolist() == [-1]

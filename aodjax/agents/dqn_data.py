@@ -105,8 +105,9 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
     if train_episode_steps < 0:
         raise ValueError(f"train_episode_steps = {train_episode_steps}: 0 (no truncation) or more")
     state = state_features(graph, features, state_space)
+    gmes_result = graph_gmes(graph, visibility=visibility)
     env = aod.make_env_params(graph, scores, tasks="gmes", max_steps=train_episode_steps or NO_TRUNCATION,
-                              visibility=visibility)
+                              visibility=visibility, gmes=gmes_result)
     if state_space == "oracle":
         env = env.replace(box=jnp.asarray(oracle_box(target_position)))
     views, targets = np.asarray(env.task_view), np.asarray(env.task_target)
@@ -123,12 +124,12 @@ def make_data(graph: ViewGraph, features: dict[str, np.ndarray], state_space: st
     train_boxes = np.asarray(env.box)[views[train], targets[train]]
     state, box_shift, box_scale = normalise_state(state, train_views, train_boxes, normalisation)
     end = np.asarray(env.end_view)[views[test], targets[test]]
+    walk_length = np.asarray(gmes_result.walk_length)[views[test], targets[test]]
     data = TamData(env=env.replace(task_view=jnp.asarray(views[train]), task_target=jnp.asarray(targets[train])),
                    features=jnp.asarray(state), box_shift=jnp.asarray(box_shift), box_scale=jnp.asarray(box_scale),
                    test_view=jnp.asarray(views[test]),
                    test_target=jnp.asarray(targets[test]), test_group=jnp.asarray(test_group[test], jnp.int32),
-                   test_optimal=jnp.asarray(optimal_steps(graph.next, views[test], end)))
-    gmes_result = graph_gmes(graph, visibility=visibility)
+                   test_optimal=jnp.asarray(optimal_steps(graph.next, views[test], end, walk_length)))
     summary = {"train_tasks": int(train.sum()), "feature_dim": int(state.shape[1]),
                "test_tasks": {scan: int((test_group == g).sum()) for g, scan in enumerate(test_scans)},
                "gmes_visibility": visibility, "gmes_pairs": exclusion_counts(gmes_result),

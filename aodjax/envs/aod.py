@@ -45,7 +45,7 @@ import numpy as np
 from flax import struct
 
 from aodjax.actions import BACKWARD, FORWARD, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
-from aodjax.gmes import MAX_MOVES, graph_gmes, shown_target, task_pairs
+from aodjax.gmes import MAX_MOVES, GMESResult, graph_gmes, shown_target, task_pairs
 from aodjax.graph import ViewGraph
 from aodjax.views import graph_best_moves
 
@@ -100,15 +100,17 @@ class EnvState:
 def make_env_params(graph: ViewGraph, scores: np.ndarray | None = None,
                     tasks: Literal["gmes", "labelled"] | tuple[np.ndarray, np.ndarray] = "gmes",
                     max_steps: int = MAX_MOVES, oda: float = 1.0, success_score: float = 0.8,
-                    max_difficulty: int = 4, visibility: str = "any_box") -> EnvParams:
+                    max_difficulty: int = 4, visibility: str = "any_box",
+                    gmes: GMESResult | None = None) -> EnvParams:
     """Tables of `graph` as EnvParams; a_max (Eq. 9) and the GMES end states computed here.
 
     scores: float [N, K] detector scores (the bundle's scores.npy); None gives zeros (then the "history"
     reward is always 0). tasks: "gmes" = the labelled pairs with a GMES end state other than the start
     (TAM), "labelled" = every labelled (view, target) pair, difficulty <= max_difficulty (history paper),
     or explicit (views [M], targets [M]). visibility: the GMES visibility rule of a_max and the end states
-    (aodjax.gmes.VISIBILITY_RULES, docs/decisions.md D3.3)."""
-    result = graph_gmes(graph, max_difficulty, visibility=visibility)
+    (aodjax.gmes.VISIBILITY_RULES, docs/decisions.md D3.3). gmes: graph_gmes(graph, max_difficulty,
+    visibility=visibility) if the caller has it already."""
+    result = graph_gmes(graph, max_difficulty, visibility=visibility) if gmes is None else gmes
     if isinstance(tasks, str):
         if tasks == "gmes":
             tasks = task_pairs(result)

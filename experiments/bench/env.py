@@ -117,6 +117,27 @@ def random_graph(seed: int = 0, num_positions: int = 250, headings: int = 12, nu
     return graph
 
 
+def scans_graph(num_views: int, positions_per_scan: int = 150, headings: int = 12) -> ViewGraph:
+    """About num_views views as disconnected scans of positions_per_scan grid points each (random_graph with
+    seed = scan index), the shape more data takes: more homes, each of a real AVD scan's size (58-201 grid
+    points)."""
+    scans = max(1, round(num_views / (positions_per_scan * headings)))
+    parts = [random_graph(seed=i, num_positions=positions_per_scan, headings=headings) for i in range(scans)]
+    offsets = np.cumsum([0] + [g.num_views for g in parts[:-1]])
+    graph = ViewGraph(
+        next=np.concatenate([np.where(g.next >= 0, g.next + o, -1) for g, o in zip(parts, offsets)]).astype(np.int32),
+        boxes=np.concatenate([g.boxes for g in parts]), visible=np.concatenate([g.visible for g in parts]),
+        difficulty=np.concatenate([g.difficulty for g in parts]), image_size=parts[0].image_size,
+        scan_of_view=np.concatenate([np.full(g.num_views, i, np.int32) for i, g in enumerate(parts)]),
+        scan_names=tuple(f"Synthetic_{i + 1:03d}_1" for i in range(scans)),
+        image_names=tuple(f"{i + 1:04d}1{v + 1:06d}0101.jpg" for i, g in enumerate(parts) for v in range(g.num_views)),
+        instance_names=parts[0].instance_names, position=np.concatenate([g.position for g in parts]),
+        direction=np.concatenate([g.direction for g in parts]),
+        cluster=np.concatenate([g.cluster + o // headings for g, o in zip(parts, offsets)]).astype(np.int32))
+    graph.validate("scans_graph")
+    return graph
+
+
 def benchmark_graph() -> ViewGraph:
     return ViewGraph.load(BUNDLE) if BUNDLE.is_file() else random_graph()
 

@@ -1,7 +1,9 @@
 """Benchmark `scale`: how the cost of env_step, GMES and the TAM agent step grows with the graph (issue 19).
 
-Graphs of about 5k, 20k (real AVD's size), 100k and 1M views (experiments.bench.env.random_graph: grid
-positions x 12 headings, 34 instances, generated directly as arrays, no rendering), each size in its own
+Graphs of about 5k, 20k (real AVD's size), 100k and 1M views (experiments.bench.env.scans_graph: disconnected
+scans of POSITIONS_PER_SCAN grid positions x 12 headings, 34 instances, generated directly as arrays, no
+rendering): more data is more homes, each of a real scan's size. A GMES walk's visited set spans its start's
+connected component, so one component of all the views would make each walk cost O(views). Each size in its own
 subprocess on the project's two XLA CPU devices. Per size and stage: the rate (median of REPEATS timed calls
 after a compiling one) and the process's peak resident memory while the stage was built and run (Linux
 VmHWM, reset before each stage through /proc/self/clear_refs; the graph itself is resident throughout):
@@ -30,6 +32,7 @@ from experiments.bench.timing import median_times
 SIZES = (5_000, 20_000, 100_000, 1_000_000)
 QUICK_SIZES = (5_000, 20_000)
 HEADINGS = 12
+POSITIONS_PER_SCAN = 150
 REPEATS = 3
 TAM_SEEDS = 8
 TAM_CHUNK_STEPS = 100
@@ -60,11 +63,12 @@ def measure_size(views: int) -> dict:
 
     from aodjax.agents import dqn, dqn_data
     from aodjax.gmes import box_gmes
-    from experiments.bench.env import env_rollout, random_graph
+    from experiments.bench.env import env_rollout, scans_graph
 
     start = time.perf_counter()
-    graph = random_graph(num_positions=max(1, round(views / HEADINGS)), headings=HEADINGS)
-    out = {"views": graph.num_views, "instances": len(graph.instance_names), "devices": jax.device_count(),
+    graph = scans_graph(views, POSITIONS_PER_SCAN, HEADINGS)
+    out = {"views": graph.num_views, "scans": len(graph.scan_names), "instances": len(graph.instance_names),
+           "devices": jax.device_count(),
            "generate_s": time.perf_counter() - start, "graph_mb": tree_mb([graph.next, graph.boxes, graph.visible,
                                                                            graph.difficulty]),
            "graph_resident": memory_mb(), "stages": {}}
@@ -222,6 +226,7 @@ def main(quick: bool = False) -> dict:
                         f"the TAM agent step on the smallest graph ({sizes[0]['views']:,} views); ratio: the "
                         f"largest graph's rate over it (all stages in `sizes`)", None, devices=doc["devices"],
                         sizes=sizes, skipped=skipped, steepest_fall=falls, caches_kb=doc["caches_kb"],
+                        positions_per_scan=POSITIONS_PER_SCAN, headings=HEADINGS,
                         plot=figure.name, quick=quick)
 
 
