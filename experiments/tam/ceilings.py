@@ -182,10 +182,16 @@ def _mean(rows, **where) -> float:
     return float("nan")
 
 
+# The Table 3 results set beside the ceilings of each test policy: the runs with the ceilings' own settings
+# (balanced inputs, training cut at 100 steps, online network), and the longer trainings of the variant.
+TABLE3_BY_POLICY = {"argmax": "tam_table3_argmax", "argmax_no_undo": "tam_table3_variant"}
+TABLE3_LONGER = ("tam_table3_4x", "tam_table3_16x")
+
+
 def _table3_docs(docs: dict) -> dict:
-    """Table 3's results files by test policy (tam_table3: argmax_no_undo, tam_table3_argmax: argmax)."""
-    return {doc.get("test_policy"): doc for name, doc in docs.items()
-            if str(doc.get("reproduces", "")).startswith("Table 3")}
+    """Table 3's results files by test policy (TABLE3_BY_POLICY), those present in docs."""
+    return {policy: docs[name] for policy, name in TABLE3_BY_POLICY.items()
+            if name in docs and docs[name].get("test_policy") == policy}
 
 
 def _ceiling_lines(doc, table3: dict, policy: str) -> list[str]:
@@ -241,7 +247,7 @@ def _tabular_lines(doc) -> list[str]:
     return lines
 
 
-def _conclusions(doc, table3: dict) -> str:
+def _conclusions(doc, table3: dict, docs: dict) -> str:
     rows, budget, oracle = doc["rows"], doc.get("budget", 100), doc["ceilings"]["rl_state_space"]
     end_rewards = doc["ceilings"]["end_rewards"]
     sr = lambda **w: _mean(rows, metric="SR", scan="average", budget=budget, **w)  # noqa: E731
@@ -269,6 +275,15 @@ def _conclusions(doc, table3: dict) -> str:
                 best = max(t3, key=t3.get)
                 parts.append(f"Table 3's best ({best}, {space}) reaches {t3[best]:.2f} against the {space} "
                              f"classifier's {sr(method=CLASSIFIER, state_space=space, test_policy=policy):.2f}.")
+                for name in TABLE3_LONGER:
+                    longer = docs.get(name)
+                    if longer is None or longer.get("test_policy") != policy:
+                        continue
+                    t3 = {m: _mean(longer["rows"], method=m, metric="SR", scan="average", budget=budget)
+                          for m in t3}
+                    best = max(t3, key=t3.get)
+                    parts.append(f"Trained {longer['learning_steps']:,} steps ({name}), its best ({best}) "
+                                 f"reaches {t3[best]:.2f}.")
     parts.append("a_max accuracy on the test scans per state space: " + ", ".join(
         f"{space} {acc(space):.2f}" for space in spaces) + ".")
     for end_reward in end_rewards:
@@ -293,5 +308,5 @@ def ceilings_section(doc, docs: dict, words: str) -> list[str]:
     for policy in dqn.TEST_POLICIES:
         out += [f"Test policy {policy}:", ""] + _ceiling_lines(doc, table3, policy) + [""]
     out += ["Tabular Q-learning over (view, target), tested from its own training tasks (the training scans):", ""]
-    out += _tabular_lines(doc) + ["", "**Conclusions** (every number from the results files): " + _conclusions(doc, table3), ""]
+    out += _tabular_lines(doc) + ["", "**Conclusions** (every number from the results files): " + _conclusions(doc, table3, docs), ""]
     return out
