@@ -2,9 +2,10 @@
 
 Distances to a set of goal views are one breadth-first search on the reversed graph from a virtual node
 joined to every goal of the set (scipy.sparse.csgraph, unweighted); all the sets are searched in one call.
-A task's optimal steps search from its goal view alone, a block of goals at a time so that the distance
-table stays at most OPTIMAL_STEPS_ENTRIES entries whatever the graph's size, each search cut at the
-largest upper bound given for the block's tasks (a GMES walk's length bounds the distance to its end).
+A task's optimal steps search from its goal view alone, within the goal's connected part of the graph (its
+scan), a block of goals at a time so that the distance table stays at most OPTIMAL_STEPS_ENTRIES entries
+whatever the graph's size, each search cut at the largest upper bound given for the block's tasks (a GMES
+walk's length bounds the distance to its end).
 Unreachable = -1.
 """
 
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra, shortest_path
+from scipy.sparse.csgraph import connected_components, dijkstra, shortest_path
 
 from aodjax.metrics import spl  # SPL = success * optimal / max(taken, optimal), with the other metrics
 
@@ -48,29 +49,49 @@ def optimal_steps(next_view: np.ndarray, start_view: np.ndarray, goal_view: np.n
                   upper_bound: np.ndarray | None = None) -> np.ndarray:
     """int32 [M]: fewest moves from start_view[m] to goal_view[m] (e.g. a task's GMES end state); -1 if
     unreachable or goal_view[m] = -1. upper_bound [M], if given, is a number of moves known to reach the goal
-    (the GMES walk's length): the searches stop there."""
+    (the GMES walk's length): the searches stop there. Each connected part of the graph (a scan) is searched
+    on its own, so the cost grows with the views of a scan, not of the whole graph."""
     next_view = np.asarray(next_view)
     start_view, goal_view = np.asarray(start_view), np.asarray(goal_view)
     steps = np.full(start_view.shape, UNREACHABLE, np.int32)
     tasks = np.flatnonzero(goal_view >= 0)
-    goals, goal_of_task = np.unique(goal_view[tasks], return_inverse=True)
-    bound = np.full(goals.size, np.inf)
-    if upper_bound is not None:
-        bound[:] = 0
-        np.maximum.at(bound, goal_of_task, np.asarray(upper_bound, np.float64)[tasks])
-    order = np.argsort(bound, kind="stable")               # blocks of goals with similar bounds
+    bound = np.full(start_view.shape, np.inf) if upper_bound is None else np.asarray(upper_bound, np.float64)
+    reversed_graph = _reversed_moves(next_view)
+    _, part = connected_components(reversed_graph, directed=True, connection="weak")
+    by_part = np.argsort(part, kind="stable")                    # the views of each part, in order
+    first_view = np.searchsorted(part[by_part], np.arange(part.max() + 2))
+    local = np.empty_like(by_part)
+    local[by_part] = np.arange(by_part.size) - first_view[part[by_part]]
+    task_part = part[goal_view[tasks]]
+    for p in np.unique(task_part):
+        views = by_part[first_view[p]:first_view[p + 1]]
+        mine = tasks[task_part == p]
+        reached = part[start_view[mine]] == p                    # a start in another part cannot reach its goal
+        mine = mine[reached]
+        steps[mine] = _steps_within(reversed_graph[views][:, views], local[start_view[mine]],
+                                    local[goal_view[mine]], bound[mine])
+    return steps
+
+
+def _steps_within(reversed_graph: csr_matrix, start: np.ndarray, goal: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """optimal_steps on one part: a search from each distinct goal, a block of goals at a time (at most
+    OPTIMAL_STEPS_ENTRIES distances held), cut at the block's largest bound."""
+    steps = np.full(start.shape, UNREACHABLE, np.int32)
+    goals, goal_of_task = np.unique(goal, return_inverse=True)
+    goal_bound = np.zeros(goals.size)
+    np.maximum.at(goal_bound, goal_of_task, bound)
+    order = np.argsort(goal_bound, kind="stable")               # blocks of goals with similar bounds
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
     task_rank = rank[goal_of_task]
-    reversed_graph = _reversed_moves(next_view)
-    block = max(1, OPTIMAL_STEPS_ENTRIES // max(1, next_view.shape[0]))
+    block = max(1, OPTIMAL_STEPS_ENTRIES // reversed_graph.shape[0])
     for first in range(0, goals.size, block):
         searched = order[first:first + block]
         hops = dijkstra(reversed_graph, directed=True, unweighted=True, indices=goals[searched],
-                        limit=bound[searched].max())
+                        limit=goal_bound[searched].max())
         mine = (task_rank >= first) & (task_rank < first + block)
-        moves = hops[task_rank[mine] - first, start_view[tasks[mine]]]
-        steps[tasks[mine]] = np.where(np.isfinite(moves), moves, UNREACHABLE)
+        moves = hops[task_rank[mine] - first, start[mine]]
+        steps[mine] = np.where(np.isfinite(moves), moves, UNREACHABLE)
     return steps
 
 

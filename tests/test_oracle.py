@@ -93,3 +93,18 @@ def test_optimal_steps_in_blocks_with_upper_bounds(monkeypatch):
     short[reachable[0]] -= 1
     cut = optimal_steps(graph.next, starts[reachable[:1]], ends[reachable[:1]], short[reachable[:1]])
     assert cut.tolist() == [-1]
+
+
+def test_optimal_steps_searches_each_connected_part_alone():
+    """Two graphs side by side (disconnected): tasks inside either part match the plain BFS over the whole
+    graph, and a task whose start lies in the other part is unreachable."""
+    a, b = shuffled_random_graph(4, num_positions=12, rewire=0.3), shuffled_random_graph(5, num_positions=9)
+    offset = a.num_views
+    next_view = np.concatenate([a.next, np.where(b.next >= 0, b.next + offset, -1)])
+    rng = np.random.default_rng(4)
+    n = next_view.shape[0]
+    starts, ends = rng.integers(0, n, 80), rng.integers(-1, n, 80)
+    expected = [python_bfs(next_view, [e])[s] if e >= 0 else -1 for s, e in zip(starts, ends)]
+    crossing = (starts < offset) != (ends < offset)
+    assert any(crossing & (ends >= 0)) and all(np.asarray(expected)[crossing & (ends >= 0)] == -1)
+    assert optimal_steps(next_view, starts, ends).tolist() == expected
