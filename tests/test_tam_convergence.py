@@ -38,6 +38,9 @@ def test_a_shorter_run_reads_the_cached_prefix_of_a_longer_one(tmp_path):
         np.testing.assert_array_equal(short.evaluations[name], long.evaluations[name][:, :1])
         np.testing.assert_array_equal(short.evaluations[name], fresh.evaluations[name])
     assert [(r.setting, r.seed) for r in short.runs] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    # the reused run trained nothing now; the training it reads is named with its own length and time
+    assert short.seconds == 0.0 and short.cached_training == {"chunks": 4, "seconds": long.seconds}
+    assert long.cached_training is None and long.seconds > 0
     again = sweep(tmp_path / "b", 3, 1)         # chunks 1 and 3 are not cached: trained, merged into the cache
     assert not again.reused and sweep(tmp_path / "b", 4, 2).reused is False
     assert sweep(tmp_path / "b", 3, 1).reused
@@ -59,3 +62,11 @@ def test_paired_difference_rows_and_their_report_table():
     doc = {"paired_differences": paired, "dataset": {"scans_test": []}, "budget": 100}
     line = paired_difference_lines(doc)[-1]
     assert line.startswith("| DQN | +0.133 ± ") and line.endswith("| 3 |")
+
+
+def test_the_caption_names_a_reused_training_by_its_length_and_time():
+    from experiments.tam.report import _training_words
+    assert _training_words({"train_seconds": 12.4}) == "trained in 12 s"
+    words = _training_words({"train_seconds": 0.0, "learning_steps": 4650,
+                             "cached_training": {"chunks": 160, "seconds": 3531.4}})
+    assert "run to 160 chunks (3531 s)" in words and "first 4,650 learning steps" in words

@@ -123,6 +123,15 @@ def _data_words(doc) -> str:
     return kind
 
 
+def _training_words(doc) -> str:
+    cached = doc.get("cached_training")
+    if cached:
+        return (f"its test evaluations read from the cache of a training of the same settings run to "
+                f"{cached['chunks']} chunks ({cached['seconds']:.0f} s), of which these are the first "
+                f"{doc['learning_steps']:,} learning steps")
+    return f"trained in {doc.get('train_seconds', 0):.0f} s"
+
+
 def _caption(doc) -> str:
     d = doc["dataset"]
     tasks = d.get("tasks", {})
@@ -133,7 +142,7 @@ def _caption(doc) -> str:
             f"(aodjax.agents.dqn_data.NORMALISATIONS); test policy {doc.get('test_policy', 'argmax')!r} "
             f"(aodjax.agents.dqn.TEST_POLICIES) of the {doc.get('test_network', 'online')} network; {tasks.get('train_tasks', '?')} training tasks, test tasks "
             f"{tasks.get('test_tasks', '?')}; success = reaching the GMES end state within {doc.get('budget', DEFAULT_BUDGET)} moves "
-            f"(SR@k: within k); AS = mean moves of the successes; trained in {doc.get('train_seconds', 0):.0f} s. "
+            f"(SR@k: within k); AS = mean moves of the successes; {_training_words(doc)}. "
             "TAM = the per_state reading of the action memory (docs/decisions.md D3.5); RTA = DQN. "
             f"GMES visibility rule {tasks.get('gmes_visibility', 'any_box')!r}"
             + (f", {tasks['gmes_end_states_only_at_difficulty_5']} tasks end at a view that shows the target only "

@@ -84,8 +84,9 @@ class Evaluations:
     runs: list
     evaluations: dict
     chunks: list[int]
-    seconds: float          # the training time of the sweep that made them
+    seconds: float          # the training time of this run (0 when read from the cache)
     reused: bool            # read from the cache, not trained now
+    cached_training: dict | None = None   # on reuse: {"chunks", "seconds"} of the training that made them
 
 
 def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data,
@@ -104,7 +105,8 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
             seconds = float(z["seconds"])
     if all(c in cached for c in wanted):
         print(f"{label}: evaluations after chunks {wanted[0]}..{wanted[-1]} from {path}", flush=True)
-        return Evaluations(runs, _stacked(cached, wanted), wanted, seconds, True)
+        return Evaluations(runs, _stacked(cached, wanted), wanted, 0.0, True,
+                           {"chunks": max(cached), "seconds": seconds})
     result, seconds = _sweep(run, agent, tam_data, settings, label, evaluate_every or None)
     new = jax.tree.map(np.asarray, result.evaluations)
     merged = {**cached, **{c: {n: v[:, e] for n, v in new.items()} for e, c in enumerate(result.evaluation_chunks)}}
@@ -213,7 +215,7 @@ def methods_table(cfg: dict, run: RunContext) -> Path:
     published = published_rows("Table 3", "method", data.test_scans) if reproduces == "Table 3" else []
     payload = _payload(reproduces, bundle, data, agent, run.seeds, rows, published, summary, trained.seconds,
                        learning_steps=agent.chunk_steps * agent.num_chunks, paired_differences=paired,
-                       reused_cached_training=trained.reused, **extra)
+                       reused_cached_training=trained.reused, cached_training=trained.cached_training, **extra)
     return write_experiment(run.results_name,
                             {**payload, "departures": dict(cfg.get("departures", {}))}, run.out_dir)
 
