@@ -145,6 +145,9 @@ def bench_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+SCALE_BEND = 1.1    # a rate falling by less than this from one graph size to the next is no bend
+
+
 def _bench_notes(e: dict) -> list[str]:
     """Lines below the bench table for the entries that carry more than one ratio: train-all's stage times
     and the scale entry's plot and steepest falls (experiments/bench/scale.py)."""
@@ -168,6 +171,10 @@ def _bench_notes(e: dict) -> list[str]:
               f"{s['available_mb']:,} MB available |" for s in e.get("skipped", [])]
     lines.append("")
     for stage, f in e["steepest_fall"].items():
+        if f["rate_falls_by"] < SCALE_BEND:
+            lines.append(f"- {stage}: no bend: from one size to the next its rate falls by at most "
+                         f"{f['rate_falls_by']:.2f}x (from {f['from_views']:,} to {f['to_views']:,} views).")
+            continue
         outgrown = (f"they outgrow the {' and '.join(f['caches_outgrown'])} cache" if f["caches_outgrown"] else
                     "they outgrow no cache on that step, so the fall is not the tables leaving a cache")
         lines.append(f"- {stage}: the rate falls most, {f['rate_falls_by']:.2f}x, from {f['from_views']:,} to "

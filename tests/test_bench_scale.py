@@ -76,3 +76,12 @@ def test_scans_graph_is_disconnected_scans_of_the_given_size():
     assert (graph.scan_of_view[before] == graph.scan_of_view[graph.next[before, move]]).all()
     assert np.array_equal(np.bincount(graph.scan_of_view), [240, 240, 240])
     assert component_bit_index(graph.next)[1] <= 240          # the largest component is at most a scan
+
+
+def test_report_calls_a_rate_that_holds_no_bend():
+    flat = sizes([(5_000, (100.0, 2.0)), (20_000, (97.0, 8.0))])
+    entry = {"name": "scale", "sizes": flat, "caches_kb": {"L3": 32 * 1024}, "plot": "bench_scale.png",
+             "steepest_fall": {"env_step": scale.steepest_fall(flat, "env_step", {"L3": 32 * 1024})}}
+    table = bench_table({"entries": [entry]})
+    assert "- env_step: no bend: from one size to the next its rate falls by at most 1.03x" in table
+    assert "outgrow" not in table
