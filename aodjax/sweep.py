@@ -143,17 +143,9 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
 
     evaluate_every=None evaluates once at the end; k evaluates after every k chunks (and at the end).
     on_chunk(done, total) is called after each chunk (progress display)."""
-    runs = plan_runs(len(settings), seeds)
-    mesh = run_mesh(devices)
-    num_devices = mesh.devices.size
-    padded = math.ceil(len(runs) / num_devices) * num_devices
-    # Pad with copies of the last run so every device gets the same number; dropped at the end.
-    padded_runs = runs + [runs[-1]] * (padded - len(runs))
-    per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
-    replicated = NamedSharding(mesh, PartitionSpec())
+    runs, padded_runs, per_run, hparams, data = _place(settings, seeds, data, devices)
+    padded = len(padded_runs)
     keys = _put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
-    hparams = _put(stack_settings(settings, padded_runs), per_run)
-    data = _put(data, replicated)
 
     # out_shardings: without it the state comes back replicated and every device runs every run
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
@@ -214,6 +206,43 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
         manager.close()
 
     return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points)
+
+
+def _place(settings: list[Any], seeds: list[int], data, devices=None):
+    """(runs, padded runs, per-run sharding, per-run hparams, replicated data) of a sweep over every device.
+    The runs are padded with copies of the last so every device gets the same number (dropped at the end)."""
+    runs = plan_runs(len(settings), seeds)
+    mesh = run_mesh(devices)
+    num_devices = mesh.devices.size
+    padded = math.ceil(len(runs) / num_devices) * num_devices
+    padded_runs = runs + [runs[-1]] * (padded - len(runs))
+    per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
+    hparams = _put(stack_settings(settings, padded_runs), per_run)
+    return runs, padded_runs, per_run, hparams, _put(data, NamedSharding(mesh, PartitionSpec()))
+
+
+def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_leaves: list, *, devices=None):
+    """Trainer.evaluate of the final state of a sweep over the same settings and seeds (stored_leaves: the
+    leaves of SweepResult.state, [R, ...] each, as `storable_leaves` gives them), placed as run_sweep places
+    it; leaves [R, 1, ...] like SweepResult.evaluations. A trained sweep tested again under other test
+    settings of `trainer` gives what training it anew would."""
+    runs, padded_runs, per_run, hparams, data = _place(settings, seeds, data, devices)
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
+    live = init(_put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
+    structure = jax.tree.structure(_to_storable(live))
+    if structure.num_leaves != len(stored_leaves):
+        raise ValueError(f"a stored state of {len(stored_leaves)} arrays for a state of {structure.num_leaves}")
+    pad = len(padded_runs) - len(runs)
+    padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in stored_leaves]
+    state = _put(_from_storable(jax.tree.unflatten(structure, padded), live), per_run)
+    evaluations = to_host(jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))(state, hparams, data))
+    return jax.tree.map(lambda x: x[:len(runs), None], evaluations)
+
+
+def storable_leaves(state) -> list[np.ndarray]:
+    """The leaves of SweepResult.state as host arrays that np.savez can hold (typed PRNG keys as their raw
+    data), in the order evaluate_sweep reads them."""
+    return jax.tree.leaves(to_host(_to_storable(state)))
 
 
 def evaluation_points(num_chunks: int, every: int | None) -> list[int]:

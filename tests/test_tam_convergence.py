@@ -70,3 +70,25 @@ def test_the_caption_names_a_reused_training_by_its_length_and_time():
     words = _training_words({"train_seconds": 0.0, "learning_steps": 4650,
                              "cached_training": {"chunks": 160, "seconds": 3531.4}})
     assert "run to 160 chunks (3531 s)" in words and "first 4,650 learning steps" in words
+
+
+def test_a_config_that_only_tests_otherwise_tests_the_cached_trained_state(tmp_path):
+    """The same sweep under another test policy: its final state is read from the cache and tested, and the
+    evaluations equal those of training it anew under that policy (9 runs: padded on 2 devices)."""
+    data, _, _ = probe("chain")
+    settings = [dqn.hparams_for(m) for m in ("DQN", "DDQN", "TAM")]
+    bundle = types.SimpleNamespace(meta={"files": {"graph.npz": {"sha256": "abc"}}})
+
+    def run(folder, test_policy, num_chunks=2):
+        context = RunContext(RunSettings(seeds=3), tmp_path / folder, "probe")
+        config = dqn.Config(num_chunks=num_chunks, **{**CONFIG, "test_policy": test_policy})
+        return cached_sweep(context, config, data, settings, "probe", None, DataSettings(), bundle)
+
+    trained = run("a", "argmax_no_undo")
+    retested = run("a", "argmax")
+    fresh = run("b", "argmax")
+    assert not trained.reused and retested.reused and not fresh.reused
+    assert retested.seconds == 0.0 and retested.cached_training == {"chunks": 2, "seconds": trained.seconds}
+    for name in ("SR", "AS", "SPL", "optimal_AS"):
+        np.testing.assert_array_equal(retested.evaluations[name], fresh.evaluations[name])
+    assert not run("a", "argmax", num_chunks=3).reused          # another length: trained

@@ -5,12 +5,15 @@ The methods tables (Table 3 at 1x, 4x and 16x the paper's learning steps) keep t
 evaluations in <out_dir>/cache/ under a hash of everything that decides the training but its length
 (data, agent settings but num_chunks, methods, seeds, the bundle's files, the source of RESULT_SOURCES):
 training does not depend on the number of chunks, so the first 40 chunks of a 160-chunk run are the
-4x run, and a config whose evaluation points a cached run holds reads them instead of training.
-`make clean-results` removes the cache."""
+4x run, and a config whose evaluation points a cached run holds reads them instead of training. Beside
+them the cache keeps each finished sweep's final state, under the same hash without the test settings
+(TEST_SETTINGS) and with num_chunks: a config that differs only in how it tests (Table 3 under plain
+argmax) tests that state instead of training it again. `make clean-results` removes the cache."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import time
@@ -67,12 +70,16 @@ RESULT_SOURCES = tuple(Path(module.__file__) for module in (dqn, dqn_data, dqn_n
                        ) + (Path(__file__),)
 
 
+# The agent settings only Trainer.evaluate reads: a trained state serves every value of them.
+TEST_SETTINGS = ("test_policy", "test_network")
+
+
 def _cache_key(data: DataSettings, agent: dqn.Config, settings: list[dqn.HParams], seeds, base_seed: int,
-               bundle) -> str:
+               bundle, ignored: tuple[str, ...] = ("num_chunks",)) -> str:
     files = bundle.meta.get("files", {})
     bundle_hashes = sorted((name, record.get("sha256")) for name, record in files.items())
     source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
-    agent_settings = {k: v for k, v in dataclasses.asdict(agent).items() if k != "num_chunks"}
+    agent_settings = {k: v for k, v in dataclasses.asdict(agent).items() if k not in ignored}
     text = json.dumps([dataclasses.asdict(data), agent_settings, [jax.tree.map(np.asarray, h) for h in settings],
                        list(seeds), base_seed, bundle_hashes, source], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -92,10 +99,13 @@ class Evaluations:
 def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data,
                  bundle) -> Evaluations:
     """The sweep's evaluations after every `evaluate_every` chunks and the last, from the cache when a run
-    with the same key (module docstring) holds them all, else trained and merged into the cache."""
+    with the same key (module docstring) holds them all; else, when only the last is wanted and a run that
+    differs only in TEST_SETTINGS left its trained state, that state tested now; else trained, its
+    evaluations merged into the cache and its final state kept there."""
     runs = plan_runs(len(settings), run.seeds)
-    path = run.out_dir / "cache" / \
-        f"tam-sweep-{_cache_key(data, agent, settings, run.seeds, run.settings.base_seed, bundle)}.npz"
+    key = functools.partial(_cache_key, data, agent, settings, run.seeds, run.settings.base_seed, bundle)
+    path = run.out_dir / "cache" / f"tam-sweep-{key()}.npz"
+    state_path = run.out_dir / "cache" / f"tam-state-{key(ignored=TEST_SETTINGS)}.npz"
     wanted = aodjax.sweep.evaluation_points(agent.num_chunks, evaluate_every or None)
     cached, seconds = {}, 0.0
     if path.is_file():
@@ -107,13 +117,28 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
         print(f"{label}: evaluations after chunks {wanted[0]}..{wanted[-1]} from {path}", flush=True)
         return Evaluations(runs, _stacked(cached, wanted), wanted, 0.0, True,
                            {"chunks": max(cached), "seconds": seconds})
+    if wanted == [agent.num_chunks] and state_path.is_file():
+        with np.load(state_path) as z:
+            leaves = [z[f"leaf/{i}"] for i in range(len(z.files) - 1)]
+            trained_seconds = float(z["seconds"])
+        print(f"{label}: the trained state of {state_path} tested under this config's test settings", flush=True)
+        new = aodjax.sweep.evaluate_sweep(dqn.make_train(agent), tam_data, settings, run.seeds, leaves)
+        _merge_into_cache(path, cached, new, wanted, trained_seconds)
+        return Evaluations(runs, new, wanted, 0.0, True, {"chunks": agent.num_chunks, "seconds": trained_seconds})
     result, seconds = _sweep(run, agent, tam_data, settings, label, evaluate_every or None)
     new = jax.tree.map(np.asarray, result.evaluations)
-    merged = {**cached, **{c: {n: v[:, e] for n, v in new.items()} for e, c in enumerate(result.evaluation_chunks)}}
-    chunks = sorted(merged)
-    save_npz_atomic(path, chunks=np.asarray(chunks), seconds=np.float64(max(seconds, 0.0)),
-                    **{f"eval/{n}": v for n, v in _stacked(merged, chunks).items()})
+    _merge_into_cache(path, cached, new, list(result.evaluation_chunks), seconds)
+    save_npz_atomic(state_path, seconds=np.float64(max(seconds, 0.0)),
+                    **{f"leaf/{i}": x for i, x in enumerate(aodjax.sweep.storable_leaves(result.state))})
     return Evaluations(runs, new, list(result.evaluation_chunks), seconds, False)
+
+
+def _merge_into_cache(path: Path, cached: dict, new: dict, chunks: list[int], seconds: float) -> None:
+    """The cache file of a sweep's evaluations: those held before and the new ones (leaves [R, E, ...])."""
+    merged = {**cached, **{c: {n: v[:, e] for n, v in new.items()} for e, c in enumerate(chunks)}}
+    order = sorted(merged)
+    save_npz_atomic(path, chunks=np.asarray(order), seconds=np.float64(max(seconds, 0.0)),
+                    **{f"eval/{n}": v for n, v in _stacked(merged, order).items()})
 
 
 def _stacked(by_chunk: dict, chunks: list[int]) -> dict:
