@@ -25,7 +25,7 @@ import math
 import re
 import shutil
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -143,7 +143,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
 
     evaluate_every=None evaluates once at the end; k evaluates after every k chunks (and at the end).
     on_chunk(done, total) is called after each chunk (progress display)."""
-    runs, padded_runs, per_run, hparams, data = _place(settings, seeds, data, devices)
+    runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     padded = len(padded_runs)
     keys = _put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
 
@@ -208,9 +208,17 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points)
 
 
-def _place(settings: list[Any], seeds: list[int], data, devices=None):
-    """(runs, padded runs, per-run sharding, per-run hparams, replicated data) of a sweep over every device.
-    The runs are padded with copies of the last so every device gets the same number (dropped at the end)."""
+class Placement(NamedTuple):
+    runs: list[Run]
+    padded_runs: list[Run]    # runs + copies of the last, so every device gets the same number
+    per_run: NamedSharding    # the run axis over every device
+    hparams: Any              # settings stacked per padded run, placed per run
+    data: Any                 # replicated on every device
+
+
+def place_runs(settings: list[Any], seeds: list[int], data, devices=None) -> Placement:
+    """The runs of a sweep over every device, as run_sweep and evaluate_sweep place them (the padding
+    copies are dropped from their results)."""
     runs = plan_runs(len(settings), seeds)
     mesh = run_mesh(devices)
     num_devices = mesh.devices.size
@@ -218,7 +226,7 @@ def _place(settings: list[Any], seeds: list[int], data, devices=None):
     padded_runs = runs + [runs[-1]] * (padded - len(runs))
     per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
     hparams = _put(stack_settings(settings, padded_runs), per_run)
-    return runs, padded_runs, per_run, hparams, _put(data, NamedSharding(mesh, PartitionSpec()))
+    return Placement(runs, padded_runs, per_run, hparams, _put(data, NamedSharding(mesh, PartitionSpec())))
 
 
 def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_leaves: list, *, devices=None):
@@ -226,7 +234,7 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
     leaves of SweepResult.state, [R, ...] each, as `storable_leaves` gives them), placed as run_sweep places
     it; leaves [R, 1, ...] like SweepResult.evaluations. A trained sweep tested again under other test
     settings of `trainer` gives what training it anew would."""
-    runs, padded_runs, per_run, hparams, data = _place(settings, seeds, data, devices)
+    runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
     live = init(_put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
     structure = jax.tree.structure(_to_storable(live))

@@ -21,13 +21,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import NamedSharding, PartitionSpec
 
 from aodjax.agents import history, history_data
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
-from aodjax.sweep import RUN_AXIS, run_mesh
+from aodjax.sweep import place_runs
 from experiments.bench.parallel import ReferencePool, cores, serve
 from experiments.bench.timing import median_times
 
@@ -100,13 +99,11 @@ def main(quick: bool = False) -> dict:
         """The seeds' chunk as the experiments run it: the runs sharded over every XLA device (as
         aodjax.sweep places them) when they divide evenly, else on one device."""
         keys = jax.random.split(jax.random.key(0), seeds)
-        batched = jax.tree.map(lambda x: jnp.full((seeds,), x), hparams)
-        mesh = run_mesh()
-        per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS)) if seeds % mesh.devices.size == 0 else None
-        placed = data
-        if per_run is not None:
-            keys, batched = jax.device_put((keys, batched), per_run)
-            placed = jax.device_put(data, NamedSharding(mesh, PartitionSpec()))
+        batched, placed, per_run = jax.tree.map(lambda x: jnp.full((seeds,), x), hparams), data, None
+        if seeds % jax.device_count() == 0:
+            runs = place_runs([hparams], list(range(seeds)), data)
+            batched, placed, per_run = runs.hparams, runs.data, runs.per_run
+            keys = jax.device_put(keys, per_run)
         state = jax.jit(jax.vmap(trainer.init, (0, 0, None)), out_shardings=per_run)(keys, batched, placed)
         chunk = jax.jit(jax.vmap(trainer.chunk, (0, 0, None)))
         return lambda: jax.block_until_ready(chunk(state, batched, placed))

@@ -99,21 +99,16 @@ def measure_size(views: int) -> dict:
     stage("gmes", gmes, int(labelled.sum()))
 
     def tam_step():
-        from jax.sharding import NamedSharding, PartitionSpec
-
-        from aodjax.sweep import RUN_AXIS, run_mesh
+        from aodjax.sweep import place_runs
         features = np.random.default_rng(0).normal(size=(graph.num_views, FEATURE_DIM)).astype(np.float32)
         data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
                                 normalisation="none")
         del features
         config = dqn.Config(chunk_steps=TAM_CHUNK_STEPS, learning_starts=64, random_steps=64, num_test_groups=1)
         trainer = dqn.make_train(config)
-        mesh = run_mesh()
-        data = jax.device_put(data, NamedSharding(mesh, PartitionSpec()))
-        per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
-        keys = jax.random.split(jax.random.key(0), TAM_SEEDS)
-        hparams = jax.tree.map(lambda x: jnp.broadcast_to(x, (TAM_SEEDS,) + np.shape(x)), dqn.hparams_for("TAM"))
-        keys, hparams = jax.device_put((keys, hparams), per_run)
+        runs = place_runs([dqn.hparams_for("TAM")], list(range(TAM_SEEDS)), data)
+        data, hparams, per_run = runs.data, runs.hparams, runs.per_run
+        keys = jax.device_put(jax.random.split(jax.random.key(0), TAM_SEEDS), per_run)
         state = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)(keys, hparams, data)
         chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
         holder = [state]
