@@ -35,6 +35,21 @@ def where_any(pred, fn: Callable, operands: tuple, otherwise):
     return pick(pred, operands, otherwise)
 
 
+def batch_min(x: jax.Array) -> jax.Array:
+    """x for one run; under vmap the smallest x of the batch, unbatched: a bound that a loop shared by every
+    run of the batch can stop at (dqn.train_steps' stretches between target syncs)."""
+
+    @jax.custom_batching.custom_vmap
+    def smallest(x):
+        return x
+
+    @smallest.def_vmap
+    def smallest_batched(axis_size, in_batched, x):
+        return (jnp.min(x, axis=0) if in_batched[0] else x), False
+
+    return smallest(x)
+
+
 def one_matrix(height: int, width: int) -> bool:
     """Whether a 5x5 convolution on an h x w map runs as one matmul (conv_matrix): at most 25 positions,
     where its (h*w)^2 multiply-adds per channel pair are no more than the taps' 25 * h*w."""

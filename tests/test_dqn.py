@@ -340,6 +340,17 @@ def test_where_any_matches_where_and_skips_fn_when_no_run_needs_it():
     np.testing.assert_array_equal(shared(otherwise), np.tile(2 * np.asarray(x[1]), (3, 1)))
 
 
+def test_batch_min_is_the_value_alone_and_the_smallest_under_vmap_unbatched():
+    assert int(jax.jit(jax_helpers.batch_min)(jnp.int32(7))) == 7
+    x = jnp.asarray([[5, 2], [3, 9], [4, 4]], jnp.int32)
+    np.testing.assert_array_equal(jax.jit(jax.vmap(jax_helpers.batch_min))(x), [[3, 2]] * 3)
+    # unbatched: a loop whose trip count it sets has one scalar condition for every run of the batch
+    trips = jax.vmap(lambda n, c: jax.lax.fori_loop(0, jax_helpers.batch_min(n), lambda i, c: c + 1, c))
+    loop, = [eqn for eqn in jax.make_jaxpr(trips)(x[:, 0], x[:, 1]).eqns if eqn.primitive.name == "while"]
+    assert loop.params["cond_jaxpr"].jaxpr.outvars[0].aval.shape == ()
+    np.testing.assert_array_equal(jax.jit(trips)(x[:, 0], x[:, 1]), [5, 12, 7])
+
+
 def minibatch_and_networks(key):
     k_batch, k_online, k_target = jax.random.split(key, 3)
     features = jax.random.normal(k_batch, (7, 5))
@@ -395,7 +406,8 @@ def test_td_loss_gradient_by_hand():
 
 
 def test_target_network_synced_per_run_at_its_own_step_count():
-    # two runs at N_s = 3 and 4 with target_sync 2: only the second copies theta_e (line 39-40)
+    # two runs stepping from N_s = 3 and 4 with target_sync 2: after one agent step (N_s 4 and 5) only the
+    # first copies theta_e (lines 39-40); five steps under vmap equal each run's own five steps
     config = dqn.Config(memory_size=16, batch_size=4, random_steps=0, learning_starts=4, target_sync=2,
                         num_test_groups=1)
     data = trace_data()
@@ -403,14 +415,23 @@ def test_target_network_synced_per_run_at_its_own_step_count():
     init = jax.vmap(dqn.make_train(config).init, in_axes=(0, None, None))
     state = init(jax.random.split(jax.random.key(0), 2), hparams, data)
     state = state.replace(env_steps=jnp.asarray([3, 4], jnp.int32))
-    after, _ = jax.jit(jax.vmap(lambda s: dqn.learn(s, hparams, data, config)))(state)
+    steps = lambda num_steps: jax.jit(lambda s: dqn.train_steps(s, hparams, data, config, num_steps))  # noqa: E731
+    after, _ = jax.vmap(steps(1))(state)
     for leaf_after, leaf_target_before, leaf_target_after in zip(
             jax.tree.leaves(after.params), jax.tree.leaves(state.target_params), jax.tree.leaves(after.target_params)):
-        np.testing.assert_array_equal(leaf_target_after[0], leaf_target_before[0])   # N_s = 3: kept
-        np.testing.assert_array_equal(leaf_target_after[1], leaf_after[1])           # N_s = 4: theta_t <- theta_e
-    np.testing.assert_array_equal(after.target_embedded[0], state.target_embedded[0])
-    np.testing.assert_allclose(after.target_embedded[1], np.asarray(data.features) @ np.asarray(
-        after.params["hidden"]["feature_kernel"][1]).T, rtol=1e-5, atol=1e-6)    # every view, the new theta_t
+        np.testing.assert_array_equal(leaf_target_after[0], leaf_after[0])           # N_s = 4: theta_t <- theta_e
+        np.testing.assert_array_equal(leaf_target_after[1], leaf_target_before[1])   # N_s = 5: kept
+    np.testing.assert_array_equal(after.target_embedded[1], state.target_embedded[1])
+    np.testing.assert_allclose(after.target_embedded[0], np.asarray(data.features) @ np.asarray(
+        after.params["hidden"]["feature_kernel"][0]).T, rtol=1e-5, atol=1e-6)    # every view, the new theta_t
+    together, log = jax.vmap(steps(5))(state)
+    for run in range(2):
+        alone, alone_log = steps(5)(jax.tree.map(lambda leaf: leaf[run], state))
+        for a, b in zip(jax.tree.leaves((alone, alone_log)), jax.tree.leaves((together, log))):
+            if jnp.issubdtype(a.dtype, jax.dtypes.prng_key):
+                a, b = jax.random.key_data(a), jax.random.key_data(b)
+            np.testing.assert_allclose(a, b[run], rtol=1e-6, atol=1e-7)
+    assert log["loss"].shape == (2, 5)
 
 
 # ------------------------------------------------------------------ schedule and test settings

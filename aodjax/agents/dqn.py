@@ -24,7 +24,8 @@ Loss: mean squared TD error over the minibatch; optimiser RMSProp (decay 0.9, op
 How the update is computed (the same numbers as the direct formulation, tests/test_dqn.py): Q_t(s') reads
 the target network's feature layer from a per-view table made at each sync (TrainState.target_embedded);
 the evaluation network's forward on s' runs only when some run is double-Q and the sync only when some run
-syncs (where_any); the feature layer's kernel is stored as [hidden, D] (init_network).
+syncs (where_any), between stretches of steps (train_steps); the feature layer's kernel is stored as
+[hidden, D] (init_network).
 
 Schedule (Algorithm 1, N_s counting environment steps, docs/decisions.md D3.4): random actions while
 N_s <= 200, then epsilon-greedy; one minibatch update per step once N_s > 2000; the target network
@@ -70,7 +71,7 @@ from aodjax.agents.dqn_data import TamData, network_box
 from aodjax.agents.dqn_network import embed_views, init_network, q_head, q_values
 from aodjax.envs import aod
 from aodjax.evaluation import evaluation_metrics, steps_to_end
-from aodjax.jax_helpers import where_any
+from aodjax.jax_helpers import batch_min, where_any
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
 from aodjax.trainer import Trainer
 
@@ -274,7 +275,7 @@ def interact(state: TrainState, hparams: HParams, data: TamData, config: Config)
 
 
 def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
-    """One minibatch update (lines 32-35) and the target sync (lines 39-41)."""
+    """One minibatch update, lines 32-35 (the target sync, lines 39-41, is train_steps')."""
     key, k_batch = jax.random.split(state.key)
     batch = replay_sample(state.replay, k_batch, config.batch_size)                  # line 33
     target = minibatch_targets(state.params, state.target_params, state.target_embedded, batch, data, hparams)
@@ -282,8 +283,32 @@ def learn(state: TrainState, hparams: HParams, data: TamData, config: Config):
     scaled, opt_state = OPTIMIZER.update(grads, state.opt_state)                     # line 34, RMSProp
     params = jax.tree.map(lambda p, u: p - hparams.lr * u, state.params, scaled)
     state = state.replace(params=params, opt_state=opt_state, key=key)
-    state = sync_target(state, state.env_steps % config.target_sync == 0, data)     # lines 39-41
     return state, {"loss": loss, "batch_positives": jnp.sum(batch.reward > 0).astype(jnp.int32)}
+
+
+def train_steps(state: TrainState, hparams: HParams, data: TamData, config: Config, num_steps: int):
+    """num_steps agent steps (lines 4-38: an environment step, then a minibatch update), each followed by the
+    target sync of lines 39-41 where N_s % target_sync == 0. The syncs run between stretches of steps, not
+    as a conditional inside every step, which the loop over steps then holds none of. Under vmap the runs
+    share the stretches: each ends at the earliest sync due in any run (batch_min) and syncs the runs
+    whose N_s is due (sync_target). Returns the state and the steps' logs, leaves [num_steps]."""
+
+    def one_step(i, carry):
+        state, log = carry
+        state, metrics = learn(interact(state, hparams, data, config), hparams, data, config)
+        return state, jax.tree.map(lambda buf, value: buf.at[i].set(value), log, metrics)
+
+    def stretch(carry):
+        state, done, log = carry
+        until_sync = batch_min(config.target_sync - state.env_steps % config.target_sync)   # 1..target_sync
+        end = jnp.minimum(num_steps, done + until_sync)
+        state, log = jax.lax.fori_loop(done, end, one_step, (state, log))
+        return sync_target(state, state.env_steps % config.target_sync == 0, data), end, log   # lines 39-41
+
+    log = {"loss": jnp.zeros(num_steps, jnp.float32), "batch_positives": jnp.zeros(num_steps, jnp.int32)}
+    state, _, log = jax.lax.while_loop(lambda carry: carry[1] < num_steps, stretch,
+                                       (state, jnp.zeros((), jnp.int32), log))
+    return state, log
 
 
 def sync_target(state: TrainState, sync, data: TamData) -> TrainState:
@@ -295,9 +320,6 @@ def sync_target(state: TrainState, sync, data: TamData) -> TrainState:
 
 
 def make_train(config: Config = Config()) -> Trainer:
-
-    def agent_step(state, hparams, data):
-        return learn(interact(state, hparams, data, config), hparams, data, config)
 
     def init(key, hparams: HParams, data: TamData) -> TrainState:
         """Line 1-2 (networks, N_s = 0), then N_s = 1..learning_starts: steps that only fill the memory."""
@@ -314,7 +336,7 @@ def make_train(config: Config = Config()) -> Trainer:
         return state
 
     def chunk(state: TrainState, hparams: HParams, data: TamData):
-        state, log = jax.lax.scan(lambda s, _: agent_step(s, hparams, data), state, None, config.chunk_steps)
+        state, log = train_steps(state, hparams, data, config, config.chunk_steps)
         metrics = {"loss": log["loss"].mean(),                  # the sweep stops on a non-finite loss
                    "batch_positives": log["batch_positives"]}   # Numb(PT_t) per learning step (Eq. 13-14)
         return state, metrics

@@ -156,10 +156,10 @@ def worker(quick: bool) -> dict:
 
 
 def profile(config, sharded_run, data, repeats: int) -> dict:
-    """Where an agent step's time goes, per seed: the whole step (Trainer.chunk's), its environment half
-    alone (dqn.interact: action selection, env step, replay write, action memory) and its update half
-    alone (dqn.learn: minibatch, targets, gradient, RMSProp, the sync check), each a lax.scan of
-    chunk_steps under jit(vmap), timed in turn in every round, at 1 seed and at 32 (on this worker's
+    """Where an agent step's time goes, per seed: the whole step (dqn.train_steps, Trainer.chunk's steps with
+    the target syncs), its environment half alone (dqn.interact: action selection, env step, replay write,
+    action memory) and its update half alone (dqn.learn: minibatch, targets, gradient, RMSProp), each
+    chunk_steps steps under jit(vmap), timed in turn in every round, at 1 seed and at 32 (on this worker's
     devices; 1 seed only on one). Microseconds per seed per step."""
     import jax
 
@@ -168,18 +168,19 @@ def profile(config, sharded_run, data, repeats: int) -> dict:
     def scanned(step):
         body = lambda s, h, d: jax.lax.scan(lambda s, _: (step(s, h, d), None), s, None, config.chunk_steps)[0]  # noqa: E731
         return jax.jit(jax.vmap(body, in_axes=(0, 0, None)), donate_argnums=0)
-    halves = {"step": lambda s, h, d: dqn.learn(dqn.interact(s, h, d, config), h, d, config)[0],  # agent_step
-              "interact": lambda s, h, d: dqn.interact(s, h, d, config),
-              "learn": lambda s, h, d: dqn.learn(s, h, d, config)[0]}
+    halves = {"step": jax.jit(jax.vmap(lambda s, h, d: dqn.train_steps(s, h, d, config, config.chunk_steps)[0],
+                                       in_axes=(0, 0, None)), donate_argnums=0),     # Trainer.chunk's steps
+              "interact": scanned(lambda s, h, d: dqn.interact(s, h, d, config)),
+              "learn": scanned(lambda s, h, d: dqn.learn(s, h, d, config)[0])}
     out = {}
     devices = len(jax.devices())
     for seeds in (1, 32):
         if seeds % devices:
             continue
         calls = []
-        for name, step in halves.items():
+        for name, compiled in halves.items():
             state, hparams = sharded_run(seeds)
-            holder, compiled = [state], scanned(step)
+            holder = [state]
 
             def call(holder=holder, compiled=compiled, hparams=hparams):
                 holder[0] = compiled(holder[0], hparams, data)
