@@ -35,19 +35,16 @@ def where_any(pred, fn: Callable, operands: tuple, otherwise):
     return pick(pred, operands, otherwise)
 
 
+@jax.custom_batching.custom_vmap
 def batch_min(x: jax.Array) -> jax.Array:
     """x for one run; under vmap the smallest x of the batch, unbatched: a bound that a loop shared by every
     run of the batch can stop at (dqn.train_steps' stretches between target syncs)."""
+    return x
 
-    @jax.custom_batching.custom_vmap
-    def smallest(x):
-        return x
 
-    @smallest.def_vmap
-    def smallest_batched(axis_size, in_batched, x):
-        return (jnp.min(x, axis=0) if in_batched[0] else x), False
-
-    return smallest(x)
+@batch_min.def_vmap
+def _batch_min_batched(axis_size, in_batched, x):
+    return (jnp.min(x, axis=0) if in_batched[0] else x), False
 
 
 def one_matrix(height: int, width: int) -> bool:
