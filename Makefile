@@ -7,7 +7,7 @@ export JAX_PLATFORMS ?= cpu
 export JAX_NUM_CPU_DEVICES ?= 2
 
 
-.PHONY: setup setup-bench precompute train-all test bench report clean-results
+.PHONY: setup setup-bench precompute train-all test bench report clean-results clean-cache
 
 setup: $(VENV)/.installed
 
@@ -40,3 +40,7 @@ report: setup
 # committed results files stay.
 clean-results:
 	rm -rf results/cache
+
+# The persistent XLA compilation cache of the run commands (experiments/cli.py use_compilation_cache).
+clean-cache:
+	rm -rf .cache/xla

@@ -24,6 +24,7 @@ import dataclasses
 import math
 import re
 import shutil
+import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -132,17 +133,25 @@ class SweepResult:
     metrics: Any            # per-chunk metrics, leaves [R, num_chunks, ...]
     evaluations: Any        # Trainer.evaluate after every `evaluate_every` chunks, leaves [R, E, ...]
     evaluation_chunks: list[int]  # chunk count after which each evaluation was taken
+    kept_states: dict = dataclasses.field(default_factory=dict)   # chunks -> KeptState (run_sweep keep_states)
+
+
+class KeptState(NamedTuple):
+    leaves: list[np.ndarray]    # the state after that many chunks, as storable_leaves gives it
+    seconds: float              # wall time of the sweep until then (compiling included)
 
 
 def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed: int = 0,
               devices=None, checkpoint_dir: str | Path | None = None, resume: bool = False,
               checkpoint_every: int = 1, evaluate_every: int | None = None,
               on_chunk: Callable[[int, int], None] | None = None,
-              loss_keys: tuple[str, ...] = ("loss",)) -> SweepResult:
+              loss_keys: tuple[str, ...] = ("loss",), keep_states: tuple[int, ...] = ()) -> SweepResult:
     """Train every (setting, seed) run of the sweep together; see the module docstring.
 
     evaluate_every=None evaluates once at the end; k evaluates after every k chunks (and at the end).
-    on_chunk(done, total) is called after each chunk (progress display)."""
+    on_chunk(done, total) is called after each chunk (progress display). keep_states: chunk counts after
+    which the state is copied to the host into SweepResult.kept_states (those this call trains)."""
+    start = time.perf_counter()
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     padded = len(padded_runs)
     keys = _put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
@@ -162,6 +171,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     evaluations = jax.tree.map(lambda s: np.zeros((s.shape[0], len(eval_points)) + s.shape[1:], s.dtype),
                                eval_shapes)
     done = 0
+    kept_states = {}
 
     keep = slice(0, len(runs))
     trim = lambda tree: jax.tree.map(lambda x: x[keep], tree)  # noqa: E731
@@ -197,6 +207,8 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
         if done in eval_points:
             jax.tree.map(lambda buf, e: buf.__setitem__((slice(None), eval_points.index(done)), e),
                          evaluations, to_host(evaluate(state, hparams, data)))
+        if done in keep_states:
+            kept_states[done] = KeptState(storable_leaves(trim(state)), time.perf_counter() - start)
         if manager is not None and (done % checkpoint_every == 0 or done == num_chunks):
             _save(manager, done, jax.device_get(_to_storable(trim(state))), trim(metrics), trim(evaluations))
         if on_chunk is not None:
@@ -205,7 +217,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
         manager.wait_until_finished()
         manager.close()
 
-    return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points)
+    return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points, kept_states)
 
 
 class Placement(NamedTuple):

@@ -303,8 +303,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# The commands that compile sweeps: every experiment compiles its init, chunk and evaluate programs, and
+# experiments that share settings compile the same ones. Not bench: it reports first-call (compile) times.
+COMPILING_COMMANDS = ("precompute", "train", "sweep", "eval", "train-all")
+
+
+def use_compilation_cache() -> str | None:
+    """JAX's persistent compilation cache: an XLA program compiled once is read from disk by every later
+    compile of the same program, in this process or another. The folder is JAX_COMPILATION_CACHE_DIR when
+    set, else AODJAX_COMPILE_CACHE (default .cache/xla; empty: no cache). A cached program is the same
+    executable, so no result changes. Returns the folder in use."""
+    import jax
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]
+    folder = os.environ.get("AODJAX_COMPILE_CACHE", ".cache/xla")
+    if folder:
+        jax.config.update("jax_compilation_cache_dir", str(Path(folder).absolute()))
+    return folder or None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in COMPILING_COMMANDS:
+        use_compilation_cache()
     from aodjax.config import ConfigError
     from aodjax.graph import BundleError
     from aodjax.sweep import TrainingDiverged

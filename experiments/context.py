@@ -33,14 +33,14 @@ class RunContext:
         return run_keys(self.settings.base_seed + offset, self.seeds)
 
     def sweep(self, trainer, data, settings: list[Any], part: str, label: str,
-              evaluate_every: int | None = None) -> SweepResult:
+              evaluate_every: int | None = None, keep_states: tuple[int, ...] = ()) -> SweepResult:
         """aodjax.sweep.run_sweep over these seeds, checkpointed in <checkpoint_dir>/<part>, with a progress bar."""
         if self.start_checkpoints is not None:
             self.start_checkpoints()
         return run_sweep(trainer, data, settings, self.seeds, base_seed=self.settings.base_seed,
                          checkpoint_dir=None if self.checkpoint_dir is None else self.checkpoint_dir / part,
                          resume=self.resume, checkpoint_every=self.settings.checkpoint_every,
-                         evaluate_every=evaluate_every, on_chunk=_progress(label))
+                         evaluate_every=evaluate_every, on_chunk=_progress(label), keep_states=keep_states)
 
 
 def _progress(label: str):

@@ -195,3 +195,31 @@ def test_train_all_stage_times_go_into_bench_json(tmp_path):
     assert entry["name"] == "train_all" and entry["total_seconds"] == 1000.5 and entry["within_budget"]
     assert [s["stage"] for s in entry["stages"]] == ["render synthetic AVD homes", "[1/2] experiment tam_table3"]
     assert entry["budget_seconds"] == 1800 and len(entry["load_avg"]) == 3
+
+
+def test_the_run_commands_keep_compiled_programs_in_a_persistent_cache(tmp_path):
+    """AODJAX_COMPILE_CACHE names the folder: a second process compiling the same program reads it from
+    there; an empty value turns the cache off, and JAX_COMPILATION_CACHE_DIR, when set, is used as it is."""
+    import subprocess
+    import sys
+    script = ("import jax, jax.numpy as jnp\n"
+              "from experiments.cli import use_compilation_cache\n"
+              "print(use_compilation_cache())\n"
+              "hits = []\n"
+              "jax.monitoring.register_event_listener(lambda name, **kw: hits.append(name))\n"
+              "jax.jit(lambda x: jnp.sin(x) * 2)(jnp.ones(3)).block_until_ready()\n"
+              "print('/jax/compilation_cache/cache_hits' in hits)\n")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+
+    def run(**extra):
+        return subprocess.run([sys.executable, "-c", script], env={**env, **extra}, capture_output=True,
+                              text=True, check=True, cwd=tmp_path).stdout.split()
+
+    folder = tmp_path / "xla"
+    cached = dict(AODJAX_COMPILE_CACHE=str(folder), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    assert run(**cached) == [str(folder), "False"]
+    assert any(folder.iterdir())
+    assert run(**cached) == [str(folder), "True"]
+    assert run(AODJAX_COMPILE_CACHE="") == ["None", "False"]
+    assert run(JAX_COMPILATION_CACHE_DIR=str(folder), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0") == [
+        str(folder), "True"]

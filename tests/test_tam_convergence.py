@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from aodjax.agents import dqn
-from aodjax.config import RunSettings
+from aodjax.config import ConfigError, RunSettings, load_config
 from aodjax.results import row
 from experiments.context import RunContext
 from experiments.tam.report import paired_difference_lines
 from experiments.tam.runners import cached_sweep, paired_difference_rows
-from experiments.tam.settings import DataSettings
+from experiments.tam.settings import DataSettings, read_settings
 from test_dqn import probe
 
 CONFIG = dict(memory_size=60, batch_size=8, random_steps=10, learning_starts=20, target_sync=20, hidden=8,
@@ -92,3 +92,33 @@ def test_a_config_that_only_tests_otherwise_tests_the_cached_trained_state(tmp_p
     for name in ("SR", "AS", "SPL", "optimal_AS"):
         np.testing.assert_array_equal(retested.evaluations[name], fresh.evaluations[name])
     assert not run("a", "argmax", num_chunks=3).reused          # another length: trained
+
+
+def test_a_longer_run_keeps_its_state_after_keep_states_chunks(tmp_path):
+    """The 16x run keeps its state after 10 chunks for Table 3 under plain argmax: here a 3-chunk run keeps
+    the state after 2, and a 2-chunk config under another test policy tests it instead of training, with
+    the evaluations of training 2 chunks anew under that policy."""
+    data, _, _ = probe("chain")
+    settings = [dqn.hparams_for(m) for m in ("DQN", "TAM")]
+    bundle = types.SimpleNamespace(meta={"files": {"graph.npz": {"sha256": "abc"}}})
+
+    def run(folder, test_policy, num_chunks, keep_states=()):
+        context = RunContext(RunSettings(seeds=2), tmp_path / folder, "probe")
+        config = dqn.Config(num_chunks=num_chunks, **{**CONFIG, "test_policy": test_policy})
+        return cached_sweep(context, config, data, settings, "probe", None, DataSettings(), bundle, keep_states)
+
+    longer = run("a", "argmax_no_undo", 3, keep_states=(2,))
+    retested = run("a", "argmax", 2)
+    fresh = run("b", "argmax", 2)
+    assert not longer.reused and retested.reused and not fresh.reused
+    assert 0.0 < retested.cached_training["seconds"] <= longer.seconds
+    assert retested.cached_training["chunks"] == 2
+    for name in ("SR", "AS", "SPL", "optimal_AS"):
+        np.testing.assert_array_equal(retested.evaluations[name], fresh.evaluations[name])
+
+
+def test_keep_states_beyond_the_run_is_a_config_error():
+    cfg = load_config("experiments/configs/tam_table3_16x.toml")
+    cfg["sweep"]["keep_states"] = [161]
+    with pytest.raises(ConfigError, match="keep_states 161 is beyond \\[agent\\] num_chunks = 160"):
+        read_settings(cfg)

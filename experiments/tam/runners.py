@@ -8,7 +8,9 @@ training does not depend on the number of chunks, so the first 40 chunks of a 16
 4x run, and a config whose evaluation points a cached run holds reads them instead of training. Beside
 them the cache keeps each finished sweep's final state, under the same hash without the test settings
 (TEST_SETTINGS) and with num_chunks: a config that differs only in how it tests (Table 3 under plain
-argmax) tests that state instead of training it again. `make clean-results` removes the cache."""
+argmax) tests that state instead of training it again. A longer run keeps, under the same hash, its
+states after the chunk counts of [sweep] keep_states (the 16x run's state after the paper's 10 chunks).
+`make clean-results` removes the cache."""
 
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ from aodjax.config import ConfigError
 from aodjax.envs import aod
 from aodjax.evaluation import evaluation_metrics, steps_to_end
 from aodjax.results import paired_difference, row, write_experiment
-from aodjax.sweep import plan_runs
+from aodjax.sweep import KeptState, plan_runs
 from experiments.context import RunContext
 from experiments.tam.report import plot_fig7, plot_fig8, plot_learning_curves
 from experiments.tam.settings import (PUBLISHED, TAM_TEST_SCANS, DataSettings, default_budget, method_hparams,
@@ -55,10 +57,11 @@ def _load(data: DataSettings, state_space: str | None = None):
 
 
 def _sweep(run: RunContext, agent: dqn.Config, tam_data, settings: list[dqn.HParams], label: str,
-           evaluate_every: int | None = None):
+           evaluate_every: int | None = None, keep_states: tuple[int, ...] = ()):
     """(SweepResult, seconds it took); checkpoints of the sweep in <checkpoint_dir>/<label>."""
     start = time.perf_counter()
-    result = run.sweep(dqn.make_train(agent), tam_data, settings, label.replace("+", "_"), label, evaluate_every)
+    result = run.sweep(dqn.make_train(agent), tam_data, settings, label.replace("+", "_"), label, evaluate_every,
+                       keep_states)
     return result, time.perf_counter() - start
 
 
@@ -97,15 +100,20 @@ class Evaluations:
 
 
 def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data,
-                 bundle) -> Evaluations:
+                 bundle, keep_states: tuple[int, ...] = ()) -> Evaluations:
     """The sweep's evaluations after every `evaluate_every` chunks and the last, from the cache when a run
     with the same key (module docstring) holds them all; else, when only the last is wanted and a run that
-    differs only in TEST_SETTINGS left its trained state, that state tested now; else trained, its
-    evaluations merged into the cache and its final state kept there."""
+    differs only in TEST_SETTINGS left its trained state after this many chunks, that state tested now;
+    else trained, its evaluations merged into the cache and its final state, and those after the chunk
+    counts of keep_states, kept there."""
     runs = plan_runs(len(settings), run.seeds)
     key = functools.partial(_cache_key, data, agent, settings, run.seeds, run.settings.base_seed, bundle)
     path = run.out_dir / "cache" / f"tam-sweep-{key()}.npz"
-    state_path = run.out_dir / "cache" / f"tam-state-{key(ignored=TEST_SETTINGS)}.npz"
+
+    def state_path(num_chunks: int) -> Path:
+        trained = dataclasses.replace(agent, num_chunks=num_chunks)
+        state_key = _cache_key(data, trained, settings, run.seeds, run.settings.base_seed, bundle, TEST_SETTINGS)
+        return run.out_dir / "cache" / f"tam-state-{state_key}.npz"
     wanted = aodjax.sweep.evaluation_points(agent.num_chunks, evaluate_every or None)
     cached, seconds = {}, 0.0
     if path.is_file():
@@ -117,19 +125,22 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
         print(f"{label}: evaluations after chunks {wanted[0]}..{wanted[-1]} from {path}", flush=True)
         return Evaluations(runs, _stacked(cached, wanted), wanted, 0.0, True,
                            {"chunks": max(cached), "seconds": seconds})
-    if wanted == [agent.num_chunks] and state_path.is_file():
-        with np.load(state_path) as z:
+    if wanted == [agent.num_chunks] and state_path(agent.num_chunks).is_file():
+        with np.load(state_path(agent.num_chunks)) as z:
             leaves = [z[f"leaf/{i}"] for i in range(len(z.files) - 1)]
             trained_seconds = float(z["seconds"])
-        print(f"{label}: the trained state of {state_path} tested under this config's test settings", flush=True)
+        print(f"{label}: the trained state of {state_path(agent.num_chunks)} tested under this config's test "
+              f"settings", flush=True)
         new = aodjax.sweep.evaluate_sweep(dqn.make_train(agent), tam_data, settings, run.seeds, leaves)
         _merge_into_cache(path, cached, new, wanted, trained_seconds)
         return Evaluations(runs, new, wanted, 0.0, True, {"chunks": agent.num_chunks, "seconds": trained_seconds})
-    result, seconds = _sweep(run, agent, tam_data, settings, label, evaluate_every or None)
+    result, seconds = _sweep(run, agent, tam_data, settings, label, evaluate_every or None, keep_states)
     new = jax.tree.map(np.asarray, result.evaluations)
     _merge_into_cache(path, cached, new, list(result.evaluation_chunks), seconds)
-    save_npz_atomic(state_path, seconds=np.float64(max(seconds, 0.0)),
-                    **{f"leaf/{i}": x for i, x in enumerate(aodjax.sweep.storable_leaves(result.state))})
+    kept = {**result.kept_states, agent.num_chunks: KeptState(aodjax.sweep.storable_leaves(result.state), seconds)}
+    for num_chunks, state in kept.items():
+        save_npz_atomic(state_path(num_chunks), seconds=np.float64(max(state.seconds, 0.0)),
+                        **{f"leaf/{i}": x for i, x in enumerate(state.leaves)})
     return Evaluations(runs, new, list(result.evaluation_chunks), seconds, False)
 
 
@@ -215,7 +226,8 @@ def methods_table(cfg: dict, run: RunContext) -> Path:
     data, agent, sweep, shared = read_settings(cfg)
     bundle, tam_data, summary = _load(data)
     settings = [method_hparams(m, shared) for m in sweep.methods]
-    trained = cached_sweep(run, agent, tam_data, settings, "methods", sweep.evaluate_every, data, bundle)
+    trained = cached_sweep(run, agent, tam_data, settings, "methods", sweep.evaluate_every, data, bundle,
+                           sweep.keep_states)
     final = jax.tree.map(lambda x: x[:, -1], trained.evaluations)
     rows = [r for i, m in enumerate(sweep.methods)
             for r in test_rows(_per_setting(final, trained.runs, i), m, data.test_scans, agent.budgets)]

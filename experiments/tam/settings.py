@@ -58,10 +58,14 @@ class SweepSettings:
     state_spaces: tuple[str, ...] = ()     # Table 6: one sweep per state space
     floors: tuple[str, ...] = ()           # "Random", "Forward": evaluated, not trained
     evaluate_every: int = 0                # chunks between test evaluations (Fig. 8); 0 = at the end
+    keep_states: tuple[int, ...] = ()      # chunk counts whose trained state the cache keeps (runners.py)
 
     def __post_init__(self):
         if not self.methods:
             raise ValueError("methods is empty")
+        for chunks in self.keep_states:
+            if chunks < 1:
+                raise ValueError(f"keep_states {chunks!r}: a number of chunks, 1 or more")
         for value in self.oda:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"oda {value!r} is not in [0, 1]")
@@ -96,7 +100,7 @@ PUBLISHED = {
 
 
 RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be given and non-empty)
-    "table3": (("methods", "floors", "evaluate_every"), ()), "readings": (("methods", "floors"), ()),
+    "table3": (("methods", "floors", "evaluate_every", "keep_states"), ()), "readings": (("methods", "floors"), ()),
     "table5_oda": (("methods", "oda", "oda_readings"), ("oda",)),
     "table6_state": (("methods", "state_spaces"), ("state_spaces",)),
     "table7_fig8": (("methods", "evaluate_every"), ()), "fig7": (("methods",), ()),
@@ -129,6 +133,9 @@ def read_settings(cfg: dict) -> tuple[DataSettings, dqn.Config, SweepSettings, d
     if "num_test_groups" in cfg.get("agent", {}):
         raise ConfigError(f"{path}: [agent] num_test_groups is the number of [data] test_scans; leave it out")
     agent = dataclass_from_table(dqn.Config, cfg.get("agent"), f"{path}: [agent]")
+    beyond = [c for c in sweep.keep_states if c > agent.num_chunks]
+    if beyond:
+        raise ConfigError(f"{path}: [sweep] keep_states {beyond[0]} is beyond [agent] num_chunks = {agent.num_chunks}")
     return data, dataclasses.replace(agent, num_test_groups=len(data.test_scans)), sweep, hparams
 
 
