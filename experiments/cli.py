@@ -21,26 +21,32 @@ SYNTHETIC_GERMS = DATA / "synthetic-germs"
 GERMS_BELIEFS = DATA / "germs-beliefs" / "synthetic-germs"
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished child processes (the render workers), user + system."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 class Stages:
-    """Prints each stage as it starts and its time when it ends; a summary at the end."""
+    """Prints each stage as it starts and its wall and CPU time when it ends; a summary at the end."""
 
     def __init__(self):
-        self.times: list[tuple[str, float]] = []
+        self.times: list[tuple[str, float, float]] = []     # (stage, wall seconds, CPU seconds)
 
     @contextlib.contextmanager
     def stage(self, name: str):
         print(f"\n=== {name}", flush=True)
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), cpu_seconds()
         yield
-        elapsed = time.perf_counter() - start
-        self.times.append((name, elapsed))
-        print(f"=== {name}: {elapsed:.1f} s", flush=True)
+        elapsed, cpu = time.perf_counter() - start, cpu_seconds() - start_cpu
+        self.times.append((name, elapsed, cpu))
+        print(f"=== {name}: {elapsed:.1f} s ({cpu:.1f} CPU-s)", flush=True)
 
     def summary(self) -> str:
-        total = sum(t for _, t in self.times)
-        width = max((len(n) for n, _ in self.times), default=5)
-        rows = [f"  {n:<{width}}  {t:8.1f} s" for n, t in self.times]
-        return "\n".join(["Stage times:", *rows, f"  {'total':<{width}}  {total:8.1f} s"])
+        total, total_cpu = sum(t for _, t, _ in self.times), sum(c for _, _, c in self.times)
+        width = max((len(n) for n, _, _ in self.times), default=5)
+        rows = [f"  {n:<{width}}  {t:8.1f} s  {c:8.1f} CPU-s" for n, t, c in self.times]
+        return "\n".join(["Stage times:", *rows, f"  {'total':<{width}}  {total:8.1f} s  {total_cpu:8.1f} CPU-s"])
 
 
 # ------------------------------------------------------------------------------------ precompute
@@ -208,11 +214,13 @@ def record_train_all(stages: Stages, args) -> None:
     import jax
 
     from aodjax.results import record_bench
-    total = sum(t for _, t in stages.times)
+    total = sum(t for _, t, _ in stages.times)
     record_bench("train_all", total, None, "s", "none (the budget: render, precompute and every experiment)",
                  None, args.out, devices=jax.device_count(),
-                 stages=[{"stage": name, "seconds": round(t, 1)} for name, t in stages.times],
-                 total_seconds=round(total, 1), budget_seconds=TRAIN_ALL_BUDGET_S,
+                 stages=[{"stage": name, "seconds": round(t, 1), "cpu_seconds": round(c, 1)}
+                         for name, t, c in stages.times],
+                 total_seconds=round(total, 1), total_cpu_seconds=round(sum(c for _, _, c in stages.times), 1),
+                 budget_seconds=TRAIN_ALL_BUDGET_S,
                  within_budget=total <= TRAIN_ALL_BUDGET_S, seeds=args.seeds, resumed=bool(args.resume))
 
 
