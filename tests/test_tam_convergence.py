@@ -70,6 +70,9 @@ def test_the_caption_names_a_reused_training_by_its_length_and_time():
     words = _training_words({"train_seconds": 0.0, "learning_steps": 4650,
                              "cached_training": {"chunks": 160, "seconds": 3531.4}})
     assert "run to 160 chunks (3531 s)" in words and "first 4,650 learning steps" in words
+    words = _training_words({"train_seconds": 0.0, "learning_steps": 4650,
+                             "cached_training": {"chunks": 10, "seconds": 80.2, "tested_now": True}})
+    assert words.startswith("its trained state after 10 chunks read from the cache") and "(80 s until then)" in words
 
 
 def test_a_config_that_only_tests_otherwise_tests_the_cached_trained_state(tmp_path):
@@ -88,7 +91,8 @@ def test_a_config_that_only_tests_otherwise_tests_the_cached_trained_state(tmp_p
     retested = run("a", "argmax")
     fresh = run("b", "argmax")
     assert not trained.reused and retested.reused and not fresh.reused
-    assert retested.seconds == 0.0 and retested.cached_training == {"chunks": 2, "seconds": trained.seconds}
+    assert retested.seconds == 0.0
+    assert retested.cached_training == {"chunks": 2, "seconds": trained.seconds, "tested_now": True}
     for name in ("SR", "AS", "SPL", "optimal_AS"):
         np.testing.assert_array_equal(retested.evaluations[name], fresh.evaluations[name])
     assert not run("a", "argmax", num_chunks=3).reused          # another length: trained

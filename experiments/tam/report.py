@@ -125,6 +125,9 @@ def _data_words(doc) -> str:
 
 def _training_words(doc) -> str:
     cached = doc.get("cached_training")
+    if cached and cached.get("tested_now"):
+        return (f"its trained state after {cached['chunks']} chunks read from the cache of a training of the same "
+                f"settings ({cached['seconds']:.0f} s until then) and tested now under this test policy")
     if cached:
         return (f"its test evaluations read from the cache of a training of the same settings run to "
                 f"{cached['chunks']} chunks ({cached['seconds']:.0f} s), of which these are the first "

@@ -96,7 +96,8 @@ class Evaluations:
     chunks: list[int]
     seconds: float          # the training time of this run (0 when read from the cache)
     reused: bool            # read from the cache, not trained now
-    cached_training: dict | None = None   # on reuse: {"chunks", "seconds"} of the training that made them
+    cached_training: dict | None = None   # on reuse: {"chunks", "seconds"} of the training that made them;
+    # "tested_now": its trained state after that many chunks was read from the cache and tested now
 
 
 def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: str, evaluate_every: int, data,
@@ -133,7 +134,8 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
               f"settings", flush=True)
         new = aodjax.sweep.evaluate_sweep(dqn.make_train(agent), tam_data, settings, run.seeds, leaves)
         _merge_into_cache(path, cached, new, wanted, trained_seconds)
-        return Evaluations(runs, new, wanted, 0.0, True, {"chunks": agent.num_chunks, "seconds": trained_seconds})
+        return Evaluations(runs, new, wanted, 0.0, True,
+                           {"chunks": agent.num_chunks, "seconds": trained_seconds, "tested_now": True})
     result, seconds = _sweep(run, agent, tam_data, settings, label, evaluate_every or None, keep_states)
     new = jax.tree.map(np.asarray, result.evaluations)
     _merge_into_cache(path, cached, new, list(result.evaluation_chunks), seconds)
