@@ -317,7 +317,8 @@ COMPILING_COMMANDS = ("precompute", "train", "sweep", "eval", "train-all")
 
 
 def use_compilation_cache() -> str | None:
-    """JAX's persistent compilation cache: an XLA program compiled once is read from disk by every later
+    """JAX's persistent compilation cache: an XLA program that took at least
+    jax_persistent_cache_min_compile_time_secs (1 s by default) to compile is read from disk by every later
     compile of the same program, in this process or another. The folder is JAX_COMPILATION_CACHE_DIR when
     set, else AODJAX_COMPILE_CACHE (default .cache/xla; empty: no cache). A cached program is the same
     executable, so no result changes. Returns the folder in use."""
@@ -325,9 +326,11 @@ def use_compilation_cache() -> str | None:
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
         return os.environ["JAX_COMPILATION_CACHE_DIR"]
     folder = os.environ.get("AODJAX_COMPILE_CACHE", ".cache/xla")
-    if folder:
-        jax.config.update("jax_compilation_cache_dir", str(Path(folder).absolute()))
-    return folder or None
+    if not folder:
+        return None
+    folder = str(Path(folder).absolute())
+    jax.config.update("jax_compilation_cache_dir", folder)
+    return folder
 
 
 def main(argv: list[str] | None = None) -> int:

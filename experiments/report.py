@@ -152,12 +152,11 @@ def _bench_notes(e: dict) -> list[str]:
     """Lines below the bench table for the entries that carry more than one ratio: train-all's stage times
     and the scale entry's plot and steepest falls (experiments/bench/scale.py)."""
     if e["name"] == "train_all":
-        cpu = lambda r: f" ({r['cpu_seconds']:.0f} CPU-s)" if "cpu_seconds" in r else ""  # noqa: E731
-        total = {"seconds": e["total_seconds"], **({"cpu_seconds": e["total_cpu_seconds"]}
-                                                   if "total_cpu_seconds" in e else {})}
-        return ["", f"train-all stage times ({total['seconds']:.0f} s{cpu(total)} in all, budget "
-                    f"{e['budget_seconds']:.0f} s): "
-                + "; ".join(f"{s['stage']} {s['seconds']:.0f} s{cpu(s)}" for s in e["stages"]) + "."]
+        cpu = lambda seconds: "" if seconds is None else f" ({seconds:.0f} CPU-s)"  # noqa: E731
+        return ["", f"train-all stage times ({e['total_seconds']:.0f} s{cpu(e.get('total_cpu_seconds'))} in all, "
+                    f"budget {e['budget_seconds']:.0f} s): "
+                + "; ".join(f"{s['stage']} {s['seconds']:.0f} s{cpu(s.get('cpu_seconds'))}" for s in e["stages"])
+                + "."]
     if e["name"] != "scale":
         return []
     views = ", ".join(f"{s['views']:,}" for s in e["sizes"])

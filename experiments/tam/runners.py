@@ -126,12 +126,12 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
         print(f"{label}: evaluations after chunks {wanted[0]}..{wanted[-1]} from {path}", flush=True)
         return Evaluations(runs, _stacked(cached, wanted), wanted, 0.0, True,
                            {"chunks": max(cached), "seconds": seconds})
-    if wanted == [agent.num_chunks] and state_path(agent.num_chunks).is_file():
-        with np.load(state_path(agent.num_chunks)) as z:
+    final_state = state_path(agent.num_chunks)
+    if wanted == [agent.num_chunks] and final_state.is_file():
+        with np.load(final_state) as z:
             leaves = [z[f"leaf/{i}"] for i in range(len(z.files) - 1)]
             trained_seconds = float(z["seconds"])
-        print(f"{label}: the trained state of {state_path(agent.num_chunks)} tested under this config's test "
-              f"settings", flush=True)
+        print(f"{label}: the trained state of {final_state} tested under this config's test settings", flush=True)
         new = aodjax.sweep.evaluate_sweep(dqn.make_train(agent), tam_data, settings, run.seeds, leaves)
         _merge_into_cache(path, cached, new, wanted, trained_seconds)
         return Evaluations(runs, new, wanted, 0.0, True,
