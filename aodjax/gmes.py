@@ -22,7 +22,8 @@ difficulty 5 included (Eq. 10 needs only a box); "labelled": boxes of difficulty
 tasks start from. Ties between equal-scoring moves go to the lowest move index (aodjax.actions order).
 difficulty5_end_count counts the end states that show the target only at difficulty 5.
 
-All starts walk in lock-step in one jitted lax.while_loop that stops when every walk has stopped; the
+The starts are dealt over the local devices, and each device's walks go in lock-step in one jitted
+lax.while_loop that stops when every one of them has stopped; the
 best and second best moves at every (view, target) are tabulated first (box_gmes, used by graph_gmes,
 scores only the pairs where the target is visible, the only ones a walk can be at), and each walk
 keeps its visited views as a bit set over the views of its start's connected component of the move
@@ -40,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
+from jax.sharding import Mesh, PartitionSpec
 
 from aodjax.actions import BACKWARD, INVERSE, NUM_MOVES
 from aodjax.graph import ViewGraph
@@ -99,12 +101,13 @@ def component_bit_index(next_view: np.ndarray) -> tuple[np.ndarray, int]:
     """The bit of each view in a walk's visited set: its index among the views of its (weakly) connected
     component of the move graph, and the largest component's size. A walk never leaves its start's
     component (one AVD scan, ~550 views), so its bit set needs that many bits, not N."""
-    num_views = next_view.shape[0]
-    possible = next_view >= 0
-    row_start = np.concatenate([[0], np.cumsum(possible.sum(1))])
-    graph = scipy.sparse.csr_matrix((np.ones(row_start[-1]), next_view[possible], row_start),  # float64:
-                                    (num_views, num_views))                                # no conversion
-    _, component = scipy.sparse.csgraph.connected_components(graph, connection="weak")
+    num_views, num_moves = next_view.shape
+    # every row full (an impossible move a self loop, which joins nothing): the CSR needs no mask or count
+    heads = np.where(next_view >= 0, next_view, np.arange(num_views)[:, None]).ravel()
+    graph = scipy.sparse.csr_matrix((np.ones(heads.size), heads, np.arange(0, heads.size + 1, num_moves)),
+                                    (num_views, num_views))              # float64: no conversion
+    # undirected components are the weak ones, found without the transposed copy connection="weak" makes
+    _, component = scipy.sparse.csgraph.connected_components(graph, directed=False)
     sizes = np.bincount(component)
     first = np.cumsum(sizes) - sizes
     order = np.argsort(component, kind="stable")
@@ -206,37 +209,52 @@ def _visible_best_two(next_view, boxes, image_size, pair):
     return jnp.zeros(boxes.shape[0] * boxes.shape[1], jnp.uint8).at[pair].set(best_two)
 
 
-@functools.partial(jax.jit, static_argnames=("bits", "max_moves"))
-def _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits, max_moves):
-    start_view, target = jnp.divmod(start_pair, visible.shape[1])
-    end, length, status = walk(next_view, best_two, visible, start_view, target, view_bit, bits, max_moves=max_moves)
+@functools.partial(jax.jit, static_argnames=("bits", "max_moves", "mesh"))
+def _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits, max_moves, mesh):
+    """The walks from the starts start_pair (view * K + target), split over the devices of `mesh`: each
+    device walks its share in its own loop (shard_map), device d the starts d, d + n, d + 2n, ... so that
+    each gets starts from every scan. The starts are padded to a multiple of n with copies of the last one,
+    which write the same values again."""
+    num_devices = mesh.devices.size
+    per_device = -(-start_pair.shape[0] // num_devices)
+    padded = jnp.concatenate([start_pair, jnp.broadcast_to(start_pair[-1:], (per_device * num_devices
+                                                                                 - start_pair.shape[0],))])
+    dealt = padded.reshape(per_device, num_devices).T.reshape(-1)    # device d's share: block d
+    start_view, target = jnp.divmod(dealt, visible.shape[1])
+    split, whole = PartitionSpec(mesh.axis_names[0]), PartitionSpec()
+    walks = jax.shard_map(functools.partial(walk, bits=bits, max_moves=max_moves), mesh=mesh,
+                          in_specs=(whole, whole, whole, split, split, whole), out_specs=split,
+                          check_vma=False)   # the loop's replicated move counter becomes per-device
+    end, length, status = walks(next_view, best_two, visible, start_view, target, view_bit)
 
     def full(fill, values):   # [N, K], `values` at the starts
-        return jnp.full(visible.size, fill, jnp.int32).at[start_pair].set(values).reshape(visible.shape)
+        return jnp.full(visible.size, fill, jnp.int32).at[dealt].set(values).reshape(visible.shape)
     return GMESResult(end_view=full(-1, end), walk_length=full(0, length), status=full(NOT_LABELLED, status))
 
 
 def gmes(next_view: jax.Array, scores: jax.Array, visible: jax.Array, start: np.ndarray,
-         max_moves: int = MAX_MOVES) -> GMESResult:
+         max_moves: int = MAX_MOVES, devices=None) -> GMESResult:
     """Algorithm 2 from every (view, target) pair where start[view, target] holds (a concrete bool
     [N, K], e.g. the labelled boxes), with the scores [N, K, 6] of any source; all those walks run at
-    once in the jitted `walk`."""
-    return _gmes_from_table(next_view, jax.jit(_best_two_table)(scores), visible, start, max_moves)
+    once in the jitted `walk`, split over `devices` (default: this process's local devices)."""
+    return _gmes_from_table(next_view, jax.jit(_best_two_table)(scores), visible, start, max_moves, devices)
 
 
 def box_gmes(next_view: jax.Array, boxes: jax.Array, visible: jax.Array, image_size: tuple[int, int],
-             start: np.ndarray, max_moves: int = MAX_MOVES) -> GMESResult:
+             start: np.ndarray, max_moves: int = MAX_MOVES, devices=None) -> GMESResult:
     """gmes with the view scores (Eq. 10) of the pixel boxes [N, K, 4], computed only where the target
     is visible: a move to a view where it is not scores -inf, so no walk reaches another pair."""
     pair = np.flatnonzero(np.asarray(visible, bool)).astype(np.int32)          # view * K + target
     return _gmes_from_table(next_view, _visible_best_two(next_view, boxes, tuple(image_size), pair),
-                            visible, start, max_moves)
+                            visible, start, max_moves, devices)
 
 
-def _gmes_from_table(next_view, best_two, visible, start, max_moves):
+def _gmes_from_table(next_view, best_two, visible, start, max_moves, devices):
     start_pair = np.flatnonzero(np.asarray(start, bool)).astype(np.int32)     # view * K + target
     view_bit, bits = component_bit_index(np.asarray(next_view))
-    return _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits=bits, max_moves=max_moves)
+    mesh = Mesh(np.asarray(jax.local_devices() if devices is None else devices), ("starts",))
+    return _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits=bits, max_moves=max_moves,
+                           mesh=mesh)
 
 
 def shown_target(graph: ViewGraph, visibility: str = "any_box", max_difficulty: int = 4) -> np.ndarray:
@@ -248,12 +266,12 @@ def shown_target(graph: ViewGraph, visibility: str = "any_box", max_difficulty: 
 
 
 def graph_gmes(graph: ViewGraph, max_difficulty: int = 4, max_moves: int = MAX_MOVES,
-               visibility: str = "any_box") -> GMESResult:
+               visibility: str = "any_box", devices=None) -> GMESResult:
     """GMES over a ViewGraph: starts are its labelled boxes (difficulty <= max_difficulty); the walks
-    see the target where `visibility` says (VISIBILITY_RULES)."""
+    see the target where `visibility` says (VISIBILITY_RULES), split over `devices` (gmes)."""
     shown = shown_target(graph, visibility, max_difficulty)
     return box_gmes(jnp.asarray(graph.next), jnp.asarray(graph.boxes), jnp.asarray(shown),
-                    tuple(graph.image_size), graph.labelled(max_difficulty), max_moves)
+                    tuple(graph.image_size), graph.labelled(max_difficulty), max_moves, devices)
 
 
 def difficulty5_end_count(graph: ViewGraph, result: GMESResult, max_difficulty: int = 4) -> int:

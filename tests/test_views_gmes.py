@@ -2,6 +2,7 @@
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -301,6 +302,21 @@ def test_component_bit_index_numbers_the_views_of_each_scan():
             v = int(next_view[v, FORWARD])
         seen.setdefault(frozenset(ring), []).append(int(bit[view]))
     assert len(seen) == 3 and all(sorted(b) == list(range(150)) for b in seen.values())
+
+
+def test_gmes_split_over_devices_equals_one_device():
+    """The walks dealt over two devices (an odd number of starts: one padded copy) give what one device
+    gives, walk for walk."""
+    assert len(jax.local_devices()) >= 2                           # conftest: two CPU devices
+    next_view, scores, visible = ring_scans(1, num_targets=3)
+    start = np.random.default_rng(0).random(visible.shape) < 0.5
+    start[0, 0] ^= start.sum() % 2 == 0
+    tables = (jnp.asarray(next_view), jnp.asarray(scores), jnp.asarray(visible))
+    split = gmes(*tables, start, max_moves=30)
+    alone = gmes(*tables, start, max_moves=30, devices=jax.local_devices()[:1])
+    for ours, expected in zip(split, alone):
+        np.testing.assert_array_equal(np.asarray(ours), np.asarray(expected))
+    assert {"ok", "cap", "revisit"} <= {k for k, v in exclusion_counts(split).items() if v}
 
 
 def test_gmes_matches_python_on_long_walks_over_shuffled_scans():
