@@ -253,8 +253,11 @@ def _gmes_from_table(next_view, best_two, visible, start, max_moves, devices):
     start_pair = np.flatnonzero(np.asarray(start, bool)).astype(np.int32)     # view * K + target
     view_bit, bits = component_bit_index(np.asarray(next_view))
     mesh = Mesh(np.asarray(jax.local_devices() if devices is None else devices), ("starts",))
-    return _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits=bits, max_moves=max_moves,
-                           mesh=mesh)
+    result = _gmes_of_starts(next_view, best_two, visible, start_pair, view_bit, bits=bits, max_moves=max_moves,
+                             mesh=mesh)
+    # on the first device alone, as the graph's other tables: an array on every device of the mesh would
+    # spread every program it enters (an env step) over them all
+    return jax.device_put(result, jax.sharding.SingleDeviceSharding(mesh.devices.flat[0]))
 
 
 def shown_target(graph: ViewGraph, visibility: str = "any_box", max_difficulty: int = 4) -> np.ndarray:

@@ -306,7 +306,7 @@ def test_component_bit_index_numbers_the_views_of_each_scan():
 
 def test_gmes_split_over_devices_equals_one_device():
     """The walks dealt over two devices (an odd number of starts: one padded copy) give what one device
-    gives, walk for walk."""
+    gives, walk for walk, on one device (an array on both would spread every env step over both)."""
     assert len(jax.local_devices()) >= 2                           # conftest: two CPU devices
     next_view, scores, visible = ring_scans(1, num_targets=3)
     start = np.random.default_rng(0).random(visible.shape) < 0.5
@@ -316,6 +316,7 @@ def test_gmes_split_over_devices_equals_one_device():
     alone = gmes(*tables, start, max_moves=30, devices=jax.local_devices()[:1])
     for ours, expected in zip(split, alone):
         np.testing.assert_array_equal(np.asarray(ours), np.asarray(expected))
+        assert ours.devices() == {jax.local_devices()[0]}
     assert {"ok", "cap", "revisit"} <= {k for k, v in exclusion_counts(split).items() if v}
 
 
