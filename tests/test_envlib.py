@@ -79,6 +79,17 @@ def test_splits_hold_the_tasks_of_their_scans():
     assert int(params.max_steps_in_episode) == 5 and float(params.env.success_score) == pytest.approx(0.8)
 
 
+def test_params_live_on_one_device(tmp_path):
+    """With two devices (conftest), every table of each env's params is on the first device alone: an
+    array on both would spread every step of the env over both."""
+    assert len(jax.local_devices()) >= 2
+    for name, options in (("AVD-TAM-v0", dict(bundle=BUNDLE, **SCANS)),
+                          ("AVD-History-v0", dict(bundle=BUNDLE, test_scans=("Home_001_2",))),
+                          ("GERMS-v0", dict(beliefs=tiny_beliefs(tmp_path)))):
+        _, params = aodjax.make(name, **options)
+        assert {device for leaf in jax.tree.leaves(params) for device in leaf.devices()} == {jax.local_devices()[0]}
+
+
 @pytest.mark.parametrize("name, options", [("AVD-TAM-v0", dict(SCANS, oda=0.7, history_len=2)),
                                            ("AVD-History-v0", {"test_scans": ("Home_001_2",)})])
 def test_class_step_is_auto_reset_with_the_features_gathered_in(name, options):
