@@ -23,9 +23,9 @@ tasks start from. Ties between equal-scoring moves go to the lowest move index (
 difficulty5_end_count counts the end states that show the target only at difficulty 5.
 
 The starts are dealt over the local devices, and each device's walks go in lock-step in one jitted
-lax.while_loop that stops when every one of them has stopped; the
-best and second best moves at every (view, target) are tabulated first (box_gmes, used by graph_gmes,
-scores only the pairs where the target is visible, the only ones a walk can be at), and each walk
+lax.while_loop that stops when every one of them has stopped; the best and second best moves at every
+(view, target) are tabulated first (box_gmes, used by graph_gmes, scores only the pairs where the
+target is visible, the only ones a walk can be at), and each walk
 keeps its visited views as a bit set over the views of its start's connected component of the move
 graph (a walk cannot leave it): P * C / 8 bytes for P starts and components of at most C views, where a
 set over all N views would take P * N / 8.
@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
-from jax.sharding import Mesh, PartitionSpec
+from jax.sharding import Mesh, PartitionSpec, SingleDeviceSharding
 
 from aodjax.actions import BACKWARD, INVERSE, NUM_MOVES
 from aodjax.graph import ViewGraph
@@ -257,7 +257,7 @@ def _gmes_from_table(next_view, best_two, visible, start, max_moves, devices):
                              mesh=mesh)
     # on the first device alone, as the graph's other tables: an array on every device of the mesh would
     # spread every program it enters (an env step) over them all
-    return jax.device_put(result, jax.sharding.SingleDeviceSharding(mesh.devices.flat[0]))
+    return jax.device_put(result, SingleDeviceSharding(mesh.devices.flat[0]))
 
 
 def shown_target(graph: ViewGraph, visibility: str = "any_box", max_difficulty: int = 4) -> np.ndarray:
