@@ -1,7 +1,15 @@
+import atexit
 import os
+import shutil
+import tempfile
 
 # Tests run on the CPU with two XLA devices so that sharding paths are exercised.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("JAX_NUM_CPU_DEVICES", "2")
-# No persistent compilation cache (experiments.cli.use_compilation_cache): tests write only under tmp_path.
+# Not the project's compilation cache (.cache/xla, experiments.cli.use_compilation_cache): one for the session,
+# in a folder of its own removed at exit. Tests that compile a program again (a trainer at another chunk
+# count, a CLI run in a subprocess, which inherits the variable) read it from there.
 os.environ.setdefault("AODJAX_COMPILE_CACHE", "")
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="aodjax-tests-xla-")
+    atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
