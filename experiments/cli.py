@@ -171,9 +171,17 @@ def bench_mains() -> dict:
             "tam": tam.main, "scale": scale.main}
 
 
+def expose_cores_as_devices() -> None:
+    """One XLA CPU device per core, unless JAX_NUM_CPU_DEVICES is set (make exports 2): ours then gets the
+    machine, as the references do. Before JAX is imported."""
+    from experiments.bench.parallel import cores
+    os.environ.setdefault("JAX_NUM_CPU_DEVICES", str(cores()))
+
+
 def bench(args) -> None:
     import json
 
+    expose_cores_as_devices()
     from experiments.report import bench_table
     mains = bench_mains()
     unknown = [name for name in args.only or () if name not in mains]

@@ -204,6 +204,27 @@ def test_train_all_stage_times_go_into_bench_json(tmp_path):
     assert entry["budget_seconds"] == 1800 and len(entry["load_avg"]) == 3
 
 
+def test_bench_exposes_every_core_as_a_device_unless_told(tmp_path):
+    """aodjax bench without JAX_NUM_CPU_DEVICES runs ours on one XLA device per core, as `make bench`
+    does; a set value is kept."""
+    import subprocess
+    import sys
+    script = ("from experiments.cli import expose_cores_as_devices\n"
+              "from experiments.bench.parallel import cores\n"
+              "expose_cores_as_devices()\n"
+              "import jax\n"
+              "print(jax.local_device_count(), cores())\n")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
+    project = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def run(**extra):
+        return subprocess.run([sys.executable, "-c", script], env={**env, **extra}, capture_output=True, text=True,
+                              check=True, cwd=project).stdout.split()
+    devices, cores = run()
+    assert devices == cores
+    assert run(JAX_NUM_CPU_DEVICES="1")[0] == "1"
+
+
 def test_the_run_commands_keep_compiled_programs_in_a_persistent_cache(tmp_path):
     """AODJAX_COMPILE_CACHE names the folder: a second process compiling the same program reads it from
     there; an empty value turns the cache off, and JAX_COMPILATION_CACHE_DIR, when set, is used as it is."""
