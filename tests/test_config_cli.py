@@ -204,7 +204,7 @@ def test_train_all_stage_times_go_into_bench_json(tmp_path):
     assert entry["budget_seconds"] == 1800 and len(entry["load_avg"]) == 3
 
 
-def test_bench_exposes_every_core_as_a_device_unless_told(tmp_path):
+def test_bench_exposes_every_core_as_a_device_unless_told():
     """aodjax bench without JAX_NUM_CPU_DEVICES runs ours on one XLA device per core, as `make bench`
     does; a set value is kept."""
     import subprocess

@@ -310,7 +310,7 @@ def test_gmes_split_over_devices_equals_one_device():
     assert len(jax.local_devices()) >= 2                           # conftest: two CPU devices
     next_view, scores, visible = ring_scans(1, num_targets=3)
     start = np.random.default_rng(0).random(visible.shape) < 0.5
-    start[0, 0] ^= start.sum() % 2 == 0
+    start[0, 0] ^= start.sum() % 2 == 0                            # an odd number of starts
     tables = (jnp.asarray(next_view), jnp.asarray(scores), jnp.asarray(visible))
     split = gmes(*tables, start, max_moves=30)
     alone = gmes(*tables, start, max_moves=30, devices=jax.local_devices()[:1])
