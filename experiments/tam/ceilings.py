@@ -29,7 +29,7 @@ from aodjax import ceilings
 from aodjax.agents import dqn, dqn_data, tabular
 from aodjax.config import ConfigError, dataclass_from_table
 from aodjax.results import row, write_experiment
-from aodjax.sweep import stack_settings
+from aodjax.sweep import evaluate_sweep, storable_leaves
 from experiments.context import RunContext
 from experiments.tam.runners import _load, _payload, _per_setting, _sweep, floor_rows, test_rows
 from experiments.tam.settings import method_hparams, read_settings
@@ -75,10 +75,13 @@ def read_ceiling_settings(cfg: dict):
     return data, agent, sweep, shared, classifier, settings, tabular_settings
 
 
-def _both_policies(trainer_for, state, hparams, data) -> dict:
-    """Trainer.evaluate of the final states under each test policy: {policy: leaves [R, ...]}."""
-    return {policy: jax.device_get(jax.jit(jax.vmap(trainer_for(policy).evaluate, in_axes=(0, 0, None)))(
-        state, hparams, data)) for policy in dqn.TEST_POLICIES}
+def _both_policies(trainer_for, data, settings, result) -> dict:
+    """Trainer.evaluate of a sweep's final states under each test policy, placed as the sweep placed them
+    (aodjax.sweep.evaluate_sweep): {policy: leaves [R, ...]}."""
+    seeds = list(dict.fromkeys(r.seed for r in result.runs))
+    leaves = storable_leaves(result.state)
+    return {policy: jax.tree.map(lambda x: x[:, 0], evaluate_sweep(trainer_for(policy), data, settings, seeds, leaves))
+            for policy in dqn.TEST_POLICIES}
 
 
 def _classifier_rows(run: RunContext, data, agent, classifier, settings, state_space):
@@ -116,8 +119,8 @@ def _rl_rows(run: RunContext, data, agent, sweep, shared, settings):
     grid = [(method, end_reward) for end_reward in settings.end_rewards for method in sweep.methods]
     hparams = [method_hparams(method, shared, end_reward=end_reward) for method, end_reward in grid]
     result, seconds = _sweep(run, agent, tam_data, hparams, f"rl_{settings.rl_state_space}")
-    evaluations = _both_policies(lambda p: dqn.make_train(dataclasses.replace(agent, test_policy=p)), result.state,
-                                 stack_settings(hparams, result.runs), tam_data)
+    evaluations = _both_policies(lambda p: dqn.make_train(dataclasses.replace(agent, test_policy=p)), tam_data,
+                                 hparams, result)
     rows = []
     for i, (method, end_reward) in enumerate(grid):
         for policy, evaluation in evaluations.items():
@@ -137,7 +140,7 @@ def _tabular_rows(run: RunContext, data, agent, shared, settings, tabular_settin
                for end_reward in settings.end_rewards]
     result = run.sweep(tabular.make_train(config), tam_data, hparams, "tabular", "tabular")
     evaluations = _both_policies(lambda p: tabular.make_train(dataclasses.replace(config, test_policy=p)),
-                                 result.state, stack_settings(hparams, result.runs), tam_data)
+                                 tam_data, hparams, result)
     rows = []
     for i, end_reward in enumerate(settings.end_rewards):
         for policy, evaluation in evaluations.items():

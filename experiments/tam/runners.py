@@ -294,20 +294,26 @@ def table5_oda(cfg: dict, run: RunContext) -> Path:
                 for m, _, oda in trained]
     result, seconds = _sweep(run, agent, tam_data, settings, "oda")
     final = _final(result)
-    test_at = jax.jit(jax.vmap(dqn.make_train(agent).evaluate, in_axes=(0, 0, None)))
+    # The models trained at [hparams] oda, each tested again at every ODA of the sweep: one evaluation of
+    # their final states, copied once per test ODA and placed as the sweep placed them.
+    retested = [(i, test_oda) for i, (_, _, oda) in enumerate(trained) if oda is None for test_oda in sweep.oda]
+    if retested:
+        index = {(r.setting, r.seed): k for k, r in enumerate(result.runs)}
+        order = [index[i, seed] for i, _ in retested for seed in run.seeds]
+        evaluations = aodjax.sweep.evaluate_sweep(
+            dqn.make_train(agent), tam_data, [settings[i].replace(test_oda=np.float32(o)) for i, o in retested],
+            run.seeds, [x[order] for x in aodjax.sweep.storable_leaves(result.state)])
+        retest_final = jax.tree.map(lambda x: x[:, 0], evaluations)
+        retest_runs = plan_runs(len(retested), run.seeds)
     rows = []
     for i, (m, reading, oda) in enumerate(trained):
         if oda is not None:
             rows += test_rows(_per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, oda=oda,
                               oda_reading=reading)
             continue
-        index = np.asarray([k for k, r in enumerate(result.runs) if r.setting == i])
-        states = jax.tree.map(lambda x: x[index], result.state)          # seeds in order (keys stay typed)
-        for test_oda in sweep.oda:
-            hparams = jax.tree.map(lambda x: np.broadcast_to(x, (len(run.seeds),) + np.shape(x)),
-                                   settings[i].replace(test_oda=np.float32(test_oda)))
-            rows += test_rows(jax.device_get(test_at(states, hparams, tam_data)), m, data.test_scans,
-                              agent.budgets, oda=test_oda, oda_reading=reading)
+        for k in [k for k, (j, _) in enumerate(retested) if j == i]:
+            rows += test_rows(_per_setting(retest_final, retest_runs, k), m, data.test_scans, agent.budgets,
+                              oda=retested[k][1], oda_reading=reading)
     payload = _payload("Table 5", bundle, data, agent, run.seeds, rows, published_rows("Table 5", "oda", data.test_scans),
                        summary, seconds)
     return write_experiment(run.results_name,
