@@ -8,17 +8,41 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import os
 import sys
 import time
 from pathlib import Path
 
-DATA = Path(os.environ.get("AODJAX_DATA", "data"))
-SYNTHETIC_AVD = DATA / "synthetic-avd"
-SYNTHETIC_AVD_OBJECTS = DATA / "synthetic-avd-objects"
-AVD_BUNDLE = DATA / "bundles" / "synthetic-avd"
-SYNTHETIC_GERMS = DATA / "synthetic-germs"
-GERMS_BELIEFS = DATA / "germs-beliefs" / "synthetic-germs"
+
+
+@dataclasses.dataclass(frozen=True)
+class DataPaths:
+    """The folders of the synthetic default's data, under one root (the configs name them as data/...)."""
+    root: Path
+
+    @property
+    def synthetic_avd(self) -> Path:
+        return self.root / "synthetic-avd"
+
+    @property
+    def synthetic_avd_objects(self) -> Path:
+        return self.root / "synthetic-avd-objects"
+
+    @property
+    def avd_bundle(self) -> Path:
+        return self.root / "bundles" / "synthetic-avd"
+
+    @property
+    def synthetic_germs(self) -> Path:
+        return self.root / "synthetic-germs"
+
+    @property
+    def germs_beliefs(self) -> Path:
+        return self.root / "germs-beliefs" / "synthetic-germs"
+
+
+DATA_PATHS = DataPaths(Path(os.environ.get("AODJAX_DATA", "data")))
 
 
 def cpu_seconds() -> float:
@@ -50,31 +74,39 @@ class Stages:
 
 
 # ------------------------------------------------------------------------------------ precompute
-def precompute(args, stages: Stages | None = None) -> None:
+def precompute(args, stages: Stages | None = None, paths: DataPaths | None = None, smoke: bool = False) -> None:
+    """smoke: the synthetic default rendered and precomputed at experiments.smoke's sizes."""
     stages = stages or Stages()
+    paths = paths or DATA_PATHS
     from precompute.pipeline import precompute_avd
     check_precompute_flags(args)
+    if smoke:
+        from experiments import smoke as smoke_scale
     if args.avd_root is None:
         from precompute.synth.avd_render import render_synthetic_avd
         with stages.stage("render synthetic AVD homes"):
-            render_synthetic_avd(root=SYNTHETIC_AVD, objects_root=SYNTHETIC_AVD_OBJECTS, workers=args.workers)
-        avd_root, objects_root, bundle = SYNTHETIC_AVD, SYNTHETIC_AVD_OBJECTS, Path(args.bundle or AVD_BUNDLE)
+            render_synthetic_avd(root=paths.synthetic_avd, objects_root=paths.synthetic_avd_objects,
+                                 workers=args.workers, **(smoke_scale.AVD_RENDER if smoke else {}))
+        avd_root, objects_root = paths.synthetic_avd, paths.synthetic_avd_objects
+        bundle = Path(args.bundle or paths.avd_bundle)
     else:
         avd_root, objects_root = Path(args.avd_root), args.objects_root
-        bundle = Path(args.bundle or DATA / "bundles" / Path(args.avd_root).name)
-    if _complete_bundle(bundle, args) and not args.force:
+        bundle = Path(args.bundle or paths.root / "bundles" / Path(args.avd_root).name)
+    options = {"backbone": args.backbone, "image_size": args.image_size, "weights": args.weights,
+               "detector_train_scans": args.detector_train_scans,
+               **(smoke_scale.avd_precompute_options() if smoke else {})}
+    if _complete_bundle(bundle, options) and not args.force:
         print(f"AVD bundle {bundle} is complete (backbone {args.backbone or 'default'}); --force rebuilds it")
     else:
         with stages.stage(f"precompute AVD bundle -> {bundle}"):
-            precompute_avd(avd_root, bundle, objects_root=objects_root, backbone=args.backbone,
-                           image_size=args.image_size, weights=args.weights,
-                           detector_train_scans=args.detector_train_scans)
+            precompute_avd(avd_root, bundle, objects_root=objects_root, **options)
     if not args.skip_germs:
         from precompute.synth import germs_build
         if args.germs_beliefs is None:
             with stages.stage("render synthetic GERMS and its beliefs"):
-                germs_build.render_and_precompute(frames_root=SYNTHETIC_GERMS, beliefs_root=GERMS_BELIEFS,
-                                                   workers=args.workers)
+                germs_build.render_and_precompute(frames_root=paths.synthetic_germs, beliefs_root=paths.germs_beliefs,
+                                                   workers=args.workers,
+                                                   **(smoke_scale.germs_render_options() if smoke else {}))
         else:
             from aodjax.germs_io import read_belief_files
             with stages.stage(f"check GERMS belief files in {args.germs_beliefs}"):
@@ -99,9 +131,10 @@ def check_precompute_flags(args) -> None:
             raise FileNotFoundError(f"{flag} {folder}: no such folder")
 
 
-def _complete_bundle(bundle: Path, args) -> bool:
-    """A finished bundle made with the asked-for backbone, weights and input size, and the target positions
-    (a bundle made before them is rebuilt: the TAM ceilings' oracle state reads them)."""
+def _complete_bundle(bundle: Path, options: dict) -> bool:
+    """A finished bundle made with the asked-for backbone, weights and input size (precompute_avd's
+    options), and the target positions (a bundle made before them is rebuilt: the TAM ceilings' oracle
+    state reads them)."""
     from aodjax.bundle import load_avd_bundle
     from aodjax.graph import BundleError
     from precompute.pipeline import DEFAULT_WEIGHTS, NAMED_WEIGHTS
@@ -112,11 +145,11 @@ def _complete_bundle(bundle: Path, args) -> bool:
     except BundleError:
         return False
     made = meta.get("backbone", {})
-    weights = args.weights or DEFAULT_WEIGHTS
+    weights = options["weights"] or DEFAULT_WEIGHTS
     wanted_weights = weights if weights in NAMED_WEIGHTS else Path(weights).name
-    return ((args.backbone is None and made.get("default")) or made.get("name") == args.backbone) \
+    return ((options["backbone"] is None and made.get("default")) or made.get("name") == options["backbone"]) \
         and made.get("weights") == wanted_weights \
-        and (args.image_size is None or made.get("image_size") == args.image_size) \
+        and (options["image_size"] is None or made.get("image_size") == options["image_size"]) \
         and bool(meta.get("target_position"))
 
 
@@ -154,10 +187,12 @@ def compare(args) -> int:
     return 1 if differences else 0
 
 
-def data_metas() -> dict[str, dict]:
+def data_metas(paths: DataPaths | None = None) -> dict[str, dict]:
     import json
+    paths = paths or DATA_PATHS
     metas = {}
-    for name, path in (("synthetic-avd", AVD_BUNDLE / "meta.json"), ("synthetic-germs", GERMS_BELIEFS / "meta.json")):
+    for name, path in (("synthetic-avd", paths.avd_bundle / "meta.json"),
+                       ("synthetic-germs", paths.germs_beliefs / "meta.json")):
         if path.is_file():
             metas[name] = json.loads(path.read_text())
     return metas
@@ -197,19 +232,29 @@ def bench(args) -> None:
 
 # ------------------------------------------------------------------------------------ train-all
 def train_all(args) -> None:
+    """Render, precompute, every config of experiments/configs and the report. --smoke: the same at the
+    sizes of experiments.smoke, everything under its folder (data, checkpoints, results)."""
     from experiments.report import write_report
     from experiments.run import experiment_configs, run_config
     stages = Stages()
     args.avd_root = args.objects_root = args.bundle = args.germs_beliefs = args.weights = None
     args.image_size = args.detector_train_scans = None
     args.skip_germs = args.force = False
-    precompute(args, stages)
+    paths, reduce = DATA_PATHS, None
+    if args.smoke:
+        from experiments import smoke
+        paths, reduce = DataPaths(smoke.ROOT / "data"), smoke.reduce_config
+        args.out = args.out or str(smoke.ROOT / "results")
+        args.checkpoints = args.checkpoints or str(smoke.ROOT / "checkpoints")
+    args.out, args.checkpoints = args.out or "results", args.checkpoints or "checkpoints"
+    precompute(args, stages, paths, smoke=args.smoke)
     configs = experiment_configs()
     for i, config in enumerate(configs, 1):
         with stages.stage(f"[{i}/{len(configs)}] experiment {config.stem}"):
-            run_config(config, args.out, seeds=args.seeds, resume=args.resume, checkpoint_root=args.checkpoints)
+            run_config(config, args.out, seeds=args.seeds, resume=args.resume, checkpoint_root=args.checkpoints,
+                       reduce=reduce)
     with stages.stage("report"):
-        print(write_report(args.out, data_metas()))
+        print(write_report(args.out, data_metas(paths)))
     print("\n" + stages.summary())
     record_train_all(stages, args)
 
@@ -312,9 +357,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="render, precompute, run every experiment config and write the report")
     data_options(p)
     p.add_argument("--seeds", type=int, help="override the seeds of every config")
-    p.add_argument("--out", default="results", help="results folder")
-    p.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (orbax)")
+    p.add_argument("--out", help="results folder (default: results; with --smoke, smoke/results)")
+    p.add_argument("--checkpoints", help="checkpoint folder (orbax; default: checkpoints, with --smoke smoke/checkpoints)")
     p.add_argument("--resume", action="store_true", help="continue killed experiments from their checkpoints")
+    p.add_argument("--smoke", action="store_true",
+                   help="the whole job on small data and reduced sizes (experiments/smoke.py), all under smoke/")
     p.set_defaults(func=train_all)
     return parser
 

@@ -59,15 +59,18 @@ def experiment_configs(config_dir: str | Path = CONFIG_DIR) -> list[Path]:
 
 def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int | None = None,
                slice_: tuple[int, int] | None = None, resume: bool = False, evaluate_only: bool = False,
-               checkpoint_root: str | Path | None = "checkpoints") -> Path:
+               checkpoint_root: str | Path | None = "checkpoints", reduce=None) -> Path:
     """Run one experiment config; returns the results file it wrote.
 
     seeds overrides [run] seeds; slice_ = (i, n) runs the i-th of n seed blocks and writes
     results/<name>.slice-<i>-of-<n>.json for `merge_slices`; checkpoints go to
     <checkpoint_root>/<name>[.slice-i-of-n]/<part> and resume=True continues from them, after checking that
     they are of the same run (identity.json: run_identity); evaluate_only (`aodjax eval`) requires them.
-    The results file carries the run's identity as its "fingerprint"."""
+    The results file carries the run's identity as its "fingerprint". reduce: a function rewriting the
+    loaded config first (experiments.smoke.reduce_config)."""
     cfg = load_config(path)
+    if reduce is not None:
+        cfg = reduce(cfg)
     name = cfg["experiment"]["name"]
     settings = cfg.pop("run")
     if seeds is not None:

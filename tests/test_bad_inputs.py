@@ -190,8 +190,7 @@ PRECOMPUTE_FLAG_CASES = {   # (argv of the work copy, named)
 @pytest.mark.parametrize("case", PRECOMPUTE_FLAG_CASES)
 def test_bad_precompute_flags_keep_the_good_bundle(work, capsys, monkeypatch, case):
     """Refused before any rendering: the synthetic data folders point into the work copy, and stay absent."""
-    for name in ("SYNTHETIC_AVD", "SYNTHETIC_AVD_OBJECTS", "AVD_BUNDLE", "SYNTHETIC_GERMS", "GERMS_BELIEFS"):
-        monkeypatch.setattr(cli, name, work / "synthetic" / name)
+    monkeypatch.setattr(cli, "DATA_PATHS", cli.DataPaths(work / "synthetic"))
     make, named = PRECOMPUTE_FLAG_CASES[case]
     argv = make(work)
     before = snapshot(work)

@@ -163,8 +163,10 @@ def precompute_beliefs(frames_root: str | os.PathLike = "data/synthetic-germs",
 
 def render_and_precompute(frames_root: str | os.PathLike = "data/synthetic-germs",
                           beliefs_root: str | os.PathLike = "data/germs-beliefs/synthetic-germs",
-                          workers: int = 2, seed: int = 0, weights: str | None = None) -> dict:
-    """Render the frames if absent, then the beliefs if absent (a folder counts once its meta.json is
+                          workers: int = 2, seed: int = 0, weights: str | None = None,
+                          render_config: RenderConfig | None = None,
+                          belief_config: BeliefConfig = BeliefConfig()) -> dict:
+    """Render the frames if absent (render_config, default RenderConfig(seed=seed)), then the beliefs if absent (a folder counts once its meta.json is
     written); returns what was done, the wall and CPU seconds of both stages, and the beliefs' meta.json.
     NotASyntheticFolder, before any rendering, when beliefs_root holds belief files of another origin."""
     frames_root, beliefs_root = Path(frames_root), Path(beliefs_root)
@@ -173,10 +175,10 @@ def render_and_precompute(frames_root: str | os.PathLike = "data/synthetic-germs
     if not (beliefs_root / "meta.json").is_file():
         claim_beliefs_folder(beliefs_root)
     if not (frames_root / "meta.json").is_file():
-        render(frames_root, RenderConfig(seed=seed), workers=workers)
+        render(frames_root, render_config or RenderConfig(seed=seed), workers=workers)
         stats["rendered"] = True
     if not (beliefs_root / "meta.json").is_file():
-        precompute_beliefs(frames_root, beliefs_root, weights=weights)
+        precompute_beliefs(frames_root, beliefs_root, weights=weights, settings=belief_config)
         stats["precomputed"] = True
     meta = json.loads((beliefs_root / "meta.json").read_text())
     return {**stats, **meta["timings"], "meta": meta}

@@ -1,0 +1,47 @@
+"""The main job whole: `aodjax train-all --smoke` runs every config of experiments/configs through the code
+path of `make train-all` (render, precompute, every runner, the caches, the report and its verdicts) on
+small rendered data with 2 XLA devices, then again on the same folder, where the trainings that the caches
+hold are read, not run, and every per_seed value comes out the same."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+from experiments.compare import compare_folders
+from experiments.run import experiment_configs
+
+COMMAND = [sys.executable, "-m", "experiments.cli", "train-all", "--smoke"]
+
+
+def _train_all(folder):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "2"}
+    done = subprocess.run(COMMAND, cwd=folder, env=env, capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:])
+    return done.stdout
+
+
+def test_train_all_smoke_runs_every_config_and_a_rerun_reads_the_caches(tmp_path):
+    first = _train_all(tmp_path)
+    results = tmp_path / "smoke" / "results"
+    names = [config.stem for config in experiment_configs()]
+    assert "Stage times:" in first
+    for name in names:
+        assert f"experiment {name}:" in first
+        doc = json.loads((results / f"{name}.json").read_text())
+        assert doc["rows"] and doc["fingerprint"]["devices"] == 2, name
+    report = (results / "report.md").read_text()
+    assert "What reproduces" in report
+    stages = json.loads((results / "bench.json").read_text())["train_all"]["stages"]
+    assert [s["stage"].split(" experiment ")[-1] for s in stages if " experiment " in s["stage"]] == names
+
+    before = tmp_path / "first-results"
+    shutil.copytree(results, before)
+    second = _train_all(tmp_path)
+    assert "render synthetic AVD homes" in second and "is complete" in second      # the data is not rebuilt
+    # Table 3 and its longer trainings share one training: the second run trains none of them again.
+    for name in ("tam_table3_16x", "tam_table3_4x", "tam_table3_variant", "tam_table3_argmax"):
+        assert json.loads((results / f"{name}.json").read_text())["reused_cached_training"], name
+    differences, files = compare_folders(before, results)
+    assert files == len(names) and not differences, differences[:5]
