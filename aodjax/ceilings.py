@@ -33,7 +33,7 @@ from flax import struct
 
 from aodjax.agents import dqn, dqn_data, dqn_network
 from aodjax.envs import aod
-from aodjax.evaluation import evaluation_metrics, steps_to_end, task_target
+from aodjax.evaluation import task_target
 from aodjax.views import visible_pair_scores
 
 
@@ -169,9 +169,7 @@ def gmes_policy(scores: jax.Array, test_policy: str):
 
 def test_metrics(policy, key: jax.Array, data: dqn_data.TamData, budgets: tuple[int, ...], num_groups: int) -> dict:
     """The Table 3 metrics (evaluation.evaluation_metrics) of `policy` from every test task of data."""
-    steps = steps_to_end(policy, key, data.env, dqn.Config().env, data.test_view, data.test_target, max(budgets),
-                         begin=task_target)
-    return evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
+    return dqn_data.test_metrics(policy, key, data, dqn.Config().env, budgets, num_groups, begin=task_target)
 
 
 def classifier_ceilings(keys: jax.Array, data: CeilingData, config: ClassifierConfig, budgets: tuple[int, ...],

@@ -9,10 +9,12 @@ the table and the key.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
 from pathlib import Path
+from typing import NamedTuple
 
 from aodjax.textfile import read_text
 
@@ -22,6 +24,37 @@ EXPERIMENT_KEYS = {"name", "paper", "reproduces", "runner", "description"}
 
 class ConfigError(ValueError):
     """A config file that cannot be run; the message is one line naming file, table and key."""
+
+
+class Interval(NamedTuple):
+    """The values a hyperparameter may take: low..high, each end open or closed."""
+    low: float
+    low_closed: bool
+    high: float = math.inf
+    high_closed: bool = False
+
+    def __contains__(self, value: float) -> bool:
+        return (self.low < value or (self.low_closed and value == self.low)) and \
+            (value < self.high or (self.high_closed and value == self.high))
+
+    def __str__(self) -> str:
+        return f"{'[' if self.low_closed else '('}{self.low:g}, {self.high:g}{']' if self.high_closed else ')'}"
+
+
+POSITIVE, NON_NEGATIVE = Interval(0.0, False), Interval(0.0, True)
+UNIT, UNIT_OPEN_ABOVE = Interval(0.0, True, 1.0, True), Interval(0.0, True, 1.0, False)
+
+
+def check_ranges(values, ranges: dict[str, Interval]):
+    """ValueError naming the first field of `values` that is not a number in its Interval; returns values.
+    A function, not __post_init__: jit and vmap rebuild hyperparameters from tracers, which cannot be compared."""
+    for name, interval in ranges.items():
+        value = getattr(values, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+            raise ValueError(f"{name} = {value!r} is not a number")
+        if float(value) not in interval:
+            raise ValueError(f"{name} = {float(value):g} must lie in {interval}")
+    return values
 
 
 @dataclasses.dataclass(frozen=True)

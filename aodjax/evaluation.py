@@ -84,6 +84,11 @@ def steps_to_end(act: Policy, key: jax.Array, params: aod.EnvParams, config: aod
     return jnp.where(episodes.arrived.any(-1), episodes.alive.sum(-1, dtype=jnp.int32), budget + 1)
 
 
+def test_key(state_key: jax.Array) -> jax.Array:
+    """The key of a trained state's test episodes: drawn apart from its training's."""
+    return jax.random.fold_in(state_key, 0x7e57)
+
+
 def evaluation_metrics(steps, optimal, group, num_groups: int, budgets: tuple[int, ...]) -> dict:
     """Per test group g and budget b (leaves [G, len(budgets)]): SR = successes / tasks, AS = mean moves of
     the successes (NaN with none), SPL = mean of metrics.spl_terms; optimal_AS [G] =

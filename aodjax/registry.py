@@ -9,8 +9,8 @@
     GERMS-v0        active recognition on GERMS (Malmir et al. 2015): one arm's tracks, 10 wrist rotations
 
 make returns a gymnax Environment (aodjax/envs/gymnax_envs.py) and its params (array leaves, for jit and
-vmap). The data default to the synthetic data `make precompute` builds inside the clone
-(data/bundles/synthetic-avd, data/germs-beliefs/synthetic-germs); `bundle=` / `beliefs=` name others,
+vmap). The data default to the synthetic data `make precompute` builds (aodjax.defaults: the working
+folder's data/bundles/synthetic-avd, data/germs-beliefs/synthetic-germs); `bundle=` / `beliefs=` name others,
 and `bundle=` also takes a loaded aodjax.bundle.AVDBundle. split "train" draws the tasks of the training
 scans (AVD) or the train split's frames (GERMS), "test" those of the test scans / test split. The
 feature normalisation's statistics come from the training scans in both, as the agents' do.
@@ -31,16 +31,10 @@ from aodjax.bundle import AVDBundle, load_avd_bundle
 from aodjax.envs import aod, germs
 from aodjax.envs.gymnax_envs import AODEnv, AODParams, GermsEnv
 from aodjax.germs_io import read_germs
+from aodjax.defaults import AVD_BUNDLE, GERMS_BELIEFS, HISTORY_SPLITS, TAM_TEST_SCANS, TAM_TRAIN_SCANS
 from aodjax.graph import BundleError
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_AVD_BUNDLE = PROJECT_ROOT / "data/bundles/synthetic-avd"
-DEFAULT_GERMS_BELIEFS = PROJECT_ROOT / "data/germs-beliefs/synthetic-germs"
-# The TAM paper's split (Sec. 4.1) and the history paper's official split 1 (its test scans; the others train).
-TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
-                   "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2")
-TAM_TEST_SCANS = ("Home_001_2", "Home_005_2")
-HISTORY_TEST_SCANS = ("Home_001_1", "Home_001_2", "Home_008_1")
+HISTORY_TEST_SCANS = HISTORY_SPLITS[1]     # the history env's default test scans: the official split 1
 SPLITS = ("train", "test")
 
 
@@ -78,7 +72,7 @@ def _avd_env(bundle: AVDBundle, config: aod.EnvConfig, name: str, split: str, tr
     return AODEnv(config, params, observation, name), params
 
 
-def avd_tam(*, bundle: str | Path | AVDBundle = DEFAULT_AVD_BUNDLE, split: str = "train",
+def avd_tam(*, bundle: str | Path | AVDBundle = AVD_BUNDLE, split: str = "train",
             train_scans=TAM_TRAIN_SCANS, test_scans=TAM_TEST_SCANS, state_space: str = "rgb+box",
             normalisation: str = "balanced", oda: float = 1.0, history_len: int = 0, max_steps: int = 100,
             observation: str = "vector") -> tuple[AODEnv, AODParams]:
@@ -95,7 +89,7 @@ def avd_tam(*, bundle: str | Path | AVDBundle = DEFAULT_AVD_BUNDLE, split: str =
                     normalisation, observation, max_steps=max_steps, oda=oda)
 
 
-def avd_history(*, bundle: str | Path | AVDBundle = DEFAULT_AVD_BUNDLE, split: str = "train", train_scans=None,
+def avd_history(*, bundle: str | Path | AVDBundle = AVD_BUNDLE, split: str = "train", train_scans=None,
                 test_scans=HISTORY_TEST_SCANS, state_space: str = "rgb+box", normalisation: str = "balanced",
                 oda: float = 1.0, history_len: int = 3, max_steps: int = 5, success_score: float = 0.8,
                 replace_impossible: bool = True, end_on_revisit: bool = True,
@@ -114,7 +108,7 @@ def avd_history(*, bundle: str | Path | AVDBundle = DEFAULT_AVD_BUNDLE, split: s
                     normalisation, observation, max_steps=max_steps, oda=oda, success_score=success_score)
 
 
-def germs_env(*, beliefs: str | Path = DEFAULT_GERMS_BELIEFS, arm: str = "right", split: str = "train",
+def germs_env(*, beliefs: str | Path = GERMS_BELIEFS, arm: str = "right", split: str = "train",
               max_steps: int = 30, reward: str = "paper", range_rule: str = "clamp", fusion: str = "every_move",
               observation: str = "belief") -> tuple[GermsEnv, germs.EnvParams]:
     if not Path(beliefs).is_dir():

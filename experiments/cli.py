@@ -14,11 +14,13 @@ import sys
 import time
 from pathlib import Path
 
+from aodjax import defaults
+
 
 
 @dataclasses.dataclass(frozen=True)
 class DataPaths:
-    """The folders of the synthetic default's data, under one root (the configs name them as data/...)."""
+    """The folders of the synthetic default's data under one root: aodjax.defaults.DATA, or a smoke run's."""
     root: Path
 
     @property
@@ -42,7 +44,7 @@ class DataPaths:
         return self.root / "germs-beliefs" / "synthetic-germs"
 
 
-DATA_PATHS = DataPaths(Path(os.environ.get("AODJAX_DATA", "data")))
+DATA_PATHS = DataPaths(defaults.DATA)
 
 
 def cpu_seconds() -> float:
@@ -259,7 +261,7 @@ def train_all(args) -> None:
     record_train_all(stages, args)
 
 
-TRAIN_ALL_BUDGET_S = 1800.0   # issue 19: render, precompute and every experiment within 30 minutes on 2 cores
+TRAIN_ALL_BUDGET_S = 1800.0   # the budget: render, precompute and every experiment within 30 minutes on 2 cores
 
 
 def record_train_all(stages: Stages, args) -> None:

@@ -1,16 +1,40 @@
-"""One run of an experiment config: its [run] settings and what the command adds, built once by
-experiments.run.run_config and handed to the runner; `sweep` is the one way the runners train."""
+"""One run of an experiment config: its [experiment] and [departures] tables, its [run] settings and what
+the command adds, built once by experiments.run.run_config and handed to the runner beside the runner's
+own settings; `sweep` is the one way the runners train. Runner: how a paper's package lists its runners."""
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import jax
 
 from aodjax.config import RunSettings
 from aodjax.sweep import SweepResult, run_keys, run_sweep, seeds_of_slice
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """A config's [experiment] table and its [departures] labels (experiments.departures)."""
+    name: str
+    paper: str
+    runner: str
+    reproduces: str = ""
+    description: str = ""
+    departures: dict = dataclasses.field(default_factory=dict)
+    path: str = "config"        # the config file, for errors that name it
+
+    @classmethod
+    def of(cls, cfg: dict) -> "Experiment":
+        return cls(**cfg["experiment"], departures=dict(cfg.get("departures", {})), path=cfg.get("_path", "config"))
+
+
+class Runner(NamedTuple):
+    """One runner of a paper: `read` checks a loaded config's tables into its settings (a ConfigError names
+    the file and key), `run(settings, context)` runs the experiment and returns the results file."""
+    read: Callable[[dict], Any]
+    run: Callable[[Any, "RunContext"], Path]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,6 +46,7 @@ class RunContext:
     resume: bool = False                    # continue from the checkpoints in checkpoint_dir
     checkpoint_dir: Path | None = None      # None: no checkpoints
     start_checkpoints: Callable[[], None] | None = None   # a fresh run's claim of checkpoint_dir, at its first sweep
+    experiment: Experiment | None = None    # None: a sweep run outside a config (tests, benchmarks)
 
     @property
     def seeds(self) -> list[int]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 
 from aodjax.agents import dql, dqn, history
-from experiments.tam.settings import DataSettings as TamData
+from experiments.tam.settings import DataSettings as TamDataSettings
 
 PAPER_PROTOCOL = {
     "TAM": {   # Table 2, Algorithm 1, Sec. 3.1; docs/decisions.md D3
@@ -38,7 +38,7 @@ PAPER_PROTOCOL = {
 }
 
 SETTINGS_CLASSES = {
-    "TAM": {"data": TamData, "agent": dqn.Config, "hparams": dqn.HParams},
+    "TAM": {"data": TamDataSettings, "agent": dqn.Config, "hparams": dqn.HParams},
     "history": {"agent": history.Config, "hparams": history.HParams},
     "GERMS": {"dql": dql.Config, "hparams": dql.HParams},
 }

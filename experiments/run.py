@@ -16,38 +16,34 @@ import jax
 import numpy as np
 
 from aodjax import sweep
+from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
-from experiments.context import RunContext
-from experiments.germs import settings as germs_settings
-from experiments.germs.runners import EXPERIMENTS as GERMS_EXPERIMENTS
+from experiments.context import Experiment, RunContext
+from experiments.germs.runners import RUNNERS as GERMS_RUNNERS
 from experiments.history import settings as history_settings
-from experiments.history.runners import EXPERIMENTS as HISTORY_EXPERIMENTS
-from experiments.tam import settings as tam_settings
-from experiments.tam.ceilings import read_ceiling_settings, tam_ceilings
-from experiments.tam.runners import EXPERIMENTS as TAM_EXPERIMENTS
+from experiments.history.runners import RUNNERS as HISTORY_RUNNERS
+from experiments.tam.runners import RUNNERS as TAM_RUNNERS
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-# [experiment] paper -> {[experiment] runner -> function(cfg, run: RunContext) -> results file}, in train-all order
-RUNNERS = {"TAM": {**TAM_EXPERIMENTS, "ceilings": tam_ceilings}, "history": HISTORY_EXPERIMENTS,
-           "GERMS": GERMS_EXPERIMENTS}
-# [experiment] paper -> function(cfg) reading the tables of its runners (a ConfigError names the file and key)
-SETTINGS_READERS = {
-    "TAM": lambda cfg: (read_ceiling_settings if cfg["experiment"]["runner"] == "ceilings"
-                        else tam_settings.read_settings)(cfg),
-    "history": history_settings.read_settings, "GERMS": germs_settings.read_settings}
+# [experiment] paper -> {[experiment] runner -> context.Runner (settings reader, run function)}, in train-all order
+RUNNERS = {"TAM": TAM_RUNNERS, "history": HISTORY_RUNNERS, "GERMS": GERMS_RUNNERS}
 
 
 def check_config(cfg: dict):
     """A loaded config's runner and every table of it checked, cross-field rules included: what run_config
-    does before it reads or builds any data, writes any output or compiles anything. Returns the settings."""
-    experiments = RUNNERS[cfg["experiment"]["paper"]]
-    runner = cfg["experiment"]["runner"]
-    if runner not in experiments:
-        raise ConfigError(f"{cfg['_path']}: [experiment] runner = {runner!r} is not one of "
-                          f"{', '.join(sorted(experiments))}")
-    return SETTINGS_READERS[cfg["experiment"]["paper"]](cfg)
+    does before it reads or builds any data, writes any output or compiles anything. Returns the runner's
+    settings, the only reading of its tables."""
+    return _runner(cfg).read(cfg)
+
+
+def _runner(cfg: dict):
+    runners = RUNNERS[cfg["experiment"]["paper"]]
+    name = cfg["experiment"]["runner"]
+    if name not in runners:
+        raise ConfigError(f"{cfg['_path']}: [experiment] runner = {name!r} is not one of {', '.join(sorted(runners))}")
+    return runners[name]
 
 
 def experiment_configs(config_dir: str | Path = CONFIG_DIR) -> list[Path]:
@@ -66,7 +62,7 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     results/<name>.slice-<i>-of-<n>.json for `merge_slices`; checkpoints go to
     <checkpoint_root>/<name>[.slice-i-of-n]/<part> and resume=True continues from them, after checking that
     they are of the same run (identity.json: run_identity); evaluate_only (`aodjax eval`) requires them.
-    The results file carries the run's identity as its "fingerprint". reduce: a function rewriting the
+    The results file carries the config's [departures] and the run's identity as its "fingerprint". reduce: a function rewriting the
     loaded config first (experiments.smoke.reduce_config)."""
     cfg = load_config(path)
     if reduce is not None:
@@ -80,7 +76,7 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     if slice_ is not None and slice_[1] > settings.seeds:
         raise ConfigError(f"--slice {slice_[0]}/{slice_[1]}: {settings.seeds} seeds leave slice {slice_[0]} "
                           f"without seeds; use at most {settings.seeds} slices")
-    check_config(cfg)
+    runner_settings = check_config(cfg)
     identity = run_identity({**cfg, "run": dataclasses.asdict(settings)})
     suffix = f".slice-{slice_[0]}-of-{slice_[1]}" if slice_ else ""
     checkpoint_dir = None if checkpoint_root is None else Path(checkpoint_root) / f"{name}{suffix}"
@@ -91,15 +87,19 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
             check_writable(Path(checkpoint_root), "--checkpoints")
         if _check_checkpoints(checkpoint_dir, identity, resume, evaluate_only):
             start_checkpoints = functools.cache(functools.partial(_start_checkpoints, checkpoint_dir, identity))
-    run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume, checkpoint_dir, start_checkpoints)
+    experiment = Experiment.of(cfg)
+    run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume, checkpoint_dir, start_checkpoints,
+                     experiment)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     token = sweep.evaluate_only.set(evaluate_only)
     try:
-        written = Path(RUNNERS[cfg["experiment"]["paper"]][cfg["experiment"]["runner"]](cfg, run))
+        written = Path(_runner(cfg).run(runner_settings, run))
     finally:
         sweep.evaluate_only.reset(token)
-    write_json_atomic(written, {**json.loads(written.read_text()), "fingerprint": identity})
+    # What every results file carries beside the runner's: the config's departure labels and the run's identity.
+    write_json_atomic(written, {**json.loads(written.read_text()), "departures": experiment.departures,
+                                "fingerprint": identity})
     print(f"{name}: {time.perf_counter() - start:.1f} s -> {written}")
     return written
 
@@ -118,7 +118,7 @@ def check_writable(folder: Path, flag: str) -> None:
 
 IDENTITY_FILE = "identity.json"
 # Settings that change only how the trained networks are tested: `aodjax eval` may change them.
-TEST_ONLY_KEYS = {"budgets", "test_policy", "test_network", "eval_steps", "max_eval_tasks"}
+TEST_ONLY_KEYS = {*dqn.TEST_SETTINGS, *dql.TEST_SETTINGS, *history.TEST_SETTINGS, *history_settings.TEST_DATA_SETTINGS}
 CODE_DIRS = ("aodjax", "experiments")
 
 

@@ -25,7 +25,6 @@ from functools import partial
 
 import cv2
 import jax
-import jax.numpy as jnp
 import numpy as np
 import optax
 

@@ -298,7 +298,7 @@ def test_bad_config_before_any_data(tmp_path, capsys, case):
 def test_allow_overlap_admits_shared_scans(tmp_path):
     config = _write(tmp_path / "exp.toml", _with_data(train_scans=["Home_001_1"], test_scans=["Home_001_1"],
                                                       allow_overlap=True).format(bundle=tmp_path))
-    data = check_config(load_config(config))[0]
+    data = check_config(load_config(config)).data
     assert data.allow_overlap and data.train_scans == data.test_scans == ("Home_001_1",)
 
 

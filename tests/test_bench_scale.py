@@ -68,7 +68,7 @@ def test_a_size_is_predicted_from_the_two_before_it_and_skipped_in_the_report():
 
 
 def test_scans_graph_is_disconnected_scans_of_the_given_size():
-    from experiments.bench.env import scans_graph
+    from aodjax.synthetic_graphs import scans_graph
     from aodjax.gmes import component_bit_index
     graph = scans_graph(3 * 20 * 12, positions_per_scan=20)
     assert graph.num_views == 3 * 20 * 12 and len(graph.scan_names) == 3

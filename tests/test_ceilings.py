@@ -15,7 +15,7 @@ from aodjax.agents import dqn, dqn_data, tabular
 from aodjax.bundle import META_FILE, load_avd_bundle
 from aodjax.graph import BundleError
 from aodjax.sweep import run_sweep
-from experiments.bench.env import random_graph
+from aodjax.synthetic_graphs import random_graph
 from precompute.avd_io import read_avd
 from precompute.avd_write import write_avd_scan, write_instance_map
 from precompute.target_position import (CAMERAS_FILE, PUBLISHED_INTRINSICS, CameraError, read_intrinsics,

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from aodjax.results import read_experiment
-from experiments.tam.ceilings import TABLE3_BY_POLICY, TABLE3_LONGER, ceilings_section
+from experiments.tam.report import TABLE3_BY_POLICY, TABLE3_LONGER, ceilings_section
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 NAMES = ["tam_ceilings", "tam_table3", *TABLE3_BY_POLICY.values(), *TABLE3_LONGER]

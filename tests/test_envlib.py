@@ -18,7 +18,7 @@ from aodjax.envs import aod, germs
 from aodjax.envs.gymnax_envs import LegacyStepAPI
 from aodjax.germs_io import write_germs_pickle
 from aodjax.graph import BundleError
-from experiments.bench.env import random_graph
+from aodjax.synthetic_graphs import random_graph
 
 SCANS = dict(train_scans=("Home_001_1",), test_scans=("Home_001_2",))
 

@@ -6,8 +6,9 @@ import pytest
 
 from aodjax.agents import dql
 from aodjax.config import ConfigError, load_config
-from experiments.context import RunContext
+from experiments.context import Experiment, RunContext
 from experiments.germs.runners import accuracy_curves
+from experiments.germs.settings import read_settings
 
 HEADER = '[experiment]\nname = "germs_bad"\npaper = "GERMS"\nrunner = "fig7"\n[run]\nseeds = 2\n'
 
@@ -31,7 +32,8 @@ def test_impossible_values_name_file_table_and_key(tmp_path, table, line, messag
     path.write_text(HEADER + f"[{table}]\n{line}\n[data]\nbeliefs = '{tmp_path / 'absent'}'\nsynthetic = false\n")
     with pytest.raises(ConfigError, match=re.escape(f"{path}: {message}")) as err:
         cfg = load_config(path)
-        accuracy_curves(cfg, RunContext(cfg["run"], tmp_path, "germs_bad"))   # raised before any data is read
+        accuracy_curves(read_settings(cfg), RunContext(cfg["run"], tmp_path, "germs_bad",
+                                                       experiment=Experiment.of(cfg)))   # raised before any data is read
     assert "\n" not in str(err.value)
 
 

@@ -11,7 +11,8 @@ from aodjax.config import ConfigError, RunSettings, load_config
 from aodjax.results import row
 from experiments.context import RunContext
 from experiments.tam.report import paired_difference_lines
-from experiments.tam.runners import cached_sweep, paired_difference_rows
+from experiments.tam.cache import cached_sweep
+from experiments.tam.runners import paired_difference_rows
 from experiments.tam.settings import DataSettings, read_settings
 from test_dqn import probe
 

@@ -21,9 +21,9 @@ def cfg(runner="table3", sweep=None, hparams=None):
     ("table5_oda", {"oda": [0.7], "oda_readings": ["train"]}, None, r"oda reading 'train'"),
     ("table5_oda", {"oda": [0.7], "floors": ["Random"]}, None, r"unknown key 'floors'"),
     ("table6_state", {"state_spaces": []}, None, r"\[sweep\] state_spaces is missing or empty"),
-    ("table3", None, {"epsilon": 1.5}, r"\[hparams\] epsilon = 1.5 is out of range \(\[0, 1\]\)"),
-    ("table3", None, {"lr": 0.0}, r"\[hparams\] lr = 0.0 is out of range \(> 0\)"),
-    ("table3", None, {"test_oda": -0.1}, r"test_oda = -0.1 is out of range"),
+    ("table3", None, {"epsilon": 1.5}, r"\[hparams\] epsilon = 1.5 must lie in \[0, 1\]"),
+    ("table3", None, {"lr": 0.0}, r"\[hparams\] lr = 0 must lie in \(0, inf\)"),
+    ("table3", None, {"test_oda": -0.1}, r"test_oda = -0.1 must lie in \[0, 1\]"),
 ])
 def test_impossible_sweeps_and_hparams_are_one_line_errors(runner, sweep, hparams, message):
     with pytest.raises(ConfigError, match=message) as err:

@@ -7,13 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, ROTATE_CW
+from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CW
 from aodjax.gmes import (CAP, END_NOT_VISIBLE, NOT_LABELLED, OK, REVISIT, START_IS_END, box_gmes,
                          component_bit_index, difficulty5_end_count, exclusion_counts, gmes, graph_gmes,
                          shown_target, task_pairs)
 from aodjax.graph import ViewGraph
 from aodjax.views import best_moves, graph_best_moves, graph_view_scores, visible_pair_scores
-from experiments.bench.env import random_graph
+from aodjax.synthetic_graphs import random_graph
 
 IMAGE = (100, 80)
 

@@ -29,8 +29,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from aodjax.config import NON_NEGATIVE, POSITIVE, UNIT, UNIT_OPEN_ABOVE, Interval, check_ranges
 from aodjax.envs import germs
 from aodjax.trainer import Trainer
+
+
+TEST_SETTINGS = ("eval_steps",)   # the Config fields only Trainer.evaluate reads
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +45,7 @@ class Config:
     game_length: int = 5               # moves per game play (Sec. 3.2)
     iterations: int = 3500             # minibatches (Sec. 3.2: 5 epochs = 3500 iterations)
     num_chunks: int = 7                # Trainer.chunk runs iterations / num_chunks minibatches
-    eval_steps: int = 30               # test moves after the first frame (Fig. 7)
+    eval_steps: int = 30               # test moves after the first frame (Fig. 7): TEST_SETTINGS
     range_rule: Literal["clamp", "wrap"] = "clamp"
     reward: Literal["paper", "margin"] = "paper"
     # Sec. 3.2 updates with "the sum of their gradients" over the minibatch's games; with lr 0.01 that is a
@@ -93,22 +97,15 @@ def public_code_hparams(**overrides) -> HParams:
 # The range of each HParams value outside which training is undefined or diverges: (low, low included,
 # high, high included). gamma 1 sums rewards without end over games that never terminate; lr_decay_every 0
 # divides by zero in learning_rate; temperature 0 divides Q by zero.
-HPARAM_RANGES = {"lr": (0.0, False, float("inf"), False), "lr_decay": (0.0, False, 1.0, True),
-                 "lr_decay_every": (0.0, False, float("inf"), False), "lr_floor": (0.0, True, float("inf"), False),
-                 "gamma": (0.0, True, 1.0, False), "temperature": (0.0, False, float("inf"), False),
-                 "momentum": (0.0, True, 1.0, False), "weight_decay": (0.0, True, float("inf"), False),
-                 "anneal_moves": (0.0, False, float("inf"), False), "epsilon_min": (0.0, True, 1.0, True)}
+HPARAM_RANGES = {"lr": POSITIVE, "lr_decay": Interval(0.0, False, 1.0, True), "lr_decay_every": POSITIVE,
+                 "lr_floor": NON_NEGATIVE, "gamma": UNIT_OPEN_ABOVE, "temperature": POSITIVE,
+                 "momentum": UNIT_OPEN_ABOVE, "weight_decay": NON_NEGATIVE, "anneal_moves": POSITIVE,
+                 "epsilon_min": UNIT}
 
 
 def check_hparams(hparams: HParams) -> HParams:
-    """ValueError naming the first value outside HPARAM_RANGES. A function, not __post_init__: jit and vmap
-    rebuild HParams from tracers, which cannot be compared."""
-    for name, (low, low_ok, high, high_ok) in HPARAM_RANGES.items():
-        value = float(getattr(hparams, name))
-        if not (low < value or (low_ok and value == low)) or not (value < high or (high_ok and value == high)):
-            interval = f"{'[' if low_ok else '('}{low:g}, {high:g}{']' if high_ok else ')'}"
-            raise ValueError(f"{name} = {value:g} must lie in {interval}")
-    return hparams
+    """ValueError naming the first value outside HPARAM_RANGES."""
+    return check_ranges(hparams, HPARAM_RANGES)
 
 
 class QNetwork(nn.Module):

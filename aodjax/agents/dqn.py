@@ -65,12 +65,13 @@ import numpy as np
 import optax
 from flax import struct
 
+from aodjax.config import POSITIVE, UNIT, check_ranges
 from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import no_undo_moves
-from aodjax.agents.dqn_data import TamData, network_box
+from aodjax.agents.dqn_data import TamData, network_box, test_metrics
 from aodjax.agents.dqn_network import embed_views, init_network, q_head, q_values
 from aodjax.envs import aod
-from aodjax.evaluation import evaluation_metrics, steps_to_end
+from aodjax.evaluation import test_key
 from aodjax.jax_helpers import batch_min, where_any
 from aodjax.replay import Replay, Transition, replay_add, replay_init, replay_sample
 from aodjax.trainer import Trainer
@@ -90,6 +91,7 @@ METHODS = {
 }
 TEST_POLICIES = ("argmax", "argmax_no_undo")
 TEST_NETWORKS = ("online", "target")
+TEST_SETTINGS = ("budgets", "test_policy", "test_network")   # the Config fields only Trainer.evaluate reads
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,20 +145,13 @@ class HParams:
     # 1.0 = Eq. 8 as printed
 
 
-SHARED_HPARAMS = {"lr": (0.0, None), "gamma": (0.0, 1.0), "epsilon": (0.0, 1.0), "oda": (0.0, 1.0),
-                  "test_oda": (0.0, 1.0)}   # the scalars a config sets (the method sets the rest): lr > 0, others in [0, 1]
+# The scalars a config sets, with their ranges (the method sets the rest).
+SHARED_HPARAMS = {"lr": POSITIVE, "gamma": UNIT, "epsilon": UNIT, "oda": UNIT, "test_oda": UNIT}
 
 
 def check_hparams(hparams: HParams) -> HParams:
-    """ValueError naming the first shared scalar that is not a number in its range (SHARED_HPARAMS). A
-    function, not __post_init__: jit and vmap rebuild HParams from tracers, which cannot be compared."""
-    for key, (low, high) in SHARED_HPARAMS.items():
-        value = getattr(hparams, key)
-        if not isinstance(value, (int, float, np.floating)) or isinstance(value, bool):
-            raise ValueError(f"{key} = {value!r} is not a number")
-        if not (value > low if high is None else low <= value <= high):
-            raise ValueError(f"{key} = {value!r} is out of range ({'> 0' if high is None else f'[{low:g}, {high:g}]'})")
-    return hparams
+    """ValueError naming the first shared scalar that is not a number in its range (SHARED_HPARAMS)."""
+    return check_ranges(hparams, SHARED_HPARAMS)
 
 
 def hparams_for(method: str, **overrides) -> HParams:
@@ -351,11 +346,9 @@ def make_train(config: Config = Config()) -> Trainer:
             return carry, test_move(q_head(params, embedded[obs.view], network_box(data, obs.box), hparams.dueling),
                                     obs, config.test_policy), ()
 
-        key = jax.random.fold_in(state.key, 0x7e57)
         test_env = data.env.replace(oda=jnp.asarray(hparams.test_oda, jnp.float32))
-        steps = steps_to_end(greedy, key, test_env, config.env, data.test_view, data.test_target,
-                             max(config.budgets))
-        return evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups, config.budgets)
+        return test_metrics(greedy, test_key(state.key), data, config.env, config.budgets, config.num_test_groups,
+                            test_env)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
 

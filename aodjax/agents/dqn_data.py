@@ -9,6 +9,7 @@ import numpy as np
 from flax import struct
 
 from aodjax.envs import aod
+from aodjax.evaluation import evaluation_metrics, no_memory, steps_to_end
 from aodjax.gmes import difficulty5_end_count, exclusion_counts, graph_gmes
 from aodjax.graph import ViewGraph
 from aodjax.oracle import optimal_steps
@@ -33,6 +34,15 @@ class TamData:
     test_target: jax.Array     # int32 [M]
     test_group: jax.Array      # int32 [M]: test scan of each task (0..num_test_groups-1)
     test_optimal: jax.Array    # int32 [M]: shortest number of moves to the end state (oracle)
+
+
+def test_metrics(act, key: jax.Array, data: TamData, config: aod.EnvConfig, budgets: tuple[int, ...],
+                 num_groups: int, env: aod.EnvParams | None = None, begin=no_memory) -> dict:
+    """`act` from every test task of data (on env, default data.env), scored: SR, AS, SPL per test group
+    and budget, optimal AS per group (aodjax.evaluation.steps_to_end, evaluation_metrics)."""
+    steps = steps_to_end(act, key, data.env if env is None else env, config, data.test_view, data.test_target,
+                         max(budgets), begin)
+    return evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
 
 
 # How the two input groups, the frozen feature [D] and the box [4], are scaled before concat (Fig. 2):

@@ -74,6 +74,7 @@ from aodjax.jax_helpers import conv_matrix, one_matrix
 from aodjax.trainer import Trainer
 
 METHODS = ("RM", "Ours1", "Ours2", "Ours3")
+TEST_SETTINGS = ("test_policy",)   # the Config fields only Trainer.evaluate reads
 # How each method fills the history before the episode has H past steps (Sec. IV-C); RM has no history.
 FILLING = {"RM": None, "Ours1": "zeros", "Ours2": "forward", "Ours3": "closest"}
 

@@ -111,10 +111,7 @@ def make_train(config: Config = Config()) -> Trainer:
         def policy(target, key, obs, t):
             return target, dqn.test_move(state.q[obs.view, target], obs, config.test_policy), ()
 
-        steps = evaluation.steps_to_end(policy, jax.random.fold_in(state.key, 0x7e57), data.env, config.env,
-                                        data.test_view, data.test_target, max(config.budgets),
-                                        begin=evaluation.task_target)
-        return evaluation.evaluation_metrics(steps, data.test_optimal, data.test_group, config.num_test_groups,
-                                             config.budgets)
+        return dqn_data.test_metrics(policy, evaluation.test_key(state.key), data, config.env, config.budgets,
+                                     config.num_test_groups, begin=evaluation.task_target)
 
     return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)

@@ -1,4 +1,4 @@
-"""Benchmark: backbone feature extraction in images per second (issue 4).
+"""Benchmark: backbone feature extraction in images per second.
 
 ResNet-18 and ResNet-50 embeddings at their configured input sizes (precompute.pipeline's defaults:
 112 for the synthetic default ResNet-18, 224 for ResNet-50) on a seeded batch, on one XLA CPU device and sharded over two (each in its own subprocess with

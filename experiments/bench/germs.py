@@ -1,4 +1,4 @@
-"""Benchmark: 20-seed DQL training on one GERMS arm (issue 7; budget < 2 minutes per arm on 2 cores).
+"""Benchmark: 20-seed DQL training on one GERMS arm (budget < 2 minutes per arm on 2 cores).
 
 Ours: the experiment's path, aodjax.sweep.run_sweep over 20 seeds (one jit(vmap(...)) of
 `Trainer.chunk`, the seed axis sharded over JAX_NUM_CPU_DEVICES=2 XLA devices). Its first chunk
@@ -11,8 +11,8 @@ sharded), compiled once (timed apart), its 20-seed time = 20 x the median time o
 experiments/configs/germs_fig7.toml on the right arm's beliefs (data/germs-beliefs/synthetic-germs
 when present, else seeded random beliefs of the same shape: the time depends on shapes, not values).
 Recorded as `germs_train` in results/bench.json: ours and reference as rates (seed-trainings per second,
-compilation excluded on both sides), ratio = ours / reference as results.md defines it. The issue sets no
-target for that ratio (target = null); its target is a budget, 20 seeds per arm in under 2 minutes, which
+compilation excluded on both sides), ratio = ours / reference as results.md defines it. That ratio has no
+target (target = null); its target is a budget, 20 seeds per arm in under 2 minutes, which
 `within_budget` checks on the sweep's whole wall time (`sweep_total_seconds`: all of run_sweep, compilation,
 every chunk and the evaluation included), the span that `train_seconds_per_arm` of results/germs_*.json
 times. Both depend on the machine's load: CPU seconds over wall seconds below the device count mean the
@@ -32,10 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from aodjax.defaults import GERMS_BELIEFS
 from experiments.bench.parallel import ReferencePool, cores, serve
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "germs_fig7.toml"
-BELIEFS = Path("data/germs-beliefs/synthetic-germs")
+BELIEFS = GERMS_BELIEFS
 SEEDS = 20
 DEVICES = 2
 BUDGET_SECONDS = 120.0

@@ -26,11 +26,11 @@ MAX_STEPS = 100
 
 def benchmark_bundle():
     from aodjax.bundle import AVDBundle, load_avd_bundle
-    from aodjax.registry import DEFAULT_AVD_BUNDLE, TAM_TEST_SCANS, TAM_TRAIN_SCANS
-    from experiments.bench.env import random_graph
+    from aodjax.defaults import AVD_BUNDLE, TAM_TEST_SCANS, TAM_TRAIN_SCANS
+    from aodjax.synthetic_graphs import random_graph
 
-    if (DEFAULT_AVD_BUNDLE / "meta.json").is_file():
-        return load_avd_bundle(DEFAULT_AVD_BUNDLE), {}
+    if (AVD_BUNDLE / "meta.json").is_file():
+        return load_avd_bundle(AVD_BUNDLE), {}
     graph = random_graph()
     n = graph.num_views
     graph = dataclasses.replace(graph, scan_of_view=(np.arange(n) >= n // 2).astype(np.int32),

@@ -8,7 +8,7 @@ entry's reference. Ratios per wall second and per CPU second (process CPU time, 
 pooled maps when it exists, else on a random graph of the same feature shape. Also Table I's updates
 (3 splits x 4 learned methods x 5 seeds) timed at the measured Ours3 8-seed rate: not Table I's training
 time, since each method trains at its own rate (RM has no LSTM, Ours2 encodes its fictional views again
-in the gradient pass) and compilation and test episodes come on top; the issue's budget (20 minutes on
+in the gradient pass) and compilation and test episodes come on top; the budget (20 minutes on
 2 cores) is beside it.
 """
 
@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aodjax.defaults import AVD_BUNDLE
 from aodjax.agents import history, history_data
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
@@ -30,7 +31,7 @@ from aodjax.sweep import place_runs
 from experiments.bench.parallel import ReferencePool, cores, serve
 from experiments.bench.timing import median_times
 
-BUNDLE = Path("data/bundles/synthetic-avd")
+BUNDLE = AVD_BUNDLE
 TABLE1_CONFIG = Path("experiments/configs/history_table1.toml")     # the agent, map size and updates of Table I
 
 

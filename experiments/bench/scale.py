@@ -1,6 +1,6 @@
-"""Benchmark `scale`: how the cost of env_step, GMES and the TAM agent step grows with the graph (issue 19).
+"""Benchmark `scale`: how the cost of env_step, GMES and the TAM agent step grows with the graph.
 
-Graphs of about 5k, 20k (real AVD's size), 100k and 1M views (experiments.bench.env.scans_graph: disconnected
+Graphs of about 5k, 20k (real AVD's size), 100k and 1M views (aodjax.synthetic_graphs.scans_graph: disconnected
 scans of POSITIONS_PER_SCAN grid positions x 12 headings, 34 instances, generated directly as arrays, no
 rendering): more data is more homes, each of a real scan's size. A GMES walk's visited set spans its start's
 connected component, so one component of all the views would make each walk cost O(views). Each size in its own
@@ -63,7 +63,8 @@ def measure_size(views: int) -> dict:
 
     from aodjax.agents import dqn, dqn_data
     from aodjax.gmes import box_gmes
-    from experiments.bench.env import env_rollout, scans_graph
+    from aodjax.synthetic_graphs import scans_graph
+    from experiments.bench.env import env_rollout
 
     start = time.perf_counter()
     graph = scans_graph(views, POSITIONS_PER_SCAN, HEADINGS)

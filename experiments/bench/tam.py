@@ -1,4 +1,4 @@
-"""Benchmark: TAM / DQN training throughput and the achieved FLOP/s of its update (issues 5, 19).
+"""Benchmark: TAM / DQN training throughput and the achieved FLOP/s of its update.
 
 (a) Training throughput in agent steps per second (one agent step = one environment step + one
     minibatch-64 update, Trainer.chunk), for 1, 8, 32 and 128 seeds trained together under
@@ -18,11 +18,11 @@
 (b) The achieved FLOP/s of the update alone (jit(vmap(learn)) over many seeds, FLOPs counted
     analytically as dqn.learn computes them, update_flops; XLA's cost analysis is recorded beside it but
     adds both sides of the lax.conds, so it is no check) against a dense float32 matmul on the same machine.
-    A diagnostic, no target (issue 19 retired the 50% one). Beside it, timed in alternate rounds, the update's two
+    A diagnostic, no target. Beside it, timed in alternate rounds, the update's two
     matmuls alone (dots_alone: the forward's [64, D] x [D, 64] and the gradient's [64, 64] x [64, D] per
     seed, the same seeds and devices, nothing else): the FLOP/s ceiling of any update of this network
     with XLA's CPU matmuls at these shapes.
-Data: the bundle's graph (data/bundles/synthetic-avd) if present, else experiments.bench.env.random_graph;
+Data: the bundle's graph (data/bundles/synthetic-avd) if present, else aodjax.synthetic_graphs.random_graph;
 the features are the bundle's when they are 512-d, else seeded random 512-d features (the throughput
 depends on their width, not their values).
 """

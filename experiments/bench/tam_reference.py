@@ -4,13 +4,13 @@ update, the same work as ours."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from aodjax.defaults import AVD_BUNDLE
 
-BUNDLE = Path("data/bundles/synthetic-avd")
+BUNDLE = AVD_BUNDLE
 FEATURE_DIM = 512
 BATCH = 64
 HIDDEN = 64
@@ -18,7 +18,7 @@ HIDDEN = 64
 
 def bench_inputs():
     """(graph, features [N, 512] float32): see the module docstring."""
-    from experiments.bench.env import random_graph
+    from aodjax.synthetic_graphs import random_graph
     if (BUNDLE / "meta.json").is_file():
         from aodjax.bundle import load_avd_bundle
         bundle = load_avd_bundle(BUNDLE)
@@ -34,7 +34,7 @@ def bench_inputs():
 
 def reference_tables():
     import jax
-    from aodjax.agents import dqn, dqn_data
+    from aodjax.agents import dqn_data
     graph, features, _ = bench_inputs()
     data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
                             normalisation="none")

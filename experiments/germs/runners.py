@@ -15,10 +15,10 @@ from aodjax.agents import dql, germs_baselines
 from aodjax.config import ConfigError
 from aodjax.envs import germs
 from aodjax.results import row, write_experiment
-from experiments.context import RunContext
+from experiments.context import RunContext, Runner
 from experiments.germs.report import plot_fig7
 from experiments.germs.settings import (METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, TRAINING_METRICS, DataSettings,
-                                        read_settings)
+                                        GermsSettings, read_settings)
 
 
 def load_data(settings: DataSettings, arm: str, where: str):
@@ -54,9 +54,9 @@ def steps_to_reach(curve: np.ndarray, threshold: float) -> float:
 _CURVES: dict[str, dict] = {}
 
 
-def accuracy_curves(cfg: dict, run: RunContext) -> dict:
+def accuracy_curves(s: GermsSettings, run: RunContext) -> dict:
     """Per arm and method, test accuracy [seeds, steps + 1]; cached so that Fig. 7 and Table 2 share one run."""
-    data_settings, config, hparams, _ = read_settings(cfg)
+    data_settings, config, hparams = s.data, s.dql, s.hparams
     seeds = run.seeds
     cache_key = json.dumps([dataclasses.asdict(data_settings), dataclasses.asdict(config),
                             dataclasses.asdict(hparams), seeds, run.settings.base_seed], sort_keys=True)
@@ -64,7 +64,7 @@ def accuracy_curves(cfg: dict, run: RunContext) -> dict:
         return _CURVES[cache_key]
     curves, distinct, all_frames, datasets, timings, cpu_timings, training = {}, {}, {}, {}, {}, {}, {}
     # every arm's files read before any training: a bad one is found before the first arm has trained
-    loaded = {arm: load_data(data_settings, arm, f"{cfg['_path']}: [data]") for arm in data_settings.arms}
+    loaded = {arm: load_data(data_settings, arm, f"{run.experiment.path}: [data]") for arm in data_settings.arms}
     for arm, (train_set, test_set, datasets[arm]) in loaded.items():
         data = dql.GermsData(train=germs.make_env_params(train_set), test=germs.make_env_params(test_set))
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -106,7 +106,7 @@ def training_rows(curves: dict) -> list[dict]:
             for c in range(values.shape[1])]
 
 
-def _payload(cfg: dict, curves: dict, reproduces: str, rows: list, published: list) -> dict:
+def _payload(curves: dict, reproduces: str, rows: list, published: list) -> dict:
     arms = curves["data"].arms
     dataset = {"name": curves["datasets"][arms[0]]["name"], "synthetic": curves["datasets"][arms[0]]["synthetic"],
                "beliefs": curves["data"].beliefs, "arms": list(arms),
@@ -119,13 +119,13 @@ def _payload(cfg: dict, curves: dict, reproduces: str, rows: list, published: li
                        "range_rule": curves["config"].range_rule, "reward": curves["config"].reward},
             "train_seconds_per_arm": curves["train_seconds"], "train_cpu_seconds_per_arm": curves["train_cpu_seconds"],
             "devices": curves["devices"], "all_frames_accuracy": curves["all_frames_accuracy"],
-            "eval_steps": curves["config"].eval_steps, "departures": dict(cfg.get("departures", {})),
+            "eval_steps": curves["config"].eval_steps,
             "rows": rows + training_rows(curves), "published": published}
 
 
-def fig7(cfg: dict, run: RunContext) -> Path:
+def fig7(s: GermsSettings, run: RunContext) -> Path:
     """Fig. 7: accuracy against the number of steps (0..30), per arm, DQL vs Random vs Sequential, + PNG."""
-    curves = accuracy_curves(cfg, run)
+    curves = accuracy_curves(s, run)
     rows = []
     for arm, by_method in curves["curves"].items():
         for method in METHODS:
@@ -134,15 +134,15 @@ def fig7(cfg: dict, run: RunContext) -> Path:
                 rows.append(row(method, "distinct_frames", curves["distinct_frames"][arm][method][:, step],
                                 arm=arm, step=step))
     name = run.results_name
-    reproduces = cfg["experiment"].get("reproduces", "Fig. 7")
+    reproduces = run.experiment.reproduces or "Fig. 7"
     plot_fig7(curves, run.out_dir / f"{name}.png", reproduces)
-    return write_experiment(name, _payload(cfg, curves, reproduces, rows, []), run.out_dir)
+    return write_experiment(name, _payload(curves, reproduces, rows, []), run.out_dir)
 
 
-def table2(cfg: dict, run: RunContext) -> Path:
+def table2(s: GermsSettings, run: RunContext) -> Path:
     """Table 2: steps to reach fixed accuracies, and fixed fractions of each arm's best mean accuracy."""
-    curves = accuracy_curves(cfg, run)
-    settings = read_settings(cfg)[3]
+    curves = accuracy_curves(s, run)
+    settings = s.table2
     rows = []
     for arm, by_method in curves["curves"].items():
         best = max(float(by_method[m].mean(0).max()) for m in METHODS)
@@ -159,7 +159,7 @@ def table2(cfg: dict, run: RunContext) -> Path:
                   "level": level, "value": value, "dataset": "GERMS (real)"}
                  for (arm, method), values in PAPER_TABLE2.items() for level, value in zip(PAPER_THRESHOLDS, values)]
     name = run.results_name
-    return write_experiment(name, _payload(cfg, curves, "Table 2", rows, published), run.out_dir)
+    return write_experiment(name, _payload(curves, "Table 2", rows, published), run.out_dir)
 
 
-EXPERIMENTS = {"fig7": fig7, "table2": table2}
+RUNNERS = {"fig7": Runner(read_settings, fig7), "table2": Runner(read_settings, table2)}

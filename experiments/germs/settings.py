@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 from aodjax.agents import dql
+from aodjax.defaults import GERMS_BELIEFS, SYNTHETIC_GERMS
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
 
 METHODS = ("DQL", "Random", "Sequential", "Random-new")
@@ -30,11 +31,11 @@ PAPER_THRESHOLDS = (0.48, 0.53, 0.55, 0.58, 0.62)
 
 @dataclasses.dataclass(frozen=True)
 class DataSettings:
-    beliefs: str = "data/germs-beliefs/synthetic-germs"   # folder of {split}-{arm}.pickle
+    beliefs: str = str(GERMS_BELIEFS)   # folder of {split}-{arm}.pickle
     # true: render + precompute the synthetic beliefs into `beliefs` unless built there already; a folder
     # holding belief files no synthetic build wrote (the real GERMS ones) is an error, never overwritten
     synthetic: bool = True
-    frames: str = "data/synthetic-germs"                   # where the synthetic frames go
+    frames: str = str(SYNTHETIC_GERMS)  # where the synthetic frames go
     arms: tuple[str, ...] = ("left", "right")
 
 
@@ -44,7 +45,16 @@ class Table2Settings:
     fractions: tuple[float, ...] = (0.8, 0.9, 0.95, 0.99)  # of each arm's best mean accuracy
 
 
-def read_settings(cfg: dict) -> tuple[DataSettings, dql.Config, dql.HParams, Table2Settings]:
+@dataclasses.dataclass(frozen=True)
+class GermsSettings:
+    """A GERMS config's tables, read once (read_settings) and handed to its runner."""
+    data: DataSettings
+    dql: dql.Config
+    hparams: dql.HParams
+    table2: Table2Settings
+
+
+def read_settings(cfg: dict) -> GermsSettings:
     """The config's tables, checked (an unknown table, key or impossible value names the file and key)."""
     path = cfg.get("_path", "config")
     check_keys(cfg, {"experiment", "run", "data", "dql", "hparams", "table2", "departures", "_path"}, path)
@@ -55,4 +65,5 @@ def read_settings(cfg: dict) -> tuple[DataSettings, dql.Config, dql.HParams, Tab
         dql.check_hparams(hparams)
     except ValueError as e:
         raise ConfigError(f"{path}: [hparams]: {e}") from None
-    return data, config, hparams, dataclass_from_table(Table2Settings, cfg.get("table2"), f"{path}: [table2]")
+    return GermsSettings(data, config, hparams, dataclass_from_table(Table2Settings, cfg.get("table2"),
+                                                                     f"{path}: [table2]"))

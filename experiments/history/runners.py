@@ -4,8 +4,6 @@ and Fig. 3."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import time
 from pathlib import Path
 
@@ -22,7 +20,8 @@ from aodjax.bundle import load_avd_bundle
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
 from aodjax.sweep import stack_settings
-from experiments.context import RunContext
+from experiments.cache_key import cache_key
+from experiments.context import RunContext, Runner
 from experiments.history import settings as history_settings
 from experiments.history.report import plot_fig3
 from experiments.history.settings import (METHODS, PUBLISHED_TABLE1, PUBLISHED_TABLE2, SPLITS, SUCCESS_SCORE,
@@ -100,16 +99,13 @@ def load_bundle(data: DataSettings):
 
 # ---------------------------------------------------------------------------------- runs
 def _cache_key(s: Settings, run: RunContext, method: str, bundle) -> str:
-    """A hash of what decides a (method)'s cached results: settings, bundle files (meta.json's sha256 of
-    the scores, the graph and the spatial map used) and the source of RESULT_SOURCES."""
+    """The key of a (method)'s cached results: settings, bundle files (meta.json's sha256 of the scores, the
+    graph and the spatial map used) and the source of RESULT_SOURCES (experiments.cache_key)."""
     files = bundle.meta.get("files", {})
     bundle_hashes = [files.get(name, {}).get("sha256")
                      for name in ("scores.npy", "graph.npz", bundle.meta.get("spatial"))]
-    source = hashlib.sha256(b"".join(path.read_bytes() for path in RESULT_SOURCES)).hexdigest()
-    text = json.dumps([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), run.seeds,
-                       run.settings.base_seed,
-                       s.table.splits, method, bundle_hashes, source, jax.device_count()], sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return cache_key([dataclasses.asdict(s.data), s.agent, dataclasses.asdict(s.hparams), run.seeds,
+                      run.settings.base_seed, s.table.splits, method, bundle_hashes], RESULT_SOURCES)
 
 
 def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], method: str) -> dict:
@@ -147,10 +143,9 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
     return out
 
 
-def all_runs(cfg: dict, run: RunContext) -> tuple[Settings, dict, dict, object, dict]:
+def all_runs(s: Settings, run: RunContext) -> tuple[dict, dict, object, dict]:
     """{(split, method): {scenes: scores [seeds, M, 17]}}, the SplitData of each split, the bundle, and
     {method: {"wall_s", "cpu_s"}} of the runs done now (a cached run keeps the timing it was made with)."""
-    s = read_settings(cfg)
     bundle, maps = load_bundle(s.data)
     cache = run.out_dir / "cache"
     cache.mkdir(parents=True, exist_ok=True)
@@ -172,7 +167,7 @@ def all_runs(cfg: dict, run: RunContext) -> tuple[Settings, dict, dict, object, 
             for name in TRAINING_CURVES:
                 if name in out:
                     runs[split, method][name] = out[name][list(s.table.splits).index(split)]
-    return s, runs, splits, bundle, timing
+    return runs, splits, bundle, timing
 
 
 # ---------------------------------------------------------------------------------- metrics
@@ -196,12 +191,12 @@ def _payload(s: Settings, run: RunContext, bundle, reproduces: str, rows: list, 
             "seeds": len(run.seeds), "devices": jax.device_count(),   # the per_seed values depend on it (README)
             "settings": {"data": dataclasses.asdict(s.data), "agent": s.agent,
                          "hparams": dataclasses.asdict(s.hparams)},
-            "departures": s.departures, "rows": rows, "published": published}
+            "rows": rows, "published": published}
 
 
-def table1(cfg: dict, run: RunContext) -> Path:
+def table1(s: Settings, run: RunContext) -> Path:
     """Table I: SR at T = 16 per test scan and on average, three splits, six methods."""
-    s, runs, splits, bundle, timing = all_runs(cfg, run)
+    runs, splits, bundle, timing = all_runs(s, run)
     rows = []
     for method in s.table.methods:
         averages = []
@@ -223,13 +218,13 @@ def table1(cfg: dict, run: RunContext) -> Path:
     return write_experiment(run.results_name, _payload(s, run, bundle, "Table I", rows, published, timing), run.out_dir)
 
 
-def table2(cfg: dict, run: RunContext) -> Path:
+def table2(s: Settings, run: RunContext) -> Path:
     """Table II: APL and final score at T = 10 in known and unknown scenes (all splits' tasks together).
     The paper does not define its score; its Random 0.928 is out of reach of a mean over all tasks (a
     failed task ends at 0.8 or below, and Random fails most), so "score_given_success" (mean final
     score of the successful episodes) stands beside it and "score_all_tasks" is kept. Beyond the paper
     SR, SPL and the oracle's fewest moves to a good view (one value: the oracle is deterministic)."""
-    s, runs, splits, bundle, timing = all_runs(cfg, run)
+    runs, splits, bundle, timing = all_runs(s, run)
     rows = []
     for method in s.table.methods:
         for scenes in ("known", "unknown"):
@@ -253,9 +248,9 @@ def table2(cfg: dict, run: RunContext) -> Path:
                             run.out_dir)
 
 
-def fig3(cfg: dict, run: RunContext) -> Path:
+def fig3(s: Settings, run: RunContext) -> Path:
     """Fig. 3: SR against the number of moves (1..16), known and unknown scenes; writes the PNG beside."""
-    s, runs, _, bundle, timing = all_runs(cfg, run)
+    runs, _, bundle, timing = all_runs(s, run)
     rows = []
     for scenes in ("known", "unknown"):
         for method in s.table.methods:
@@ -269,12 +264,11 @@ def fig3(cfg: dict, run: RunContext) -> Path:
     return write_experiment(run.results_name, payload, run.out_dir)
 
 
-def tune(cfg: dict, run: RunContext) -> Path:
+def tune(s: Settings, run: RunContext) -> Path:
     """The settings not in the paper chosen on validation scans only (docs/decisions.md D4.6): for each
     split, [tune] validation_count scans drawn from its training scans are held out; each [tune] method
     trains on the rest with each entropy_coef and is tested greedily (T = 16, the config's test policy) on
     the held-out scans. The chosen value has the best validation SR averaged over the splits and methods."""
-    s = read_settings(cfg)
     t = s.tune
     bundle, maps = load_bundle(s.data)
     held_out = {split: validation_scans(bundle.graph.scan_names, split, t.validation_count, t.validation_seed)
@@ -305,4 +299,5 @@ def tune(cfg: dict, run: RunContext) -> Path:
     return write_experiment(run.results_name, payload, run.out_dir)
 
 
-EXPERIMENTS = {"table1": table1, "table2": table2, "fig3": fig3, "tune": tune}
+RUNNERS = {name: Runner(read_settings, run) for name, run in
+           (("table1", table1), ("table2", table2), ("fig3", fig3), ("tune", tune))}

@@ -12,12 +12,9 @@ import numpy as np
 
 from aodjax.agents import history
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
+from aodjax.defaults import AVD_BUNDLE, HISTORY_SPLITS
 
-SPLITS = {  # docs/decisions.md D1.3: the official splits (test scans; the other 11 of the 14 train)
-    1: ("Home_001_1", "Home_001_2", "Home_008_1"),
-    2: ("Home_003_1", "Home_003_2", "Office_001_1"),
-    3: ("Home_002_1", "Home_014_1", "Home_014_2"),
-}
+SPLITS = HISTORY_SPLITS     # the official splits: each one's test scans
 METHODS = ("Random", "Forward") + history.METHODS           # the paper's rows
 # and the floor matched to the test rule "argmax_unvisited" (not in the paper)
 TABLE_METHODS = METHODS + ("Random_unvisited",)
@@ -25,6 +22,7 @@ SUCCESS_SCORE = 0.8      # Sec. IV-C: a detection task succeeds when the classif
 TABLE1_MOVES, TABLE2_MOVES = 16, 10
 # the policy's mean entropy (nats; log 6 = 1.79 is uniform), Trainer metrics "success" and "entropy".
 TRAINING_CURVES = ("training_success", "training_entropy")
+TEST_DATA_SETTINGS = ("max_eval_tasks",)    # the [data] settings only testing reads
 
 # Published numbers (real AVD), Table I: SR at T = 16 per test scan, in METHODS order.
 PUBLISHED_TABLE1 = {
@@ -49,7 +47,7 @@ PUBLISHED_TABLE2 = {
 
 @dataclasses.dataclass(frozen=True)
 class DataSettings:
-    bundle: str = "data/bundles/synthetic-avd"
+    bundle: str = str(AVD_BUNDLE)
     pooled_size: tuple[int, ...] = (4, 4)   # the stored ResNet-18 layer2 map, average-pooled to this
     max_eval_tasks: int = 500               # test episodes per split and scene kind (a fixed random subset)
 
@@ -104,7 +102,6 @@ class Settings:
     agent: dict            # history.Config fields except method
     hparams: history.HParams
     table: TableSettings
-    departures: dict       # [departures]: label of each setting that differs from the paper (experiments.departures)
     tune: TuneSettings     # [tune]: read by the tune runner only
 
 
@@ -125,6 +122,5 @@ def read_settings(cfg: dict) -> Settings:
                     {k: tuple(v) if isinstance(v, list) else v for k, v in agent.items()},
                     dataclass_from_table(history.HParams, cfg.get("hparams"), f"{where}: [hparams]"),
                     dataclass_from_table(TableSettings, cfg.get("table"), f"{where}: [table]"),
-                    dict(cfg.get("departures", {})),
                     dataclass_from_table(TuneSettings, cfg.get("tune"), f"{where}: [tune]"))
 

@@ -8,7 +8,8 @@ import numpy as np
 
 from aodjax.results import read_experiment, save_figure
 from experiments.departures import title_suffix
-from experiments.tam.settings import DEFAULT_BUDGET
+from aodjax.agents import dqn
+from experiments.tam.settings import CLASSIFIER, DEFAULT_BUDGET, GMES_WALK, TABULAR
 
 
 # ------------------------------------------------------------------------------------------- plots
@@ -230,7 +231,141 @@ def report_section(results_dir) -> str:
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]
     if "tam_ceilings" in docs:
-        from experiments.tam.ceilings import ceilings_section
         out += ceilings_section(docs["tam_ceilings"], docs, _data_words(docs["tam_ceilings"]))
     return "\n".join(out)
 
+
+# ------------------------------------------------------------------------------------------ tam_ceilings
+def _mean(rows, **where) -> float:
+    for r in rows:
+        if all(r.get(k) == v for k, v in where.items()):
+            return float(r["mean"])
+    return float("nan")
+
+
+# The Table 3 results set beside the ceilings of each test policy: the runs with the ceilings' own settings
+# (balanced inputs, training cut at 100 steps, online network), and the longer trainings of the variant.
+TABLE3_BY_POLICY = {"argmax": "tam_table3_argmax", "argmax_no_undo": "tam_table3_variant"}
+TABLE3_LONGER = ("tam_table3_4x", "tam_table3_16x")
+
+
+def _table3_docs(docs: dict) -> dict:
+    """Table 3's results files by test policy (TABLE3_BY_POLICY), those present in docs."""
+    return {policy: docs[name] for policy, name in TABLE3_BY_POLICY.items()
+            if name in docs and docs[name].get("test_policy") == policy}
+
+
+def _ceiling_lines(doc, table3: dict, policy: str) -> list[str]:
+    rows = [r for r in doc["rows"] if r.get("test_policy") == policy]
+    budgets = sorted({r["budget"] for r in rows if r["metric"] == "SR" and "budget" in r})
+    budget = doc.get("budget", max(budgets))
+    ceiling = _mean(rows, method=CLASSIFIER, state_space=doc["ceilings"]["rl_state_space"], metric="SR",
+                    scan="average", budget=budget)
+    head = (["row", "state", "end reward", "a_max accuracy (test scans)"] + [f"SR@{b}" for b in budgets]
+            + [f"AS@{budget}", f"SPL@{budget}", f"SR@{budget} / oracle classifier's"])
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+
+    def line(label, source, where, accuracy="", state=None):
+        cells = [_cell(source, metric="SR", scan="average", budget=b, **where) for b in budgets]
+        cells += [_cell(source, metric=m, scan="average", budget=budget, **where) for m in ("AS", "SPL")]
+        sr = _mean(source, metric="SR", scan="average", budget=budget, **where)
+        ratio = f"{sr / ceiling:.2f}" if np.isfinite(sr) and ceiling > 0 else ""
+        lines.append(f"| {label} | {state or where.get('state_space', '')} | {where.get('end_reward', '')} | {accuracy} | "
+                     + " | ".join(cells) + f" | {ratio} |")
+
+    line(GMES_WALK, rows, {"method": GMES_WALK})
+    accuracy_rows = [r for r in doc["rows"] if r["metric"] == "a_max_accuracy" and r.get("split") == "test"]
+    for space in dict.fromkeys(r["state_space"] for r in rows if r["method"] == CLASSIFIER):
+        line(CLASSIFIER, rows, {"method": CLASSIFIER, "state_space": space},
+             _cell(accuracy_rows, method=CLASSIFIER, state_space=space))
+    rl = [r for r in rows if "end_reward" in r and r["method"] != TABULAR]
+    for end_reward in dict.fromkeys(r["end_reward"] for r in rl):
+        for method in dict.fromkeys(r["method"] for r in rl):
+            line(f"RL {method}", rows, {"method": method, "state_space": doc["ceilings"]["rl_state_space"],
+                                        "end_reward": end_reward})
+    if policy in table3:
+        other = table3[policy]
+        rl_methods = {r["method"] for r in rl}
+        for method in [m for m in dict.fromkeys(r["method"] for r in other["rows"]) if m in rl_methods]:
+            line(f"Table 3 {method}", other["rows"], {"method": method}, state=other["dataset"].get("state_space"))
+    for method in dict.fromkeys(r["method"] for r in rows if "end_reward" not in r and "state_space" not in r):
+        line(f"floor {method}", rows, {"method": method})
+    return lines
+
+
+def _tabular_lines(doc) -> list[str]:
+    rows = [r for r in doc["rows"] if r["method"] == TABULAR]
+    budgets = sorted({r["budget"] for r in rows if r["metric"] == "SR"})
+    head = ["test policy", "end reward"] + [f"SR@{b} (training tasks)" for b in budgets]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for policy in dqn.TEST_POLICIES:
+        for end_reward in dict.fromkeys(r["end_reward"] for r in rows):
+            where = {"test_policy": policy, "end_reward": end_reward}
+            lines.append(f"| {policy} | {end_reward} | " + " | ".join(
+                _cell(rows, metric="SR", scan="average", budget=b, **where) for b in budgets) + " |")
+    return lines
+
+
+def _conclusions(doc, table3: dict, docs: dict) -> str:
+    rows, budget, oracle = doc["rows"], doc.get("budget", 100), doc["ceilings"]["rl_state_space"]
+    end_rewards = doc["ceilings"]["end_rewards"]
+    sr = lambda **w: _mean(rows, metric="SR", scan="average", budget=budget, **w)  # noqa: E731
+    acc = lambda space: _mean(rows, method=CLASSIFIER, metric="a_max_accuracy", split="test", state_space=space)  # noqa: E731
+    methods = list(dict.fromkeys(r["method"] for r in rows if "end_reward" in r and r["method"] != TABULAR))
+    spaces = list(dict.fromkeys(r["state_space"] for r in rows if r["method"] == CLASSIFIER and "budget" in r))
+    parts = []
+    for policy in dqn.TEST_POLICIES:
+        ceiling = sr(method=CLASSIFIER, state_space=oracle, test_policy=policy)
+        parts.append(f"Under {policy}, the GMES walk itself reaches SR@{budget} "
+                     f"{sr(method=GMES_WALK, test_policy=policy):.2f} and the {oracle} classifier "
+                     f"(a_max accuracy {acc(oracle):.2f}) {ceiling:.2f}.")
+        for end_reward in end_rewards:
+            best = max(methods, key=lambda m: sr(method=m, end_reward=end_reward, test_policy=policy))
+            value = sr(method=best, end_reward=end_reward, test_policy=policy)
+            parts.append(f"RL on the {oracle} state with end reward {end_reward:g} "
+                         f"({'Eq. 8' if end_reward == 1.0 else 'a variant, not in the paper'}): best {best} "
+                         f"{value:.2f}, {value / ceiling:.2f} of that ceiling.")
+        if policy in table3:
+            t3_rows = table3[policy]["rows"]
+            t3 = {m: _mean(t3_rows, method=m, metric="SR", scan="average", budget=budget)
+                  for m in dict.fromkeys(r["method"] for r in t3_rows) if m in methods}
+            space = table3[policy]["dataset"].get("state_space", "rgb+box")
+            if t3 and space in spaces:
+                best = max(t3, key=t3.get)
+                parts.append(f"Table 3's best ({best}, {space}) reaches {t3[best]:.2f} against the {space} "
+                             f"classifier's {sr(method=CLASSIFIER, state_space=space, test_policy=policy):.2f}.")
+                for name in TABLE3_LONGER:
+                    longer = docs.get(name)
+                    if longer is None or longer.get("test_policy") != policy:
+                        continue
+                    t3 = {m: _mean(longer["rows"], method=m, metric="SR", scan="average", budget=budget)
+                          for m in t3}
+                    best = max(t3, key=t3.get)
+                    parts.append(f"Trained {longer['learning_steps']:,} steps ({name}), its best ({best}) "
+                                 f"reaches {t3[best]:.2f}.")
+    parts.append("a_max accuracy on the test scans per state space: " + ", ".join(
+        f"{space} {acc(space):.2f}" for space in spaces) + ".")
+    for end_reward in end_rewards:
+        parts.append(f"Tabular Q-learning on its own training tasks, end reward {end_reward:g}: SR@{budget} " + ", ".join(
+            f"{sr(method=TABULAR, end_reward=end_reward, test_policy=p):.2f} ({p})" for p in dqn.TEST_POLICIES) + ".")
+    return " ".join(parts)
+
+
+def ceilings_section(doc, docs: dict, words: str) -> list[str]:
+    """The report's "TAM: what limits SR" from tam_ceilings.json and Table 3's results files."""
+    table3 = _table3_docs(docs)
+    c = doc["classifier"]
+    out = [f"### TAM: what limits SR, on {words} (tam_ceilings){title_suffix(doc.get('departures'))}", "",
+           f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features ({doc['backbone']['weights']}). "
+           f"a_max classifier: the TAM network (hidden {c['hidden']}) trained by cross-entropy on a_max (Eq. 9) at "
+           f"the training scans' visible (view, target) pairs ({doc['classifier_pairs']}), its steps (up to "
+           f"{c['rounds'] * c['eval_every']}) chosen on the validation scans {', '.join(doc['ceilings']['validation_scans'])} "
+           f"(training scans held out), then run from every test task as a policy. RL: the Table 3 methods and "
+           f"settings ({doc['learning_steps']} learning steps) on the {doc['ceilings']['rl_state_space']} state "
+           f"(the target's camera-frame position from the depth at its box, and the move mask). The last column "
+           f"is SR over the {doc['ceilings']['rl_state_space']} classifier's SR under the same test policy.", ""]
+    for policy in dqn.TEST_POLICIES:
+        out += [f"Test policy {policy}:", ""] + _ceiling_lines(doc, table3, policy) + [""]
+    out += ["Tabular Q-learning over (view, target), tested from its own training tasks (the training scans):", ""]
+    out += _tabular_lines(doc) + ["", "**Conclusions** (every number from the results files): " + _conclusions(doc, table3, docs), ""]
+    return out

@@ -3,20 +3,20 @@
 Config tables (experiments/configs/tam_*.toml): [data] (DataSettings), [agent] (dqn.Config), [hparams]
 (dqn.HParams scalars shared by every method: lr, gamma, epsilon, oda, test_oda) and [sweep] (SweepSettings:
 the methods, and the ODA values, state spaces or floors the experiment varies; a key the runner does not
-use is an error).
+use is an error), read into one TamSettings; tam_ceilings adds [classifier], [ceilings] and [tabular]
+(CeilingsSettings).
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+from aodjax import ceilings
 from aodjax.agents import baselines, dqn, dqn_data
 from aodjax.config import ConfigError, check_keys, dataclass_from_table
+from aodjax.defaults import AVD_BUNDLE, TAM_TEST_SCANS, TAM_TRAIN_SCANS
 from aodjax.gmes import VISIBILITY_RULES
 
-TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",
-                   "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2")
-TAM_TEST_SCANS = ("Home_001_2", "Home_005_2")
 DEFAULT_BUDGET = 100
 ODA_READINGS = ("test", "train_and_test")  # Table 5: boxes drawn at the ODA at test only (the paper's words:
 # "our model was tested with different ODAs"; one model trained at [hparams] oda), or in training and test
@@ -24,7 +24,7 @@ ODA_READINGS = ("test", "train_and_test")  # Table 5: boxes drawn at the ODA at 
 
 @dataclasses.dataclass(frozen=True)
 class DataSettings:
-    bundle: str = "data/bundles/synthetic-avd"
+    bundle: str = str(AVD_BUNDLE)
     state_space: str = "rgb+box"
     train_scans: tuple[str, ...] = TAM_TRAIN_SCANS
     test_scans: tuple[str, ...] = TAM_TEST_SCANS
@@ -107,14 +107,24 @@ RUNNER_SWEEP_KEYS = {   # runner: ([sweep] keys it uses, those that must be give
     "ceilings": (("methods", "state_spaces", "floors"), ("state_spaces",))}
 
 
-def read_settings(cfg: dict) -> tuple[DataSettings, dqn.Config, SweepSettings, dqn.HParams]:
+@dataclasses.dataclass(frozen=True)
+class TamSettings:
+    """A TAM config's tables, read once (read_settings) and handed to its runner."""
+    data: DataSettings
+    agent: dqn.Config
+    sweep: SweepSettings
+    shared: dqn.HParams          # [hparams]: the scalars every method shares (method_hparams adds the rest)
+
+
+def read_settings(cfg: dict, extra_tables: tuple[str, ...] = ()) -> TamSettings:
     """The config's tables, checked; [sweep] may hold only the keys its runner uses (RUNNER_SWEEP_KEYS).
 
     [hparams] holds the scalars every method shares (dqn.SHARED_HPARAMS; test_oda is oda unless given);
-    method_hparams adds each method's own fields."""
+    method_hparams adds each method's own fields. extra_tables: the tables a runner reads beside these."""
     path = cfg.get("_path", "config")
     sweep_keys, required = RUNNER_SWEEP_KEYS[cfg["experiment"]["runner"]]
-    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "departures", "_path"}, path)
+    check_keys(cfg, {"experiment", "run", "data", "agent", "hparams", "sweep", "departures", "_path", *extra_tables},
+               path)
     data = dataclass_from_table(DataSettings, cfg.get("data"), f"{path}: [data]")
     check_keys(cfg.get("sweep", {}), sweep_keys, f"{path}: [sweep] ({cfg['experiment']['runner']} runner)")
     sweep = dataclass_from_table(SweepSettings, cfg.get("sweep"), f"{path}: [sweep]")
@@ -136,13 +146,63 @@ def read_settings(cfg: dict) -> tuple[DataSettings, dqn.Config, SweepSettings, d
     beyond = [c for c in sweep.keep_states if c > agent.num_chunks]
     if beyond:
         raise ConfigError(f"{path}: [sweep] keep_states {beyond[0]} is beyond [agent] num_chunks = {agent.num_chunks}")
-    return data, dataclasses.replace(agent, num_test_groups=len(data.test_scans)), sweep, hparams
+    return TamSettings(data, dataclasses.replace(agent, num_test_groups=len(data.test_scans)), sweep, hparams)
+
+
+# ------------------------------------------------------------------------- tam_ceilings (runner "ceilings")
+# Its rows' method labels, beside the RL methods and the floors.
+GMES_WALK = "GMES walk"
+CLASSIFIER = "a_max classifier"
+TABULAR = "tabular Q"
+
+
+@dataclasses.dataclass(frozen=True)
+class CeilingSettings:
+    validation_scans: tuple[str, ...] = ("Home_004_2", "Home_014_2")   # training scans held out
+    rl_state_space: str = "oracle"
+    end_rewards: tuple[float, ...] = (1.0,)     # 1.0 = Eq. 8; others are variants, not in the paper
+
+    def __post_init__(self):
+        if self.rl_state_space not in dqn_data.STATE_SPACES:
+            raise ValueError(f"rl_state_space {self.rl_state_space!r} is not one of {', '.join(dqn_data.STATE_SPACES)}")
+        if not self.end_rewards:
+            raise ValueError("end_rewards is empty")
+
+
+@dataclasses.dataclass(frozen=True)
+class TabularSettings:
+    num_envs: int = 256
+    chunk_steps: int = 500
+    num_chunks: int = 20
+    lr: float = 0.5
+    epsilon: float = 0.2
+
+
+@dataclasses.dataclass(frozen=True)
+class CeilingsSettings:
+    """tam_ceilings' tables: those of every TAM experiment, [classifier], [ceilings] and [tabular]."""
+    tam: TamSettings
+    classifier: ceilings.ClassifierConfig
+    ceilings: CeilingSettings
+    tabular: TabularSettings
+
+
+def read_ceilings_settings(cfg: dict) -> CeilingsSettings:
+    path = cfg.get("_path", "config")
+    tam = read_settings(cfg, extra_tables=("classifier", "ceilings", "tabular"))
+    classifier = dataclass_from_table(ceilings.ClassifierConfig, cfg.get("classifier"), f"{path}: [classifier]")
+    settings = dataclass_from_table(CeilingSettings, cfg.get("ceilings"), f"{path}: [ceilings]")
+    tabular = dataclass_from_table(TabularSettings, cfg.get("tabular"), f"{path}: [tabular]")
+    outside = [s for s in settings.validation_scans if s not in tam.data.train_scans]
+    if outside:
+        raise ConfigError(f"{path}: [ceilings] validation scan {outside[0]!r} is not one of [data] train_scans "
+                          f"(settings are chosen on training scans only)")
+    return CeilingsSettings(tam, classifier, settings, tabular)
 
 
 def method_hparams(method: str, shared: dqn.HParams, **overrides) -> dqn.HParams:
     """The HParams of one method (dqn.METHODS) with the shared scalars of [hparams], and overrides."""
     return dqn.hparams_for(method, **{**{key: getattr(shared, key) for key in dqn.SHARED_HPARAMS}, **overrides})
-
 
 
 def default_budget(budgets) -> int:
