@@ -7,8 +7,8 @@ float results agree up to the reassociation of batched matmuls, which depends on
 and which long training can amplify: compare such runs as samples, not bit for bit.
 
 The host loop calls `Trainer.chunk` (a compiled `lax.scan` over agent steps) once per chunk and
-keeps the reduced metrics of each chunk; between chunks it can checkpoint with orbax and, with
-`resume=True`, continue a killed run from the last checkpoint with identical results.
+keeps the reduced metrics of each chunk; between chunks it can checkpoint with orbax (aodjax.checkpoints)
+and, with `resume=True`, continue a killed run from the last checkpoint with identical results.
 
 Multi-process (several hosts, or several processes on one): every process calls
 `initialize_distributed` (coordinator address, process count, its id) and then runs the same sweep;
@@ -19,10 +19,8 @@ global array sharded over the processes. Checkpointing is for one process.
 
 from __future__ import annotations
 
-import contextvars
 import dataclasses
 import math
-import re
 import shutil
 import time
 from pathlib import Path
@@ -33,15 +31,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
+from aodjax import checkpoints
+from aodjax.checkpoints import CheckpointMismatch
+
 RUN_AXIS = "runs"
-
-
-# True while `aodjax eval` runs a config (experiments.run): a sweep then tests a finished checkpoint, never trains.
-evaluate_only = contextvars.ContextVar("evaluate_only", default=False)
-
-
-class CheckpointMismatch(ValueError):
-    """A checkpoint that does not fit the run's training state (another code version or config)."""
 
 
 class TrainingDiverged(RuntimeError):
@@ -52,16 +45,6 @@ class TrainingDiverged(RuntimeError):
 class Run:
     setting: int  # index into the list of hyperparameter settings
     seed: int
-
-
-def parse_slice(text: str | None) -> tuple[int, int] | None:
-    """'i/n' -> (i, n), 0 <= i < n: this job's share of the seeds."""
-    if text is None:
-        return None
-    match = re.fullmatch(r"(\d+)/(\d+)", text.strip())
-    if not match or not 0 <= int(match[1]) < int(match[2]):
-        raise ValueError(f"--slice {text!r}: expected i/n with 0 <= i < n, e.g. 0/4")
-    return int(match[1]), int(match[2])
 
 
 def seeds_of_slice(num_seeds: int, slice_: tuple[int, int] | None) -> list[int]:
@@ -113,7 +96,7 @@ def _put(tree, sharding):
         return jax.device_put(tree, sharding)
 
     def one(x):
-        if _is_key(x):
+        if checkpoints.is_key(x):
             impl = jax.random.key_impl(x)
             wrap = jax.jit(lambda raw: jax.random.wrap_key_data(raw, impl=impl), out_shardings=sharding)
             return wrap(jax.device_put(np.asarray(jax.random.key_data(x)), sharding))
@@ -145,12 +128,15 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
               devices=None, checkpoint_dir: str | Path | None = None, resume: bool = False,
               checkpoint_every: int = 1, evaluate_every: int | None = None,
               on_chunk: Callable[[int, int], None] | None = None,
-              loss_keys: tuple[str, ...] = ("loss",), keep_states: tuple[int, ...] = ()) -> SweepResult:
+              loss_keys: tuple[str, ...] = ("loss",), keep_states: tuple[int, ...] = (),
+              evaluate_only: bool = False) -> SweepResult:
     """Train every (setting, seed) run of the sweep together; see the module docstring.
 
     evaluate_every=None evaluates once at the end; k evaluates after every k chunks (and at the end).
     on_chunk(done, total) is called after each chunk (progress display). keep_states: chunk counts after
-    which the state is copied to the host into SweepResult.kept_states (those this call trains)."""
+    which the state is copied to the host into SweepResult.kept_states (those this call trains).
+    evaluate_only (`aodjax eval`): test the finished checkpoint of checkpoint_dir, never train (a
+    CheckpointMismatch without one)."""
     start = time.perf_counter()
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     padded = len(padded_runs)
@@ -178,21 +164,21 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
 
     if checkpoint_dir is not None and not resume and Path(checkpoint_dir).exists():
         shutil.rmtree(checkpoint_dir)  # a fresh run: earlier checkpoints of this experiment are stale
-    manager = _checkpoint_manager(checkpoint_dir) if checkpoint_dir is not None else None
+    manager = checkpoints.checkpoint_manager(checkpoint_dir) if checkpoint_dir is not None else None
     if manager is not None and resume and manager.latest_step() is not None:
         # Checkpoints hold the runs without the padding, so another device count resumes them too.
-        done, stored_state, stored_metrics, stored_evaluations = _restore(manager, trim(state), trim(metrics))
+        done, stored_state, stored_metrics, stored_evaluations = checkpoints.restore(manager, trim(state), trim(metrics))
         pad = lambda tree: jax.tree.map(  # noqa: E731
             lambda x: np.concatenate([x, np.repeat(x[-1:], padded - len(runs), axis=0)]), tree)
-        state = jax.device_put(_from_storable(pad(stored_state), state), per_run)
+        state = jax.device_put(checkpoints.from_storable(pad(stored_state), state), per_run)
         metrics = pad(stored_metrics)
         if done == num_chunks:   # finished: test the final state again, under this run's test settings
-            evaluations = _retest(manager.directory, stored_evaluations, evaluations, eval_points,
+            evaluations = checkpoints.retest(manager.directory, stored_evaluations, evaluations, eval_points,
                                   jax.device_get(evaluate(state, hparams, data)), len(runs))
         else:
-            _check_like(manager.directory, stored_evaluations, trim(evaluations), "evaluations", done)
+            checkpoints.check_like(manager.directory, stored_evaluations, trim(evaluations), "evaluations", done)
             evaluations = pad(stored_evaluations)
-    if evaluate_only.get() and done < num_chunks:
+    if evaluate_only and done < num_chunks:
         raise CheckpointMismatch(f"{checkpoint_dir}: no finished checkpoint to evaluate (chunk {done} of "
                                  f"{num_chunks}); `aodjax train --resume` finishes the run")
     if on_chunk is not None:
@@ -210,7 +196,8 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
         if done in keep_states:
             kept_states[done] = KeptState(storable_leaves(trim(state)), time.perf_counter() - start)
         if manager is not None and (done % checkpoint_every == 0 or done == num_chunks):
-            _save(manager, done, jax.device_get(_to_storable(trim(state))), trim(metrics), trim(evaluations))
+            checkpoints.save(manager, done, jax.device_get(checkpoints.to_storable(trim(state))), trim(metrics),
+                             trim(evaluations))
         if on_chunk is not None:
             on_chunk(done, num_chunks)
     if manager is not None:
@@ -249,12 +236,12 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
     live = init(_put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
-    structure = jax.tree.structure(_to_storable(live))
+    structure = jax.tree.structure(checkpoints.to_storable(live))
     if structure.num_leaves != len(stored_leaves):
         raise ValueError(f"a stored state of {len(stored_leaves)} arrays for a state of {structure.num_leaves}")
     pad = len(padded_runs) - len(runs)
     padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in stored_leaves]
-    state = _put(_from_storable(jax.tree.unflatten(structure, padded), live), per_run)
+    state = _put(checkpoints.from_storable(jax.tree.unflatten(structure, padded), live), per_run)
     evaluations = to_host(jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))(state, hparams, data))
     return jax.tree.map(lambda x: x[:len(runs), None], evaluations)
 
@@ -262,7 +249,7 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
 def storable_leaves(state) -> list[np.ndarray]:
     """The leaves of SweepResult.state as host arrays that np.savez can hold (typed PRNG keys as their raw
     data), in the order evaluate_sweep reads them."""
-    return jax.tree.leaves(to_host(_to_storable(state)))
+    return jax.tree.leaves(to_host(checkpoints.to_storable(state)))
 
 
 def evaluation_points(num_chunks: int, every: int | None) -> list[int]:
@@ -284,88 +271,3 @@ def _check_finite(chunk_metrics, runs: list[Run], chunk_index: int, loss_keys) -
             raise TrainingDiverged(
                 f"NaN {name} in run {run_index} (seed {run.seed}, setting {run.setting}) at chunk "
                 f"{chunk_index}, step {step} of the chunk")
-
-
-# ---------------------------------------------------------------------------------- checkpoints
-def _checkpoint_manager(directory):
-    import orbax.checkpoint as ocp
-    options = ocp.CheckpointManagerOptions(
-        preservation_policy=ocp.checkpoint_managers.LatestN(2),
-        enable_async_checkpointing=False)
-    return ocp.CheckpointManager(Path(directory).absolute(), options=options)
-
-
-def _to_storable(tree):
-    # Typed PRNG keys are stored as their raw uint32 data.
-    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
-
-
-def _is_key(x) -> bool:
-    return isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
-
-
-def _save(manager, done, state, metrics, evaluations) -> None:
-    import orbax.checkpoint as ocp
-    item = {"state": state, "metrics": metrics, "evaluations": evaluations}
-    manager.save(done, args=ocp.args.StandardSave(item))
-
-
-def _restore(manager, state, metrics):
-    """(chunks done, state, metrics, evaluations) of the latest checkpoint, as host arrays; the state and
-    metrics must fit the live run's (CheckpointMismatch), the evaluations come as they were stored."""
-    import orbax.checkpoint as ocp
-    step = manager.latest_step()
-    host = lambda tree: jax.tree.map(lambda x: np.zeros(x.shape, x.dtype), tree)  # noqa: E731
-    try:
-        stored = ocp.StandardCheckpointer().metadata(Path(manager.directory) / str(step) / "default").item_metadata
-        template = {"state": host(jax.eval_shape(_to_storable, state)), "metrics": host(metrics),
-                    "evaluations": host(dict(stored)["evaluations"])}
-        restored = manager.restore(step, args=ocp.args.StandardRestore(template))
-    except (ValueError, KeyError, TypeError) as e:
-        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise CheckpointMismatch(
-            f"{manager.directory}: checkpoint of chunk {step} does not fit this run's training state, written by "
-            f"another version of the code or another config ({reason}); rerun without --resume") from None
-    as_host = lambda tree: jax.tree.map(np.asarray, tree)  # noqa: E731
-    restored = as_host(restored)
-    for part in ("state", "metrics"):
-        _check_like(manager.directory, restored[part], template[part], f"training {part}", step)
-    return step, restored["state"], restored["metrics"], restored["evaluations"]
-
-
-def _from_storable(stored, live):
-    """Raw key data back as typed keys where the live state has keys."""
-    return jax.tree.map(lambda x, s: jax.random.wrap_key_data(s, impl=jax.random.key_impl(x)) if _is_key(x) else s,
-                        live, stored)
-
-
-def _check_like(directory, stored, live, what: str, step: int) -> None:
-    if jax.tree.structure(stored) != jax.tree.structure(live):
-        reason = "another structure"
-    else:
-        shapes = [(a.shape, b.shape) for a, b in zip(jax.tree.leaves(stored), jax.tree.leaves(live)) if a.shape != b.shape]
-        if not shapes:
-            return
-        reason = f"shape {shapes[0][0]}, this run's {shapes[0][1]}"
-    raise CheckpointMismatch(
-        f"{directory}: checkpoint of chunk {step} does not fit this run's {what}, written by another version "
-        f"of the code or another config ({reason}); rerun without --resume")
-
-
-def _retest(directory, stored, buffers, eval_points: list[int], fresh, num_runs: int):
-    """The evaluations of a finished run resumed: the final one made again now, with this run's evaluate
-    (its test settings); the earlier ones, taken during training, cannot be redone from the last state,
-    so they are kept only when the final test agrees with the stored one, and refused otherwise."""
-    last = jax.tree.map(lambda s: s[:, -1], stored)
-    agrees = jax.tree.structure(last) == jax.tree.structure(fresh) and all(
-        a.shape == b[:num_runs].shape and np.array_equal(a, b[:num_runs])
-        for a, b in zip(jax.tree.leaves(last), jax.tree.leaves(fresh)))
-    if not agrees and len(eval_points) > 1:
-        raise CheckpointMismatch(
-            f"{directory}: testing the finished run again gives other results than at the end of its training "
-            f"(another test setting), and its {len(eval_points) - 1} evaluations during training cannot be "
-            f"redone from the checkpoint; rerun `aodjax train` without --resume")
-    jax.tree.map(lambda buf, e: buf.__setitem__((slice(None), -1), e), buffers, fresh)
-    if agrees:
-        jax.tree.map(lambda buf, s: buf.__setitem__((slice(0, num_runs), slice(0, -1)), s[:, :-1]), buffers, stored)
-    return buffers

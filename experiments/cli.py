@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import dataclasses
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -156,8 +157,17 @@ def _complete_bundle(bundle: Path, options: dict) -> bool:
 
 
 # ---------------------------------------------------------------------------------------- train
+def parse_slice(text: str | None) -> tuple[int, int] | None:
+    """--slice 'i/n' -> (i, n), 0 <= i < n: this job's share of the seeds (aodjax.sweep.seeds_of_slice)."""
+    if text is None:
+        return None
+    match = re.fullmatch(r"(\d+)/(\d+)", text.strip())
+    if not match or not 0 <= int(match[1]) < int(match[2]):
+        raise ValueError(f"--slice {text!r}: expected i/n with 0 <= i < n, e.g. 0/4")
+    return int(match[1]), int(match[2])
+
+
 def train(args) -> None:
-    from aodjax.sweep import parse_slice
     from experiments.run import run_config
     for config in args.configs:
         run_config(config, args.out, seeds=args.seeds, slice_=parse_slice(getattr(args, "slice", None)),

@@ -47,6 +47,7 @@ class RunContext:
     checkpoint_dir: Path | None = None      # None: no checkpoints
     start_checkpoints: Callable[[], None] | None = None   # a fresh run's claim of checkpoint_dir, at its first sweep
     experiment: Experiment | None = None    # None: a sweep run outside a config (tests, benchmarks)
+    evaluate_only: bool = False             # `aodjax eval`: every sweep tests its finished checkpoint, none trains
 
     @property
     def seeds(self) -> list[int]:
@@ -65,7 +66,8 @@ class RunContext:
         return run_sweep(trainer, data, settings, self.seeds, base_seed=self.settings.base_seed,
                          checkpoint_dir=None if self.checkpoint_dir is None else self.checkpoint_dir / part,
                          resume=self.resume, checkpoint_every=self.settings.checkpoint_every,
-                         evaluate_every=evaluate_every, on_chunk=_progress(label), keep_states=keep_states)
+                         evaluate_every=evaluate_every, on_chunk=_progress(label), keep_states=keep_states,
+                         evaluate_only=self.evaluate_only)
 
 
 def _progress(label: str):

@@ -15,7 +15,6 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from aodjax import sweep
 from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
@@ -89,14 +88,10 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
             start_checkpoints = functools.cache(functools.partial(_start_checkpoints, checkpoint_dir, identity))
     experiment = Experiment.of(cfg)
     run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume, checkpoint_dir, start_checkpoints,
-                     experiment)
+                     experiment, evaluate_only)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    token = sweep.evaluate_only.set(evaluate_only)
-    try:
-        written = Path(_runner(cfg).run(runner_settings, run))
-    finally:
-        sweep.evaluate_only.reset(token)
+    written = Path(_runner(cfg).run(runner_settings, run))
     # What every results file carries beside the runner's: the config's departure labels and the run's identity.
     write_json_atomic(written, {**json.loads(written.read_text()), "departures": experiment.departures,
                                 "fingerprint": identity})

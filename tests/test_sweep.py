@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from aodjax import sweep
+from experiments.cli import parse_slice
 from toy_trainer import make_toy_trainer, toy_data
 
 SETTINGS = [{"lr": jnp.float32(0.05), "scale": jnp.float32(1.0)},
@@ -52,7 +53,7 @@ def test_seed_slices_cover_the_seeds_and_reproduce_the_full_sweep():
     part = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], seeds=sweep.seeds_of_slice(4, (1, 2)))
     np.testing.assert_allclose(part.state["w"], full.state["w"][2:], rtol=1e-6)
     with pytest.raises(ValueError, match="--slice"):
-        sweep.parse_slice("3/3")
+        parse_slice("3/3")
 
 
 def test_periodic_evaluation():
@@ -75,6 +76,7 @@ import json, os, signal, sys
 sys.path.insert(0, {tests!r})
 import jax, numpy as np, jax.numpy as jnp
 from aodjax import sweep
+from experiments.cli import parse_slice
 from toy_trainer import make_toy_trainer, toy_data
 kill_after = int(sys.argv[1])
 def on_chunk(done, total):
