@@ -149,11 +149,11 @@ def test_greedy_evaluation_follows_the_env():
     state = trainer.init(jax.random.key(0), hist.HParams(), data)
     out = jax.jit(trainer.evaluate)(state, hist.HParams(), data)
     views, scores = np.asarray(out["views"]), np.asarray(out["scores"])
-    next_view = np.asarray(data["env"].next)
-    score_table = np.asarray(data["env"].score)
-    target = np.asarray(data["eval_target"][0])                             # task set 0
+    next_view = np.asarray(data.env.next)
+    score_table = np.asarray(data.env.score)
+    target = np.asarray(data.eval_target[0])                             # task set 0
     assert views.shape == (target.size, config.eval_len + 1)
-    np.testing.assert_array_equal(views[:, 0], data["eval_view"][0])
+    np.testing.assert_array_equal(views[:, 0], data.eval_view[0])
     for m in range(target.size):
         for t in range(config.eval_len):
             if scores[m, t] > 0.8:
@@ -421,14 +421,14 @@ def test_task_sets_are_padded_and_selected():
     maps = np.zeros((graph.num_views, 4, 4, 2), np.float16)
     first, second = (views[:3], targets[:3]), (views[3:8], targets[3:8])
     data = history_data.make_data(env, maps, [first, second], [second, first])
-    np.testing.assert_array_equal(data["num_eval"], [3, 5])
-    np.testing.assert_array_equal(data["eval_view"][0], list(views[:3]) + [0, 0])
+    np.testing.assert_array_equal(data.num_eval, [3, 5])
+    np.testing.assert_array_equal(data.eval_view[0], list(views[:3]) + [0, 0])
     chosen = history_data.task_set(data, jnp.asarray(1))
-    np.testing.assert_array_equal(chosen["eval_view"], views[3:8])
-    np.testing.assert_array_equal(chosen["train_target"][:int(chosen["num_train"])], targets[:3])
+    np.testing.assert_array_equal(chosen.eval_view, views[3:8])
+    np.testing.assert_array_equal(chosen.train_target[:int(chosen.num_train)], targets[:3])
     boxes = graph.normalised_boxes()[views[:3], targets[:3]]
-    np.testing.assert_allclose(chosen["box_mean"], boxes.mean(0), rtol=1e-6)
-    np.testing.assert_allclose(chosen["box_std"], np.maximum(boxes.std(0), 1e-3), rtol=1e-5)
+    np.testing.assert_allclose(chosen.box_mean, boxes.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(chosen.box_std, np.maximum(boxes.std(0), 1e-3), rtol=1e-5)
 
 
 def test_feature_maps_are_standardised_with_the_training_views_only():
@@ -447,14 +447,14 @@ def test_feature_maps_are_standardised_with_the_training_views_only():
     for index, chosen in enumerate(train_views):
         picked = history_data.task_set(data, jnp.asarray(index))
         channels = maps[chosen].reshape(-1, 3)
-        np.testing.assert_allclose(picked["feature_mean"], channels.mean(0), rtol=1e-5)
-        np.testing.assert_allclose(picked["feature_std"], channels.std(0), rtol=1e-5)
+        np.testing.assert_allclose(picked.feature_mean, channels.mean(0), rtol=1e-5)
+        np.testing.assert_allclose(picked.feature_std, channels.std(0), rtol=1e-5)
     others = maps.copy()
     others[20:] += 100.0                                      # not a training view of set 0
     changed = history_data.make_data(env, others, tasks, tasks, train_views)
-    np.testing.assert_array_equal(changed["feature_mean"][0], data["feature_mean"][0])
-    np.testing.assert_array_equal(changed["feature_std"][0], data["feature_std"][0])
-    assert not np.allclose(changed["feature_mean"][1], data["feature_mean"][1])
+    np.testing.assert_array_equal(changed.feature_mean[0], data.feature_mean[0])
+    np.testing.assert_array_equal(changed.feature_std[0], data.feature_std[0])
+    assert not np.allclose(changed.feature_mean[1], data.feature_mean[1])
 
 
 @pytest.mark.parametrize("line, key", [("eval_len = 10", "eval_len"), ('method = "RM"', "method")])

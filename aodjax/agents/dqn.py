@@ -21,12 +21,6 @@ and precomputed (`data.features`: rgb, depth or both concatenated, one row per v
 Targets: y = r + gamma * Q_t(s', a') with no bootstrap after the end state (a truncated episode still
 bootstraps); a' = argmax Q_t(s') (DQN) or argmax Q_e(s') (double Q-learning, van Hasselt et al. 2016).
 Loss: mean squared TD error over the minibatch; optimiser RMSProp (decay 0.9, optax's defaults).
-How the update is computed (the same numbers as the direct formulation, tests/test_dqn.py): Q_t(s') reads
-the target network's feature layer from a per-view table made at each sync (TrainState.target_embedded);
-the evaluation network's forward on s' runs only when some run is double-Q and the sync only when some run
-syncs (where_any), between stretches of steps (train_steps); the feature layer's kernel is stored as
-[hidden, D] (init_network).
-
 Schedule (Algorithm 1, N_s counting environment steps, docs/decisions.md D3.4): random actions while
 N_s <= 200, then epsilon-greedy; one minibatch update per step once N_s > 2000; the target network
 copied when N_s % 2000 == 0. `Trainer.init` runs steps 1..learning_starts (nothing is learnt before

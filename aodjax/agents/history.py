@@ -140,12 +140,9 @@ class Memory(NamedTuple):
 
 # ---------------------------------------------------------------------------------------- network
 class Conv5x5(nn.Module):
-    """A 5x5 convolution, stride 1, zero "same" padding: the function of nn.Conv(features, (5, 5)), as
-    matmuls (in place of XLA:CPU's kernel-gradient convolution inside the scanned training chunk). On a
-    map where one_matrix holds
-    (the 4x4 pooled maps of the configs, the 2x2 maps of the second block) it is one matmul with the
-    [h*w*C, h*w*F] matrix of the whole convolution (conv_matrix), which copies no input; on a larger map,
-    the sum of its 25 shifted 1x1 convolutions."""
+    """A 5x5 convolution, stride 1, zero "same" padding: nn.Conv(features, (5, 5)) computed as matmuls,
+    whose gradient runs faster on the CPU than a convolution's: on a small map (one_matrix) one matmul
+    with the matrix of the whole convolution (conv_matrix), on a larger one the sum of 25 shifted 1x1s."""
     features: int
 
     @nn.compact
@@ -302,14 +299,14 @@ def make_train(config: Config) -> Trainer:
 
     def standardised_maps(data, views):
         """The feature maps of `views`, standardised per channel with the task set's statistics."""
-        return (data["features"][views] - data["feature_mean"]) / data["feature_std"]
+        return (data.features[views] - data.feature_mean) / data.feature_std
 
     def begin(params, data, num_moves, start_view) -> Memory:
         """An episode's empty memory; Ours2 fills its prefix with the encoded fictional history."""
-        size = jax.eval_shape(encode, params, data["features"][:1]).shape[-1]
+        size = jax.eval_shape(encode, params, data.features[:1]).shape[-1]
         memory = Memory(jnp.zeros((h + num_moves, size)), jnp.full((h + num_moves,), -1, jnp.int32))
         if config.filling == "forward":
-            views, moves = fictional_history(data["predecessor"], start_view, h)
+            views, moves = fictional_history(data.predecessor, start_view, h)
             memory = Memory(memory.embeddings.at[:h].set(encode(params, standardised_maps(data, views))),
                             memory.moves.at[:h].set(moves))
         return memory
@@ -317,14 +314,14 @@ def make_train(config: Config) -> Trainer:
     def move_scores(params, data, memory: Memory, t, embedding, box, mask) -> jax.Array:
         """Eq. 6 at time t, the current view's embedding and the history read from the memory."""
         past_embeddings, past_moves = history_window(memory, t, h, config.filling)
-        box = (box - data["box_mean"]) / data["box_std"]
+        box = (box - data.box_mean) / data.box_std
         return net.apply(params, past_embeddings, past_moves, embedding, box, mask)
 
     def policy(params, data, greedy: bool):
         """aodjax.evaluation.Policy of the network: each view encoded once, its embedding cached in
         the memory; extras = (the move drawn, the observed box: the one input the env draws at random, ODA,
         and log pi of the move drawn: update checks the gradient pass against it)."""
-        matrices = encoder_matrices(params, data["features"].shape[1:3])
+        matrices = encoder_matrices(params, data.features.shape[1:3])
 
         def act(memory: Memory, key, obs: aod.Obs, t):
             embedding = encode(params, standardised_maps(data, obs.view[None]), matrices)[0]
@@ -337,7 +334,7 @@ def make_train(config: Config) -> Trainer:
             elif config.test_policy == "sample":
                 action = jax.random.categorical(key, scores)
             elif config.test_policy == "argmax_unvisited":
-                action = argmax_unvisited(scores, obs, data["env"].next)
+                action = argmax_unvisited(scores, obs, data.env.next)
             else:
                 action = jnp.argmax(scores)
             return memory, action, (action, obs.box, jax.nn.log_softmax(scores)[action])
@@ -350,7 +347,7 @@ def make_train(config: Config) -> Trainer:
         embeddings = encode(params, standardised_maps(data, views[:steps]))
         prefix = begin(params, data, steps, views[0]).embeddings[:h]
         memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
-        masks = data["env"].next[views[:steps]] >= 0
+        masks = data.env.next[views[:steps]] >= 0
         scores = jax.vmap(move_scores, (None, None, None, 0, 0, 0, 0))(
             params, data, memory, jnp.arange(steps), embeddings, boxes, masks)
         log_pi = jax.nn.log_softmax(scores)
@@ -359,8 +356,8 @@ def make_train(config: Config) -> Trainer:
 
     def init(key, hparams: HParams, data) -> TrainState:
         init_key, key = jax.random.split(key)
-        env = data["env"]
-        params = net.init(init_key, data["features"][0], env.box[0, 0], env.next[0] >= 0,
+        env = data.env
+        params = net.init(init_key, data.features[0], env.box[0, 0], env.next[0] >= 0,
                           method=AODNetwork.initialize)
         return TrainState(params, optimizer.init(params), key)
 
@@ -368,10 +365,10 @@ def make_train(config: Config) -> Trainer:
         """One policy-gradient step on a batch of sampled training episodes (Sec. IV-B, Eq. 7)."""
         key, task_key, reset_key, run_key = jax.random.split(state.key, 4)
         data = task_set(data, hparams.task_set)
-        env = data["env"].replace(max_steps=jnp.asarray(config.episode_len, jnp.int32))
+        env = data.env.replace(max_steps=jnp.asarray(config.episode_len, jnp.int32))
         batch, steps = config.batch_episodes, config.episode_len
-        tasks = jax.random.randint(task_key, (batch,), 0, data["num_train"])     # uniform over the set
-        views, targets = data["train_view"][tasks], data["train_target"][tasks]
+        tasks = jax.random.randint(task_key, (batch,), 0, data.num_train)     # uniform over the set
+        views, targets = data.train_view[tasks], data.train_target[tasks]
         obs, env_state = jax.vmap(aod.reset_to, (0, None, None, 0, 0))(
             jax.random.split(reset_key, batch), env, train_env, views, targets)
         act = policy(state.params, data, greedy=False)
@@ -408,10 +405,10 @@ def make_train(config: Config) -> Trainer:
         target's detector score there, [M, eval_len + 1] (frozen after success; M = the padded set's
         size, the first num_eval are real)."""
         data = task_set(data, hparams.task_set)
-        env = data["env"].replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
+        env = data.env.replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
         episodes = run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
-                             data["eval_view"], data["eval_target"], config.eval_len,
+                             data.eval_view, data.eval_target, config.eval_len,
                              begin=lambda obs, target: begin(state.params, data, config.eval_len, obs.view))
-        return {"views": episodes.views, "scores": env.score[episodes.views, data["eval_target"][:, None]]}
+        return {"views": episodes.views, "scores": env.score[episodes.views, data.eval_target[:, None]]}
 
     return Trainer(init, chunk, evaluate, config.num_chunks)

@@ -1,11 +1,12 @@
 """The history network's data preparation: the bundle's spatial maps pooled, the AOD start tasks of some scans,
-and the pytree of task sets and input statistics every function of the Trainer (history.py) takes."""
+and HistoryData, the task sets and input statistics every function of the Trainer (history.py) takes."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
@@ -38,8 +39,27 @@ def aod_tasks(graph: ViewGraph, scores: np.ndarray, scans, success_score: float 
     return views.astype(np.int32), targets.astype(np.int32)
 
 
-def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None, train_views=None) -> dict:
-    """The pytree every Trainer function takes: env params (the graph's tables) with Ours2's
+@struct.dataclass
+class HistoryData:
+    """Everything the history Trainer reads (make_data); the per-set arrays have a leading task-set axis
+    until task_set picks one."""
+    env: aod.EnvParams          # the graph's tables and the training tasks
+    predecessor: jax.Array      # int32 [N, 6]: predecessor_table (Ours2's fictional history)
+    features: jax.Array         # float32 [N, h, w, C]: the pooled feature map of every view
+    train_view: jax.Array       # int32 [S, M]: training tasks of each set, padded with (0, 0)
+    train_target: jax.Array
+    num_train: jax.Array        # int32 [S]: real tasks per set
+    eval_view: jax.Array        # int32 [S, E]: evaluation tasks, padded likewise
+    eval_target: jax.Array
+    num_eval: jax.Array
+    box_mean: jax.Array         # float32 [S, 4]: the input statistics of each set (training data only)
+    box_std: jax.Array
+    feature_mean: jax.Array     # float32 [S, C]
+    feature_std: jax.Array
+
+
+def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None, train_views=None) -> HistoryData:
+    """The HistoryData every Trainer function takes: env params (the graph's tables) with Ours2's
     predecessor_table, per-view feature maps [N, h, w, C], and task sets (one per split, so that one
     compiled program trains every split; HParams.task_set picks one). eval_tasks and train_tasks are
     (views, targets) or lists of them, one per set; train_tasks defaults to the env's tasks. Each set is
@@ -69,21 +89,23 @@ def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=N
                 for views in train_views]
     train_view, train_target, num_train = stack(train_sets)
     eval_view, eval_target, num_eval = stack(eval_sets)
-    return {"env": env_params, "predecessor": jnp.asarray(predecessor_table(env_params.next)),
-            "features": jnp.asarray(feature_maps),
-            "train_view": train_view, "train_target": train_target, "num_train": num_train,
-            "eval_view": eval_view, "eval_target": eval_target, "num_eval": num_eval,
-            "box_mean": jnp.asarray(np.stack([b.mean(0) for b in boxes]), jnp.float32),
-            "box_std": jnp.asarray(np.stack([np.maximum(b.std(0), 1e-3) for b in boxes]), jnp.float32),
-            "feature_mean": jnp.asarray(np.stack([c.mean(0) for c in channels]), jnp.float32),
-            "feature_std": jnp.asarray(np.stack([np.maximum(c.std(0), 1e-6) for c in channels]), jnp.float32)}
+    return HistoryData(
+        env=env_params, predecessor=jnp.asarray(predecessor_table(env_params.next)), features=jnp.asarray(feature_maps),
+        train_view=train_view, train_target=train_target, num_train=num_train,
+        eval_view=eval_view, eval_target=eval_target, num_eval=num_eval,
+        box_mean=jnp.asarray(np.stack([b.mean(0) for b in boxes]), jnp.float32),
+        box_std=jnp.asarray(np.stack([np.maximum(b.std(0), 1e-3) for b in boxes]), jnp.float32),
+        feature_mean=jnp.asarray(np.stack([c.mean(0) for c in channels]), jnp.float32),
+        feature_std=jnp.asarray(np.stack([np.maximum(c.std(0), 1e-6) for c in channels]), jnp.float32))
 
 
-def task_set(data: dict, index: jax.Array) -> dict:
+PER_SET = ("train_view", "train_target", "num_train", "eval_view", "eval_target", "num_eval",
+           "box_mean", "box_std", "feature_mean", "feature_std")
+
+
+def task_set(data: HistoryData, index: jax.Array) -> HistoryData:
     """`data` with the arrays of task set `index` in place of the stacked sets."""
-    per_set = ("train_view", "train_target", "num_train", "eval_view", "eval_target", "num_eval",
-               "box_mean", "box_std", "feature_mean", "feature_std")
-    return {**data, **{name: data[name][index] for name in per_set}}
+    return data.replace(**{name: getattr(data, name)[index] for name in PER_SET})
 
 
 def predecessor_table(next_view: np.ndarray) -> np.ndarray:

@@ -82,7 +82,7 @@ def split_data(bundle, maps: np.ndarray, split: int, data: DataSettings, validat
                      tasks)
 
 
-def agent_data(splits: list[SplitData], scenes: str) -> dict:
+def agent_data(splits: list[SplitData], scenes: str) -> history_data.HistoryData:
     """history_data.make_data with one task set per split (in `splits` order): the split's training tasks and
     its `scenes` evaluation tasks. The graph's tables are the same in every split's env."""
     return history_data.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
@@ -118,7 +118,7 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
     if method in baselines.FLOORS:
         keys = run.keys()
         for scenes in ("known", "unknown"):
-            env = data[scenes]["env"].replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+            env = data[scenes].env.replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
             policy = baselines.floor_policy(method, env.next)
             for i, split in enumerate(order):
                 views, targets = splits[split].eval_tasks(scenes)
@@ -136,7 +136,7 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
     for scenes, values in scores.items():                          # runs are setting-major: split, then seed
         values = values.reshape((len(order), len(run.seeds)) + values.shape[1:])
         for i, split in enumerate(order):
-            out[f"{split}-{scenes}"] = values[i, :, :int(data[scenes]["num_eval"][i])]
+            out[f"{split}-{scenes}"] = values[i, :, :int(data[scenes].num_eval[i])]
     for name in TRAINING_CURVES:                                   # [runs, chunks]: mean over a chunk's updates
         curve = np.asarray(result.metrics[name.removeprefix("training_")]).mean(-1)
         out[name] = curve.reshape(len(order), len(run.seeds), -1)
