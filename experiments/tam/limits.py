@@ -43,10 +43,10 @@ def _both_policies(trainer_for, data, settings, result) -> dict:
             for policy in dqn.TEST_POLICIES}
 
 
-def _classifier_rows(run: RunContext, data, agent, classifier, settings, state_space):
+def _classifier_rows(run: RunContext, data, agent, classifier, table, state_space):
     bundle, tam_data, summary = load_data(data, state_space)
     ceiling_data = ceilings.make_ceiling_data(tam_data, bundle.graph.scan_of_view, bundle.graph.scan_names,
-                                              data.train_scans, settings.validation_scans, data.test_scans)
+                                              data.train_scans, table.validation_scans, data.test_scans)
     keys = run.keys()
     out = jax.device_get(ceilings.classifier_ceilings(keys, ceiling_data, classifier, agent.budgets,
                                                       agent.num_test_groups))
@@ -73,35 +73,35 @@ def _gmes_rows(bundle, tam_data, agent, scans):
     return rows
 
 
-def _rl_rows(run: RunContext, data, agent, sweep, shared, settings):
-    _, tam_data, _ = load_data(data, settings.rl_state_space)
-    grid = [(method, end_reward) for end_reward in settings.end_rewards for method in sweep.methods]
+def _rl_rows(run: RunContext, data, agent, varied, shared, table):
+    _, tam_data, _ = load_data(data, table.rl_state_space)
+    grid = [(method, end_reward) for end_reward in table.end_rewards for method in varied.methods]
     hparams = [method_hparams(method, shared, end_reward=end_reward) for method, end_reward in grid]
-    result, seconds = train_sweep(run, agent, tam_data, hparams, f"rl_{settings.rl_state_space}")
+    result, seconds = train_sweep(run, agent, tam_data, hparams, f"rl_{table.rl_state_space}")
     evaluations = _both_policies(lambda p: dqn.make_train(dataclasses.replace(agent, test_policy=p)), tam_data,
                                  hparams, result)
     rows = []
     for i, (method, end_reward) in enumerate(grid):
         for policy, evaluation in evaluations.items():
             rows += test_rows(per_setting(evaluation, result.runs, i), method, data.test_scans, agent.budgets,
-                              state_space=settings.rl_state_space, end_reward=end_reward, test_policy=policy)
+                              state_space=table.rl_state_space, end_reward=end_reward, test_policy=policy)
     return rows, tam_data, seconds
 
 
-def _tabular_rows(run: RunContext, data, agent, shared, settings, tabular_settings):
+def _tabular_rows(run: RunContext, data, agent, shared, table, tabular_table):
     """Tabular Q-learning on the training tasks, tested from the same tasks (test group = training scan)."""
     bundle, tam_data, _ = load_data(dataclasses.replace(data, test_scans=data.train_scans, allow_overlap=True), "box")
-    config = tabular.Config(num_envs=tabular_settings.num_envs, chunk_steps=tabular_settings.chunk_steps,
-                            num_chunks=tabular_settings.num_chunks, budgets=agent.budgets,
+    config = tabular.Config(num_envs=tabular_table.num_envs, chunk_steps=tabular_table.chunk_steps,
+                            num_chunks=tabular_table.num_chunks, budgets=agent.budgets,
                             num_test_groups=len(data.train_scans))
-    hparams = [tabular.hparams(lr=tabular_settings.lr, epsilon=tabular_settings.epsilon,
+    hparams = [tabular.hparams(lr=tabular_table.lr, epsilon=tabular_table.epsilon,
                                gamma=shared.gamma, end_reward=end_reward)
-               for end_reward in settings.end_rewards]
+               for end_reward in table.end_rewards]
     result = run.sweep(tabular.make_train(config), tam_data, hparams, "tabular", "tabular")
     evaluations = _both_policies(lambda p: tabular.make_train(dataclasses.replace(config, test_policy=p)),
                                  tam_data, hparams, result)
     rows = []
-    for i, end_reward in enumerate(settings.end_rewards):
+    for i, end_reward in enumerate(table.end_rewards):
         for policy, evaluation in evaluations.items():
             rows += test_rows(per_setting(evaluation, result.runs, i), TABULAR, data.train_scans, agent.budgets,
                               state_space="(view, target)", end_reward=end_reward, test_policy=policy,
@@ -110,10 +110,10 @@ def _tabular_rows(run: RunContext, data, agent, shared, settings, tabular_settin
 
 
 def tam_ceilings(s: CeilingsSettings, run: RunContext) -> Path:
-    data, agent, sweep, shared = s.tam.data, s.tam.agent, s.tam.sweep, s.tam.shared
+    data, agent, varied, shared = s.tam.data, s.tam.agent, s.tam.sweep, s.tam.shared
     start = time.perf_counter()
     rows, pairs, timings = [], {}, {}
-    for state_space in sweep.state_spaces:
+    for state_space in varied.state_spaces:
         lap = time.perf_counter()
         space_rows, bundle, tam_data, summary, pairs[state_space] = _classifier_rows(
             run, data, agent, s.classifier, s.ceilings, state_space)
@@ -122,8 +122,8 @@ def tam_ceilings(s: CeilingsSettings, run: RunContext) -> Path:
     rows += _gmes_rows(bundle, tam_data, agent, data.test_scans)
     # a floor stands beside the test policy whose move rule it shares (Random_no_undo: argmax_no_undo's)
     rows += [{**r, "test_policy": "argmax_no_undo" if r["method"].endswith("_no_undo") else "argmax"}
-             for r in floor_rows(sweep.floors, tam_data, agent, shared, run, data.test_scans)]
-    rl_rows, _, timings["rl"] = _rl_rows(run, data, agent, sweep, shared, s.ceilings)
+             for r in floor_rows(varied.floors, tam_data, agent, shared, run, data.test_scans)]
+    rl_rows, _, timings["rl"] = _rl_rows(run, data, agent, varied, shared, s.ceilings)
     rows += rl_rows
     lap = time.perf_counter()
     rows += _tabular_rows(run, data, agent, shared, s.ceilings, s.tabular)

@@ -29,31 +29,31 @@ def methods_table(s: TamSettings, run: RunContext) -> Path:
     With [sweep] evaluate_every, also the learning curves (SR at the default budget after every
     evaluate_every chunks) of every method, in one figure. Paired differences TAM - baseline over the same
     seeds: in `paired_differences` (paired_difference_rows)."""
-    data, agent, sweep, shared = s.data, s.agent, s.sweep, s.shared
+    data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    settings = [method_hparams(m, shared) for m in sweep.methods]
-    trained = cached_sweep(run, agent, tam_data, settings, "methods", sweep.evaluate_every, data, bundle,
-                           sweep.keep_states)
+    settings = [method_hparams(m, shared) for m in varied.methods]
+    trained = cached_sweep(run, agent, tam_data, settings, "methods", varied.evaluate_every, data, bundle,
+                           varied.keep_states)
     final = jax.tree.map(lambda x: x[:, -1], trained.evaluations)
-    rows = [r for i, m in enumerate(sweep.methods)
+    rows = [r for i, m in enumerate(varied.methods)
             for r in test_rows(per_setting(final, trained.runs, i), m, data.test_scans, agent.budgets)]
     budget = default_budget(agent.budgets)
     steps = [c * agent.chunk_steps for c in trained.chunks]
     extra = {}
-    if sweep.evaluate_every:
-        for i, m in enumerate(sweep.methods):
+    if varied.evaluate_every:
+        for i, m in enumerate(varied.methods):
             curve = per_setting(trained.evaluations, trained.runs, i)                        # [S, E, G, B]
             for e, step in enumerate(steps):
                 rows += [r for r in test_rows(jax.tree.map(lambda x: x[:, e], curve), m, data.test_scans,
                                               agent.budgets, step=step)
                          if r["metric"] == "SR" and r["budget"] == budget]
         plot = f"{run.experiment.name}_curves.png"
-        plot_learning_curves(rows, list(data.test_scans) + ["average"], sweep.methods, run.out_dir / plot,
+        plot_learning_curves(rows, list(data.test_scans) + ["average"], varied.methods, run.out_dir / plot,
                              run.experiment.reproduces or run.experiment.name)
         extra = {"plots": [plot], "evaluation_steps": steps}
-    paired = paired_difference_rows(rows, "TAM", [m for m in sweep.methods if m != "TAM"], budget) \
-        if "TAM" in sweep.methods else []
-    rows += floor_rows(sweep.floors, tam_data, agent, shared, run, data.test_scans)
+    paired = paired_difference_rows(rows, "TAM", [m for m in varied.methods if m != "TAM"], budget) \
+        if "TAM" in varied.methods else []
+    rows += floor_rows(varied.floors, tam_data, agent, shared, run, data.test_scans)
     reproduces = run.experiment.reproduces
     published = published_rows("Table 3", "method", data.test_scans) if reproduces == "Table 3" else []
     doc = payload(reproduces, bundle, data, agent, run.seeds, rows, published, summary, trained.seconds,
@@ -89,17 +89,17 @@ def table5_oda(s: TamSettings, run: RunContext) -> Path:
     """Table 5: the detector accuracy (ODA) of the observed box, 0.7 .. 1.0, in both ODA_READINGS. "test":
     one model per (method, seed), trained at [hparams] oda, tested at every ODA; "train_and_test": one
     model per (method, ODA, seed), trained and tested at that ODA."""
-    data, agent, sweep, shared = s.data, s.agent, s.sweep, s.shared
+    data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    trained = [(m, reading, oda) for m in sweep.methods for reading in sweep.oda_readings
-               for oda in ((None,) if reading == "test" else sweep.oda)]
+    trained = [(m, reading, oda) for m in varied.methods for reading in varied.oda_readings
+               for oda in ((None,) if reading == "test" else varied.oda)]
     settings = [method_hparams(m, shared) if oda is None else method_hparams(m, shared, oda=oda, test_oda=oda)
                 for m, _, oda in trained]
     result, seconds = train_sweep(run, agent, tam_data, settings, "oda")
     final = final_evaluations(result)
     # The models trained at [hparams] oda, each tested again at every ODA of the sweep: one evaluation of
     # their final states, copied once per test ODA and placed as the sweep placed them.
-    retested = [(i, test_oda) for i, (_, _, oda) in enumerate(trained) if oda is None for test_oda in sweep.oda]
+    retested = [(i, test_oda) for i, (_, _, oda) in enumerate(trained) if oda is None for test_oda in varied.oda]
     if retested:
         index = {(r.setting, r.seed): k for k, r in enumerate(result.runs)}
         order = [index[i, seed] for i, _ in retested for seed in run.seeds]
@@ -124,32 +124,32 @@ def table5_oda(s: TamSettings, run: RunContext) -> Path:
 
 def table6_state(s: TamSettings, run: RunContext) -> Path:
     """Table 6: the state space, rgb+box, depth+box, rgb+depth+box (one sweep each: the input width differs)."""
-    data, agent, sweep, shared = s.data, s.agent, s.sweep, s.shared
+    data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     rows, seconds, summaries = [], 0.0, {}
-    for space in sweep.state_spaces:
+    for space in varied.state_spaces:
         bundle, tam_data, summaries[space] = load_data(data, space)
-        settings = [method_hparams(m, shared) for m in sweep.methods]
+        settings = [method_hparams(m, shared) for m in varied.methods]
         result, took = train_sweep(run, agent, tam_data, settings, space)
         seconds += took
         final = final_evaluations(result)
-        rows += [r for i, m in enumerate(sweep.methods) for r in
+        rows += [r for i, m in enumerate(varied.methods) for r in
                  test_rows(per_setting(final, result.runs, i), m, data.test_scans, agent.budgets, state_space=space)]
     doc = payload("Table 6", bundle, data, agent, run.seeds, rows,
                        published_rows("Table 6", "state_space", data.test_scans), summaries, seconds)
-    doc["dataset"]["state_space"] = list(sweep.state_spaces)       # the file covers every swept space
+    doc["dataset"]["state_space"] = list(varied.state_spaces)       # the file covers every swept space
     return write_experiment(run.results_name, doc, run.out_dir)
 
 
 def table7_fig8(s: TamSettings, run: RunContext) -> Path:
     """Table 7 and Fig. 8: RTA vs TAM tested every `chunk_steps` (465) learning steps; Table 7 = the best
     evaluation of each seed (by average SR), Fig. 8 = SR against learning steps."""
-    data, agent, sweep, shared = s.data, s.agent, s.sweep, s.shared
+    data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    settings = [method_hparams(m, shared) for m in sweep.methods]
-    result, seconds = train_sweep(run, agent, tam_data, settings, "curves", sweep.evaluate_every or 1)
+    settings = [method_hparams(m, shared) for m in varied.methods]
+    result, seconds = train_sweep(run, agent, tam_data, settings, "curves", varied.evaluate_every or 1)
     steps = [c * agent.chunk_steps for c in result.evaluation_chunks]
     rows = []
-    for i, m in enumerate(sweep.methods):
+    for i, m in enumerate(varied.methods):
         curve = per_setting(jax.tree.map(np.asarray, result.evaluations), result.runs, i)   # [S, E, G, B]
         best = curve["SR"][..., agent.budgets.index(default_budget(agent.budgets))].mean(-1).argmax(1)
         best_eval = jax.tree.map(lambda x: x[np.arange(x.shape[0]), best], curve)
@@ -161,7 +161,7 @@ def table7_fig8(s: TamSettings, run: RunContext) -> Path:
                      if r["metric"] == "SR" and r["budget"] == default_budget(agent.budgets)]
     out = run.out_dir
     plot = f"{run.experiment.name.replace('tam_table7_fig8', 'tam_fig8')}.png"   # one per variant
-    plot_fig8(rows, list(data.test_scans) + ["average"], sweep.methods, out / plot)
+    plot_fig8(rows, list(data.test_scans) + ["average"], varied.methods, out / plot)
     doc = payload("Table 7, Fig. 8", bundle, data, agent, run.seeds, rows,
                        published_rows("Table 7", "method", data.test_scans), summary, seconds,
                        plots=[plot], evaluation_steps=steps)
@@ -171,12 +171,12 @@ def table7_fig8(s: TamSettings, run: RunContext) -> Path:
 def fig7(s: TamSettings, run: RunContext) -> Path:
     """Fig. 7: per learning step t, transitions learnt T = t * n_bs, positive ones PT = sum Numb(PT_t),
     PTPM = Numb(PT_t) / n_bs (Eq. 13) and PTPB = PT / T (Eq. 14), for RTA and TAM."""
-    data, agent, sweep, shared = s.data, s.agent, s.sweep, s.shared
+    data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    settings = [method_hparams(m, shared) for m in sweep.methods]
+    settings = [method_hparams(m, shared) for m in varied.methods]
     result, seconds = train_sweep(run, agent, tam_data, settings, "transitions")
     rows = []
-    for i, m in enumerate(sweep.methods):
+    for i, m in enumerate(varied.methods):
         positives = per_setting(result.metrics["batch_positives"], result.runs, i)
         positives = positives.reshape(positives.shape[0], -1).astype(np.float64)   # [S, learning steps]
         t = np.arange(1, positives.shape[1] + 1)
@@ -187,7 +187,7 @@ def fig7(s: TamSettings, run: RunContext) -> Path:
             rows += [row(m, metric, values[:, k], step=int(t[k])) for k in range(len(t))]
     out = run.out_dir
     plot = f"{run.experiment.name}.png"
-    plot_fig7(rows, sweep.methods, out / plot)
+    plot_fig7(rows, varied.methods, out / plot)
     doc = payload("Fig. 7", bundle, data, agent, run.seeds, rows, [], summary, seconds, plots=[plot])
     return write_experiment(run.results_name, doc, run.out_dir)
 

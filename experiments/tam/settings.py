@@ -157,7 +157,8 @@ TABULAR = "tabular Q"
 
 
 @dataclasses.dataclass(frozen=True)
-class CeilingSettings:
+class CeilingsTable:
+    """[ceilings] of tam_ceilings."""
     validation_scans: tuple[str, ...] = ("Home_004_2", "Home_014_2")   # training scans held out
     rl_state_space: str = "oracle"
     end_rewards: tuple[float, ...] = (1.0,)     # 1.0 = Eq. 8; others are variants, not in the paper
@@ -171,6 +172,7 @@ class CeilingSettings:
 
 @dataclasses.dataclass(frozen=True)
 class TabularSettings:
+    """[tabular] of tam_ceilings: aodjax.agents.tabular on the training tasks."""
     num_envs: int = 256
     chunk_steps: int = 500
     num_chunks: int = 20
@@ -183,7 +185,7 @@ class CeilingsSettings:
     """tam_ceilings' tables: those of every TAM experiment, [classifier], [ceilings] and [tabular]."""
     tam: TamSettings
     classifier: ceilings.ClassifierConfig
-    ceilings: CeilingSettings
+    ceilings: CeilingsTable
     tabular: TabularSettings
 
 
@@ -191,7 +193,7 @@ def read_ceilings_settings(cfg: dict) -> CeilingsSettings:
     path = cfg.get("_path", "config")
     tam = read_settings(cfg, extra_tables=("classifier", "ceilings", "tabular"))
     classifier = dataclass_from_table(ceilings.ClassifierConfig, cfg.get("classifier"), f"{path}: [classifier]")
-    settings = dataclass_from_table(CeilingSettings, cfg.get("ceilings"), f"{path}: [ceilings]")
+    settings = dataclass_from_table(CeilingsTable, cfg.get("ceilings"), f"{path}: [ceilings]")
     tabular = dataclass_from_table(TabularSettings, cfg.get("tabular"), f"{path}: [tabular]")
     outside = [s for s in settings.validation_scans if s not in tam.data.train_scans]
     if outside:
