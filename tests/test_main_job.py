@@ -33,7 +33,8 @@ def test_train_all_smoke_runs_every_config_and_a_rerun_reads_the_caches(tmp_path
         assert doc["rows"] and doc["fingerprint"]["devices"] == 2, name
     report = (results / "report.md").read_text()
     assert "What reproduces" in report
-    stages = json.loads((results / "bench.json").read_text())["train_all"]["stages"]
+    bench = json.loads((results / "bench.json").read_text())
+    stages = next(e for e in bench["entries"] if e["name"] == "train_all")["stages"]
     assert [s["stage"].split(" experiment ")[-1] for s in stages if " experiment " in s["stage"]] == names
 
     before = tmp_path / "first-results"
