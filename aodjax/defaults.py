@@ -6,14 +6,39 @@ DATA is the working folder's data/: the configs name their data by paths relativ
 the same places. Run from the project's folder, or name other data explicitly (a config's [data], `bundle=`).
 """
 
+import dataclasses
 from pathlib import Path
 
+
+@dataclasses.dataclass(frozen=True)
+class DataPaths:
+    """The folders of the synthetic default's data under one root (DATA, or a smoke run's)."""
+    root: Path
+
+    @property
+    def synthetic_avd(self) -> Path:             # the rendered AVD scan folders
+        return self.root / "synthetic-avd"
+
+    @property
+    def synthetic_avd_objects(self) -> Path:     # their object images
+        return self.root / "synthetic-avd-objects"
+
+    @property
+    def avd_bundle(self) -> Path:                # precompute's arrays of them
+        return self.root / "bundles" / "synthetic-avd"
+
+    @property
+    def synthetic_germs(self) -> Path:           # the rendered GERMS tracks
+        return self.root / "synthetic-germs"
+
+    @property
+    def germs_beliefs(self) -> Path:             # their belief files, in the public format
+        return self.root / "germs-beliefs" / "synthetic-germs"
+
+
 DATA = Path("data")
-SYNTHETIC_AVD = DATA / "synthetic-avd"                     # the rendered AVD scan folders
-SYNTHETIC_AVD_OBJECTS = DATA / "synthetic-avd-objects"     # their object images
-AVD_BUNDLE = DATA / "bundles" / "synthetic-avd"            # precompute's arrays of them
-SYNTHETIC_GERMS = DATA / "synthetic-germs"                 # the rendered GERMS tracks
-GERMS_BELIEFS = DATA / "germs-beliefs" / "synthetic-germs"  # their belief files, in the public format
+DATA_PATHS = DataPaths(DATA)
+AVD_BUNDLE, GERMS_BELIEFS, SYNTHETIC_GERMS = DATA_PATHS.avd_bundle, DATA_PATHS.germs_beliefs, DATA_PATHS.synthetic_germs
 
 # The TAM paper's split (Sec. 4.1).
 TAM_TRAIN_SCANS = ("Home_001_1", "Home_002_1", "Home_003_1", "Home_004_1", "Home_004_2", "Home_005_1",

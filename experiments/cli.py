@@ -8,44 +8,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import os
 import re
 import sys
 import time
 from pathlib import Path
 
-from aodjax import defaults
-
-
-
-@dataclasses.dataclass(frozen=True)
-class DataPaths:
-    """The folders of the synthetic default's data under one root: aodjax.defaults.DATA, or a smoke run's."""
-    root: Path
-
-    @property
-    def synthetic_avd(self) -> Path:
-        return self.root / "synthetic-avd"
-
-    @property
-    def synthetic_avd_objects(self) -> Path:
-        return self.root / "synthetic-avd-objects"
-
-    @property
-    def avd_bundle(self) -> Path:
-        return self.root / "bundles" / "synthetic-avd"
-
-    @property
-    def synthetic_germs(self) -> Path:
-        return self.root / "synthetic-germs"
-
-    @property
-    def germs_beliefs(self) -> Path:
-        return self.root / "germs-beliefs" / "synthetic-germs"
-
-
-DATA_PATHS = DataPaths(defaults.DATA)
+from aodjax.defaults import DATA_PATHS, DataPaths
 
 
 def cpu_seconds() -> float:
