@@ -7,6 +7,7 @@ one folder (ROOT, under the working folder), so it never meets the default data,
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from aodjax.config import PAPERS
@@ -60,15 +61,15 @@ def germs_render_options() -> dict:
 
 
 def data_path(path: str, root: Path) -> str:
-    """A config's data path ('data/...', relative to the working folder) inside the smoke folder."""
+    """A config's data path inside the smoke folder: data/X becomes root/data/X, any other path (an absolute
+    one too, which would name a user's real data) root/data/<its last name>."""
     parts = Path(path).parts
-    return str(root / "data" / Path(*parts[1:])) if parts and parts[0] == "data" else str(root / "data" / path)
+    return str(root / "data" / (Path(*parts[1:]) if parts and parts[0] == "data" else Path(path).name))
 
 
 def reduce_config(cfg: dict, root: Path = ROOT) -> dict:
     """A loaded config (aodjax.config.load_config) at the smoke scale: its data under root/data, its seeds
     SEEDS, and the sizes of CONFIG_TABLES; every other setting as the config has it."""
-    import dataclasses
     out = {table: dict(values) if isinstance(values, dict) else values for table, values in cfg.items()}
     out["run"] = dataclasses.replace(cfg["run"], seeds=min(cfg["run"].seeds, SEEDS))
     for table, values in CONFIG_TABLES[cfg["experiment"]["paper"]].items():
