@@ -4,6 +4,7 @@ raw data; a checkpoint that does not fit the live run is a CheckpointMismatch na
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import jax
@@ -13,6 +14,12 @@ import numpy as np
 
 class CheckpointMismatch(ValueError):
     """A checkpoint that does not fit the run's training state (another code version or config)."""
+
+
+def clear_stale(directory) -> None:
+    """A fresh run starts from an empty folder: earlier checkpoints there are of another run."""
+    if Path(directory).exists():
+        shutil.rmtree(directory)
 
 
 def checkpoint_manager(directory):

@@ -9,19 +9,12 @@ and which long training can amplify: compare such runs as samples, not bit for b
 The host loop calls `Trainer.chunk` (a compiled `lax.scan` over agent steps) once per chunk and
 keeps the reduced metrics of each chunk; between chunks it can checkpoint with orbax (aodjax.checkpoints)
 and, with `resume=True`, continue a killed run from the last checkpoint with identical results.
-
-Multi-process (several hosts, or several processes on one): every process calls
-`initialize_distributed` (coordinator address, process count, its id) and then runs the same sweep;
-`jax.devices()` then spans all processes, the mesh below shards the runs over all of them, and every
-process gets every run's metrics and evaluations (gathered over the processes); the final state stays a
-global array sharded over the processes. Checkpointing is for one process.
+Where the runs go (devices, processes): aodjax.placement.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import shutil
 import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -29,22 +22,13 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
 from aodjax import checkpoints
 from aodjax.checkpoints import CheckpointMismatch
-
-RUN_AXIS = "runs"
-
+from aodjax.placement import Run, place_runs, put, to_host
 
 class TrainingDiverged(RuntimeError):
     """A loss became NaN; the message names the run (seed, hyperparameters) and the step."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Run:
-    setting: int  # index into the list of hyperparameter settings
-    seed: int
 
 
 def seeds_of_slice(num_seeds: int, slice_: tuple[int, int] | None) -> list[int]:
@@ -55,58 +39,10 @@ def seeds_of_slice(num_seeds: int, slice_: tuple[int, int] | None) -> list[int]:
     return [int(s) for s in seeds]
 
 
-def plan_runs(num_settings: int, seeds: list[int]) -> list[Run]:
-    return [Run(setting, seed) for setting in range(num_settings) for seed in seeds]
-
-
 def run_keys(base_seed: int, seeds: list[int]) -> jax.Array:
     """The key of each seed's run: fold_in(key(base_seed), seed). Every draw of a seed starts here."""
     base = jax.random.key(base_seed)
     return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.asarray(seeds))
-
-
-def stack_settings(settings: list[Any], runs: list[Run]):
-    """Per-run hyperparameters: the leaves of settings[run.setting], stacked along a leading run axis."""
-    return jax.tree.map(lambda *leaves: jnp.stack([jnp.asarray(leaves[r.setting]) for r in runs]), *settings)
-
-
-def initialize_distributed(coordinator: str, num_processes: int, process_id: int) -> None:
-    """jax.distributed.initialize for a multi-process sweep, with gloo collectives for the CPU backend, so
-    that the XLA CPU devices of different processes can exchange arrays (other backends bring their own)."""
-    jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(coordinator, num_processes=num_processes, process_id=process_id)
-
-
-def to_host(tree):
-    """numpy copies of a tree's arrays; an array sharded over several processes is gathered from all of
-    them (every process must call this)."""
-    from jax.experimental import multihost_utils
-
-    def one(x):
-        if isinstance(x, jax.Array) and not x.is_fully_addressable:
-            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
-        return np.asarray(jax.device_get(x))
-    return jax.tree.map(one, tree)
-
-
-def _put(tree, sharding):
-    """jax.device_put, also onto a sharding over several processes, where it takes each array from the host
-    (every process holds the same tree)."""
-    if sharding.is_fully_addressable:
-        return jax.device_put(tree, sharding)
-
-    def one(x):
-        if checkpoints.is_key(x):
-            impl = jax.random.key_impl(x)
-            wrap = jax.jit(lambda raw: jax.random.wrap_key_data(raw, impl=impl), out_shardings=sharding)
-            return wrap(jax.device_put(np.asarray(jax.random.key_data(x)), sharding))
-        return jax.device_put(np.asarray(x), sharding)
-    return jax.tree.map(one, tree)
-
-
-def run_mesh(devices=None) -> jax.sharding.Mesh:
-    devices = list(devices if devices is not None else jax.devices())
-    return jax.make_mesh((len(devices),), (RUN_AXIS,), axis_types=(AxisType.Auto,), devices=devices)
 
 
 @dataclasses.dataclass
@@ -140,7 +76,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     start = time.perf_counter()
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     padded = len(padded_runs)
-    keys = _put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
+    keys = put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
 
     # out_shardings: without it the state comes back replicated and every device runs every run
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
@@ -162,8 +98,8 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     keep = slice(0, len(runs))
     trim = lambda tree: jax.tree.map(lambda x: x[keep], tree)  # noqa: E731
 
-    if checkpoint_dir is not None and not resume and Path(checkpoint_dir).exists():
-        shutil.rmtree(checkpoint_dir)  # a fresh run: earlier checkpoints of this experiment are stale
+    if checkpoint_dir is not None and not resume:
+        checkpoints.clear_stale(checkpoint_dir)
     manager = checkpoints.checkpoint_manager(checkpoint_dir) if checkpoint_dir is not None else None
     if manager is not None and resume and manager.latest_step() is not None:
         # Checkpoints hold the runs without the padding, so another device count resumes them too.
@@ -207,27 +143,6 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points, kept_states)
 
 
-class Placement(NamedTuple):
-    runs: list[Run]
-    padded_runs: list[Run]    # runs + copies of the last, so every device gets the same number
-    per_run: NamedSharding    # the run axis over every device
-    hparams: Any              # settings stacked per padded run, placed per run
-    data: Any                 # replicated on every device
-
-
-def place_runs(settings: list[Any], seeds: list[int], data, devices=None) -> Placement:
-    """The runs of a sweep over every device, as run_sweep and evaluate_sweep place them (the padding
-    copies are dropped from their results)."""
-    runs = plan_runs(len(settings), seeds)
-    mesh = run_mesh(devices)
-    num_devices = mesh.devices.size
-    padded = math.ceil(len(runs) / num_devices) * num_devices
-    padded_runs = runs + [runs[-1]] * (padded - len(runs))
-    per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
-    hparams = _put(stack_settings(settings, padded_runs), per_run)
-    return Placement(runs, padded_runs, per_run, hparams, _put(data, NamedSharding(mesh, PartitionSpec())))
-
-
 def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_leaves: list, *, devices=None):
     """Trainer.evaluate of the final state of a sweep over the same settings and seeds (stored_leaves: the
     leaves of SweepResult.state, [R, ...] each, as `storable_leaves` gives them), placed as run_sweep places
@@ -235,13 +150,13 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
     settings of `trainer` gives what training it anew would."""
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
-    live = init(_put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
+    live = init(put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
     structure = jax.tree.structure(checkpoints.to_storable(live))
     if structure.num_leaves != len(stored_leaves):
         raise ValueError(f"a stored state of {len(stored_leaves)} arrays for a state of {structure.num_leaves}")
     pad = len(padded_runs) - len(runs)
     padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in stored_leaves]
-    state = _put(checkpoints.from_storable(jax.tree.unflatten(structure, padded), live), per_run)
+    state = put(checkpoints.from_storable(jax.tree.unflatten(structure, padded), live), per_run)
     evaluations = to_host(jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))(state, hparams, data))
     return jax.tree.map(lambda x: x[:len(runs), None], evaluations)
 

@@ -8,13 +8,13 @@ import hashlib
 import json
 import os
 import re
-import shutil
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
+from aodjax import checkpoints
 from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
@@ -194,10 +194,9 @@ def _check_checkpoints(folder: Path, identity: dict, resume: bool, evaluate_only
 
 
 def _start_checkpoints(folder: Path, identity: dict) -> None:
-    """A fresh run empties the folder (earlier checkpoints of this experiment are stale) and records its
-    identity, at its first sweep: a run refused on its data leaves the folder as it was."""
-    if folder.exists():
-        shutil.rmtree(folder)
+    """A fresh run empties the folder and records its identity, at its first sweep: a run refused on its
+    data leaves the folder as it was."""
+    checkpoints.clear_stale(folder)
     write_json_atomic(folder / IDENTITY_FILE, identity)
 
 

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from aodjax import sweep  # noqa: E402
+from aodjax import placement, sweep  # noqa: E402
 from toy_trainer import make_toy_trainer, toy_data  # noqa: E402
 
 SETTINGS = [{"lr": np.float32(0.05), "scale": np.float32(1.0)},
@@ -31,9 +31,9 @@ def main() -> None:
     parser.add_argument("--process-id", type=int, default=0)
     args = parser.parse_args()
     if args.coordinator:
-        sweep.initialize_distributed(args.coordinator, args.num_processes, args.process_id)
+        placement.initialize_distributed(args.coordinator, args.num_processes, args.process_id)
     result = sweep.run_sweep(make_toy_trainer(), toy_data(), SETTINGS, SEEDS, evaluate_every=2)
-    host = sweep.to_host({"w": result.state["w"], "loss": result.metrics["loss"],
+    host = placement.to_host({"w": result.state["w"], "loss": result.metrics["loss"],
                           "error": result.evaluations["error"]})
     if jax.process_index() == 0:
         np.savez(args.out, devices=jax.device_count(), processes=jax.process_count(),

@@ -296,12 +296,12 @@ def test_standardised_advantage_divides_by_the_batch_spread():
     assert float(plain) != pytest.approx(expected, rel=1e-3)
 
 
-def test_learning_rate_falls_linearly_to_its_final_fraction():
-    hparams = hist.HParams(learning_rate=0.01, final_lr_fraction=0.2)
-    rates = [float(hist.learning_rate_at(hparams, jnp.asarray(u), 4)) for u in range(4)]
+def test_lr_falls_linearly_to_its_final_fraction():
+    hparams = hist.HParams(lr=0.01, final_lr_fraction=0.2)
+    rates = [float(hist.lr_at(hparams, jnp.asarray(u), 4)) for u in range(4)]
     np.testing.assert_allclose(rates, [0.01, 0.008, 0.006, 0.004], rtol=1e-6)
-    constant = hist.HParams(learning_rate=0.01)
-    assert float(hist.learning_rate_at(constant, jnp.asarray(3), 4)) == pytest.approx(0.01)
+    constant = hist.HParams(lr=0.01)
+    assert float(hist.lr_at(constant, jnp.asarray(3), 4)) == pytest.approx(0.01)
 
 
 # ----------------------------------------------------------------------------------- learning
@@ -338,7 +338,7 @@ def test_probe_task_is_learned(method):
     trainer = hist.make_train(config)
     # 3e-3 learns every start from each of the keys 0-7 tried; at 1e-2 one start now and then collapses
     # onto a dead end, which a change of rounding alone can bring about
-    hparams = hist.HParams(learning_rate=3e-3)
+    hparams = hist.HParams(lr=3e-3)
     state, metrics = jax.jit(trainer.train)(jax.random.key(0), hparams, data)
     scores = trainer.evaluate(state, hparams, data)["scores"]
     assert float((scores[:, 1] > 0.8).mean()) == 1.0        # the right move from every start, greedily

@@ -131,7 +131,7 @@ class HParams:
     gamma: Any = 0.9                  # Table 2 "reward decay"
     epsilon: Any = 0.1                # probability of a random action after N_s > 200 (Table 2 has none)
     oda: Any = 1.0                    # detector accuracy (Table 5) in training
-    test_oda: Any = 1.0               # detector accuracy at test; hparams_for makes it oda unless given
+    test_oda: Any = 1.0               # detector accuracy at test; with_test_oda makes it oda unless given
     double: Any = False               # double-Q target (DDQN, D3QN)
     dueling: Any = False              # dueling head (DQN_dueling, D3QN)
     action_memory: Any = MEMORY_NONE  # MEMORY_NONE (RTA and the baselines), MEMORY_LITERAL, MEMORY_PER_STATE
@@ -148,12 +148,16 @@ def check_hparams(hparams: HParams) -> HParams:
     return check_ranges(hparams, SHARED_HPARAMS)
 
 
+def with_test_oda(values: dict) -> dict:
+    """HParams values with test_oda = oda where test_oda is not given (tested as trained)."""
+    return {"test_oda": values.get("oda", HParams.oda), **values}
+
+
 def hparams_for(method: str, **overrides) -> HParams:
     """HParams of a named method (METHODS), float32/int32/bool leaves, with overrides (lr, epsilon, oda...)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-    values = {**METHODS[method], **overrides}
-    values.setdefault("test_oda", values.get("oda", HParams.oda))
+    values = with_test_oda({**METHODS[method], **overrides})
     defaults = HParams()
     leaves = {f.name: values.get(f.name, getattr(defaults, f.name)) for f in dataclasses.fields(HParams)}
     dtypes = {"double": bool, "dueling": bool, "action_memory": np.int32}

@@ -116,8 +116,8 @@ class Config:
 
 @struct.dataclass
 class HParams:
-    learning_rate: float = 1e-3   # Adam
-    # The step size falls linearly from learning_rate to final_lr_fraction * learning_rate over the run's
+    lr: float = 1e-3   # Adam's step size
+    # The step size falls linearly from lr to final_lr_fraction * lr over the run's
     # updates; 1.0 = constant (the paper's plain Adam).
     final_lr_fraction: float = 1.0
     entropy_coef: float = 0.01
@@ -273,10 +273,10 @@ def reinforce_loss(log_probs: jax.Array, alive: jax.Array, returns: jax.Array,
     return -jnp.mean(advantage * jnp.where(alive, log_probs, 0.0).sum(-1))
 
 
-def learning_rate_at(hparams: HParams, update: jax.Array, total_updates: int) -> jax.Array:
-    """Adam's step size at update 0 .. total-1: linear from learning_rate down toward
-    final_lr_fraction * learning_rate (reached one update after the last)."""
-    return hparams.learning_rate * (1.0 - (1.0 - hparams.final_lr_fraction) * update / total_updates)
+def lr_at(hparams: HParams, update: jax.Array, total_updates: int) -> jax.Array:
+    """Adam's step size at update 0 .. total-1: linear from lr down toward
+    final_lr_fraction * lr (reached one update after the last)."""
+    return hparams.lr * (1.0 - (1.0 - hparams.final_lr_fraction) * update / total_updates)
 
 
 # ---------------------------------------------------------------------------------- trainer
@@ -389,7 +389,7 @@ def make_train(config: Config) -> Trainer:
         # The gradient pass rebuilds the memory in batch; it must score the drawn moves as the rollout
         # did, or Eq. 7's gradient would be that of another policy.
         log_prob_gap = jnp.where(episodes.alive, jnp.abs(log_probs - rollout_log_probs), 0.0).max()
-        step_size = learning_rate_at(hparams, state.opt_state.count, total_updates)
+        step_size = lr_at(hparams, state.opt_state.count, total_updates)
         direction, opt_state = optimizer.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, jax.tree.map(lambda d: -step_size * d, direction))
         success = (env.score[episodes.views, env_state.target[:, None]] > env.success_score).any(-1)

@@ -27,7 +27,7 @@ from aodjax.agents import history, history_data
 from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
-from aodjax.sweep import place_runs
+from aodjax.placement import place_runs
 from experiments.bench.parallel import ReferencePool, cores, serve
 from experiments.bench.timing import median_times
 

@@ -100,7 +100,7 @@ def measure_size(views: int) -> dict:
     stage("gmes", gmes, int(labelled.sum()))
 
     def tam_step():
-        from aodjax.sweep import place_runs
+        from aodjax.placement import place_runs
         features = np.random.default_rng(0).normal(size=(graph.num_views, FEATURE_DIM)).astype(np.float32)
         data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
                                 normalisation="none")

@@ -59,7 +59,7 @@ def worker(quick: bool) -> dict:
     from jax.sharding import NamedSharding, PartitionSpec
 
     from aodjax.agents import dqn, dqn_data
-    from aodjax.sweep import RUN_AXIS, run_mesh
+    from aodjax.placement import RUN_AXIS, run_mesh
 
     graph, features, _ = bench_inputs()
     tam_data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],

@@ -183,7 +183,7 @@ def _choices(doc: dict) -> str:
             f"{doc.get('backbone', {}).get('weights')}) average-pooled to {tuple(data.get('pooled_size', ()))} "
             f"and standardised per channel; conv widths {a.conv_channels}, LSTM {a.lstm_size}, FC "
             f"{a.hidden_size}; {updates} REINFORCE updates of {a.batch_episodes} episodes (T = {a.episode_len}), "
-            f"Adam lr {hp.get('learning_rate')}{_lr_schedule(hp)}, entropy bonus {hp.get('entropy_coef')}"
+            f"Adam lr {hp.get('lr')}{_lr_schedule(hp)}, entropy bonus {hp.get('entropy_coef')}"
             f"{' (the paper has none)' if hp.get('entropy_coef') else ''}, baseline = leave-one-out batch mean"
             f"{', advantages divided by their batch deviation' if hp.get('standardise_advantage') else ''}; "
             f"test moves {a.test_policy!r}; {data.get('max_eval_tasks')} test tasks per split and scene kind. "

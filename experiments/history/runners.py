@@ -19,7 +19,7 @@ from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
-from aodjax.sweep import stack_settings
+from aodjax.placement import stack_settings
 from experiments.cache_key import cache_key
 from experiments.context import RunContext, Runner
 from experiments.history import settings as history_settings

@@ -24,7 +24,8 @@ from aodjax import evaluation, jax_helpers
 from aodjax.agents import baselines, dqn, dqn_data, dqn_network
 from aodjax.atomic import save_npz_atomic
 from aodjax.envs import aod
-from aodjax.sweep import KeptState, plan_runs
+from aodjax.placement import plan_runs
+from aodjax.sweep import KeptState
 from experiments.cache_key import cache_key
 from experiments.context import RunContext
 from experiments.tam import common

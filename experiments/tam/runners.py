@@ -13,7 +13,7 @@ import numpy as np
 import aodjax.sweep
 from aodjax.agents import dqn
 from aodjax.results import paired_difference, row, write_experiment
-from aodjax.sweep import plan_runs
+from aodjax.placement import plan_runs
 from experiments.context import RunContext, Runner
 from experiments.tam import limits
 from experiments.tam.cache import cached_sweep

@@ -133,9 +133,7 @@ def read_settings(cfg: dict, extra_tables: tuple[str, ...] = ()) -> TamSettings:
             raise ConfigError(f"{path}: [sweep] {key} is missing or empty ({cfg['experiment']['runner']} runner)")
     table = cfg.get("hparams", {})
     check_keys(table, dqn.SHARED_HPARAMS, f"{path}: [hparams]")
-    hparams = dataclass_from_table(dqn.HParams, table, f"{path}: [hparams]")
-    if "test_oda" not in table:
-        hparams = hparams.replace(test_oda=hparams.oda)
+    hparams = dataclass_from_table(dqn.HParams, dqn.with_test_oda(table), f"{path}: [hparams]")
     try:
         dqn.check_hparams(hparams)
     except ValueError as e:
