@@ -57,6 +57,7 @@ Decisions (the paper leaves them open):
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal, NamedTuple
 
 import flax.linen as nn
@@ -279,7 +280,6 @@ def lr_at(hparams: HParams, update: jax.Array, total_updates: int) -> jax.Array:
     return hparams.lr * (1.0 - (1.0 - hparams.final_lr_fraction) * update / total_updates)
 
 
-# ---------------------------------------------------------------------------------- trainer
 def env_configs(config: Config) -> tuple[aod.EnvConfig, aod.EnvConfig]:
     """(training, test) env settings: the paper's training strategy, and the test without revisit ending."""
     common = dict(reward="history", history_len=config.history_len, replace_impossible=True)
@@ -287,72 +287,81 @@ def env_configs(config: Config) -> tuple[aod.EnvConfig, aod.EnvConfig]:
             aod.EnvConfig(**common, max_visited=1, end_on_revisit=False))
 
 
+# ---------------------------------------------------------------------------------- acting with a memory
+def encode(net: AODNetwork, params, feature_maps, matrices=None):
+    return net.apply(params, feature_maps, matrices, method=AODNetwork.encode)
+
+
+def standardised_maps(data, views):
+    """The feature maps of `views`, standardised per channel with the task set's statistics."""
+    return (data.features[views] - data.feature_mean) / data.feature_std
+
+
+def begin(net: AODNetwork, params, data, num_moves, start_view) -> Memory:
+    """An episode's empty memory; Ours2 fills its prefix with the encoded fictional history."""
+    h = net.config.history_len
+    size = jax.eval_shape(functools.partial(encode, net), params, data.features[:1]).shape[-1]
+    memory = Memory(jnp.zeros((h + num_moves, size)), jnp.full((h + num_moves,), -1, jnp.int32))
+    if net.config.filling == "forward":
+        views, moves = fictional_history(data.predecessor, start_view, h)
+        memory = Memory(memory.embeddings.at[:h].set(encode(net, params, standardised_maps(data, views))),
+                        memory.moves.at[:h].set(moves))
+    return memory
+
+
+def move_scores(net: AODNetwork, params, data, memory: Memory, t, embedding, box, mask) -> jax.Array:
+    """Eq. 6 at time t, the current view's embedding and the history read from the memory."""
+    past_embeddings, past_moves = history_window(memory, t, net.config.history_len, net.config.filling)
+    box = (box - data.box_mean) / data.box_std
+    return net.apply(params, past_embeddings, past_moves, embedding, box, mask)
+
+
+def policy(net: AODNetwork, params, data, greedy: bool):
+    """aodjax.evaluation.Policy of the network: each view encoded once, its embedding cached in
+    the memory; extras = (the move drawn, the observed box: the one input the env draws at random, ODA,
+    and log pi of the move drawn: update checks the gradient pass against it)."""
+    config, h = net.config, net.config.history_len
+    matrices = encoder_matrices(params, data.features.shape[1:3])
+
+    def act(memory: Memory, key, obs: aod.Obs, t):
+        embedding = encode(net, params, standardised_maps(data, obs.view[None]), matrices)[0]
+        slot = jnp.arange(memory.moves.shape[0])       # (selects, not scatters: fast under vmap)
+        memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
+                        jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
+        scores = move_scores(net, params, data, memory, t, embedding, obs.box, obs.mask)
+        if not greedy:
+            action = jax.random.categorical(key, scores)
+        elif config.test_policy == "sample":
+            action = jax.random.categorical(key, scores)
+        elif config.test_policy == "argmax_unvisited":
+            action = argmax_unvisited(scores, obs, data.env.next)
+        else:
+            action = jnp.argmax(scores)
+        return memory, action, (action, obs.box, jax.nn.log_softmax(scores)[action])
+    return act
+
+
+def episode_log_probs(net: AODNetwork, params, data, memory: Memory, views, actions, boxes):
+    """log pi(a_t) and the entropy of pi at every time step of a recorded episode, recomputed with
+    gradients in one batch: the T views encoded together, the memory rebuilt from those embeddings."""
+    steps = actions.shape[0]
+    embeddings = encode(net, params, standardised_maps(data, views[:steps]))
+    prefix = begin(net, params, data, steps, views[0]).embeddings[:net.config.history_len]
+    memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
+    masks = data.env.next[views[:steps]] >= 0
+    scores = jax.vmap(functools.partial(move_scores, net), (None, None, None, 0, 0, 0, 0))(
+        params, data, memory, jnp.arange(steps), embeddings, boxes, masks)
+    log_pi = jax.nn.log_softmax(scores)
+    entropy = -(jnp.exp(log_pi) * log_pi).sum(-1)
+    return jnp.take_along_axis(log_pi, actions[:, None], -1)[:, 0], entropy
+
+
+# ---------------------------------------------------------------------------------- trainer
 def make_train(config: Config) -> Trainer:
     net = AODNetwork(config)
     optimizer = optax.scale_by_adam()
     train_env, test_env = env_configs(config)
-    h = config.history_len
     total_updates = config.num_chunks * config.updates_per_chunk
-
-    def encode(params, feature_maps, matrices=None):
-        return net.apply(params, feature_maps, matrices, method=AODNetwork.encode)
-
-    def standardised_maps(data, views):
-        """The feature maps of `views`, standardised per channel with the task set's statistics."""
-        return (data.features[views] - data.feature_mean) / data.feature_std
-
-    def begin(params, data, num_moves, start_view) -> Memory:
-        """An episode's empty memory; Ours2 fills its prefix with the encoded fictional history."""
-        size = jax.eval_shape(encode, params, data.features[:1]).shape[-1]
-        memory = Memory(jnp.zeros((h + num_moves, size)), jnp.full((h + num_moves,), -1, jnp.int32))
-        if config.filling == "forward":
-            views, moves = fictional_history(data.predecessor, start_view, h)
-            memory = Memory(memory.embeddings.at[:h].set(encode(params, standardised_maps(data, views))),
-                            memory.moves.at[:h].set(moves))
-        return memory
-
-    def move_scores(params, data, memory: Memory, t, embedding, box, mask) -> jax.Array:
-        """Eq. 6 at time t, the current view's embedding and the history read from the memory."""
-        past_embeddings, past_moves = history_window(memory, t, h, config.filling)
-        box = (box - data.box_mean) / data.box_std
-        return net.apply(params, past_embeddings, past_moves, embedding, box, mask)
-
-    def policy(params, data, greedy: bool):
-        """aodjax.evaluation.Policy of the network: each view encoded once, its embedding cached in
-        the memory; extras = (the move drawn, the observed box: the one input the env draws at random, ODA,
-        and log pi of the move drawn: update checks the gradient pass against it)."""
-        matrices = encoder_matrices(params, data.features.shape[1:3])
-
-        def act(memory: Memory, key, obs: aod.Obs, t):
-            embedding = encode(params, standardised_maps(data, obs.view[None]), matrices)[0]
-            slot = jnp.arange(memory.moves.shape[0])       # (selects, not scatters: fast under vmap)
-            memory = Memory(jnp.where((slot == h + t)[:, None], embedding, memory.embeddings),
-                            jnp.where((slot == h + t - 1) & (t > 0), obs.past_moves[-1], memory.moves))
-            scores = move_scores(params, data, memory, t, embedding, obs.box, obs.mask)
-            if not greedy:
-                action = jax.random.categorical(key, scores)
-            elif config.test_policy == "sample":
-                action = jax.random.categorical(key, scores)
-            elif config.test_policy == "argmax_unvisited":
-                action = argmax_unvisited(scores, obs, data.env.next)
-            else:
-                action = jnp.argmax(scores)
-            return memory, action, (action, obs.box, jax.nn.log_softmax(scores)[action])
-        return act
-
-    def episode_log_probs(params, data, memory: Memory, views, actions, boxes):
-        """log pi(a_t) and the entropy of pi at every time step of a recorded episode, recomputed with
-        gradients in one batch: the T views encoded together, the memory rebuilt from those embeddings."""
-        steps = actions.shape[0]
-        embeddings = encode(params, standardised_maps(data, views[:steps]))
-        prefix = begin(params, data, steps, views[0]).embeddings[:h]
-        memory = memory._replace(embeddings=jnp.concatenate([prefix, embeddings]))
-        masks = data.env.next[views[:steps]] >= 0
-        scores = jax.vmap(move_scores, (None, None, None, 0, 0, 0, 0))(
-            params, data, memory, jnp.arange(steps), embeddings, boxes, masks)
-        log_pi = jax.nn.log_softmax(scores)
-        entropy = -(jnp.exp(log_pi) * log_pi).sum(-1)
-        return jnp.take_along_axis(log_pi, actions[:, None], -1)[:, 0], entropy
 
     def init(key, hparams: HParams, data) -> TrainState:
         init_key, key = jax.random.split(key)
@@ -371,15 +380,15 @@ def make_train(config: Config) -> Trainer:
         views, targets = data.train_view[tasks], data.train_target[tasks]
         obs, env_state = jax.vmap(aod.reset_to, (0, None, None, 0, 0))(
             jax.random.split(reset_key, batch), env, train_env, views, targets)
-        act = policy(state.params, data, greedy=False)
-        run = lambda k, o, s: rollout(act, begin(state.params, data, steps, o.view), k, o, s,  # noqa: E731
+        act = policy(net, state.params, data, greedy=False)
+        run = lambda k, o, s: rollout(act, begin(net, state.params, data, steps, o.view), k, o, s,  # noqa: E731
                                       env, train_env, steps)
         memory, episodes = jax.vmap(run)(jax.random.split(run_key, batch), obs, env_state)
         actions, boxes, rollout_log_probs = episodes.extras
         returns = episodes.rewards.sum(-1)
 
         def loss_fn(params):
-            log_probs, entropy = jax.vmap(episode_log_probs, (None, None, 0, 0, 0, 0))(
+            log_probs, entropy = jax.vmap(functools.partial(episode_log_probs, net), (None, None, 0, 0, 0, 0))(
                 params, data, memory, episodes.views, actions, boxes)
             mean_entropy = jnp.where(episodes.alive, entropy, 0.0).sum() / episodes.alive.sum()
             return (reinforce_loss(log_probs, episodes.alive, returns, hparams.standardise_advantage)
@@ -406,9 +415,9 @@ def make_train(config: Config) -> Trainer:
         size, the first num_eval are real)."""
         data = task_set(data, hparams.task_set)
         env = data.env.replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
-        episodes = run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
+        episodes = run_tasks(policy(net, state.params, data, greedy=True), state.key, env, test_env,
                              data.eval_view, data.eval_target, config.eval_len,
-                             begin=lambda obs, target: begin(state.params, data, config.eval_len, obs.view))
+                             begin=lambda obs, target: begin(net, state.params, data, config.eval_len, obs.view))
         return {"views": episodes.views, "scores": env.score[episodes.views, data.eval_target[:, None]]}
 
     return Trainer(init, chunk, evaluate, config.num_chunks)

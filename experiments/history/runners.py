@@ -127,10 +127,10 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
                 out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(episodes(keys)), targets[None, :, None]]
         return out
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
-    settings = [s.hparams.replace(task_set=i) for i in range(len(order))]
-    result = run.sweep(trainer, data["unknown"], settings, method, f"history {method}")
+    hparams_per_set = [s.hparams.replace(task_set=i) for i in range(len(order))]
+    result = run.sweep(trainer, data["unknown"], hparams_per_set, method, f"history {method}")
     evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
-    hparams = stack_settings(settings, result.runs)
+    hparams = stack_settings(hparams_per_set, result.runs)
     scores = {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
               "known": np.asarray(evaluate(result.state, hparams, data["known"])["scores"])}
     for scenes, values in scores.items():                          # runs are setting-major: split, then seed

@@ -31,11 +31,11 @@ def load_data(data: DataSettings, state_space: str | None = None):
     return bundle, tam_data, summary
 
 
-def train_sweep(run: RunContext, agent: dqn.Config, tam_data, settings: list[dqn.HParams], label: str,
+def train_sweep(run: RunContext, agent: dqn.Config, tam_data, hparams: list[dqn.HParams], label: str,
                 evaluate_every: int | None = None, keep_states: tuple[int, ...] = ()):
     """(SweepResult, seconds it took); checkpoints of the sweep in <checkpoint_dir>/<label>."""
     start = time.perf_counter()
-    result = run.sweep(dqn.make_train(agent), tam_data, settings, label.replace("+", "_"), label, evaluate_every,
+    result = run.sweep(dqn.make_train(agent), tam_data, hparams, label.replace("+", "_"), label, evaluate_every,
                        keep_states)
     return result, time.perf_counter() - start
 

@@ -34,12 +34,12 @@ from experiments.tam.common import floor_rows, load_data, payload, per_setting, 
 from experiments.tam.settings import CLASSIFIER, GMES_WALK, TABULAR, CeilingsSettings, method_hparams
 
 
-def _both_policies(trainer_for, data, settings, result) -> dict:
+def _both_policies(trainer_for, data, hparams, result) -> dict:
     """Trainer.evaluate of a sweep's final states under each test policy, placed as the sweep placed them
     (aodjax.sweep.evaluate_sweep): {policy: leaves [R, ...]}."""
     seeds = list(dict.fromkeys(r.seed for r in result.runs))
     leaves = storable_leaves(result.state)
-    return {policy: jax.tree.map(lambda x: x[:, 0], evaluate_sweep(trainer_for(policy), data, settings, seeds, leaves))
+    return {policy: jax.tree.map(lambda x: x[:, 0], evaluate_sweep(trainer_for(policy), data, hparams, seeds, leaves))
             for policy in dqn.TEST_POLICIES}
 
 

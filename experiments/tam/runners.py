@@ -31,8 +31,8 @@ def methods_table(s: TamSettings, run: RunContext) -> Path:
     seeds: in `paired_differences` (paired_difference_rows)."""
     data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    settings = [method_hparams(m, shared) for m in varied.methods]
-    trained = cached_sweep(run, agent, tam_data, settings, "methods", varied.evaluate_every, data, bundle,
+    hparams = [method_hparams(m, shared) for m in varied.methods]
+    trained = cached_sweep(run, agent, tam_data, hparams, "methods", varied.evaluate_every, data, bundle,
                            varied.keep_states)
     final = jax.tree.map(lambda x: x[:, -1], trained.evaluations)
     rows = [r for i, m in enumerate(varied.methods)
@@ -93,9 +93,9 @@ def table5_oda(s: TamSettings, run: RunContext) -> Path:
     bundle, tam_data, summary = load_data(data)
     trained = [(m, reading, oda) for m in varied.methods for reading in varied.oda_readings
                for oda in ((None,) if reading == "test" else varied.oda)]
-    settings = [method_hparams(m, shared) if oda is None else method_hparams(m, shared, oda=oda, test_oda=oda)
+    hparams = [method_hparams(m, shared) if oda is None else method_hparams(m, shared, oda=oda, test_oda=oda)
                 for m, _, oda in trained]
-    result, seconds = train_sweep(run, agent, tam_data, settings, "oda")
+    result, seconds = train_sweep(run, agent, tam_data, hparams, "oda")
     final = final_evaluations(result)
     # The models trained at [hparams] oda, each tested again at every ODA of the sweep: one evaluation of
     # their final states, copied once per test ODA and placed as the sweep placed them.
@@ -104,7 +104,7 @@ def table5_oda(s: TamSettings, run: RunContext) -> Path:
         index = {(r.setting, r.seed): k for k, r in enumerate(result.runs)}
         order = [index[i, seed] for i, _ in retested for seed in run.seeds]
         evaluations = aodjax.sweep.evaluate_sweep(
-            dqn.make_train(agent), tam_data, [settings[i].replace(test_oda=np.float32(o)) for i, o in retested],
+            dqn.make_train(agent), tam_data, [hparams[i].replace(test_oda=np.float32(o)) for i, o in retested],
             run.seeds, [x[order] for x in aodjax.sweep.storable_leaves(result.state)])
         retest_final = jax.tree.map(lambda x: x[:, 0], evaluations)
         retest_runs = plan_runs(len(retested), run.seeds)
@@ -128,8 +128,8 @@ def table6_state(s: TamSettings, run: RunContext) -> Path:
     rows, seconds, summaries = [], 0.0, {}
     for space in varied.state_spaces:
         bundle, tam_data, summaries[space] = load_data(data, space)
-        settings = [method_hparams(m, shared) for m in varied.methods]
-        result, took = train_sweep(run, agent, tam_data, settings, space)
+        hparams = [method_hparams(m, shared) for m in varied.methods]
+        result, took = train_sweep(run, agent, tam_data, hparams, space)
         seconds += took
         final = final_evaluations(result)
         rows += [r for i, m in enumerate(varied.methods) for r in
@@ -145,8 +145,8 @@ def table7_fig8(s: TamSettings, run: RunContext) -> Path:
     evaluation of each seed (by average SR), Fig. 8 = SR against learning steps."""
     data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    settings = [method_hparams(m, shared) for m in varied.methods]
-    result, seconds = train_sweep(run, agent, tam_data, settings, "curves", varied.evaluate_every or 1)
+    hparams = [method_hparams(m, shared) for m in varied.methods]
+    result, seconds = train_sweep(run, agent, tam_data, hparams, "curves", varied.evaluate_every or 1)
     steps = [c * agent.chunk_steps for c in result.evaluation_chunks]
     rows = []
     for i, m in enumerate(varied.methods):
@@ -173,8 +173,8 @@ def fig7(s: TamSettings, run: RunContext) -> Path:
     PTPM = Numb(PT_t) / n_bs (Eq. 13) and PTPB = PT / T (Eq. 14), for RTA and TAM."""
     data, agent, varied, shared = s.data, s.agent, s.sweep, s.shared
     bundle, tam_data, summary = load_data(data)
-    settings = [method_hparams(m, shared) for m in varied.methods]
-    result, seconds = train_sweep(run, agent, tam_data, settings, "transitions")
+    hparams = [method_hparams(m, shared) for m in varied.methods]
+    result, seconds = train_sweep(run, agent, tam_data, hparams, "transitions")
     rows = []
     for i, m in enumerate(varied.methods):
         positives = per_setting(result.metrics["batch_positives"], result.runs, i)
