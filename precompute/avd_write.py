@@ -7,8 +7,6 @@ import dataclasses
 import io
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Callable
 
@@ -18,7 +16,7 @@ import scipy.io
 from scipy.spatial.transform import Rotation
 
 from aodjax.actions import MOVES, NUM_MOVES
-from aodjax.atomic import write_text_atomic
+from aodjax.atomic import atomic_directory, write_text_atomic
 from precompute.avd_io import (ANNOTATIONS_FILE, DEPTH_DIR, IMAGE_STRUCTS_FILE, INSTANCE_MAP_FILE, MAT_MOVE_FIELD,
                                MAT_STRUCT_FIELDS, PRESENT_INSTANCES_FILE, RGB_DIR, RGB_NAME, depth_name)
 
@@ -63,30 +61,15 @@ def _write_mat(path: Path, contents: dict) -> None:
 def write_avd_scan(root: str | os.PathLike, scan: ScanRecord) -> None:
     """Write one scan folder in the real AVD layout, atomically: a failed write leaves no half scan.
 
-    Everything goes into a hidden temporary folder beside the scan, renamed into place at the end
-    (replacing an older folder of the same name).
+    Everything goes into a hidden temporary folder beside the scan (aodjax.atomic.atomic_directory),
+    renamed into place at the end (replacing an older folder of the same name).
     """
-    root = Path(root)
     _check_record(scan)
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{scan.name}.", suffix=".tmp"))
-    try:
-        os.chmod(tmp, 0o755)  # mkdtemp makes it private; the scan folder is for everyone
+    with atomic_directory(Path(root) / scan.name) as tmp:
         _write_images(tmp, scan)
         (tmp / ANNOTATIONS_FILE).write_text(json.dumps(_annotations(scan), indent=1) + "\n")
         _write_mat(tmp / IMAGE_STRUCTS_FILE, {"image_structs": _image_structs(scan), "scale": float(scan.scale)})
         (tmp / PRESENT_INSTANCES_FILE).write_text("".join(f"{name}\n" for name in scan.present_instances))
-        target = root / scan.name
-        if target.exists():  # a directory cannot be renamed onto a non-empty one: move the old aside first
-            old = Path(tempfile.mkdtemp(dir=root, prefix=f".{scan.name}.", suffix=".old"))
-            os.replace(target, old / scan.name)
-            os.replace(tmp, target)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
 
 
 def _check_record(scan: ScanRecord) -> None:

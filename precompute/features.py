@@ -19,10 +19,10 @@ the views and boxes), so a changed setting never reuses stale chunks.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
-import os
 import shutil
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -32,7 +32,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from aodjax.atomic import save_npz_atomic
+from aodjax.atomic import atomic_memmap, save_npz_atomic
 from aodjax.graph import ViewGraph
 from precompute.avd_io import DEPTH_DIR, RGB_DIR, depth_name
 from precompute.backbones import Backbone
@@ -248,13 +248,10 @@ def assemble(folder: Path, num_views: int, chunk_views: int, outputs: dict[str, 
     with np.load(chunks[0]) as first:
         keys = list(first.files)
         shapes = {k: first[k].shape[1:] for k in keys}
-    writers, temps, in_memory = {}, {}, {k: [] for k in keys if k not in outputs}
-    try:
-        for key, path in outputs.items():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            temps[key] = path.with_name(path.name + ".tmp")
-            writers[key] = np.lib.format.open_memmap(temps[key], mode="w+", dtype=np.float16,
-                                                     shape=(num_views, *shapes[key]))
+    in_memory = {k: [] for k in keys if k not in outputs}
+    with contextlib.ExitStack() as stack:
+        writers = {key: stack.enter_context(atomic_memmap(path, np.float16, (num_views, *shapes[key])))
+                   for key, path in outputs.items()}
         row = 0
         for chunk in chunks:
             with np.load(chunk) as z:
@@ -264,14 +261,6 @@ def assemble(folder: Path, num_views: int, chunk_views: int, outputs: dict[str, 
                 for key in in_memory:
                     in_memory[key].append(z[key])
                 row += n
-        for key, path in outputs.items():
-            writers[key].flush()
-            del writers[key]
-            os.replace(temps[key], path)
-    except BaseException:
-        for tmp in temps.values():
-            tmp.unlink(missing_ok=True)
-        raise
     return {k: np.concatenate(v) for k, v in in_memory.items()}
 
 

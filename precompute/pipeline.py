@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import re
 import shutil
 import time
@@ -26,7 +25,7 @@ import numpy as np
 
 from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, META_FILE, SCORES_FILE,
                            SPATIAL_FILE, TARGET_POSITION_FILE, features_file, file_record)
-from aodjax.atomic import save_npy_atomic, write_json_atomic
+from aodjax.atomic import replace_directory, restore_directory, save_npy_atomic, write_json_atomic
 from aodjax.results import versions
 from precompute.avd_io import read_avd
 from precompute.backbones import SEEDED_INIT, backbone_from_variables, load_backbone
@@ -210,9 +209,7 @@ _BUNDLE_NAMES = re.compile("^(" + "|".join(map(re.escape, (META_FILE, GRAPH_FILE
 def check_target(out_dir: Path) -> None:
     """Refuse an out_dir that is a file or holds someone else's files; put back a previous bundle that a
     kill between the two renames of `building` left aside."""
-    aside = out_dir.with_name(f".{out_dir.name}.old")
-    if not out_dir.exists() and (aside / META_FILE).is_file():
-        os.replace(aside, out_dir)
+    restore_directory(out_dir)
     if out_dir.is_file():
         raise FileExistsError(f"{out_dir}: a file, not a bundle folder (--bundle)")
     foreign = sorted(p.name for p in out_dir.iterdir() if not _BUNDLE_NAMES.match(p.name)) if out_dir.is_dir() else []
@@ -224,7 +221,8 @@ def check_target(out_dir: Path) -> None:
 @contextlib.contextmanager
 def building(out_dir: Path):
     """The hidden folder `.<name>.building` beside out_dir, removed on an error, renamed onto out_dir when
-    the block ends (a previous bundle moved aside first, then removed: a folder cannot replace a full one)."""
+    the block ends (aodjax.atomic.replace_directory). Its fixed name, unlike atomic_directory's, lets a killed
+    run (an interrupt, not an error) resume from the chunks it finished."""
     folder = out_dir.with_name(f".{out_dir.name}.building")
     folder.mkdir(parents=True, exist_ok=True)
     try:
@@ -232,11 +230,4 @@ def building(out_dir: Path):
     except Exception:
         shutil.rmtree(folder, ignore_errors=True)
         raise
-    if out_dir.exists():
-        aside = out_dir.with_name(f".{out_dir.name}.old")
-        shutil.rmtree(aside, ignore_errors=True)
-        os.replace(out_dir, aside)
-        os.replace(folder, out_dir)
-        shutil.rmtree(aside, ignore_errors=True)
-    else:
-        os.replace(folder, out_dir)
+    replace_directory(folder, out_dir)
