@@ -24,24 +24,31 @@ def cpu_seconds() -> float:
 
 
 class Stages:
-    """Prints each stage as it starts and its wall and CPU time when it ends; a summary at the end."""
+    """Prints each stage as it starts and its wall and CPU time when it ends; a summary at the end. A stage
+    may name the wall seconds of its parts in the dict it yields (precompute: its integrity pass)."""
 
     def __init__(self):
         self.times: list[tuple[str, float, float]] = []     # (stage, wall seconds, CPU seconds)
+        self.parts: dict[str, dict[str, float]] = {}        # stage -> {part: wall seconds}
 
     @contextlib.contextmanager
     def stage(self, name: str):
         print(f"\n=== {name}", flush=True)
         start, start_cpu = time.perf_counter(), cpu_seconds()
-        yield
+        parts = self.parts[name] = {}
+        yield parts
         elapsed, cpu = time.perf_counter() - start, cpu_seconds() - start_cpu
         self.times.append((name, elapsed, cpu))
-        print(f"=== {name}: {elapsed:.1f} s ({cpu:.1f} CPU-s)", flush=True)
+        print(f"=== {name}: {elapsed:.1f} s ({cpu:.1f} CPU-s){self.parts_text(name)}", flush=True)
+
+    def parts_text(self, name: str) -> str:
+        parts = self.parts.get(name)
+        return f" (of which {', '.join(f'{p} {t:.1f} s' for p, t in parts.items())})" if parts else ""
 
     def summary(self) -> str:
         total, total_cpu = sum(t for _, t, _ in self.times), sum(c for _, _, c in self.times)
         width = max((len(n) for n, _, _ in self.times), default=5)
-        rows = [f"  {n:<{width}}  {t:8.1f} s  {c:8.1f} CPU-s" for n, t, c in self.times]
+        rows = [f"  {n:<{width}}  {t:8.1f} s  {c:8.1f} CPU-s{self.parts_text(n)}" for n, t, c in self.times]
         return "\n".join(["Stage times:", *rows, f"  {'total':<{width}}  {total:8.1f} s  {total_cpu:8.1f} CPU-s"])
 
 
@@ -251,7 +258,8 @@ def record_train_all(stages: Stages, args) -> None:
     total = sum(t for _, t, _ in stages.times)
     record_bench("train_all", total, None, "s", "none (the budget: render, precompute and every experiment)",
                  None, args.out, devices=jax.device_count(),
-                 stages=[{"stage": name, "seconds": round(t, 1), "cpu_seconds": round(c, 1)}
+                 stages=[{"stage": name, "seconds": round(t, 1), "cpu_seconds": round(c, 1),
+                          **({"parts_seconds": stages.parts[name]} if stages.parts.get(name) else {})}
                          for name, t, c in stages.times],
                  total_seconds=round(total, 1), total_cpu_seconds=round(sum(c for _, _, c in stages.times), 1),
                  budget_seconds=TRAIN_ALL_BUDGET_S,

@@ -153,9 +153,11 @@ def _bench_notes(e: dict) -> list[str]:
     and the scale entry's plot and steepest falls (experiments/bench/scale.py)."""
     if e["name"] == "train_all":
         cpu = lambda seconds: "" if seconds is None else f" ({seconds:.0f} CPU-s)"  # noqa: E731
+        parts = lambda s: "".join(f", of which {p} {t:.1f} s" for p, t in s.get("parts_seconds", {}).items())  # noqa: E731
         return ["", f"train-all stage times ({e['total_seconds']:.0f} s{cpu(e.get('total_cpu_seconds'))} in all, "
                     f"budget {e['budget_seconds']:.0f} s): "
-                + "; ".join(f"{s['stage']} {s['seconds']:.0f} s{cpu(s.get('cpu_seconds'))}" for s in e["stages"])
+                + "; ".join(f"{s['stage']} {s['seconds']:.0f} s{cpu(s.get('cpu_seconds'))}{parts(s)}"
+                            for s in e["stages"])
                 + "."]
     if e["name"] != "scale":
         return []

@@ -40,12 +40,14 @@ def test_report_notes_the_scale_plot_and_train_all_stages():
              "steepest_fall": {"env_step": scale.steepest_fall(sizes([(5_000, (100.0, 2.0)), (20_000, (50.0, 40.0))]),
                                                                "env_step", {"L3": 32 * 1024})}}
     stages = {"name": "train_all", "total_seconds": 1500.0, "budget_seconds": 1800.0, "within_budget": True,
-              "stages": [{"stage": "render", "seconds": 100.0}, {"stage": "report", "seconds": 1.0}]}
+              "stages": [{"stage": "render", "seconds": 100.0},
+                         {"stage": "precompute", "seconds": 300.0, "parts_seconds": {"integrity check": 12.34}},
+                         {"stage": "report", "seconds": 1.0}]}
     table = bench_table({"entries": [entry, stages]})
     assert "![steps/s and peak memory against views](bench_scale.png)" in table
     assert "| 20,000 | 50 | 400 |" in table
     assert "2.00x, from 5,000 to 20,000 views" in table and "outgrow the L3 cache" in table
-    assert "budget 1800 s: 1500.0 s (met)" in table and "render 100 s; report 1 s." in table
+    assert "budget 1800 s: 1500.0 s (met)" in table and "render 100 s; precompute 300 s, of which integrity check 12.3 s; report 1 s." in table
 
 
 def test_plot_draws_every_stage(tmp_path):

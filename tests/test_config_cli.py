@@ -194,13 +194,20 @@ def test_train_all_stage_times_go_into_bench_json(tmp_path):
         time.sleep(0.2)
     name, wall, cpu = stages.times[0]
     assert name == "a stage that sleeps" and 0.2 <= wall < 5 and 0 <= cpu < 0.2
-    stages.times = [("render synthetic AVD homes", 100.0, 190.0), ("[1/2] experiment tam_table3", 900.5, 1700.0)]
-    assert "1890.0 CPU-s" in stages.summary().splitlines()[-1]
+    with stages.stage("precompute") as parts:
+        parts["integrity check"] = 0.05
+    assert stages.times[1][0] == "precompute"
+    stages.times = [("render synthetic AVD homes", 100.0, 190.0), ("precompute", 20.0, 30.0),
+                    ("[1/2] experiment tam_table3", 900.5, 1700.0)]
+    summary = stages.summary().splitlines()
+    assert "1920.0 CPU-s" in summary[-1] and summary[2].endswith("30.0 CPU-s (of which integrity check 0.1 s)")
     record_train_all(stages, argparse.Namespace(out=str(tmp_path), seeds=None, resume=False))
     entry = json.loads((tmp_path / "bench.json").read_text())["entries"][0]
-    assert entry["name"] == "train_all" and entry["total_seconds"] == 1000.5 and entry["within_budget"]
-    assert entry["total_cpu_seconds"] == 1890.0 and entry["stages"][1]["cpu_seconds"] == 1700.0
-    assert [s["stage"] for s in entry["stages"]] == ["render synthetic AVD homes", "[1/2] experiment tam_table3"]
+    assert entry["name"] == "train_all" and entry["total_seconds"] == 1020.5 and entry["within_budget"]
+    assert entry["total_cpu_seconds"] == 1920.0 and entry["stages"][2]["cpu_seconds"] == 1700.0
+    assert [s["stage"] for s in entry["stages"]] == ["render synthetic AVD homes", "precompute",
+                                                     "[1/2] experiment tam_table3"]
+    assert entry["stages"][1]["parts_seconds"] == {"integrity check": 0.05} and "parts_seconds" not in entry["stages"][0]
     assert entry["budget_seconds"] == 1800 and len(entry["load_avg"]) == 3
 
 
