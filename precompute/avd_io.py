@@ -166,8 +166,8 @@ def _read_scan(root: Path, scan: str, instance_ids: dict[str, int]) -> _Scan:
         raise _error(scan, f"scan folder not found in {root}")
     annotations = _read_annotations(scan_dir, scan)
     image_names = sorted(annotations)
-    _check_image_files(scan_dir, scan, image_names)
-    image_size = _read_image_size(scan_dir, scan, image_names[0])
+    _check_image_folders(scan_dir, scan)
+    image_size = _read_image_size(scan_dir, scan, image_names)
     next_table = _read_moves(scan, annotations, image_names)
     boxes, visible, difficulty = _read_boxes(scan, annotations, image_names, instance_ids, image_size)
     position, direction, cluster = _read_image_structs(scan_dir, scan, image_names)
@@ -196,30 +196,24 @@ def _read_annotations(scan_dir: Path, scan: str) -> dict:
     return annotations
 
 
-def _check_image_files(scan_dir: Path, scan: str, image_names: list[str]) -> None:
-    """Every RGB and depth file exists (one directory listing each, no decoding)."""
-    for folder, file_of in ((RGB_DIR, lambda name: name), (DEPTH_DIR, depth_name)):
+def _check_image_folders(scan_dir: Path, scan: str) -> None:
+    """The RGB and depth folders exist; their files are checked by precompute's integrity pass
+    (precompute/integrity.py), which lists every missing or damaged one at once."""
+    for folder in (RGB_DIR, DEPTH_DIR):
         if not (scan_dir / folder).is_dir():
             raise _error(f"{scan}/{folder}", "folder not found")
-        present = set(os.listdir(scan_dir / folder))
-        for name in image_names:
-            if file_of(name) not in present:
-                raise _error(f"{scan}/{folder}", f"file {file_of(name)} missing", image=name)
 
 
-def _read_image_size(scan_dir: Path, scan: str, first_image: str) -> tuple[int, int]:
-    """(W, H) of the scan, from its first RGB and depth image (decoding all would dominate reading)."""
-    rgb = cv2.imread(str(scan_dir / RGB_DIR / first_image), cv2.IMREAD_COLOR)
-    if rgb is None:
-        raise _error(f"{scan}/{RGB_DIR}", "unreadable JPEG", image=first_image)
-    depth = cv2.imread(str(scan_dir / DEPTH_DIR / depth_name(first_image)), cv2.IMREAD_UNCHANGED)
-    if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
-        raise _error(f"{scan}/{DEPTH_DIR}", "depth must be a readable 16-bit single-channel PNG",
-                     image=first_image)
-    if depth.shape != rgb.shape[:2]:
-        raise _error(f"{scan}/{DEPTH_DIR}", f"depth size {depth.shape[::-1]} differs from RGB {rgb.shape[1::-1]}",
-                     image=first_image)
-    return int(rgb.shape[1]), int(rgb.shape[0])
+def _read_image_size(scan_dir: Path, scan: str, image_names: list[str]) -> tuple[int, int]:
+    """(W, H) of the scan: that of its first view whose RGB and 16-bit depth images read and agree in size
+    (decoding all would dominate reading; the integrity pass checks every image against it)."""
+    for name in image_names:
+        rgb = cv2.imread(str(scan_dir / RGB_DIR / name), cv2.IMREAD_COLOR)
+        depth = cv2.imread(str(scan_dir / DEPTH_DIR / depth_name(name)), cv2.IMREAD_UNCHANGED)
+        if rgb is not None and depth is not None and depth.dtype == np.uint16 and depth.shape == rgb.shape[:2]:
+            return int(rgb.shape[1]), int(rgb.shape[0])
+    raise _error(scan, f"no view has a readable RGB image ({RGB_DIR}) and a readable 16-bit single-channel depth "
+                       f"PNG ({DEPTH_DIR}) of the same size")
 
 
 def _read_moves(scan: str, annotations: dict, image_names: list[str]) -> np.ndarray:

@@ -47,6 +47,20 @@ class DetectorConfig:
 # ------------------------------------------------------------------------------------ object images
 def object_crops(objects_root, crop_size: int, workers: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Box crops of every object image and their mirror images: float32 [2M, C, C, 3] in [0, 1], ids [2M]."""
+    entries = object_images(objects_root)
+
+    def crop(entry):
+        file, _, box = entry
+        return crop_box(read_image_file(file, "rgb"), box, crop_size)
+
+    with ThreadPoolExecutor(workers) as pool:
+        crops = np.stack(list(pool.map(crop, entries))).astype(np.float32) / 255.0
+    labels = np.array([instance_id for _, instance_id, _ in entries], np.int32)
+    return np.concatenate([crops, crops[:, :, ::-1]]), np.concatenate([labels, labels])
+
+
+def object_images(objects_root) -> list[tuple[Path, int, list[float]]]:
+    """(file, instance id, box) of every object image of annotations.json, by file name; the files unread."""
     root = Path(objects_root)
     path = root / OBJECT_ANNOTATIONS
     if not path.is_file():
@@ -67,15 +81,7 @@ def object_crops(objects_root, crop_size: int, workers: int = 2) -> tuple[np.nda
         if len(box) != 4 or box[0] >= box[2] or box[1] >= box[3] or instance_id < 1:
             raise DetectorError(f"{path}: {name}: bad instance id {instance_id} or box {box}")
         entries.append((root / name, instance_id, box))
-
-    def crop(entry):
-        file, _, box = entry
-        return crop_box(read_image_file(file, "rgb"), box, crop_size)
-
-    with ThreadPoolExecutor(workers) as pool:
-        crops = np.stack(list(pool.map(crop, entries))).astype(np.float32) / 255.0
-    labels = np.array([instance_id for _, instance_id, _ in entries], np.int32)
-    return np.concatenate([crops, crops[:, :, ::-1]]), np.concatenate([labels, labels])
+    return entries
 
 
 # --------------------------------------------------------------------------------------- classifier

@@ -106,15 +106,19 @@ class ViewInputs:
     crops: np.ndarray   # float32 [k, C, C, 3] in [0, 1], visible instances in id order
 
 
+def read_view_image(root: Path, graph: ViewGraph, view: int, kind: str) -> np.ndarray:
+    """The RGB ("rgb") or depth ("depth") image of a view (read_image_file), of the scan's image size."""
+    scan, name = graph.scan_names[graph.scan_of_view[view]], graph.image_names[view]
+    path = root / scan / RGB_DIR / name if kind == "rgb" else root / scan / DEPTH_DIR / depth_name(name)
+    image = read_image_file(path, kind)
+    if (image.shape[1], image.shape[0]) != tuple(graph.image_size):
+        raise ImageError(f"{path}: size {image.shape[1]}x{image.shape[0]}, the scan's images are "
+                         f"{graph.image_size[0]}x{graph.image_size[1]}")
+    return image
+
+
 def load_view(root: Path, graph: ViewGraph, view: int, config: FeatureConfig) -> ViewInputs:
-    scan = graph.scan_names[graph.scan_of_view[view]]
-    name = graph.image_names[view]
-    rgb = read_image_file(root / scan / RGB_DIR / name, "rgb")
-    depth = read_image_file(root / scan / DEPTH_DIR / depth_name(name), "depth")
-    for image, folder, file in ((rgb, RGB_DIR, name), (depth, DEPTH_DIR, depth_name(name))):
-        if (image.shape[1], image.shape[0]) != tuple(graph.image_size):
-            raise ImageError(f"{root / scan / folder / file}: size {image.shape[1]}x{image.shape[0]}, "
-                             f"the scan's images are {graph.image_size[0]}x{graph.image_size[1]}")
+    rgb, depth = read_view_image(root, graph, view, "rgb"), read_view_image(root, graph, view, "depth")
     size = (config.image_size, config.image_size)
     rgb_small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
     depth_small = cv2.resize(normalised_depth(depth), size, interpolation=cv2.INTER_AREA)

@@ -34,6 +34,7 @@ from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, o
 from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, PARTIAL_DIR, Extractor, FeatureConfig, assemble,
                                  check_finite, check_not_constant, embed_in_batches, extract_chunks,
                                  remove_partial, view_name)
+from precompute.integrity import SKIPPED, bad_files_list, check_input_files
 from precompute.synthetic_backbone import TRAINED_ON_SYNTHETIC, SyntheticTraining, train_on_synthetic
 from precompute.target_position import target_positions
 
@@ -47,13 +48,14 @@ DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, 
 
 def precompute_avd(root, out_dir, **options) -> Path:
     """Build the bundle of AVD root `root` in a hidden folder beside out_dir and rename it onto out_dir once
-    complete (options: those of write_bundle). An error removes the half-built folder: a previous bundle
+    complete (options: those of write_bundle; the integrity pass lists bad input files beside out_dir,
+    precompute.integrity.bad_files_list). An error removes the half-built folder: a previous bundle
     in out_dir stays as it was, and nothing is left behind. A killed run leaves it, with its finished
     chunks of view features, for the next run to resume from. Returns meta.json's path."""
     out_dir = Path(out_dir)
     check_target(out_dir)
     with building(out_dir) as folder:
-        write_bundle(root, folder, **options)
+        write_bundle(root, folder, bad_files=bad_files_list(out_dir), **options)
     return out_dir / META_FILE
 
 
@@ -62,8 +64,11 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
                  crop_size: int = 64, spatial: bool = True, detector: DetectorConfig = DetectorConfig(),
                  detector_train_scans: list[str] | None = None, batch_size: int = 32,
                  chunk_views: int = 256, progress: bool = True,
-                 synthetic_training: SyntheticTraining = SyntheticTraining()) -> Path:
-    """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir, its inputs checked first.
+                 synthetic_training: SyntheticTraining = SyntheticTraining(), check_files: bool = True,
+                 bad_files: Path | None = None) -> Path:
+    """Write the bundle of AVD root `root` (optionally only `scans`) into out_dir, its inputs checked first:
+    the annotations and poses by read_avd, then (check_files) every image by the integrity pass
+    (precompute.integrity; bad files listed in bad_files, default beside out_dir), before any backbone runs.
 
     backbone/image_size: None = the synthetic default, ResNet-18 at 112 (other backbones: 224).
     weights: torchvision weights of `backbone` (safetensors/npz/.pth), "seeded-init", or
@@ -88,18 +93,24 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
         timings[f"{name}_s"] = round(now - since, 2)
         return now
 
+    weights = weights or DEFAULT_WEIGHTS
+    if weights == TRAINED_ON_SYNTHETIC and objects_root is None:
+        raise DetectorError("--weights trained-on-synthetic learns from the object images: give --objects-root "
+                            "(or --weights seeded-init, or a weights file)")
+    objects_used = weights == TRAINED_ON_SYNTHETIC or detector_train_scans is None
+
     graph = read_avd(root, scans)
     unknown = [s for s in detector_train_scans or () if s not in graph.scan_names]
     if unknown:
         raise DetectorError(f"--detector-train-scans: {unknown[0]!r} is not a scan of {root}")
     t = lap("read_graph", started)
+    integrity = SKIPPED if not check_files else check_input_files(
+        root, graph, objects_root if objects_used else None, bad_files or bad_files_list(out_dir),
+        config.workers, progress)
+    t = lap("integrity", t)
 
     trained = None
-    weights = weights or DEFAULT_WEIGHTS
     if weights == TRAINED_ON_SYNTHETIC:
-        if objects_root is None:
-            raise DetectorError("--weights trained-on-synthetic learns from the object images: give --objects-root "
-                                "(or --weights seeded-init, or a weights file)")
         object_images = object_crops(objects_root, crop_size, workers=config.workers)
         trained = train_on_synthetic(backbone, *object_images, synthetic_training, progress)
         main = backbone_from_variables(backbone, trained.variables, TRAINED_ON_SYNTHETIC)
@@ -192,6 +203,7 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
         "target_position": {"file": TARGET_POSITION_FILE, "units": "mm, camera frame (x right, y down, z forward)",
                             "method": "median valid depth in the box's central half, box centre back-projected",
                             "intrinsics": intrinsics},
+        "integrity": integrity,
         "devices": main.num_devices,
         "timings": timings,
         "files": {name: file_record(out_dir / name) for name in files},

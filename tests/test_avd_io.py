@@ -1,7 +1,9 @@
 """AVD reader/writer: round trips through the real layout, and one test per malformed input."""
 
 import json
+import shutil
 
+import cv2
 import numpy as np
 import pytest
 import scipy.io
@@ -226,16 +228,26 @@ def test_unknown_instance_id(root, tmp_path):
     assert_read_fails(root, "image 000110000010101.jpg: bounding_boxes[0]: unknown instance id 7", tmp_path)
 
 
-def test_missing_rgb_file(root, tmp_path):
-    (root / "Home_001_1" / "jpg_rgb" / "000110000030101.jpg").unlink()
-    assert_read_fails(root, "Home_001_1/jpg_rgb: image 000110000030101.jpg: file 000110000030101.jpg missing",
-                      tmp_path)
+def test_image_size_from_the_first_view_whose_images_read(root):
+    """A missing or damaged image is left to precompute's integrity pass (tests/test_integrity.py), which
+    lists them all; read_avd takes the scan's size from the first view whose RGB and depth images read."""
+    scan = root / "Home_001_1"
+    (scan / "jpg_rgb" / "000110000010101.jpg").unlink()
+    cv2.imwrite(str(scan / "high_res_depth" / "000110000020103.png"), np.zeros((5, 7), np.uint16))  # wrong size
+    (scan / "high_res_depth" / "000110000030103.png").write_bytes(b"")
+    graph = read_avd(root)
+    assert graph.image_size == (WIDTH, HEIGHT) and graph.num_views == 8
 
 
-def test_missing_depth_file(root, tmp_path):
-    (root / "Home_001_1" / "high_res_depth" / "000110000030103.png").unlink()
-    assert_read_fails(root, "Home_001_1/high_res_depth: image 000110000030101.jpg: file 000110000030103.png missing",
-                      tmp_path)
+def test_missing_image_folder(root, tmp_path):
+    shutil.rmtree(root / "Home_001_1" / "high_res_depth")
+    assert_read_fails(root, "Home_001_1/high_res_depth: folder not found", tmp_path)
+
+
+def test_no_view_with_readable_images(root, tmp_path):
+    for depth in (root / "Home_001_1" / "high_res_depth").iterdir():
+        depth.write_bytes(b"")
+    assert_read_fails(root, "Home_001_1: no view has a readable RGB image (jpg_rgb) and a readable 16-bit", tmp_path)
 
 
 def test_mat_names_disagree_with_json(root, tmp_path):

@@ -129,6 +129,9 @@ def precompute_args(w, *extra, objects=True, bundle=None, image_size=32, weights
             "--weights", weights, *extra]
 
 
+IMAGE_CASES = ("missing depth image", "corrupt JPEG")   # found by the integrity pass, listed beside the bundle
+
+
 @pytest.mark.parametrize("case", AVD_CASES)
 def test_bad_avd_input_keeps_the_good_bundle(work, capsys, case):
     breaks, named = AVD_CASES[case]
@@ -136,7 +139,11 @@ def test_bad_avd_input_keeps_the_good_bundle(work, capsys, case):
     breaks(work)
     err = run_cli(precompute_args(work, "--skip-germs", "--force"), capsys)
     assert named in err
-    assert snapshot(work / "bundles") == before      # the previous bundle untouched, nothing beside it
+    after = snapshot(work / "bundles")
+    bad_files = after.pop("avd.bad-files.txt", None)
+    assert after == before      # the previous bundle untouched, nothing else beside it
+    assert (bad_files is not None) == (case in IMAGE_CASES)
+    assert bad_files is None or str(work / "bundles" / "avd.bad-files.txt") in err
 
 
 def _state_dict(drop=(), **change):

@@ -9,7 +9,7 @@ import pytest
 from aodjax.bundle import META_FILE, load_avd_bundle
 from aodjax.graph import BundleError
 from precompute import features
-from precompute.avd_io import AVDFormatError, depth_name
+from precompute.avd_io import depth_name
 from precompute.avd_write import ScanRecord, write_avd_scan, write_instance_map
 from precompute.backbones import BackboneError
 from precompute.pipeline import precompute_avd
@@ -120,15 +120,19 @@ def test_bundle_then_resume_after_interruption_is_identical(avd, tmp_path, monke
         np.testing.assert_array_equal(resumed[key], full[key], err_msg=key)
 
 
-def test_corrupt_jpeg_missing_depth_and_bad_weights_are_one_line_errors(avd, tmp_path):
+def test_damaged_images_met_by_the_feature_pass_and_bad_weights_are_one_line_errors(avd, tmp_path):
+    """The integrity pass skipped (check_files=False; tests/test_integrity.py has it on): a damaged image
+    stops the feature pass in one line when it is reached."""
     root, objects = avd
+    unchecked = {**SMALL, "check_files": False}
     out = tmp_path / "bundle"
     out.mkdir()
     (out / META_FILE).write_text("{}")  # an older bundle survives a failed rebuild, and nothing is left beside it
     jpeg = sorted((root / "Home_001_1" / "jpg_rgb").iterdir())[4]
-    jpeg.write_bytes(jpeg.read_bytes()[: len(jpeg.read_bytes()) // 2])
+    intact = jpeg.read_bytes()
+    jpeg.write_bytes(intact[: len(intact) // 2])
     with pytest.raises(features.ImageError) as error:
-        precompute_avd(root, out, objects_root=objects, **SMALL)
+        precompute_avd(root, out, objects_root=objects, **unchecked)
     assert str(error.value) == f"{jpeg}: truncated or corrupt JPEG"
     assert (out / META_FILE).read_text() == "{}" and [p.name for p in out.iterdir()] == [META_FILE]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["avd", "bundle", "objects"]
@@ -136,12 +140,15 @@ def test_corrupt_jpeg_missing_depth_and_bad_weights_are_one_line_errors(avd, tmp
     weights = tmp_path / "resnet18.npz"
     np.savez(weights, **{"conv1.weight": np.zeros((64, 3, 7, 7), np.float32)})
     with pytest.raises(BackboneError, match="missing tensor 'bn1.running_mean'"):
-        precompute_avd(root, out, objects_root=objects, **{**SMALL, "weights": weights})
+        precompute_avd(root, out, objects_root=objects, **{**unchecked, "weights": weights})
 
-    (root / "Home_001_1" / "high_res_depth" / depth_name(jpeg.name)).unlink()
-    with pytest.raises(AVDFormatError, match="missing") as error:
-        precompute_avd(root, out, objects_root=objects, **SMALL)
-    assert "\n" not in str(error.value)
+    jpeg.write_bytes(intact)
+    depth = root / "Home_001_1" / "high_res_depth" / depth_name(jpeg.name)
+    depth.unlink()
+    with pytest.raises(features.ImageError) as error:
+        precompute_avd(root, out, objects_root=objects, **unchecked)
+    assert str(error.value) == f"{depth}: missing depth file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["avd", "bundle", "objects", "resnet18.npz"]
 
 
 def test_read_image_file_checks_png_and_type(tmp_path):
