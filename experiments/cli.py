@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import re
 import sys
@@ -72,13 +73,14 @@ def precompute(args, stages: Stages | None = None, paths: DataPaths | None = Non
         avd_root, objects_root = Path(args.avd_root), args.objects_root
         bundle = Path(args.bundle or paths.root / "bundles" / Path(args.avd_root).name)
     options = {"backbone": args.backbone, "image_size": args.image_size, "weights": args.weights,
-               "detector_train_scans": args.detector_train_scans,
+               "detector_train_scans": args.detector_train_scans, "check_files": not args.skip_integrity_check,
                **(smoke_scale.avd_precompute_options() if smoke else {})}
     if _complete_bundle(bundle, options) and not args.force:
         print(f"AVD bundle {bundle} is complete (backbone {args.backbone or 'default'}); --force rebuilds it")
     else:
-        with stages.stage(f"precompute AVD bundle -> {bundle}"):
-            precompute_avd(avd_root, bundle, objects_root=objects_root, **options)
+        with stages.stage(f"precompute AVD bundle -> {bundle}") as parts:
+            meta = json.loads(precompute_avd(avd_root, bundle, objects_root=objects_root, **options).read_text())
+            parts["integrity check"] = meta["timings"]["integrity_s"]
     if not args.skip_germs:
         from precompute.synth import germs_build
         if args.germs_beliefs is None:
@@ -176,7 +178,6 @@ def compare(args) -> int:
 
 
 def data_metas(paths: DataPaths | None = None) -> dict[str, dict]:
-    import json
     paths = paths or DATA_PATHS
     metas = {}
     for name, path in (("synthetic-avd", paths.avd_bundle / "meta.json"),
@@ -202,8 +203,6 @@ def expose_cores_as_devices() -> None:
 
 
 def bench(args) -> None:
-    import json
-
     expose_cores_as_devices()
     from experiments.report import bench_table
     mains = bench_mains()
@@ -227,7 +226,7 @@ def train_all(args) -> None:
     stages = Stages()
     args.avd_root = args.objects_root = args.bundle = args.germs_beliefs = args.weights = None
     args.image_size = args.detector_train_scans = None
-    args.skip_germs = args.force = False
+    args.skip_germs = args.force = args.skip_integrity_check = False
     paths, reduce = DATA_PATHS, None
     if args.smoke:
         from experiments import smoke
@@ -289,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector-train-scans", nargs="+",
                    help="train the detector on these scans' box crops instead of object images")
     p.add_argument("--force", action="store_true", help="rebuild a bundle that is already complete")
+    p.add_argument("--skip-integrity-check", action="store_true",
+                   help="skip reading every input image before the backbone runs (recorded in meta.json; a damaged "
+                        "image then stops the feature pass when it is reached)")
     p.add_argument("--germs-beliefs", help="folder of the public GERMS belief pickles instead of synthetic GERMS")
     p.add_argument("--skip-germs", action="store_true", help="only the AVD bundle")
     data_options(p)
