@@ -58,7 +58,8 @@ def check_input_files(root, graph: ViewGraph, objects_root, bad_files: Path, wor
     with ThreadPoolExecutor(workers) as pool, tqdm(total=len(checks), unit="file", desc="checking input files",
                                                     disable=not progress, smoothing=0.1) as bar:
         for found in pool.map(problem, checks):
-            problems += [found] if found else []
+            if found:
+                problems.append(found)
             bar.update()
     if problems:
         write_text_atomic(bad_files, "".join(f"{line}\n" for line in problems))
