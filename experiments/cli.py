@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import re
 import sys
@@ -24,24 +25,31 @@ def cpu_seconds() -> float:
 
 
 class Stages:
-    """Prints each stage as it starts and its wall and CPU time when it ends; a summary at the end."""
+    """Prints each stage as it starts and its wall and CPU time when it ends; a summary at the end. A stage
+    may name the wall seconds of its parts in the dict it yields (precompute: its integrity pass)."""
 
     def __init__(self):
         self.times: list[tuple[str, float, float]] = []     # (stage, wall seconds, CPU seconds)
+        self.parts: dict[str, dict[str, float]] = {}        # stage -> {part: wall seconds}
 
     @contextlib.contextmanager
     def stage(self, name: str):
         print(f"\n=== {name}", flush=True)
         start, start_cpu = time.perf_counter(), cpu_seconds()
-        yield
+        parts = self.parts[name] = {}
+        yield parts
         elapsed, cpu = time.perf_counter() - start, cpu_seconds() - start_cpu
         self.times.append((name, elapsed, cpu))
-        print(f"=== {name}: {elapsed:.1f} s ({cpu:.1f} CPU-s)", flush=True)
+        print(f"=== {name}: {elapsed:.1f} s ({cpu:.1f} CPU-s){self.parts_text(name)}", flush=True)
+
+    def parts_text(self, name: str) -> str:
+        parts = self.parts.get(name)
+        return f" (of which {', '.join(f'{p} {t:.1f} s' for p, t in parts.items())})" if parts else ""
 
     def summary(self) -> str:
         total, total_cpu = sum(t for _, t, _ in self.times), sum(c for _, _, c in self.times)
         width = max((len(n) for n, _, _ in self.times), default=5)
-        rows = [f"  {n:<{width}}  {t:8.1f} s  {c:8.1f} CPU-s" for n, t, c in self.times]
+        rows = [f"  {n:<{width}}  {t:8.1f} s  {c:8.1f} CPU-s{self.parts_text(n)}" for n, t, c in self.times]
         return "\n".join(["Stage times:", *rows, f"  {'total':<{width}}  {total:8.1f} s  {total_cpu:8.1f} CPU-s"])
 
 
@@ -65,13 +73,14 @@ def precompute(args, stages: Stages | None = None, paths: DataPaths | None = Non
         avd_root, objects_root = Path(args.avd_root), args.objects_root
         bundle = Path(args.bundle or paths.root / "bundles" / Path(args.avd_root).name)
     options = {"backbone": args.backbone, "image_size": args.image_size, "weights": args.weights,
-               "detector_train_scans": args.detector_train_scans,
+               "detector_train_scans": args.detector_train_scans, "check_files": not args.skip_integrity_check,
                **(smoke_scale.avd_precompute_options() if smoke else {})}
     if _complete_bundle(bundle, options) and not args.force:
         print(f"AVD bundle {bundle} is complete (backbone {args.backbone or 'default'}); --force rebuilds it")
     else:
-        with stages.stage(f"precompute AVD bundle -> {bundle}"):
-            precompute_avd(avd_root, bundle, objects_root=objects_root, **options)
+        with stages.stage(f"precompute AVD bundle -> {bundle}") as parts:
+            meta = json.loads(precompute_avd(avd_root, bundle, objects_root=objects_root, **options).read_text())
+            parts["integrity check"] = meta["timings"]["integrity_s"]
     if not args.skip_germs:
         from precompute.synth import germs_build
         if args.germs_beliefs is None:
@@ -169,7 +178,6 @@ def compare(args) -> int:
 
 
 def data_metas(paths: DataPaths | None = None) -> dict[str, dict]:
-    import json
     paths = paths or DATA_PATHS
     metas = {}
     for name, path in (("synthetic-avd", paths.avd_bundle / "meta.json"),
@@ -195,8 +203,6 @@ def expose_cores_as_devices() -> None:
 
 
 def bench(args) -> None:
-    import json
-
     expose_cores_as_devices()
     from experiments.report import bench_table
     mains = bench_mains()
@@ -220,7 +226,7 @@ def train_all(args) -> None:
     stages = Stages()
     args.avd_root = args.objects_root = args.bundle = args.germs_beliefs = args.weights = None
     args.image_size = args.detector_train_scans = None
-    args.skip_germs = args.force = False
+    args.skip_germs = args.force = args.skip_integrity_check = False
     paths, reduce = DATA_PATHS, None
     if args.smoke:
         from experiments import smoke
@@ -251,7 +257,8 @@ def record_train_all(stages: Stages, args) -> None:
     total = sum(t for _, t, _ in stages.times)
     record_bench("train_all", total, None, "s", "none (the budget: render, precompute and every experiment)",
                  None, args.out, devices=jax.device_count(),
-                 stages=[{"stage": name, "seconds": round(t, 1), "cpu_seconds": round(c, 1)}
+                 stages=[{"stage": name, "seconds": round(t, 1), "cpu_seconds": round(c, 1),
+                          **({"parts_seconds": stages.parts[name]} if stages.parts.get(name) else {})}
                          for name, t, c in stages.times],
                  total_seconds=round(total, 1), total_cpu_seconds=round(sum(c for _, _, c in stages.times), 1),
                  budget_seconds=TRAIN_ALL_BUDGET_S,
@@ -281,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector-train-scans", nargs="+",
                    help="train the detector on these scans' box crops instead of object images")
     p.add_argument("--force", action="store_true", help="rebuild a bundle that is already complete")
+    p.add_argument("--skip-integrity-check", action="store_true",
+                   help="skip reading every input image before the backbone runs (recorded in meta.json; a damaged "
+                        "image then stops the feature pass when it is reached)")
     p.add_argument("--germs-beliefs", help="folder of the public GERMS belief pickles instead of synthetic GERMS")
     p.add_argument("--skip-germs", action="store_true", help="only the AVD bundle")
     data_options(p)

@@ -19,10 +19,10 @@ the views and boxes), so a changed setting never reuses stale chunks.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
-import os
 import shutil
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -32,7 +32,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from aodjax.atomic import save_npz_atomic
+from aodjax.atomic import atomic_memmap, save_npz_atomic
 from aodjax.graph import ViewGraph
 from precompute.avd_io import DEPTH_DIR, RGB_DIR, depth_name
 from precompute.backbones import Backbone
@@ -106,15 +106,19 @@ class ViewInputs:
     crops: np.ndarray   # float32 [k, C, C, 3] in [0, 1], visible instances in id order
 
 
+def read_view_image(root: Path, graph: ViewGraph, view: int, kind: str) -> np.ndarray:
+    """The RGB ("rgb") or depth ("depth") image of a view (read_image_file), of the scan's image size."""
+    scan, name = graph.scan_names[graph.scan_of_view[view]], graph.image_names[view]
+    path = root / scan / RGB_DIR / name if kind == "rgb" else root / scan / DEPTH_DIR / depth_name(name)
+    image = read_image_file(path, kind)
+    if (image.shape[1], image.shape[0]) != tuple(graph.image_size):
+        raise ImageError(f"{path}: size {image.shape[1]}x{image.shape[0]}, the scan's images are "
+                         f"{graph.image_size[0]}x{graph.image_size[1]}")
+    return image
+
+
 def load_view(root: Path, graph: ViewGraph, view: int, config: FeatureConfig) -> ViewInputs:
-    scan = graph.scan_names[graph.scan_of_view[view]]
-    name = graph.image_names[view]
-    rgb = read_image_file(root / scan / RGB_DIR / name, "rgb")
-    depth = read_image_file(root / scan / DEPTH_DIR / depth_name(name), "depth")
-    for image, folder, file in ((rgb, RGB_DIR, name), (depth, DEPTH_DIR, depth_name(name))):
-        if (image.shape[1], image.shape[0]) != tuple(graph.image_size):
-            raise ImageError(f"{root / scan / folder / file}: size {image.shape[1]}x{image.shape[0]}, "
-                             f"the scan's images are {graph.image_size[0]}x{graph.image_size[1]}")
+    rgb, depth = read_view_image(root, graph, view, "rgb"), read_view_image(root, graph, view, "depth")
     size = (config.image_size, config.image_size)
     rgb_small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
     depth_small = cv2.resize(normalised_depth(depth), size, interpolation=cv2.INTER_AREA)
@@ -248,13 +252,10 @@ def assemble(folder: Path, num_views: int, chunk_views: int, outputs: dict[str, 
     with np.load(chunks[0]) as first:
         keys = list(first.files)
         shapes = {k: first[k].shape[1:] for k in keys}
-    writers, temps, in_memory = {}, {}, {k: [] for k in keys if k not in outputs}
-    try:
-        for key, path in outputs.items():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            temps[key] = path.with_name(path.name + ".tmp")
-            writers[key] = np.lib.format.open_memmap(temps[key], mode="w+", dtype=np.float16,
-                                                     shape=(num_views, *shapes[key]))
+    in_memory = {k: [] for k in keys if k not in outputs}
+    with contextlib.ExitStack() as stack:
+        writers = {key: stack.enter_context(atomic_memmap(path, np.float16, (num_views, *shapes[key])))
+                   for key, path in outputs.items()}
         row = 0
         for chunk in chunks:
             with np.load(chunk) as z:
@@ -264,14 +265,6 @@ def assemble(folder: Path, num_views: int, chunk_views: int, outputs: dict[str, 
                 for key in in_memory:
                     in_memory[key].append(z[key])
                 row += n
-        for key, path in outputs.items():
-            writers[key].flush()
-            del writers[key]
-            os.replace(temps[key], path)
-    except BaseException:
-        for tmp in temps.values():
-            tmp.unlink(missing_ok=True)
-        raise
     return {k: np.concatenate(v) for k, v in in_memory.items()}
 
 
