@@ -7,7 +7,7 @@ export JAX_PLATFORMS ?= cpu
 export JAX_NUM_CPU_DEVICES ?= 2
 
 
-.PHONY: setup setup-bench precompute train-all test bench report clean-results clean-cache
+.PHONY: setup setup-bench precompute train-all test bench report calibrate clean-results clean-cache
 
 setup: $(VENV)/.installed
 
@@ -32,6 +32,10 @@ test: setup
 
 bench: setup
 	$(PY) -m experiments.cli bench
+
+# The history paper's floors per test scan of the default bundle beside the real AVD's (results/calibration.json).
+calibrate: setup
+	$(PY) -m experiments.cli calibrate
 
 report: setup
 	$(PY) -m experiments.cli report

@@ -217,6 +217,12 @@ def bench(args) -> None:
         print("\n" + bench_table(json.loads(path.read_text())))
 
 
+def calibrate(args) -> None:
+    from experiments.calibrate import calibrate as run_calibration, summary
+    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out)
+    print(summary(doc) + f"\n{path}")
+
+
 # ------------------------------------------------------------------------------------ train-all
 def train_all(args) -> None:
     """Render, precompute, every config of experiments/configs and the report. --smoke: the same at the
@@ -338,6 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", help="experiment names to compare (default: every results file of BEFORE)")
     p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance (0: identical values)")
     p.set_defaults(func=compare)
+
+    p = sub.add_parser("calibrate", formatter_class=fmt,
+                       help="the history paper's floors (Random, Forward) per test scan of a bundle beside the real AVD's")
+    p.add_argument("--bundle", default=str(DATA_PATHS.avd_bundle), help="bundle folder")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--out", default="results", help="results folder (writes calibration.json)")
+    p.set_defaults(func=calibrate)
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
