@@ -11,6 +11,9 @@ method's result chooses a setting of the data (docs/decisions.md D8).
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -111,3 +114,35 @@ def summary(doc: dict) -> str:
     lines.append("calibrated" if doc["calibrated"] else
                  f"not calibrated (average within {AVERAGE_TOLERANCE}, every scan within {SCAN_TOLERANCE})")
     return "\n".join(lines)
+
+
+def report_section(results_dir) -> str:
+    """The report's "Synthetic vs real AVD" section from results/calibration.json ("" without one)."""
+    path = Path(results_dir) / "calibration.json"
+    if not path.is_file():
+        return ""
+    doc = json.loads(path.read_text())
+    by = {(c["method"], c["scan"]): c for c in doc["checks"]}
+    lines = ["## Synthetic vs real AVD (`aodjax calibrate`, synthetic data)\n",
+             f"The history paper's floors at T = {doc['settings']['moves']} on every task of each test scan "
+             f"(mean of {doc['seeds']} seeds), beside Table I's on the real AVD; the data is calibrated when the "
+             f"average is within {doc['settings']['average_tolerance']} and every scan within "
+             f"{doc['settings']['scan_tolerance']} (docs/decisions.md D8). Bundle: {doc['dataset']['name']}. "
+             f"Verdict: **{'calibrated' if doc['calibrated'] else 'not calibrated'}**.\n",
+             "| scan | grid points | views | instances | tasks | views showing a target (median share) | "
+             "moves to a good view (median, p90) | Random ours | Random real | Forward ours | Forward real |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for scan, card in doc["cards"].items():
+        moves = card["moves_to_good_view"]
+        moves_cell = "-" if moves["median"] is None else f"{moves['median']:g}, {moves['p90']:g}"
+        share = card["share_of_views_showing_target"]["median"]
+        cells = [f"{by[m, scan]['ours']:.3f}{'' if by[m, scan]['within'] else ' (off)'} | {by[m, scan]['published']:.3f}"
+                 if (m, scan) in by else "- | -" for m in FLOORS]
+        lines.append(f"| {scan} | {card['grid_points']} | {card['views']} | {card['instances']} | {card['tasks']} | "
+                     f"{'-' if share is None else f'{share:.3f}'} | "
+                     f"{moves_cell} | "
+                     + " | ".join(cells) + " |")
+    averages = [f"{by[m, 'average']['ours']:.3f}{'' if by[m, 'average']['within'] else ' (off)'} | "
+                f"{by[m, 'average']['published']:.3f}" for m in FLOORS]
+    lines.append("| average of the nine test scans | | | | | | | " + " | ".join(averages) + " |")
+    return "\n".join(lines) + "\n"

@@ -64,9 +64,12 @@ def precompute(args, stages: Stages | None = None, paths: DataPaths | None = Non
         from experiments import smoke as smoke_scale
     if args.avd_root is None:
         from precompute.synth.avd_render import render_synthetic_avd
+        from precompute.target_position import PUBLISHED_INTRINSICS   # the real AVD's camera and image size
         with stages.stage("render synthetic AVD homes"):
             render_synthetic_avd(root=paths.synthetic_avd, objects_root=paths.synthetic_avd_objects,
-                                 workers=args.workers, **(smoke_scale.AVD_RENDER if smoke else {}))
+                                 workers=args.workers, **({"homes": args.homes} if args.homes else {}),
+                                 **(smoke_scale.AVD_RENDER if smoke else
+                                    {"image_size": PUBLISHED_INTRINSICS["size"]} if args.full_resolution else {}))
         avd_root, objects_root = paths.synthetic_avd, paths.synthetic_avd_objects
         bundle = Path(args.bundle or paths.avd_bundle)
     else:
@@ -232,7 +235,8 @@ def train_all(args) -> None:
     stages = Stages()
     args.avd_root = args.objects_root = args.bundle = args.germs_beliefs = args.weights = None
     args.image_size = args.detector_train_scans = None
-    args.skip_germs = args.force = args.skip_integrity_check = False
+    args.skip_germs = args.force = args.skip_integrity_check = args.full_resolution = False
+    args.homes = None
     paths, reduce = DATA_PATHS, None
     if args.smoke:
         from experiments import smoke
@@ -297,6 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-integrity-check", action="store_true",
                    help="skip reading every input image before the backbone runs (recorded in meta.json; a damaged "
                         "image then stops the feature pass when it is reached)")
+    p.add_argument("--homes", help="size of the synthetic homes, a name of precompute/synth/avd_layout.py "
+                                   "HOME_SCALES (default: its DEFAULT_HOMES)")
+    p.add_argument("--full-resolution", action="store_true",
+                   help="render the synthetic images at the real AVD's 1920x1080 (default: 384x216)")
     p.add_argument("--germs-beliefs", help="folder of the public GERMS belief pickles instead of synthetic GERMS")
     p.add_argument("--skip-germs", action="store_true", help="only the AVD bundle")
     data_options(p)

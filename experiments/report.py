@@ -7,6 +7,7 @@ from pathlib import Path
 
 from aodjax.atomic import write_text_atomic
 from aodjax.results import ResultsError, machine, read_experiment, read_json, versions
+from experiments.calibrate import report_section as calibration_section
 from experiments.claims import CLAIMS, MATCHED_FLOORS, VARIANTS
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
@@ -101,6 +102,7 @@ def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict
     for paper, section in REPORT_SECTIONS.items():
         parts.append(f"## {PAPER_TITLES[paper]}\n")
         parts.append(section(results_dir).rstrip() + "\n")
+    parts.append(calibration_section(results_dir))
     if bench_doc is not None:
         parts.append("## Benchmarks\n\n" + bench_table(bench_doc) + "\n")
     out = results_dir / "report.md"

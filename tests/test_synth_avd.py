@@ -20,9 +20,9 @@ HOME = ["Home_005_1", "Home_005_2"]
 SMALL_POINTS = 36  # a reduced grid keeps the rendering tests short
 
 
-@pytest.fixture(scope="module")
-def layouts():
-    return avd_homes.dataset_layout(0)
+@pytest.fixture(scope="module", params=sorted(avd_layout.HOME_SCALES))
+def layouts(request):
+    return avd_homes.dataset_layout(0, homes=request.param)
 
 
 @pytest.fixture(scope="module")
@@ -41,14 +41,50 @@ def rendered(tmp_path_factory):
 
 
 # ---------------------------------------------------------------- layout (no rendering)
+def scale_of(layouts) -> avd_layout.HomeScale:
+    (name,) = [n for n, scale in avd_layout.HOME_SCALES.items()
+               if all(scale.min_points <= len(s.points) <= scale.max_points for s in layouts.values())]
+    return avd_layout.HOME_SCALES[name]
+
+
 def test_scans_are_the_public_ones_with_enough_points_and_targets(layouts):
     assert list(layouts) == PUBLIC_SCANS
+    scale = scale_of(layouts)
+    room_counts = (*scale.home_rooms, *scale.office_rooms)
     for scan in layouts.values():
-        assert len(scan.points) >= avd_layout.MIN_POINTS, scan.name
-        assert avd_layout.MIN_TARGETS <= len(scan.targets) <= avd_layout.MAX_TARGETS, scan.name
-        assert 1 <= len(scan.home.rooms) <= 3
+        assert scale.min_targets <= len(scan.targets) <= scale.max_targets, scan.name
+        assert min(room_counts) <= len(scan.home.rooms) <= max(room_counts)
         assert len({p.surface for p in scan.targets}) >= 2, f"{scan.name}: targets on one kind of surface only"
         assert max(p.z for p in scan.targets) - min(p.z for p in scan.targets) > 0.3
+
+
+def test_the_avd_scale_spreads_its_grids_over_the_real_range_and_over_rooms():
+    scale = avd_layout.HOME_SCALES["avd"]
+    layouts = avd_homes.dataset_layout(0, homes="avd")
+    points = np.array([len(s.points) for s in layouts.values()])
+    assert (points >= scale.min_points).all() and (points <= scale.max_points).all()
+    assert 80 <= points.mean() <= 130 and points.max() - points.min() > 60     # the real AVD: 58-201, mean ~100
+    for scan in layouts.values():
+        # a door joins rooms: the grid reaches more than one of them
+        x, y = scan.points[:, 0, None], scan.points[:, 1, None]
+        rooms = np.array([[r.x0, r.y0, r.x1, r.y1] for r in scan.home.rooms])
+        inside = (x > rooms[:, 0]) & (x < rooms[:, 2]) & (y > rooms[:, 1]) & (y < rooms[:, 3])
+        assert (inside.sum(0) > 0).sum() >= 2, scan.name
+
+
+def test_a_layout_is_decided_by_its_seed():
+    first, again = avd_homes.dataset_layout(3, homes="small"), avd_homes.dataset_layout(3, homes="small")
+    other = avd_homes.dataset_layout(4, homes="small")
+    for name in PUBLIC_SCANS:
+        assert np.array_equal(first[name].points, again[name].points) and first[name].targets == again[name].targets
+        assert np.array_equal(first[name].moves, again[name].moves)
+    assert any(len(first[n].points) != len(other[n].points) or first[n].targets != other[n].targets
+               for n in PUBLIC_SCANS)
+
+
+def test_an_unknown_home_scale_is_refused_by_name():
+    with pytest.raises(ValueError, match="homes = 'huge': one of"):
+        avd_homes.dataset_layout(0, homes="huge")
 
 
 def test_every_instance_is_used_and_look_alikes_share_a_shape(layouts):

@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from precompute.synth import catalog
-from precompute.synth.avd_layout import (GRID_STEP, MAX_POINTS, MAX_TARGETS, MAX_VIEW_DISTANCE, MIN_POINTS,
-                                         MIN_TARGETS, NUM_HEADINGS, ROBOT_RADIUS, SCANS, WALL_THICKNESS, Home, Light,
-                                         Placement, Rect, Room, ScanLayout, Surface, rng_for, tint)
+from precompute.synth.avd_layout import (DEFAULT_HOMES, GRID_STEP, HOME_SCALES, MAX_VIEW_DISTANCE, NUM_HEADINGS,
+                                         ROBOT_RADIUS, SCANS, WALL_THICKNESS, Home, HomeScale, Light, Placement, Rect,
+                                         Room, ScanLayout, Surface, rng_for, tint)
 from precompute.synth.furniture import place_furniture, surfaces_of
 
 # Lattice neighbour offsets by direction (multiples of 45 degrees, counter-clockwise from +x).
@@ -43,15 +43,19 @@ def _snap(value: float) -> float:
     return GRID_STEP * (np.round(value / GRID_STEP - 0.5) + 0.5)
 
 
-def _make_rooms(rng: np.random.Generator, office: bool) -> tuple[list[tuple[float, float, float, float]], list[Rect]]:
-    """1-3 rectangles, each next one sharing part of an edge (with a door) with an earlier one."""
-    num_rooms = int(rng.choice([2, 3])) if office else int(rng.choice([1, 2, 2, 3]))
-    small = {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)}[num_rooms]
-    rooms = [(_snap(0.0), _snap(0.0), _snap(rng.uniform(*small)), _snap(rng.uniform(*small)))]
+def _make_rooms(rng: np.random.Generator, office: bool,
+                scale: HomeScale) -> tuple[list[tuple[float, float, float, float]], list[Rect]]:
+    """Rectangles, each next one sharing part of an edge (with a door) with an earlier one; fewer than drawn
+    when no room fits on after many tries."""
+    num_rooms = int(rng.choice(list(scale.office_rooms if office else scale.home_rooms)))
+    side = scale.room_side[num_rooms]
+    rooms = [(_snap(0.0), _snap(0.0), _snap(rng.uniform(*side)), _snap(rng.uniform(*side)))]
     doors = []
-    while len(rooms) < num_rooms:
+    for _ in range(500):
+        if len(rooms) == num_rooms:
+            break
         base = rooms[int(rng.integers(len(rooms)))]
-        w, d = _snap(rng.uniform(*small)), _snap(rng.uniform(*small))
+        w, d = _snap(rng.uniform(*side)), _snap(rng.uniform(*side))
         east = rng.random() < 0.5
         if east:  # new room to the east, overlapping in y
             y0 = _snap(base[1] + rng.uniform(-0.6, 0.6))
@@ -101,18 +105,22 @@ def _walls(rooms, doors) -> list[tuple[Rect, int]]:
 
 # ====================================================================== grid
 def _free(points: np.ndarray, rooms, obstacles: list[tuple[Rect, float]]) -> np.ndarray:
-    """bool per point: inside the home and at least the robot radius (+ extra) from every obstacle."""
+    """bool per point: inside the home and at least the robot radius (+ extra) from every obstacle. A room
+    includes its boundary, so that a path through a door, which crosses the boundary shared by two rooms,
+    is inside the home (an outer boundary is walled)."""
     points = np.asarray(points, np.float64)
     inside = np.zeros(len(points), bool)
     for x0, y0, x1, y1 in rooms:
-        inside |= (points[:, 0] > x0) & (points[:, 0] < x1) & (points[:, 1] > y0) & (points[:, 1] < y1)
+        inside |= (points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1)
     for rect, extra in obstacles:
         inside &= rect.distance(points) >= ROBOT_RADIUS + extra
     return inside
 
 
-def _grid(rng, rooms, doors, obstacles, wanted: int) -> np.ndarray:
-    """Grid points: the free lattice around a start near a door, grown breadth-first to `wanted` points."""
+def _grid(rng, rooms, doors, obstacles, wanted: int, fill: float = 1.0) -> np.ndarray:
+    """Grid points: the free lattice around a start near a door, grown breadth-first to `wanted` points.
+    fill < 1: each free neighbour joins with that chance (the others wait until the growth stalls), so the
+    grid spreads over more of the home in thinner, branching paths."""
     xs = np.arange(min(r[0] for r in rooms), max(r[2] for r in rooms), GRID_STEP)
     ys = np.arange(min(r[1] for r in rooms), max(r[3] for r in rooms), GRID_STEP)
     lattice = GRID_STEP * np.round(np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2) / GRID_STEP)
@@ -124,15 +132,17 @@ def _grid(rng, rooms, doors, obstacles, wanted: int) -> np.ndarray:
                 else np.mean([[r[0], r[1]] for r in rooms] + [[r[2], r[3]] for r in rooms], 0))
     start_at = start_at + rng.normal(0, 0.3, 2)
     start = int(np.argmin(np.linalg.norm(free - start_at, axis=1)))
-    order, seen, frontier = [], {start}, [start]
+    order, seen, frontier, waiting = [], {start}, [start], []
     while frontier and len(order) < wanted:
         order.extend(frontier)
         nxt = []
         for i in frontier:
-            for j in neighbours[i, ::2]:  # axial neighbours: the region grows in compact layers
+            for j in neighbours[i, ::2]:  # axial neighbours: the region grows in layers
                 if j >= 0 and j not in seen:
                     seen.add(j)
-                    nxt.append(int(j))
+                    (nxt if fill >= 1.0 or rng.random() < fill else waiting).append(int(j))
+        if not nxt and waiting:
+            nxt, waiting = waiting, []
         rng.shuffle(nxt)
         frontier = nxt
     return free[sorted(order[:wanted])]
@@ -239,20 +249,26 @@ def clutter_shape(rng, kind: str) -> catalog.Shape:
 
 
 # ====================================================================== homes and scans
-def _make_home(seed: int, name: str, wanted_points: int) -> tuple[Home, list, np.ndarray, np.random.Generator]:
-    """Rooms and furniture of a home, retried until its grid has enough points."""
+def _make_home(seed: int, name: str, wanted_points: int,
+               scale: HomeScale) -> tuple[Home, list, np.ndarray, np.random.Generator]:
+    """Rooms and furniture of a home, retried until its grid has the wanted points (else the largest of 50
+    tries, if it has at least min_points + 4: room for points lost to objects on the floor)."""
     office = name.startswith("Office")
     rng = rng_for(seed, name)
-    for _ in range(200):
-        rooms, doors = _make_rooms(rng, office)
+    best = None
+    for _ in range(50):
+        rooms, doors = _make_rooms(rng, office, scale)
         walls = _walls(rooms, doors)
         furniture = place_furniture(rng, rooms, doors, office)
         obstacles = [(rect, 0.0) for rect, _ in walls] + [(piece.footprint, 0.0) for piece in furniture]
-        points = _grid(rng, rooms, doors, obstacles, wanted_points)
-        if len(points) >= min(wanted_points, MIN_POINTS + 4):  # room for points lost to objects on the floor
+        points = _grid(rng, rooms, doors, obstacles, wanted_points, scale.grid_fill)
+        if best is None or len(points) > len(best[-1]):
+            best = (rooms, doors, walls, furniture, obstacles, points)
+        if len(points) >= wanted_points:
             break
-    else:
-        raise RuntimeError(f"{name}: no layout with {MIN_POINTS} grid points in 200 tries")
+    rooms, doors, walls, furniture, obstacles, points = best
+    if len(points) < min(wanted_points, scale.min_points + 4):
+        raise RuntimeError(f"{name}: no layout with {scale.min_points + 4} grid points in 50 tries")
     looks = []
     for _ in rooms:
         brightness = rng.uniform(0.7, 1.05)
@@ -307,23 +323,37 @@ def _largest_component(points, rooms, obstacles) -> np.ndarray:
     return points[label == biggest]
 
 
-def dataset_layout(seed: int = 0, max_points: int = MAX_POINTS) -> dict[str, ScanLayout]:
+def _wanted_points(rng, scale: HomeScale, max_points: int) -> int:
+    """A home's grid size, drawn in [min_points + 4, max_points] (the extra 4 for points lost to objects on
+    the floor); a max_points of min_points + 4 or less fixes it (small test renders)."""
+    low = scale.min_points + 4
+    if max_points <= low:
+        return max_points
+    if scale.points_power == 1.0:
+        return int(rng.integers(low, max_points + 1))
+    return low + int(round((max_points - low) * rng.random() ** scale.points_power))
+
+
+def dataset_layout(seed: int = 0, max_points: int | None = None, homes: str = DEFAULT_HOMES) -> dict[str, ScanLayout]:
     """Every scan of SCANS, decided together (instance usage is balanced over the whole dataset).
 
-    max_points caps the grid points of a scan (the render budget); fewer than MIN_POINTS only for tests."""
+    homes: a HOME_SCALES name. max_points caps the grid points of a scan (default: the scale's maximum);
+    fewer than its min_points only for tests."""
+    if homes not in HOME_SCALES:
+        raise ValueError(f"homes = {homes!r}: one of {', '.join(HOME_SCALES)}")
+    scale = HOME_SCALES[homes]
+    max_points = scale.max_points if max_points is None else max_points
     usage = np.zeros(34, np.int64)
     layouts: dict[str, ScanLayout] = {}
     homes = sorted({scan.rsplit("_", 1)[0] for scan in SCANS}, key=lambda h: SCANS.index(h + "_1"))
     for home_name in homes:
-        # Grid size drawn per home; a max_points of MIN_POINTS + 4 or less fixes it (small test renders).
-        rng_points = rng_for(seed, home_name, "points")
-        wanted = int(rng_points.integers(MIN_POINTS + 4, max_points + 1)) if max_points > MIN_POINTS + 4 else max_points
-        home, obstacles, points, rng = _make_home(seed, home_name, wanted)
+        wanted = _wanted_points(rng_for(seed, home_name, "points"), scale, max_points)
+        home, obstacles, points, rng = _make_home(seed, home_name, wanted, scale)
         surfaces = list(home.surfaces)
         blocked = [piece.footprint for piece in home.furniture] + [rect for rect, _ in home.walls]
         # First scan: targets spread over floor, furniture tops and shelves; clutter around them.
         taken: list = []
-        count = int(rng.integers(MIN_TARGETS + 1, MAX_TARGETS))
+        count = int(rng.integers(scale.min_targets + 1, scale.max_targets))
         targets = []
         for instance_id in _choose_instances(rng, count, usage):
             shape = catalog.INSTANCES[instance_id - 1].shape
@@ -331,7 +361,7 @@ def dataset_layout(seed: int = 0, max_points: int = MAX_POINTS) -> dict[str, Sca
             if placement is not None:
                 targets.append(placement)
         clutter = []
-        for _ in range(int(rng.integers(6, 12))):
+        for _ in range(int(rng.integers(*scale.clutter))):
             kind = "book" if rng.random() < 0.35 else "blob"
             kinds = ("shelf", "cabinet", "table") if kind == "book" else None
             placement = _place(rng, clutter_shape(rng, kind), surfaces, taken, blocked, points, 0, kinds)
@@ -341,12 +371,12 @@ def dataset_layout(seed: int = 0, max_points: int = MAX_POINTS) -> dict[str, Sca
         layouts[first] = _finish_scan(first, home, obstacles, points, targets, clutter, random_light(rng))
         second = f"{home_name}_2"
         if second in SCANS:
-            targets2, clutter2 = _second_scan(rng, targets, clutter, surfaces, blocked, points, usage)
+            targets2, clutter2 = _second_scan(rng, targets, clutter, surfaces, blocked, points, usage, scale)
             layouts[second] = _finish_scan(second, home, obstacles, points, targets2, clutter2, random_light(rng))
     return {scan: layouts[scan] for scan in SCANS}
 
 
-def _second_scan(rng, targets, clutter, surfaces, blocked, points, usage):
+def _second_scan(rng, targets, clutter, surfaces, blocked, points, usage, scale: HomeScale):
     """Same rooms: some instances removed, some moved, some added; a little clutter moved."""
     order = list(rng.permutation(len(targets)))
     removed = set(order[:int(rng.integers(1, 4))])
@@ -359,7 +389,8 @@ def _second_scan(rng, targets, clutter, surfaces, blocked, points, usage):
         if placement is not None:
             new_targets.append(placement)
     present = {t.instance_id for t in targets}
-    wanted_new = int(np.clip(int(rng.integers(1, 4)), MIN_TARGETS - len(new_targets), MAX_TARGETS - len(new_targets)))
+    wanted_new = int(np.clip(int(rng.integers(1, 4)), scale.min_targets - len(new_targets),
+                             scale.max_targets - len(new_targets)))
     for instance_id in _choose_instances(rng, wanted_new, usage, exclude=present):
         placement = _place(rng, catalog.INSTANCES[instance_id - 1].shape, surfaces, taken, blocked, points, instance_id)
         if placement is not None:

@@ -37,10 +37,32 @@ WALL_THICKNESS = 0.05               # each room's own wall, inside its boundary 
 WALL_HEIGHT = 2.5
 
 
-MIN_POINTS, MAX_POINTS = 40, 48     # grid points per scan (the render budget decides the maximum)
+@dataclasses.dataclass(frozen=True)
+class HomeScale:
+    """How large the synthetic homes are (docs/decisions.md D8.3)."""
+    min_points: int                       # grid points per scan, drawn per home in [min, max]
+    max_points: int
+    points_power: float                   # the draw: min + (max - min) * u ** power (1: uniform)
+    home_rooms: tuple[int, ...]           # room counts a home draws from (uniformly)
+    office_rooms: tuple[int, ...]
+    room_side: dict                       # room count -> (shortest, longest) side in metres
+    min_targets: int                      # target instances per scan
+    max_targets: int
+    clutter: tuple[int, int]              # clutter objects per scan, [lo, hi)
+    grid_fill: float                      # chance a free lattice neighbour joins the growing grid (1: compact)
 
 
-MIN_TARGETS, MAX_TARGETS = 8, 15
+HOME_SCALES = {
+    # A few rooms, compact grids: quick to render; a blind walk finds the target far more often than on
+    # the real AVD (results/calibration.json).
+    "small": HomeScale(40, 48, 1.0, (1, 2, 2, 3), (2, 3), {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)},
+                       8, 15, (6, 12), 1.0),
+    # The real AVD's size: 58-201 grid points a scan (mean about 100), whole homes of 3-6 rooms, the grid
+    # spread over them.
+    "avd": HomeScale(58, 201, 3.0, (3, 4, 4, 5, 6), (4, 5, 6), {n: (2.7, 4.5) for n in range(3, 7)},
+                     12, 22, (12, 24), 0.5),
+}
+DEFAULT_HOMES = "small"
 
 
 SCALE = 1000.0                      # image_structs world units are metres: world_pos * scale = mm

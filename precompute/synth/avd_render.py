@@ -277,15 +277,18 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
 
 
 # ====================================================================== the dataset
+def _settings(image_size, seed, max_points, homes) -> dict:
+    return {"version": RENDER_VERSION, "seed": seed, "image_size": list(image_size), "max_points": max_points,
+            "homes": homes}
+
+
 def _render_info(root: Path) -> dict:
+    """render_info.json of root ({} if none); a render from before the home scales was of the "small" homes."""
     try:
-        return json.loads((root / RENDER_INFO_FILE).read_text())
+        info = json.loads((root / RENDER_INFO_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         return {}
-
-
-def _settings(image_size, seed, max_points) -> dict:
-    return {"version": RENDER_VERSION, "seed": seed, "image_size": list(image_size), "max_points": max_points}
+    return {"homes": "small", **info} if "version" in info else info
 
 
 def _scan_complete(root: Path, info: dict, settings: dict, layout: ScanLayout) -> bool:
@@ -309,9 +312,9 @@ def _run_task(task):
 
 
 def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic-avd-objects",
-                         image_size=(384, 216), seed=0, scans=None, workers=2,
-                         max_points=avd_layout.MAX_POINTS,
-                         objects_per_instance=OBJECT_IMAGES_PER_INSTANCE, gmes=True) -> dict:
+                         image_size=(384, 216), seed=0, scans=None, workers=2, max_points=None,
+                         objects_per_instance=OBJECT_IMAGES_PER_INSTANCE, gmes=True,
+                         homes=avd_layout.DEFAULT_HOMES) -> dict:
     """Render the synthetic AVD root (scans skipped when already rendered with these settings) and the
     object images; write instance_id_map.txt, render_info.json (settings, per-scan quality), a contact
     sheet and render_report.json (the returned statistics; with gmes, also the fraction of tasks whose
@@ -319,7 +322,8 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     started = time.perf_counter()
     root, objects_root = Path(root), Path(objects_root)
     image_size = (int(image_size[0]), int(image_size[1]))
-    layouts = avd_homes.dataset_layout(seed, max_points=max_points)
+    layouts = avd_homes.dataset_layout(seed, max_points=max_points, homes=homes)
+    max_points = avd_layout.HOME_SCALES[homes].max_points if max_points is None else max_points
     scans = list(avd_layout.SCANS if scans is None else scans)
     unknown = [s for s in scans if s not in layouts]
     if unknown:
@@ -327,12 +331,13 @@ def render_synthetic_avd(root="data/synthetic-avd", objects_root="data/synthetic
     avd_write.write_instance_map(root, catalog.NAMES_BY_ID)
     for stale in root.glob(".*.tmp"):   # the half-written scan folders of a killed render
         shutil.rmtree(stale, ignore_errors=True)
-    settings = _settings(image_size, seed, max_points)
+    settings = _settings(image_size, seed, max_points, homes)
     info = _render_info(root)
     if {k: info.get(k) for k in settings} != settings:
         info = {**settings, "scans": {}}
     todo = [s for s in scans if not _scan_complete(root, info, settings, layouts[s])]
-    object_settings = {**settings, "per_instance": objects_per_instance}
+    # (the object images belong to no home)
+    object_settings = {**{k: v for k, v in settings.items() if k != "homes"}, "per_instance": objects_per_instance}
     objects_info = _render_info(objects_root)
     objects_done = (objects_info.get("settings") == object_settings
                     and (objects_root / "annotations.json").is_file())
