@@ -7,7 +7,7 @@ export JAX_PLATFORMS ?= cpu
 export JAX_NUM_CPU_DEVICES ?= 2
 
 
-.PHONY: setup setup-bench precompute train-all test bench report calibrate clean-results clean-cache
+.PHONY: setup setup-bench precompute train-all studies test bench report calibrate clean-results clean-cache
 
 setup: $(VENV)/.installed
 
@@ -26,6 +26,11 @@ precompute: setup
 
 train-all: setup
 	$(PY) -m experiments.cli train-all
+
+# The runs that only deepen one table (experiments/studies: Table 3 at 4x and 16x the learning steps); their
+# committed results show in the report, labelled with the commit and date they ran on.
+studies: setup
+	$(PY) -m experiments.cli studies
 
 test: setup
 	$(PY) -m pytest

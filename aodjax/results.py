@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import datetime
+
 import io
 import json
 import os
@@ -67,11 +69,25 @@ def versions() -> dict:
             "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
 
 
+def code_commit() -> str | None:
+    """The git commit of the checkout aodjax runs from (None outside a git checkout)."""
+    import subprocess
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return (out.stdout.strip() or None) if out.returncode == 0 else None
+
+
 def write_experiment(name: str, payload: dict, results_dir: str | os.PathLike | None = None) -> Path:
-    """results/<name>.json, atomically; payload holds paper, reproduces, dataset, backbone, seeds, rows, published."""
+    """results/<name>.json, atomically; payload holds paper, reproduces, dataset, backbone, seeds, rows, published;
+    the file records the versions, the code's commit and when it was written (UTC)."""
     out = Path(results_dir or RESULTS_DIR) / f"{name}.json"
     doc = {"experiment": name, **payload}
     doc.setdefault("versions", versions())
+    doc.setdefault("code_commit", code_commit())
+    doc.setdefault("written", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     write_json_atomic(out, doc)
     return out
 

@@ -256,6 +256,20 @@ def train_all(args) -> None:
     record_train_all(stages, args)
 
 
+def studies(args) -> None:
+    """Every config of experiments/studies (runs that deepen one table of the main job), then the report."""
+    from experiments.report import write_report
+    from experiments.context import STUDIES_DIR
+    from experiments.run import experiment_configs, run_config
+    stages = Stages()
+    configs = experiment_configs(STUDIES_DIR)
+    for i, config in enumerate(configs, 1):
+        with stages.stage(f"[{i}/{len(configs)}] study {config.stem}"):
+            run_config(config, args.out, seeds=args.seeds, resume=args.resume, checkpoint_root=args.checkpoints)
+    print(write_report(args.out, data_metas(DATA_PATHS)))
+    print("\n" + stages.summary())
+
+
 TRAIN_ALL_BUDGET_S = 1800.0   # the budget: render, precompute and every experiment within 30 minutes on 2 cores
 
 
@@ -353,6 +367,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance (0: identical values)")
     p.set_defaults(func=compare)
 
+    p = sub.add_parser("studies", formatter_class=fmt,
+                       help="run the studies of experiments/studies (they deepen one table; train-all leaves them out)")
+    p.add_argument("--out", default="results", help="results folder")
+    p.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per config (default: each config's)")
+    p.add_argument("--resume", action="store_true", help="continue killed runs from their checkpoints")
+    p.set_defaults(func=studies)
+
     p = sub.add_parser("calibrate", formatter_class=fmt,
                        help="the history paper's floors (Random, Forward) per test scan of a bundle beside the real AVD's")
     p.add_argument("--bundle", default=str(DATA_PATHS.avd_bundle), help="bundle folder")
@@ -380,7 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # The commands that compile sweeps: every experiment compiles its init, chunk and evaluate programs, and
 # experiments that share settings compile the same ones. Not bench: it reports first-call (compile) times.
-COMPILING_COMMANDS = ("precompute", "train", "sweep", "eval", "train-all")
+COMPILING_COMMANDS = ("precompute", "train", "sweep", "eval", "train-all", "studies")
 
 
 def use_compilation_cache() -> str | None:

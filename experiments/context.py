@@ -13,6 +13,20 @@ import jax
 from aodjax.config import RunSettings
 from aodjax.sweep import SweepResult, run_keys, run_sweep, seeds_of_slice
 
+CONFIG_DIR = Path(__file__).parent / "configs"     # the main job's configs (make train-all)
+# Runs that only deepen one table of the main job (`make studies`; train-all does not run them).
+STUDIES_DIR = Path(__file__).parent / "studies"
+
+
+def study_note(name: str, doc: dict) -> str:
+    """For a results file of a study, the line a report puts under its title: when and on which code it ran,
+    and that train-all leaves it as committed; "" for the main job's results."""
+    if not (STUDIES_DIR / f"{name}.toml").is_file():
+        return ""
+    return (f"A study (`make studies`, experiments/studies/{name}.toml): ran on commit "
+            f"{doc.get('code_commit') or '(not recorded in this file)'}, written {doc.get('written') or '(not recorded)'}; "
+            f"`make train-all` does not regenerate it.")
+
 
 @dataclasses.dataclass(frozen=True)
 class Experiment:

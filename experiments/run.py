@@ -19,13 +19,13 @@ from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
-from experiments.context import Experiment, RunContext
+from experiments.context import CONFIG_DIR, Experiment, RunContext
 from experiments.germs.runners import RUNNERS as GERMS_RUNNERS
 from experiments.history import settings as history_settings
 from experiments.history.runners import RUNNERS as HISTORY_RUNNERS
 from experiments.tam.runners import RUNNERS as TAM_RUNNERS
 
-CONFIG_DIR = Path(__file__).parent / "configs"
+
 # [experiment] paper -> {[experiment] runner -> context.Runner (settings reader, run function)}, in train-all order
 RUNNERS = {"TAM": TAM_RUNNERS, "history": HISTORY_RUNNERS, "GERMS": GERMS_RUNNERS}
 

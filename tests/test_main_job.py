@@ -41,8 +41,8 @@ def test_train_all_smoke_runs_every_config_and_a_rerun_reads_the_caches(tmp_path
     shutil.copytree(results, before)
     second = _train_all(tmp_path)
     assert "render synthetic AVD homes" in second and "is complete" in second      # the data is not rebuilt
-    # Table 3 and its longer trainings share one training: the second run trains none of them again.
-    for name in ("tam_table3_16x", "tam_table3_4x", "tam_table3_variant", "tam_table3_argmax"):
+    # Table 3 under both test rules shares one training: the second run trains neither again.
+    for name in ("tam_table3_variant", "tam_table3_argmax"):
         assert json.loads((results / f"{name}.json").read_text())["reused_cached_training"], name
     differences, files = compare_folders(before, results)
     assert files == len(names) and not differences, differences[:5]

@@ -8,7 +8,7 @@ from aodjax.config import load_config
 from experiments.run import check_config
 
 ROOT = Path(__file__).resolve().parents[1] / "experiments"
-CONFIGS = sorted((ROOT / "configs").glob("*.toml")) + sorted((ROOT / "tuning").glob("*.toml"))
+CONFIGS = [path for folder in ("configs", "studies", "tuning") for path in sorted((ROOT / folder).glob("*.toml"))]
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)

@@ -123,7 +123,7 @@ def test_a_longer_run_keeps_its_state_after_keep_states_chunks(tmp_path):
 
 
 def test_keep_states_beyond_the_run_is_a_config_error():
-    cfg = load_config("experiments/configs/tam_table3_16x.toml")
+    cfg = load_config("experiments/studies/tam_table3_16x.toml")
     cfg["sweep"]["keep_states"] = [161]
     with pytest.raises(ConfigError, match="keep_states 161 is beyond \\[agent\\] num_chunks = 160"):
         read_settings(cfg)

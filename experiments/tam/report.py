@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from aodjax.results import read_experiment, save_figure
+from experiments.context import study_note
 from experiments.departures import title_suffix
 from aodjax.agents import dqn
 from experiments.tam.settings import CLASSIFIER, DEFAULT_BUDGET, GMES_WALK, TABULAR
@@ -227,7 +228,8 @@ def report_section(results_dir) -> str:
             table = methods_table_lines(doc, "method", methods)
         table += paired_difference_lines(doc)
         title = f"### {reproduces or name} on {words} ({name}){title_suffix(doc.get('departures'))}"
-        out += [title, "", _caption(doc), ""] + table + [""]
+        note = study_note(name, doc)
+        out += [title, "", *([note, ""] if note else []), _caption(doc), ""] + table + [""]
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]
     if "tam_ceilings" in docs:
