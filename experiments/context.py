@@ -1,6 +1,6 @@
-"""One run of an experiment config: its [experiment] and [departures] tables, its [run] settings and what
-the command adds, built once by experiments.run.run_config and handed to the runner beside the runner's
-own settings; `sweep` is the one way the runners train. Runner: how a paper's package lists its runners."""
+"""One run of an experiment config: its [experiment] table, its [run] settings and what the command adds,
+built once by experiments.run.run_config and handed to the runner beside the runner's own settings;
+`sweep` is the one way the runners train. Runner: how a paper's package lists its runners."""
 
 from __future__ import annotations
 
@@ -16,18 +16,17 @@ from aodjax.sweep import SweepResult, run_keys, run_sweep, seeds_of_slice
 
 @dataclasses.dataclass(frozen=True)
 class Experiment:
-    """A config's [experiment] table and its [departures] labels (experiments.departures)."""
+    """A config's [experiment] table."""
     name: str
     paper: str
     runner: str
     reproduces: str = ""
     description: str = ""
-    departures: dict = dataclasses.field(default_factory=dict)
     path: str = "config"        # the config file, for errors that name it
 
     @classmethod
     def of(cls, cfg: dict) -> "Experiment":
-        return cls(**cfg["experiment"], departures=dict(cfg.get("departures", {})), path=cfg.get("_path", "config"))
+        return cls(**cfg["experiment"], path=cfg.get("_path", "config"))
 
 
 class Runner(NamedTuple):

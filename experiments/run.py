@@ -20,6 +20,7 @@ from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
 from experiments.context import Experiment, RunContext
+from experiments.departures import labelled
 from experiments.germs.runners import RUNNERS as GERMS_RUNNERS
 from experiments.history import settings as history_settings
 from experiments.history.runners import RUNNERS as HISTORY_RUNNERS
@@ -61,8 +62,9 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     results/<name>.slice-<i>-of-<n>.json for `merge_slices`; checkpoints go to
     <checkpoint_root>/<name>[.slice-i-of-n]/<part> and resume=True continues from them, after checking that
     they are of the same run (identity.json: run_identity); evaluate_only (`aodjax eval`) requires them.
-    The results file carries the config's [departures] and the run's identity as its "fingerprint". reduce: a function rewriting the
-    loaded config first (experiments.smoke.reduce_config)."""
+    The results file carries the labels of the run's departures from the paper's protocol, on the data it
+    read (experiments.departures.labelled), and the run's identity as its "fingerprint". reduce: a function
+    rewriting the loaded config first (experiments.smoke.reduce_config)."""
     cfg = load_config(path)
     if reduce is not None:
         cfg = reduce(cfg)
@@ -92,8 +94,9 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     written = Path(_runner(cfg).run(runner_settings, run))
-    # What every results file carries beside the runner's: the config's departure labels and the run's identity.
-    write_json_atomic(written, {**json.loads(written.read_text()), "departures": experiment.departures,
+    # What every results file carries beside the runner's: the labels of the run's departures on the data it
+    # read (now built) and the run's identity.
+    write_json_atomic(written, {**json.loads(written.read_text()), "departures": labelled(cfg),
                                 "fingerprint": identity})
     print(f"{name}: {time.perf_counter() - start:.1f} s -> {written}")
     return written
@@ -126,7 +129,7 @@ def code_version() -> str:
     return digest.hexdigest()[:16]
 
 
-def _data_checksums(folder: Path) -> dict | None:
+def data_checksums(folder: Path) -> dict | None:
     """The sha256 of every file a data folder's meta.json lists (an AVD bundle), else of its files (GERMS
     belief pickles); None where the folder is not built yet (a runner may build it)."""
     meta = folder / "meta.json"
@@ -144,7 +147,7 @@ def run_identity(cfg: dict) -> dict:
     the slices of one sweep share it), the checksums of the data it reads, the code version."""
     config = {table: values for table, values in cfg.items() if table not in ("_path", "experiment")}
     config["experiment"] = {k: cfg["experiment"][k] for k in ("name", "paper", "runner")}
-    data = {key: _data_checksums(Path(folder)) for key, folder in sorted(cfg.get("data", {}).items())
+    data = {key: data_checksums(Path(folder)) for key, folder in sorted(cfg.get("data", {}).items())
             if key in ("bundle", "beliefs") and isinstance(folder, str)}
     # The device count changes the float results of history's sweeps (measured: 1 and 2 XLA devices give
     # other per_seed values), so it is part of what a results file depends on; a checkpoint resumes on any.

@@ -9,7 +9,7 @@ import numpy as np
 
 from aodjax.agents import dql
 from aodjax.results import mean_ci95, read_experiment, save_figure
-from experiments.departures import title_suffix
+from experiments.departures import describe, doc_labels, title_suffix
 from experiments.germs.settings import METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, RANDOM_NEW, TRAINING_METRICS
 
 
@@ -64,7 +64,7 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
     lines += [f"### {doc['reproduces']} on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
               f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
               f"`{doc['config']['reward']}`, DQL variant `{dql_config['variant']}`{changed})"
-              f"{title_suffix(doc.get('departures'))}", "",
+              f"{title_suffix(doc)}", "",
               f"![Fig. 7]({image})", "",
               "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
               "|---|---|" + "---|" * len(steps_shown)]
@@ -96,9 +96,10 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
               "come from the public code; Boltzmann selection at temperature 1 and greedy test moves are this "
               "project's readings of \"probabilistic action selection\" and of a test the paper does not "
               "describe."]
-    labels = doc.get("departures", {})
+    labels = doc_labels(doc)
     if labels:
-        lines += ["", "Not in the paper: " + "; ".join(labels[k] for k in sorted(labels)) + "."]
+        text = describe(labels, "GERMS")
+        lines += ["", text[0].upper() + text[1:] + "."]
     if "all_frames_accuracy" in doc:
         lines += ["", "Every frame of a test track fused (Sequential to the track's end, the most any policy "
                   "sees): " + ", ".join(f"{arm} {100 * a:.1f}%" for arm, a in doc["all_frames_accuracy"].items())
@@ -135,7 +136,7 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
 def _table2_lines(doc: dict) -> list[str]:
     """Markdown of one Table 2 result: steps to the paper's accuracy levels and to fractions of the best."""
     data = "synthetic GERMS" if doc["dataset"]["synthetic"] else "GERMS"
-    suffix = title_suffix(doc.get("departures"))
+    suffix = title_suffix(doc)
     rows = [r for r in doc["rows"] if r.get("target") == "accuracy"]
     levels = sorted({r["level"] for r in rows})
     head = "| arm | method | " + " | ".join(f"{100 * l:g}%" for l in levels) + " |"

@@ -95,7 +95,7 @@ def report_section(results_dir) -> str:
 def _table1_lines(doc: dict, words: str) -> list[str]:
     methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
     out = [f"**Table I ({words}): SR at T = 16 per test scan, {doc['seeds']} seeds"
-            f"{title_suffix(doc.get('departures'))}** "
+            f"{title_suffix(doc)}** "
             "(ours / published real-AVD)", "",
             "| split | scan | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
     for split, scans in SPLITS.items():
@@ -124,7 +124,7 @@ def _table1_lines(doc: dict, words: str) -> list[str]:
 def _table2_lines(doc: dict, words: str) -> list[str]:
     methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
     out = [f"**Table II ({words}): APL and final score at T = 10, {doc['seeds']} seeds"
-            f"{title_suffix(doc.get('departures'))}** "
+            f"{title_suffix(doc)}** "
             "(ours / published real-AVD; the all-tasks score, SR, SPL and the oracle's fewest moves are "
             "beyond the paper)", "",
             "The paper does not say what its score averages; we read it as the mean final score of the "
@@ -152,7 +152,7 @@ def _table2_lines(doc: dict, words: str) -> list[str]:
 
 
 def _fig3_lines(doc: dict, words: str) -> list[str]:
-    out = [f"**Fig. 3 ({words}): SR against the number of moves{title_suffix(doc.get('departures'))}** "
+    out = [f"**Fig. 3 ({words}): SR against the number of moves{title_suffix(doc)}** "
             f"— ![fig3]({doc.get('plot')})", ""]
     methods = list(dict.fromkeys(r["method"] for r in doc["rows"]))
     for scenes in ("known", "unknown"):

@@ -226,7 +226,7 @@ def report_section(results_dir) -> str:
         else:
             table = methods_table_lines(doc, "method", methods)
         table += paired_difference_lines(doc)
-        title = f"### {reproduces or name} on {words} ({name}){title_suffix(doc.get('departures'))}"
+        title = f"### {reproduces or name} on {words} ({name}){title_suffix(doc)}"
         out += [title, "", _caption(doc), ""] + table + [""]
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]
@@ -355,15 +355,18 @@ def ceilings_section(doc, docs: dict, words: str) -> list[str]:
     """The report's "TAM: what limits SR" from tam_ceilings.json and Table 3's results files."""
     table3 = _table3_docs(docs)
     c = doc["classifier"]
-    out = [f"### TAM: what limits SR, on {words} (tam_ceilings){title_suffix(doc.get('departures'))}", "",
+    runs = (f"The Table 3 rows are {', '.join(f'{TABLE3_BY_POLICY[p]} under {p}' for p in table3)}. "
+            if table3 else "")
+    out = [f"### TAM: what limits SR, on {words} (tam_ceilings){title_suffix(doc)}", "",
            f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features ({doc['backbone']['weights']}). "
            f"a_max classifier: the TAM network (hidden {c['hidden']}) trained by cross-entropy on a_max (Eq. 9) at "
            f"the training scans' visible (view, target) pairs ({doc['classifier_pairs']}), its steps (up to "
            f"{c['rounds'] * c['eval_every']}) chosen on the validation scans {', '.join(doc['ceilings']['validation_scans'])} "
-           f"(training scans held out), then run from every test task as a policy. RL: the Table 3 methods and "
-           f"settings ({doc['learning_steps']} learning steps) on the {doc['ceilings']['rl_state_space']} state "
-           f"(the target's camera-frame position from the depth at its box, and the move mask). The last column "
-           f"is SR over the {doc['ceilings']['rl_state_space']} classifier's SR under the same test policy.", ""]
+           f"(training scans held out), then run from every test task as a policy. RL: the Table 3 methods with "
+           f"this run's settings (its title's; {doc['learning_steps']} learning steps) on the "
+           f"{doc['ceilings']['rl_state_space']} state (the target's camera-frame position from the depth at its "
+           f"box, and the move mask). {runs}The last column is SR over the {doc['ceilings']['rl_state_space']} "
+           "classifier's SR under the same test policy.", ""]
     for policy in dqn.TEST_POLICIES:
         out += [f"Test policy {policy}:", ""] + _ceiling_lines(doc, table3, policy) + [""]
     out += ["Tabular Q-learning over (view, target), tested from its own training tasks (the training scans):", ""]
