@@ -11,7 +11,7 @@ from experiments.claims import CLAIMS, MATCHED_FLOORS, VARIANTS
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
 from experiments.tam.report import report_section as tam_section
-from experiments.verdicts import VERDICTS, judge_all, judge_variants, markdown_table
+from experiments.verdicts import counts, judge_all, judge_variants, markdown_table
 
 PAPER_TITLES = {
     "TAM": "TAM: DQN active object detection with a training algorithm based on memory (Liu et al. 2023)",
@@ -77,19 +77,21 @@ def what_reproduces(results_dir: Path) -> str:
     docs = {doc.get("experiment", ""): doc for doc in _results(results_dir)}
     verdicts = judge_all(CLAIMS, docs)
     on_variants = judge_variants(CLAIMS, docs, VARIANTS, MATCHED_FLOORS)
-    counts = ", ".join(f"{sum(v.verdict == name for v in verdicts)} {name}" for name in VERDICTS)
     judged = [v for v in on_variants if v is not None]
-    variant_counts = ", ".join(f"{sum(v.verdict == name for v in judged)} {name}" for name in VERDICTS)
     return "\n".join([
         "## What reproduces", "",
-        f"One row per claim of the three papers ({len(verdicts)} claims: {counts}), each judged by rule from "
-        "the results of the paper's protocol (experiments/claims.py, experiments/verdicts.py): A - B is the "
-        "paired difference over the same seeds with its 95% interval; *reproduced* = every interval excludes "
-        "0 in the paper's direction. All of it is on this project's synthetic data, so a verdict says what "
-        "the method does here, not whether the published numbers hold on the real datasets. The last "
-        f"column applies the same rule to the named variant of each table ({len(judged)} claims: "
-        f"{variant_counts}): settings not in the paper (listed in that table's title below), which say "
-        "whether a claim holds once the project's departures are in, never in place of the paper's protocol.",
+        f"One row per claim of the three papers ({counts(verdicts)}), each judged by rule from the results of "
+        "the paper's protocol (experiments/claims.py, experiments/verdicts.py; docs/decisions.md D6): A - B is "
+        "the paired difference over the same seeds with its 95% interval; *reproduced* = every interval lies "
+        "on the paper's side of its bound (0, or the margin the claim names), *the opposite holds* = one lies "
+        "wholly on the other side, *inconclusive* = otherwise. A claim that rests on a reading of a passage "
+        "the paper leaves open is judged under the other reading too (docs/decisions.md names them); "
+        "\"reproduced under D3.5 only\" = it holds only under the reading not printed in the paper. All of it "
+        "is on this project's synthetic data, so a verdict says what the method does here, not whether the "
+        "published numbers hold on the real datasets. The last column applies the same rule to the named "
+        f"variant of each table ({counts(judged)}), against the floor matched to its test rule where it has "
+        "one: settings not in the paper (listed in that table's title below), which say whether a claim holds "
+        "once the project's departures are in, never in place of the paper's protocol.",
         "", markdown_table(verdicts, on_variants), ""])
 
 

@@ -4,12 +4,21 @@ A claim is one or more comparisons, each "method A minus method B on one metric,
 direction", read from a results file's rows (results/<experiment>.json, docs/results.md). Each
 comparison is a paired difference over the seeds (seed i of A against seed i of B; a deterministic
 method with one value is a constant), with the mean and half-width of its 95% Student-t interval
-(aodjax.results.paired_difference). The verdict (docs/decisions.md D6):
+(aodjax.results.paired_difference). The paper's direction is A > B (+1), A < B (-1), or little difference
+(0); a margin m > 0 reads +1 as "A not below B by m or more", -1 as "A not above B by m or more" and 0 as
+"|A - B| < m". The verdict (docs/decisions.md D6):
 
-- "reproduced": every comparison's interval excludes 0 on the paper's side;
-- "not reproduced": some comparison's interval includes 0, or excludes it on the other side;
+- "reproduced": every comparison's interval lies on the paper's side (+1: above -m; -1: below m; 0:
+  inside (-m, m));
+- "the opposite holds": some comparison's interval lies wholly on the other side (+1: below -m; -1:
+  above m; 0: outside (-m, m));
+- "inconclusive": otherwise (some interval straddles the paper's bound);
 - "not testable on this data": the claim needs what this data does not have (the reason is the claim's
   own), or a results file or row is missing, or a comparison has fewer than 2 paired seeds.
+
+A claim whose comparisons rest on a reading of a passage the paper leaves open (Reading,
+docs/decisions.md) is judged again under the other reading; one that holds only under the reading not
+printed in the paper is "reproduced under D3.5 only", say.
 
 Everything here is a pure function of the rows; the report (experiments/report.py) prints the table.
 """
@@ -23,19 +32,26 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from aodjax.results import paired_difference
+from experiments.departures import PROTOCOL_EXCEPTIONS, doc_labels
 
-REPRODUCED, NOT_REPRODUCED, NOT_TESTABLE = "reproduced", "not reproduced", "not testable on this data"
-VERDICTS = (REPRODUCED, NOT_REPRODUCED, NOT_TESTABLE)
+REPRODUCED, INCONCLUSIVE, OPPOSITE, NOT_TESTABLE = ("reproduced", "inconclusive", "the opposite holds",
+                                                    "not testable on this data")
+VERDICTS = (REPRODUCED, INCONCLUSIVE, OPPOSITE, NOT_TESTABLE)
 ROW_STATISTICS = ("mean", "ci95", "n", "per_seed")
+HOLDS = "every interval lies on the paper's side"
 
 
 @dataclasses.dataclass(frozen=True)
 class Comparison:
-    """A - B on `metric` in results/<experiment>.json; the paper says it is > 0 (direction +1) or < 0 (-1).
+    """A - B on `metric` in results/<experiment>.json; the paper says it is > 0 (direction +1), < 0 (-1) or
+    near 0 (0), within `margin` (module docstring).
 
-    a, b: (method, {key: value}) selecting exactly one row each with `where` (keys common to both).
+    a, b: (method, {key: value}) selecting exactly one row each with `where` (keys common to both);
+    b_experiment: B's results file where it is another one (its seeds paired with A's by position).
     missing_as: the value of a seed whose statistic is not a number (e.g. steps_to_accuracy of a seed that
-    never reaches the level: the horizon + 1, a censored count); None drops the pair."""
+    never reaches the level: the horizon + 1, a censored count); None drops the pair.
+    best_up_to: each side is, per seed, its best value over the rows of every `step` up to this one.
+    minus: each side is, per seed, its row at `where` minus its row at `where` updated by `minus` (a gain)."""
     experiment: str
     metric: str
     a: tuple[str, Mapping]
@@ -43,13 +59,40 @@ class Comparison:
     direction: int
     where: Mapping = dataclasses.field(default_factory=dict)
     missing_as: float | None = None
+    margin: float = 0.0
+    b_experiment: str | None = None
+    best_up_to: int | None = None
+    minus: Mapping | None = None
+
+    def __post_init__(self):
+        if self.direction not in (-1, 0, 1) or self.margin < 0 or (self.direction == 0 and self.margin == 0):
+            raise ValueError(f"direction {self.direction} with margin {self.margin}: direction is -1, 0 or +1, "
+                             "the margin >= 0, and > 0 for 0 (little difference)")
 
     def label(self) -> str:
         def side(method, extra):
             return method + "".join(f" {k}={v}" for k, v in extra.items())
-        where = ", ".join(f"{k}={v}" for k, v in self.where.items())
-        return (f"{side(*self.a)} {'>' if self.direction > 0 else '<'} {side(*self.b)} ({self.metric}"
-                f"{', ' + where if where else ''}; {self.experiment})")
+        where = ", ".join([f"{k}={v}" for k, v in self.where.items()]
+                          + ([f"best over step <= {self.best_up_to}"] if self.best_up_to is not None else [])
+                          + ([f"minus at {', '.join(f'{k}={v}' for k, v in self.minus.items())}"]
+                             if self.minus else []))
+        a, b, m = side(*self.a), side(*self.b), f"{self.margin:g}"
+        relation = ({1: f"{a} > {b}", -1: f"{a} < {b}"} if not self.margin else
+                    {1: f"{a} > {b} - {m}", -1: f"{a} < {b} + {m}", 0: f"{a} within {m} of {b}"})[self.direction]
+        files = self.experiment + (f" vs {self.b_experiment}" if self.b_experiment else "")
+        return f"{relation} ({self.metric}{', ' + where if where else ''}; {files})"
+
+
+@dataclasses.dataclass(frozen=True)
+class Reading:
+    """The claim under the other reading of a passage the paper leaves open (docs/decisions.md `decision`):
+    `comparisons` are the claim's under it; `printed`: whether that other reading is the paper as printed
+    (then the claim's own reading is not)."""
+    decision: str          # "D3.5"
+    own: str               # the reading of the claim's comparisons, in words
+    other: str             # the other reading, in words
+    comparisons: tuple["Comparison", ...]
+    printed: bool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +103,7 @@ class Claim:
     statement: str        # the paper's statement, shortened
     comparisons: tuple[Comparison, ...] = ()
     untestable: str | None = None    # why this data cannot carry the claim (then no comparisons)
+    reading: Reading | None = None   # judged again under the other reading (module docstring)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,11 +121,15 @@ class Evidence:
     def high(self) -> float:
         return self.mean + self.half
 
-    def holds(self) -> bool:           # the interval excludes 0 on the paper's side
-        return self.low > 0 if self.comparison.direction > 0 else self.high < 0
+    def holds(self) -> bool:           # the interval lies on the paper's side of its bound
+        c = self.comparison
+        return {1: self.low > -c.margin, -1: self.high < c.margin,
+                0: -c.margin < self.low and self.high < c.margin}[c.direction]
 
-    def opposite(self) -> bool:        # the interval excludes 0 on the other side
-        return self.high < 0 if self.comparison.direction > 0 else self.low > 0
+    def opposite(self) -> bool:        # the interval lies wholly on the other side
+        c = self.comparison
+        return {1: self.high < -c.margin, -1: self.low > c.margin,
+                0: self.low >= c.margin or self.high <= -c.margin}[c.direction]
 
     def text(self) -> str:
         return f"{self.comparison.label()}: A - B = {self.mean:+.3g} ± {self.half:.2g} ({self.pairs} seeds)"
@@ -93,7 +141,13 @@ class Verdict:
     verdict: str
     reason: str
     evidence: tuple[Evidence, ...] = ()
-    departures: tuple[str, ...] = ()   # labels of the settings of the files read that are not the paper's
+    departures: str = ""               # the departures of the files read, in brief (_departure_note)
+    other: "Verdict | None" = None     # the claim under its other reading (Claim.reading)
+    only_under: str | None = None      # reproduced only under this reading not printed in the paper ("D3.5")
+
+    def cell(self) -> str:
+        name = f"{self.verdict} under {self.only_under} only" if self.only_under else self.verdict
+        return f"**{name}**" + ("" if self.reason == HOLDS else f": {self.reason}")
 
 
 class MissingRow(LookupError):
@@ -124,15 +178,34 @@ def per_seed(row: dict, missing_as: float | None) -> np.ndarray:
     return values
 
 
+def _side(rows: Sequence[dict], method: str, c: Comparison, where: Mapping) -> np.ndarray:
+    """One side's per-seed values (Comparison: a plain row, the best over steps, or a gain)."""
+    if c.minus:
+        start = per_seed(select_row(rows, method, c.metric, {**where, **c.minus}), c.missing_as)
+        end = per_seed(select_row(rows, method, c.metric, where), c.missing_as)
+        return np.subtract(*np.broadcast_arrays(end, start))
+    if c.best_up_to is None:
+        return per_seed(select_row(rows, method, c.metric, where), c.missing_as)
+    steps = sorted({r["step"] for r in rows if r.get("method") == method and r.get("metric") == c.metric
+                    and isinstance(r.get("step"), int) and r["step"] <= c.best_up_to
+                    and all(r.get(k) == v for k, v in where.items())})
+    if not steps:
+        raise MissingRow(f"no row {method} {c.metric} {dict(where)} with a step <= {c.best_up_to}")
+    curves = np.broadcast_arrays(*[per_seed(select_row(rows, method, c.metric, {**where, "step": s}), c.missing_as)
+                                   for s in steps])
+    return np.max(curves, axis=0)
+
+
 def paired_evidence(comparison: Comparison, docs: Mapping[str, dict]) -> Evidence | str:
     """The paired difference of one comparison, or the reason it cannot be computed."""
-    doc = docs.get(comparison.experiment)
-    if doc is None:
-        raise MissingRow(f"results/{comparison.experiment}.json is missing")
-    (method_a, where_a), (method_b, where_b) = comparison.a, comparison.b
-    rows = doc.get("rows", [])
-    a = per_seed(select_row(rows, method_a, comparison.metric, {**comparison.where, **where_a}), comparison.missing_as)
-    b = per_seed(select_row(rows, method_b, comparison.metric, {**comparison.where, **where_b}), comparison.missing_as)
+    sides = []
+    for (method, extra), experiment in ((comparison.a, comparison.experiment),
+                                        (comparison.b, comparison.b_experiment or comparison.experiment)):
+        doc = docs.get(experiment)
+        if doc is None:
+            raise MissingRow(f"results/{experiment}.json is missing")
+        sides.append(_side(doc.get("rows", []), method, comparison, {**comparison.where, **extra}))
+    a, b = sides
     if a.size == 1 and b.size == 1:               # both deterministic: an exact difference
         difference = float(a[0] - b[0])
         return Evidence(comparison, difference, 0.0, 1) if math.isfinite(difference) else "no value"
@@ -145,12 +218,22 @@ def paired_evidence(comparison: Comparison, docs: Mapping[str, dict]) -> Evidenc
     return Evidence(comparison, mean, half, pairs)
 
 
-def judge(claim: Claim, docs: Mapping[str, dict]) -> Verdict:
-    """The verdict of one claim from the results documents {experiment: doc} (module docstring)."""
-    if claim.untestable:
-        return Verdict(claim, NOT_TESTABLE, claim.untestable)
+def _files_read(comparisons: Sequence[Comparison]) -> list[str]:
+    return list(dict.fromkeys(e for c in comparisons for e in (c.experiment, c.b_experiment) if e))
+
+
+def _departure_note(labels: dict, paper: str) -> str:
+    """The departures of the files a verdict reads, in brief: those beyond the paper's protocol exceptions
+    by their labels, the exceptions (every run of the paper makes them here) by a pointer to the titles."""
+    own = [label for setting, label in labels.items() if setting not in PROTOCOL_EXCEPTIONS.get(paper, ())]
+    if own:
+        return "run with settings not in the paper: " + "; ".join(own) + ", and its table title's other departures"
+    return "run under the paper's protocol, except the departures its table's title lists" if labels else ""
+
+
+def _judge_comparisons(claim: Claim, comparisons: Sequence[Comparison], docs: Mapping[str, dict]) -> Verdict:
     evidence = []
-    for comparison in claim.comparisons:
+    for comparison in comparisons:
         try:
             found = paired_evidence(comparison, docs)
         except MissingRow as e:
@@ -158,37 +241,72 @@ def judge(claim: Claim, docs: Mapping[str, dict]) -> Verdict:
         if isinstance(found, str):
             return Verdict(claim, NOT_TESTABLE, f"{comparison.label()}: {found}", tuple(evidence))
         evidence.append(found)
-    evidence = tuple(evidence)
-    departures = tuple(dict.fromkeys(label for e in evidence for label in
-                                     (docs[e.comparison.experiment].get("departures") or {}).values()))
+    labels = {}
+    for experiment in _files_read(comparisons):
+        labels.update(doc_labels(docs[experiment]) or {})
+    departures = _departure_note(labels, claim.paper)
     failing = [e for e in evidence if not e.holds()]
     if not failing:
-        return Verdict(claim, REPRODUCED, "every interval excludes 0 in the paper's direction", evidence, departures)
-    worst = next((e for e in failing if e.opposite()), failing[0])
-    why = "the opposite holds" if worst.opposite() else "the interval includes 0"
-    return Verdict(claim, NOT_REPRODUCED, f"{why}: {worst.comparison.label()}", evidence, departures)
+        return Verdict(claim, REPRODUCED, HOLDS, tuple(evidence), departures)
+    opposite = [e for e in failing if e.opposite()]
+    if opposite:
+        return Verdict(claim, OPPOSITE, f"the interval lies on the other side: {opposite[0].comparison.label()}",
+                       tuple(evidence), departures)
+    return Verdict(claim, INCONCLUSIVE, f"the interval includes the paper's bound: {failing[0].comparison.label()}",
+                   tuple(evidence), departures)
+
+
+def judge(claim: Claim, docs: Mapping[str, dict]) -> Verdict:
+    """The verdict of one claim from the results documents {experiment: doc} (module docstring)."""
+    if claim.untestable:
+        return Verdict(claim, NOT_TESTABLE, claim.untestable)
+    own = _judge_comparisons(claim, claim.comparisons, docs)
+    reading = claim.reading
+    if reading is None:
+        return own
+    other = _judge_comparisons(claim, reading.comparisons, docs)
+    printed, unprinted = (other, own) if reading.printed else (own, other)
+    printed_name, unprinted_name = (reading.other, reading.own) if reading.printed else (reading.own, reading.other)
+    if printed.verdict == REPRODUCED and unprinted.verdict != REPRODUCED:
+        why = f"{reading.decision}: it holds as printed ({printed_name}), not with {unprinted_name}: {unprinted.reason}"
+        return dataclasses.replace(own, verdict=REPRODUCED, reason=why, other=other)
+    if printed.verdict != REPRODUCED and unprinted.verdict == REPRODUCED:
+        why = (f"{reading.decision}: it holds with {unprinted_name}, not as printed ({printed_name}): "
+               + (printed.reason if printed.verdict != NOT_TESTABLE else f"not run ({printed.reason})"))
+        return dataclasses.replace(own, verdict=REPRODUCED, reason=why, other=other, only_under=reading.decision)
+    return dataclasses.replace(own, other=other)
 
 
 def judge_all(claims: Sequence[Claim], docs: Mapping[str, dict]) -> list[Verdict]:
     return [judge(claim, docs) for claim in claims]
 
 
+def _moved(comparisons: Sequence[Comparison], variants: Mapping[str, str],
+           matched_floors: Mapping[str, Mapping[str, str]]) -> tuple[Comparison, ...]:
+    out = []
+    for c in comparisons:
+        moved = dataclasses.replace(c, experiment=variants[c.experiment],
+                                    b_experiment=c.b_experiment and variants[c.b_experiment])
+        out.append(moved)
+        matched = matched_floors.get(moved.experiment, {}).get(c.b[0])
+        if matched:
+            out.append(dataclasses.replace(moved, b=(matched, c.b[1])))
+    return tuple(out)
+
+
 def on_variant(claim: Claim, variants: Mapping[str, str],
                matched_floors: Mapping[str, Mapping[str, str]] | None = None) -> Claim | None:
-    """The claim with every comparison read from the variant of its experiment (variants: paper-protocol
-    experiment -> the experiment of its named variant); None where one has no variant. A comparison against
-    a floor that the variant matches to its test rule (matched_floors: variant -> {floor: matched floor})
-    is followed by the same comparison against the matched floor."""
-    if claim.untestable or not all(c.experiment in variants for c in claim.comparisons):
+    """The claim with every comparison (its other reading's too) read from the variant of its experiment
+    (variants: paper-protocol experiment -> the experiment of its named variant); None where one has no
+    variant. A comparison against a floor that the variant matches to its test rule (matched_floors:
+    variant -> {floor: matched floor}) is followed by the same comparison against the matched floor."""
+    every = claim.comparisons + (claim.reading.comparisons if claim.reading else ())
+    if claim.untestable or not all(e in variants for e in _files_read(every)):
         return None
-    comparisons = []
-    for c in claim.comparisons:
-        moved = dataclasses.replace(c, experiment=variants[c.experiment])
-        comparisons.append(moved)
-        matched = (matched_floors or {}).get(moved.experiment, {}).get(c.b[0])
-        if matched:
-            comparisons.append(dataclasses.replace(moved, b=(matched, c.b[1])))
-    return dataclasses.replace(claim, comparisons=tuple(comparisons))
+    floors = matched_floors or {}
+    reading = claim.reading and dataclasses.replace(
+        claim.reading, comparisons=_moved(claim.reading.comparisons, variants, floors))
+    return dataclasses.replace(claim, comparisons=_moved(claim.comparisons, variants, floors), reading=reading)
 
 
 def judge_variants(claims: Sequence[Claim], docs: Mapping[str, dict], variants: Mapping[str, str],
@@ -204,8 +322,23 @@ def judge_variants(claims: Sequence[Claim], docs: Mapping[str, dict], variants: 
     return out
 
 
-def _verdict_cell(v: Verdict) -> str:
-    return f"**{v.verdict}**" + ("" if v.verdict == REPRODUCED else f": {v.reason}")
+def counts(verdicts: Sequence[Verdict]) -> str:
+    """"N claims: a reproduced (b of them under a reading not printed in the paper only), c inconclusive, ..."."""
+    parts = []
+    for name in VERDICTS:
+        n = sum(v.verdict == name for v in verdicts)
+        only = sum(v.verdict == name and bool(v.only_under) for v in verdicts)
+        parts.append(f"{n} {name}" + (f" ({only} of them under a reading not printed in the paper only)" if only else ""))
+    return f"{len(verdicts)} claims: " + ", ".join(parts)
+
+
+def _evidence_lines(v: Verdict) -> list[str]:
+    lines = [e.text() for e in v.evidence]
+    if v.other is not None:
+        reading = v.claim.reading
+        lines.append(f"under the other reading of {reading.decision} ({reading.other}): "
+                     + ("; ".join(e.text() for e in v.other.evidence) or v.other.reason))
+    return lines
 
 
 def markdown_table(verdicts: Sequence[Verdict], variant_verdicts: Sequence[Verdict | None] | None = None) -> str:
@@ -215,13 +348,12 @@ def markdown_table(verdicts: Sequence[Verdict], variant_verdicts: Sequence[Verdi
     lines = [header + (" under the variant (not in the paper): evidence and verdict |" if variant_verdicts else ""),
              "|---|---|---|---|" + ("---|" if variant_verdicts else "")]
     for i, v in enumerate(verdicts):
-        evidence = "<br>".join(e.text() for e in v.evidence) or "-"
+        evidence = "<br>".join(_evidence_lines(v)) or "-"
         if v.departures:
-            evidence += "<br>(run with settings not in the paper: " + "; ".join(v.departures) + ")"
-        line = f"| {v.claim.paper} | {v.claim.statement} ({v.claim.source}) | {evidence} | {_verdict_cell(v)} |"
+            evidence += f"<br>({v.departures})"
+        line = f"| {v.claim.paper} | {v.claim.statement} ({v.claim.source}) | {evidence} | {v.cell()} |"
         if variant_verdicts:
             w = variant_verdicts[i]
-            line += " - |" if w is None else \
-                " " + "<br>".join([e.text() for e in w.evidence] + [_verdict_cell(w)]) + " |"
+            line += " - |" if w is None else " " + "<br>".join(_evidence_lines(w) + [w.cell()]) + " |"
         lines.append(line)
     return "\n".join(lines)

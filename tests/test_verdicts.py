@@ -5,8 +5,8 @@ import pytest
 from scipy import stats
 
 from experiments.claims import CLAIMS
-from experiments.verdicts import (NOT_REPRODUCED, NOT_TESTABLE, REPRODUCED, Claim, Comparison, judge, judge_all,
-                                  judge_variants, markdown_table, select_row)
+from experiments.verdicts import (INCONCLUSIVE, NOT_TESTABLE, OPPOSITE, REPRODUCED, Claim, Comparison, Reading,
+                                  counts, judge, judge_all, judge_variants, markdown_table, select_row)
 
 
 def row(method, per_seed, metric="SR", **where):
@@ -45,17 +45,35 @@ def test_paired_not_pooled():
     assert verdict.verdict == REPRODUCED
 
 
-def test_an_interval_that_includes_0_is_not_reproduced():
+def test_an_interval_that_includes_0_is_inconclusive():
     verdict = judge(claim(A_OVER_B), docs(row("A", [0.5, 0.4, 0.6], scan="average"),
                                           row("B", [0.45, 0.5, 0.55], scan="average")))
-    assert verdict.verdict == NOT_REPRODUCED and verdict.reason.startswith("the interval includes 0")
+    assert verdict.verdict == INCONCLUSIVE and verdict.reason.startswith("the interval includes the paper's bound")
 
 
-def test_the_opposite_direction_is_not_reproduced_and_said():
+def test_an_interval_wholly_on_the_other_side_is_the_opposite():
     lower = Comparison("exp", "AS", ("A", {}), ("B", {}), -1, {"scan": "average"})   # the paper: A < B
     verdict = judge(claim(lower), docs(row("A", [9.0, 10.0, 11.0], "AS", scan="average"),
                                        row("B", [5.0, 6.0, 6.5], "AS", scan="average")))
-    assert verdict.verdict == NOT_REPRODUCED and verdict.reason.startswith("the opposite holds")
+    assert verdict.verdict == OPPOSITE and verdict.reason.startswith("the interval lies on the other side")
+
+
+def test_margins_read_not_worse_than_and_little_difference():
+    """+1 with a margin m: A - B above -m (not worse by m or more); 0: |A - B| < m, and the opposite is a
+    difference of m or more either way. Hand-made differences 0.01, 0.02, 0.03 (mean 0.02, half-width
+    t(0.975, 2) * 0.01 / sqrt(3) = 0.0248): the interval is about (-0.005, 0.045)."""
+    rows = docs(row("A", [0.51, 0.52, 0.53], scan="average"), row("B", [0.5, 0.5, 0.5], scan="average"))
+    def verdict(direction, margin):
+        return judge(claim(Comparison("exp", "SR", ("A", {}), ("B", {}), direction, {"scan": "average"},
+                                      margin=margin)), rows).verdict
+    assert verdict(+1, 0.0) == INCONCLUSIVE and verdict(+1, 0.01) == REPRODUCED
+    assert verdict(-1, 0.0) == INCONCLUSIVE and verdict(-1, 0.05) == REPRODUCED
+    assert verdict(0, 0.05) == REPRODUCED and verdict(0, 0.03) == INCONCLUSIVE
+    far = docs(row("A", [0.61, 0.62, 0.63], scan="average"), row("B", [0.5, 0.5, 0.5], scan="average"))
+    assert judge(claim(Comparison("exp", "SR", ("A", {}), ("B", {}), 0, {"scan": "average"}, margin=0.05)),
+                 far).verdict == OPPOSITE
+    with pytest.raises(ValueError, match="margin"):
+        Comparison("exp", "SR", ("A", {}), ("B", {}), 0)
 
 
 def test_every_comparison_must_hold():
@@ -63,7 +81,7 @@ def test_every_comparison_must_hold():
     rows = docs(row("A", [0.6, 0.62, 0.61], scan="average"), row("B", [0.4, 0.41, 0.42], scan="average"),
                 row("C", [0.6, 0.63, 0.6], scan="average"))
     verdict = judge(claim(A_OVER_B, second), rows)
-    assert verdict.verdict == NOT_REPRODUCED and "C" in verdict.reason and len(verdict.evidence) == 2
+    assert verdict.verdict == INCONCLUSIVE and "C" in verdict.reason and len(verdict.evidence) == 2
 
 
 def test_untestable_claims_missing_files_rows_and_single_seeds_are_not_testable():
@@ -110,13 +128,13 @@ def test_row_selection_prefers_the_summary_row_and_refuses_ambiguity():
 
 
 def test_the_claims_cover_the_three_papers():
-    assert len(CLAIMS) >= 12 and len({c.key for c in CLAIMS}) == len(CLAIMS)
+    assert len(CLAIMS) >= 20 and len({c.key for c in CLAIMS}) == len(CLAIMS)
     papers = [c.paper for c in CLAIMS]
     assert {p: papers.count(p) >= 4 for p in ("TAM", "history", "GERMS")} == {"TAM": True, "history": True,
                                                                              "GERMS": True}
     for c in CLAIMS:   # a claim is either judged from rows or says why this data cannot carry it
         assert bool(c.comparisons) != bool(c.untestable), c.key
-        assert all(comparison.direction in (-1, 1) for comparison in c.comparisons)
+        assert all(comparison.direction in (-1, 0, 1) for comparison in c.comparisons)
 
 
 def test_markdown_table_has_one_row_per_claim_with_its_verdict():
@@ -130,10 +148,59 @@ def test_markdown_table_has_one_row_per_claim_with_its_verdict():
 
 def test_a_verdict_names_the_settings_of_its_files_that_are_not_the_papers():
     rows = docs(row("A", [0.75, 0.5], scan="average"), row("B", [0.25, 0.0], scan="average"))
-    rows["exp"]["departures"] = {"dql.hidden": "hidden width 64"}
+    rows["exp"]["paper"] = "TAM"
+    rows["exp"]["departures"] = {"hparams.epsilon": "epsilon 0.1"}           # one of TAM's protocol exceptions
     verdict = judge(claim(A_OVER_B), rows)
-    assert verdict.departures == ("hidden width 64",)
-    assert "(run with settings not in the paper: hidden width 64)" in markdown_table([verdict])
+    assert verdict.departures == "run under the paper's protocol, except the departures its table's title lists"
+    rows["exp"]["departures"]["agent.test_policy"] = "test rule argmax_no_undo"
+    verdict = judge(claim(A_OVER_B), rows)
+    assert "(run with settings not in the paper: test rule argmax_no_undo, and its table title's other" \
+        in markdown_table([verdict])
+
+
+def test_a_claim_on_a_reading_not_printed_says_so():
+    """Four hand-made cases of a claim judged under its own reading (A) and the printed one (A_printed):
+    both hold (reproduced), only the unprinted one (reproduced under D9 only), only the printed one
+    (reproduced, saying which), neither (the claim's own verdict)."""
+    def case(a, printed):
+        rows = docs(row("A", a, scan="average"), row("A_printed", printed, scan="average"),
+                    row("B", [0.5, 0.5, 0.5], scan="average"))
+        printed_comparison = Comparison("exp", "SR", ("A_printed", {}), ("B", {}), +1, {"scan": "average"})
+        c = Claim("c", "TAM", "Fig. 9", "A beats B", (A_OVER_B,),
+                  reading=Reading("D9", "A read our way", "as printed", (printed_comparison,), printed=True))
+        return judge(c, rows)
+    high, level = [0.7, 0.72, 0.71], [0.45, 0.55, 0.5]
+    both, only_ours, only_printed, neither = case(high, high), case(high, level), case(level, high), case(level, level)
+    assert both.verdict == REPRODUCED and both.only_under is None and both.cell() == "**reproduced**"
+    assert only_ours.verdict == REPRODUCED and only_ours.only_under == "D9"
+    assert only_ours.cell().startswith("**reproduced under D9 only**: D9: it holds with A read our way, not as printed")
+    assert only_printed.verdict == REPRODUCED and only_printed.only_under is None
+    assert "it holds as printed (as printed), not with A read our way" in only_printed.reason
+    assert neither.verdict == INCONCLUSIVE and neither.other.verdict == INCONCLUSIVE
+    assert "under the other reading of D9 (as printed): A_printed > B" in markdown_table([only_ours])
+    assert counts([both, only_ours, neither]) == ("3 claims: 2 reproduced (1 of them under a reading not printed in "
+                                                  "the paper only), 1 inconclusive, 0 the opposite holds, 0 not "
+                                                  "testable on this data")
+
+
+def test_the_best_over_steps_a_gain_and_another_results_file():
+    """best_up_to: per seed, the best value over the steps up to the bound; minus: per seed, the value at
+    `where` less the value at `where` updated by `minus`; b_experiment: B read from another file, paired by
+    seed."""
+    curve = lambda method, values, **where: [row(method, [v], "acc", step=k, **where)  # noqa: E731
+                                             for k, v in enumerate(values)]
+    rows = docs(*curve("A", [0.1, 0.5, 0.3, 0.9]), *curve("B", [0.2, 0.4, 0.45, 0.2]))
+    best = Comparison("exp", "acc", ("A", {}), ("B", {}), +1, best_up_to=2)         # 0.5 against 0.45
+    assert judge(claim(best), rows).evidence[0].mean == pytest.approx(0.05)
+    gain = Comparison("exp", "acc", ("A", {}), ("B", {}), +1, {"step": 3}, minus={"step": 0})   # 0.8 against 0.0
+    assert judge(claim(gain), rows).evidence[0].mean == pytest.approx(0.8)
+    two = {**docs(row("A", [0.5, 0.6, 0.7], scan="average")),
+           **docs(row("A", [0.4, 0.6, 0.5], scan="average"), name="other")}
+    across = Comparison("exp", "SR", ("A", {}), ("A", {}), 0, {"scan": "average"}, margin=0.5, b_experiment="other")
+    verdict = judge(claim(across), two)
+    assert verdict.verdict == REPRODUCED and verdict.evidence[0].mean == pytest.approx(0.1)
+    assert "exp vs other" in across.label() and "within 0.5 of" in across.label()
+    assert judge(claim(across), {"exp": two["exp"]}).reason == "results/other.json is missing"
 
 
 def test_a_claim_is_judged_again_on_the_variant_of_its_experiment():
@@ -145,7 +212,7 @@ def test_a_claim_is_judged_again_on_the_variant_of_its_experiment():
     claims = [claim(A_OVER_B), claim(untestable="other data")]
     verdicts = judge_all(claims, both)
     on_variants = judge_variants(claims, both, {"exp": "exp_variant"})
-    assert verdicts[0].verdict == NOT_REPRODUCED and on_variants[0].verdict == REPRODUCED
+    assert verdicts[0].verdict == INCONCLUSIVE and on_variants[0].verdict == REPRODUCED
     assert on_variants[0].evidence[0].comparison.experiment == "exp_variant" and on_variants[1] is None
     assert judge_variants(claims, {"exp": paper["exp"]}, {"exp": "exp_variant"})[0] is None   # not run
     assert judge_variants(claims, both, {})[0] is None                                        # none named
@@ -165,3 +232,33 @@ def test_every_named_variant_is_a_shipped_config_of_the_same_paper():
         a = load_config(f"experiments/configs/{paper_protocol}.toml")["experiment"]
         b = load_config(f"experiments/configs/{variant}.toml")["experiment"]
         assert (a["paper"], a["runner"]) == (b["paper"], b["runner"]), variant
+
+
+def test_a_variant_moves_the_other_reading_and_skips_a_claim_on_a_file_without_variant():
+    paper = docs(row("A", [0.5, 0.5, 0.5], scan="average"), row("A_printed", [0.5, 0.5, 0.5], scan="average"),
+                 row("B", [0.5, 0.6, 0.4], scan="average"))
+    variant = docs(row("A", [0.8, 0.7, 0.9], scan="average"), row("A_printed", [0.8, 0.7, 0.9], scan="average"),
+                   row("B", [0.2, 0.3, 0.1], scan="average"))
+    both = {"exp": paper["exp"], "exp_variant": variant["exp"], "other": paper["exp"]}
+    printed = Comparison("exp", "SR", ("A_printed", {}), ("B", {}), +1, {"scan": "average"})
+    with_reading = Claim("c", "TAM", "Fig. 9", "A beats B", (A_OVER_B,),
+                         reading=Reading("D9", "ours", "as printed", (printed,), printed=True))
+    across = claim(Comparison("exp", "SR", ("A", {}), ("A", {}), 0, {"scan": "average"}, margin=0.1,
+                              b_experiment="other"))
+    moved, skipped = judge_variants([with_reading, across], both, {"exp": "exp_variant"})
+    assert moved.verdict == REPRODUCED and moved.other.evidence[0].comparison.experiment == "exp_variant"
+    assert skipped is None                          # "other" has no variant: no verdict under the variant
+
+
+def test_each_matched_floor_shares_its_variants_move_rule():
+    """MATCHED_FLOORS pairs a variant with the floor of its test rule: Random_unvisited with history's
+    argmax_unvisited, Random-new with GERMS' masked revisits (the floor draws from the same moves)."""
+    from aodjax.config import load_config
+    from experiments.claims import MATCHED_FLOORS
+    rule = {"Random_unvisited": ("agent", "test_policy", "argmax_unvisited"),
+            "Random-new": ("dql", "revisits", "masked")}
+    for variant, floors in MATCHED_FLOORS.items():
+        cfg = load_config(f"experiments/configs/{variant}.toml")
+        for matched in floors.values():
+            table, key, value = rule[matched]
+            assert cfg[table][key] == value, (variant, matched)

@@ -167,10 +167,11 @@ def _table2_lines(doc: dict) -> list[str]:
 
 
 def report_section(results_dir) -> str:
-    """The paper's protocol first (germs_fig7_paper, germs_table2_paper), then the variants."""
+    """The paper's protocol first (germs_fig7_paper and its longer game plays, germs_table2_paper), then the
+    variants."""
     results_dir = Path(results_dir)
     lines = []
-    for name in ("germs_fig7_paper", "germs_fig7"):
+    for name in ("germs_fig7_paper", "germs_fig7_game10", "germs_fig7_game20", "germs_fig7"):
         if (results_dir / f"{name}.json").is_file():
             lines += _fig7_lines(read_experiment(results_dir / f"{name}.json"), f"{name}.png")
     tables = [results_dir / f"{name}.json" for name in ("germs_table2_paper", "germs_table2")]
