@@ -100,7 +100,7 @@ def _best_two_moves(scores: jax.Array) -> tuple[jax.Array, jax.Array]:
 def component_bit_index(next_view: np.ndarray) -> tuple[np.ndarray, int]:
     """The bit of each view in a walk's visited set: its index among the views of its (weakly) connected
     component of the move graph, and the largest component's size. A walk never leaves its start's
-    component (one AVD scan, ~550 views), so its bit set needs that many bits, not N."""
+    component (one AVD scan), so its bit set needs that many bits, not N."""
     num_views, num_moves = next_view.shape
     # every row full (an impossible move a self loop, which joins nothing): the CSR needs no mask or count
     heads = np.where(next_view >= 0, next_view, np.arange(num_views)[:, None]).ravel()
@@ -162,8 +162,8 @@ def walk(next_view: jax.Array, best_two: jax.Array, visible: jax.Array, start_vi
                  length=jnp.zeros_like(start_view),
                  visited=mark(jnp.zeros(num_pairs * words, jnp.uint32), view_bit[start_view],
                               jnp.ones(num_pairs, bool)))
-    # Most walks are short (on the bundle: median 4 moves, longest 20) and lock-step runs every walk until
-    # the longest stops, so the walks still running are compacted into smaller sets in stages: each stage
+    # Most walks end long before the longest, and lock-step runs every walk until the longest stops, so
+    # the walks still running are compacted into smaller sets in stages: each stage
     # iterates until at most the next stage's size are running, then keeps only those.
     stage_sizes = [num_pairs // STAGE_SHRINK ** i for i in range(1, 8) if num_pairs // STAGE_SHRINK ** i >= MIN_STAGE]
     end, status, length = walk.view, walk.status, walk.length

@@ -141,8 +141,8 @@ def record_bench(name: str, ours: float, reference: float | None, unit: str, ref
 
     ratio = ours / reference, both measured in the same run; for times pass rates (1 / time) so that
     higher stays better. devices and processes: the XLA devices and processes ours ran on;
-    reference_processes: the reference's processes at once. The machine's load averages (1, 5, 15 min)
-    at the time of recording go with the entry."""
+    reference_processes: the reference's processes at once. The machine's 1-, 5- and 15-minute load
+    averages at the time of recording go with the entry."""
     path = Path(results_dir or RESULTS_DIR) / "bench.json"
     doc = {"machine": machine(), "entries": []}
     if path.is_file():

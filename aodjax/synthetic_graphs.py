@@ -17,8 +17,8 @@ def random_graph(seed: int = 0, num_positions: int = 250, headings: int = 12, nu
     """An AVD-like view graph: camera positions on a grid (a random subset of the cells), `headings`
     views per position (rotations step between them), translations to the neighbouring cell in the
     rounded direction of the move (impossible where that cell is absent), and instances 1..K-1 at random
-    places projected by a pinhole camera (60 degree field of view) into boxes; 10% of the boxes dropped
-    as occluded. N = num_positions * headings views."""
+    places projected by a pinhole camera (60 degree field of view) into boxes, each dropped as occluded
+    with probability 0.1. N = num_positions * headings views."""
     rng = np.random.default_rng(seed)
     side = math.ceil(math.sqrt(num_positions / 0.8))
     cells = rng.choice(side * side, num_positions, replace=False)

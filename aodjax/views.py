@@ -70,7 +70,7 @@ def visible_pair_scores(next_view: jax.Array, boxes: jax.Array, image_size: tupl
     (all of them, any order): float32 [P, 6], Eq. 10 by the same expression (XLA compiles the two
     programs apart, so a score may differ from view_scores' in the last bit). A move to a view where the
     target is not visible scores -inf, so these pairs are all that GMES walks reach; the table of
-    (Sb, D) is kept to them (P ~ 6% of N K on the bundle) and a move's s' is found in it."""
+    (Sb, D) is kept to them (P, a small share of N K) and a move's s' is found in it."""
     num_views, num_targets = boxes.shape[:2]
     view, target = jnp.divmod(pair, num_targets)
     area, distance = box_area_and_centre_distance(jnp.asarray(boxes, jnp.float32).reshape(-1, 4)[pair],

@@ -149,8 +149,8 @@ def run_identity(cfg: dict) -> dict:
     config["experiment"] = {k: cfg["experiment"][k] for k in ("name", "paper", "runner")}
     data = {key: data_checksums(Path(folder)) for key, folder in sorted(cfg.get("data", {}).items())
             if key in ("bundle", "beliefs") and isinstance(folder, str)}
-    # The device count changes the float results of history's sweeps (measured: 1 and 2 XLA devices give
-    # other per_seed values), so it is part of what a results file depends on; a checkpoint resumes on any.
+    # A sweep's float results can depend on the device count (its runs are batched otherwise, and batched
+    # matmuls round otherwise), so it is part of what a results file depends on; a checkpoint resumes on any.
     return json.loads(json.dumps({"config": config, "data": data, "code": code_version(),
                                   "devices": jax.device_count()}, default=str))
 

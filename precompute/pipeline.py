@@ -7,9 +7,10 @@ detector scores, and meta.json (written last: a bundle without it is incomplete)
                    weights="resnet50.safetensors", objects_root=instance_images)  # TAM's setting
 
 The synthetic default is ResNet-18 at 112x112 (0.45 GMAC per image, the RGB and spatial outputs from
-one pass), for the budget of rendering plus precompute in 10 minutes on a fresh 2-core machine (the
-bench's precompute_total_s measures it); ResNet-50 at 224 is 4.1 GMAC per image. The other backbones
-default to 224x224, so `backbone="resnet50"` alone gives TAM's setting.
+one pass), for the budget of rendering plus precompute in 10 minutes on a fresh 2-core machine
+(`aodjax train-all` times both stages into results/bench.json's `train_all` entry); ResNet-50 at 224 is
+4.1 GMAC per image. The other backbones default to 224x224, so `backbone="resnet50"` alone gives TAM's
+setting.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ the JAX calls timed back to back.
     against a plain-Python GMES over the same annotations dictionary, in pairs per second; compile time
     excluded, reported as first_call_s. Target >= 60x.
 (c) the gymnasium adapter at 1 and 64 envs against the same jitted step without it (bench/gym_adapter.py).
-The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() (~3000 views, 34 instances).
+The graph: data/bundles/synthetic-avd/graph.npz if present, else random_graph() at its default size.
 """
 
 from __future__ import annotations
@@ -177,7 +177,7 @@ def paired_env_rates(num_devices: int, walkers: ReferencePool, python_steps: int
     return {"devices": num_devices, "first_call_s": first_call_s, "rounds": repeats, **paired_rates(rounds)}
 
 
-# XLA's CPU compiler splits each lookup into a table of ~1 MB or more (box, score, a_max, end_view) over
+# XLA's CPU compiler splits each lookup into a large table (box, score, a_max, end_view) over
 # two threads; for the 1024 lookups of a step the hand-over can cost more than it saves. The entry's
 # one_device_no_parallel_tasks field measures one device with the pass that does the splitting switched
 # off; the entry's own numbers keep XLA's defaults, as the agents run.

@@ -1,8 +1,8 @@
 """Benchmark `scale`: how the cost of env_step, GMES and the TAM agent step grows with the graph.
 
-Graphs of about 5k, 20k (real AVD's size), 100k and 1M views (aodjax.synthetic_graphs.scans_graph: disconnected
-scans of POSITIONS_PER_SCAN grid positions x 12 headings, 34 instances, generated directly as arrays, no
-rendering): more data is more homes, each of a real scan's size. A GMES walk's visited set spans its start's
+Graphs of each view count in SIZES (the second of real AVD's order: the history paper counts 20,000+
+images; aodjax.synthetic_graphs.scans_graph: disconnected scans of POSITIONS_PER_SCAN grid positions x 12
+headings, 34 instances, generated directly as arrays, no rendering): more data is more homes, each of a real scan's size. A GMES walk's visited set spans its start's
 connected component, so one component of all the views would make each walk cost O(views). Each size in its own
 subprocess on the project's two XLA CPU devices. Per size and stage: the rate (median of REPEATS timed calls
 after a compiling one) and the process's peak resident memory while the stage was built and run (Linux

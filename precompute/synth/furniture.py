@@ -72,7 +72,7 @@ BOOKCASE_BOARD = 0.025   # board thickness
 
 
 def bookcase_boards(height: float) -> list[float]:
-    """Heights of the bottom of each board, floor to top, about 0.36 m apart."""
+    """Heights of the bottom of each board, floor to top, as many as fit 0.36 m apart, evenly spaced."""
     count = int(round(height / 0.36))
     return [float(z) for z in np.linspace(0.06, height - BOOKCASE_BOARD, count + 1)]
 
