@@ -235,8 +235,9 @@ def _recorded_meta(doc: dict, cfg: dict) -> dict:
 
 def doc_labels(doc: dict) -> dict[str, str] | None:
     """The departure labels of a results file: those its run wrote, and those of the departures the config
-    and data it records show beyond them (a file written before that setting was checked), labelled as the
-    shipped config of the same name labels them, else by their values. None: a file that records neither."""
+    and data it records show beyond them (a file written before that setting was checked), labelled as its
+    recorded config labels them, else as the shipped config of the same name does, else by their values.
+    None: a file that records neither."""
     recorded = doc.get("departures")
     identity = doc.get("fingerprint", {}).get("config")
     if not identity or "experiment" not in identity:
@@ -244,9 +245,10 @@ def doc_labels(doc: dict) -> dict[str, str] | None:
     cfg = {**identity, "_path": identity["experiment"]["name"]}
     found = departures(cfg, _recorded_meta(doc, cfg))
     shipped = _shipped_labels(identity["experiment"]["name"])
+    own = identity.get("departures", {})
     labels = dict(recorded or {})
     for setting, (value, paper_value) in found.items():
-        labels.setdefault(setting, shipped.get(setting) or _unlabelled(setting, value, paper_value))
+        labels.setdefault(setting, own.get(setting) or shipped.get(setting) or _unlabelled(setting, value, paper_value))
     return labels
 
 

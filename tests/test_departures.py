@@ -129,6 +129,9 @@ def test_a_results_file_without_the_new_labels_gets_them_from_its_recorded_confi
     assert labels == {s: shipped["departures"][s] for s in ("backbone.name", "backbone.weights", "backbone.trained",
                                                             "hparams.epsilon")}   # no image size recorded
     assert title_suffix(doc).startswith(" (the paper's protocol, except: backbone ResNet-18")
+    doc["fingerprint"]["config"]["departures"] = {"hparams.epsilon": "the run's own label"}   # its config's first
+    assert doc_labels(doc)["hparams.epsilon"] == "the run's own label"
+    del identity["departures"]
     doc["fingerprint"]["config"] = {**identity, "experiment": {**identity["experiment"], "name": "renamed"}}
     assert doc_labels(doc)["backbone.name"] == "backbone.name = 'resnet18' (the paper: 'resnet50')"
     assert doc_labels(doc)["hparams.epsilon"] == "hparams.epsilon = 0.1 (the paper gives none)"
