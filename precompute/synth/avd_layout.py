@@ -57,7 +57,7 @@ HOME_SCALES = {
     # the real AVD (results/calibration.json).
     "small": HomeScale(40, 48, 1.0, (1, 2, 2, 3), (2, 3), {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)},
                        8, 15, (6, 12), 1.0),
-    # The real AVD's size: 58-201 grid points a scan (mean about 100), whole homes of 3-6 rooms, the grid
+    # The real AVD's size: 58-201 grid points a scan (its mean near the real 102.5), whole homes of 3-6 rooms, the grid
     # spread over them.
     "avd": HomeScale(58, 201, 3.0, (3, 4, 4, 5, 6), (4, 5, 6), {n: (2.7, 4.5) for n in range(3, 7)},
                      12, 22, (12, 24), 0.5),
