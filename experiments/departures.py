@@ -26,6 +26,7 @@ from pathlib import Path
 
 from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
+from experiments.context import CONFIG_DIR, STUDIES_DIR
 from experiments.germs.settings import DataSettings as GermsDataSettings
 from experiments.history.settings import DataSettings as HistoryDataSettings
 from experiments.tam.settings import DataSettings as TamDataSettings
@@ -86,7 +87,7 @@ PROTOCOL_EXCEPTIONS = {
     "GERMS": {"beliefs.weights", "beliefs.pca_dims", "dql.hidden"},
 }
 DATA_FOLDER = {"TAM": "data.bundle", "history": "data.bundle", "GERMS": "data.beliefs"}
-SHIPPED_CONFIGS = (Path(__file__).parent / "configs", Path(__file__).parent / "tuning")
+SHIPPED_CONFIGS = (CONFIG_DIR, STUDIES_DIR, Path(__file__).parent / "tuning")
 FROM_FOLDER = object()   # the meta argument's default: read the config's data folder (folder_meta)
 
 
