@@ -1,13 +1,16 @@
 """The main job whole: `aodjax train-all --smoke` runs every config of experiments/configs through the code
 path of `make train-all` (render, precompute, every runner, the caches, the report and its verdicts) on
-small rendered data with 2 XLA devices, then again on the same folder, where the trainings that the caches
-hold are read, not run, and every per_seed value comes out the same."""
+small rendered data with 2 XLA devices. It is killed part-way first and started again, then run once more
+on the same folder, where the trainings that the caches hold are read, not run, and every per_seed value
+comes out the same."""
 
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
 from experiments.compare import compare_folders
 from experiments.run import experiment_configs
@@ -15,17 +18,34 @@ from experiments.run import experiment_configs
 COMMAND = [sys.executable, "-m", "experiments.cli", "train-all", "--smoke"]
 
 
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "2"}
+
+
 def _train_all(folder):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": "2"}
-    done = subprocess.run(COMMAND, cwd=folder, env=env, capture_output=True, text=True, timeout=1800)
+    done = subprocess.run(COMMAND, cwd=folder, env=ENV, capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:])
     return done.stdout
 
 
-def test_train_all_smoke_runs_every_config_and_a_rerun_reads_the_caches(tmp_path):
+def _killed_while_training(folder, name: str) -> None:
+    """train-all --smoke killed (SIGKILL, with its processes) once the experiment `name` has begun to write
+    checkpoints: a run stopped in the middle of the job, of an experiment and of its sweep."""
+    job = subprocess.Popen(COMMAND, cwd=folder, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           start_new_session=True)
+    checkpoints = folder / "smoke" / "checkpoints" / name
+    deadline = time.monotonic() + 1500
+    while not checkpoints.exists() and job.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.5)
+    os.killpg(job.pid, signal.SIGKILL)
+    job.wait()
+    assert checkpoints.exists(), f"train-all ended before {name} trained"
+
+
+def test_train_all_smoke_runs_every_config_killed_and_again_and_a_rerun_reads_the_caches(tmp_path):
+    names = [config.stem for config in experiment_configs()]
+    _killed_while_training(tmp_path, names[1])
     first = _train_all(tmp_path)
     results = tmp_path / "smoke" / "results"
-    names = [config.stem for config in experiment_configs()]
     assert "Stage times:" in first
     for name in names:
         assert f"experiment {name}:" in first
