@@ -222,7 +222,7 @@ def bench(args) -> None:
 
 def calibrate(args) -> None:
     from experiments.calibrate import calibrate as run_calibration, summary
-    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out)
+    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out, name=args.name)
     print(summary(doc) + f"\n{path}")
 
 
@@ -379,7 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the history paper's floors (Random, Forward) per test scan of a bundle beside the real AVD's")
     p.add_argument("--bundle", default=str(DATA_PATHS.avd_bundle), help="bundle folder")
     p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--out", default="results", help="results folder (writes calibration.json)")
+    p.add_argument("--out", default="results", help="results folder")
+    p.add_argument("--name", default="calibration", help="results file name (<out>/<name>.json; the report shows "
+                                                         "calibration.json, the default data's)")
     p.set_defaults(func=calibrate)
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")
