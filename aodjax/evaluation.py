@@ -3,8 +3,10 @@
 A policy is a pure function `act(carry, key, obs, t) -> (carry, action, extras)`: `carry` is whatever the
 policy remembers (None for the floors), `extras` any per-step arrays it wants back (log-probabilities
 for REINFORCE); `rollout` runs it for a fixed number of moves under `lax.scan`, freezing the episode once
-it has ended, so it works under jit and vmap. `run_tasks` runs one episode from each task, `steps_to_end`
-reads the moves to the end state off them and `evaluation_metrics` turns those into SR, AS and SPL.
+it has ended, so it works under jit and vmap. `run_tasks` runs one episode from each task, `budget_episodes`
+those a test scores (cut at its move budget), `moves_to_end` reads the moves to the end state off them and
+`evaluation_metrics` turns those into SR, AS and SPL. The episodes themselves are what
+`aodjax episodes` draws (experiments/episodes.py).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ class Episode(NamedTuple):
     rewards: jax.Array  # float32 [T]: env reward of each move (0 once ended)
     alive: jax.Array    # bool [T]: the move was taken (the episode had not ended before it)
     arrived: jax.Array  # bool [T]: the move ended the episode at its end state (terminated, not truncated)
+    moves: jax.Array    # int32 [T]: the move taken, after any replacement (an impossible one stays), -1 once ended
     extras: Any         # the policy's per-step extras, leaves [T, ...]
 
 
@@ -38,17 +41,18 @@ def rollout(act: Policy, carry, key: jax.Array, obs: aod.Obs, state: aod.EnvStat
         t, step_key = inputs
         act_key, env_key = jax.random.split(step_key)
         carry, action, extras = act(carry, act_key, obs, t)
-        next_obs, next_state, reward, terminated, truncated, _ = aod.step(env_key, state, action, params, config)
+        next_obs, next_state, reward, terminated, truncated, info = aod.step(env_key, state, action, params, config)
         keep = lambda old, new: jnp.where(ended, old, new)  # noqa: E731
         obs, state = jax.tree.map(keep, obs, next_obs), jax.tree.map(keep, state, next_state)
-        record = (state.view, jnp.where(ended, 0.0, reward), ~ended, ~ended & terminated, extras)
+        record = (state.view, jnp.where(ended, 0.0, reward), ~ended, ~ended & terminated,
+                  jnp.where(ended, -1, info["executed_action"]), extras)
         return (obs, state, carry, ended | terminated | truncated), record
 
     start_view = state.view
     inputs = (jnp.arange(num_moves), jax.random.split(key, num_moves))
-    (_, _, carry, _), (views, rewards, alive, arrived, extras) = jax.lax.scan(
+    (_, _, carry, _), (views, rewards, alive, arrived, moves, extras) = jax.lax.scan(
         move, (obs, state, carry, jnp.zeros((), bool)), inputs)
-    return carry, Episode(jnp.concatenate([start_view[None], views]), rewards, alive, arrived, extras)
+    return carry, Episode(jnp.concatenate([start_view[None], views]), rewards, alive, arrived, moves, extras)
 
 
 def no_memory(obs: aod.Obs, target: jax.Array):
@@ -75,13 +79,23 @@ def run_tasks(act: Policy, key: jax.Array, params: aod.EnvParams, config: aod.En
     return jax.vmap(one)(jax.random.split(key, views.shape[0]), views, targets)
 
 
+def budget_episodes(act: Policy, key: jax.Array, params: aod.EnvParams, config: aod.EnvConfig, views, targets,
+                    budget: int, begin: Callable[[aod.Obs, jax.Array], Any] = no_memory) -> Episode:
+    """run_tasks for `budget` moves, truncated there: the episodes steps_to_end scores."""
+    return run_tasks(act, key, params.replace(max_steps=jnp.asarray(budget, jnp.int32)), config,
+                     views, targets, budget, begin)
+
+
+def moves_to_end(episodes: Episode, budget: int) -> jax.Array:
+    """int32 [...]: the moves of each episode to its end state; budget + 1 where it did not reach it."""
+    return jnp.where(episodes.arrived.any(-1), episodes.alive.sum(-1, dtype=jnp.int32), budget + 1)
+
+
 def steps_to_end(act: Policy, key: jax.Array, params: aod.EnvParams, config: aod.EnvConfig, views, targets,
                  budget: int, begin: Callable[[aod.Obs, jax.Array], Any] = no_memory) -> jax.Array:
     """Moves each task (views[m], targets[m]) needs to reach its end state under `act`, int32 [M];
     budget + 1 where the end state is not reached within `budget` moves."""
-    episodes = run_tasks(act, key, params.replace(max_steps=jnp.asarray(budget, jnp.int32)), config,
-                         views, targets, budget, begin)
-    return jnp.where(episodes.arrived.any(-1), episodes.alive.sum(-1, dtype=jnp.int32), budget + 1)
+    return moves_to_end(budget_episodes(act, key, params, config, views, targets, budget, begin), budget)
 
 
 def test_key(state_key: jax.Array) -> jax.Array:

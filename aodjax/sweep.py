@@ -228,11 +228,13 @@ def place_runs(settings: list[Any], seeds: list[int], data, devices=None) -> Pla
     return Placement(runs, padded_runs, per_run, hparams, _put(data, NamedSharding(mesh, PartitionSpec())))
 
 
-def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_leaves: list, *, devices=None):
+def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_leaves: list, *, devices=None,
+                   function: Callable | None = None):
     """Trainer.evaluate of the final state of a sweep over the same settings and seeds (stored_leaves: the
     leaves of SweepResult.state, [R, ...] each, as `storable_leaves` gives them), placed as run_sweep places
     it; leaves [R, 1, ...] like SweepResult.evaluations. A trained sweep tested again under other test
-    settings of `trainer` gives what training it anew would."""
+    settings of `trainer` gives what training it anew would. function: another (state, hparams, data)
+    function of the trainer in evaluate's place (Trainer.episodes: the test episodes evaluate scores)."""
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
     live = init(_put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
@@ -242,7 +244,8 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
     pad = len(padded_runs) - len(runs)
     padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in stored_leaves]
     state = _put(checkpoints.from_storable(jax.tree.unflatten(structure, padded), live), per_run)
-    evaluations = to_host(jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))(state, hparams, data))
+    function = trainer.evaluate if function is None else function
+    evaluations = to_host(jax.jit(jax.vmap(function, in_axes=(0, 0, None)))(state, hparams, data))
     return jax.tree.map(lambda x: x[:len(runs), None], evaluations)
 
 

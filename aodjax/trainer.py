@@ -12,6 +12,8 @@ class Trainer(NamedTuple):
     chunk: Callable[[Any, Any, Any], tuple[Any, Any]]      # (state, hparams, data) -> (state, metrics)
     evaluate: Callable[[Any, Any, Any], dict]              # (state, hparams, data) -> greedy test metrics
     num_chunks: int
+    # (state, hparams, data) -> the test episodes `evaluate` scores, drawn by `aodjax episodes`; None: none
+    episodes: Callable[[Any, Any, Any], Any] | None = None
 
     def train(self, key: jax.Array, hparams, data):
         """One run: init, then every chunk in one scan; metrics leaves [num_chunks, ...]."""

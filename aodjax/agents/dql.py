@@ -272,8 +272,8 @@ def make_train(config: Config) -> Trainer:
                    "lr": learning_rate(hparams, done - 1)}
         return TrainState(params=params, velocity=velocity, iteration=done, key=key), metrics
 
-    def evaluate(state, hparams, data):
-        """Sec. 4: test accuracy after 0..eval_steps moves from every test frame."""
+    def episodes(state, hparams, data):
+        """Sec. 4's test plays: eval_steps moves from every test frame (germs.policy_episodes)."""
         _, epsilon = annealed(hparams, state.iteration * config.game_length)
 
         def policy(key, env_state):
@@ -282,6 +282,10 @@ def make_train(config: Config) -> Trainer:
             return select_action(key, q, hparams, epsilon) if public else jnp.argmax(q)
 
         key = jax.random.fold_in(state.key, 1)
-        return germs.evaluate_policy(key, data.test, env_config, config.eval_steps, policy)
+        return germs.policy_episodes(key, data.test, env_config, config.eval_steps, policy)
 
-    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
+    def evaluate(state, hparams, data):
+        """Sec. 4: test accuracy after 0..eval_steps moves from every test frame."""
+        return germs.episode_accuracy(episodes(state, hparams, data))
+
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks, episodes=episodes)

@@ -62,7 +62,7 @@ from flax import struct
 from aodjax.config import POSITIVE, UNIT, check_ranges
 from aodjax.actions import NUM_MOVES
 from aodjax.agents.baselines import no_undo_moves
-from aodjax.agents.dqn_data import TamData, network_box, test_metrics
+from aodjax.agents.dqn_data import TamData, episode_metrics, network_box, test_episodes
 from aodjax.agents.dqn_network import embed_views, init_network, q_head, q_values
 from aodjax.envs import aod
 from aodjax.evaluation import test_key
@@ -330,9 +330,9 @@ def make_train(config: Config = Config()) -> Trainer:
                    "batch_positives": log["batch_positives"]}   # Numb(PT_t) per learning step (Eq. 13-14)
         return state, metrics
 
-    def evaluate(state: TrainState, hparams: HParams, data: TamData) -> dict:
-        """Config.test_policy of Config.test_network from every test task, boxes at hparams.test_oda; SR, AS,
-        SPL per test scan and budget, optimal AS per scan."""
+    def episodes(state: TrainState, hparams: HParams, data: TamData):
+        """Config.test_policy of Config.test_network from every test task, boxes at hparams.test_oda, for the
+        largest budget (dqn_data.test_episodes)."""
         params = state.params if config.test_network == "online" else state.target_params
         embedded = embed_views(params, data.features)             # the feature part once per view
 
@@ -341,10 +341,13 @@ def make_train(config: Config = Config()) -> Trainer:
                                     obs, config.test_policy), ()
 
         test_env = data.env.replace(oda=jnp.asarray(hparams.test_oda, jnp.float32))
-        return test_metrics(greedy, test_key(state.key), data, config.env, config.budgets, config.num_test_groups,
-                            test_env)
+        return test_episodes(greedy, test_key(state.key), data, config.env, config.budgets, test_env)
 
-    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks)
+    def evaluate(state: TrainState, hparams: HParams, data: TamData) -> dict:
+        """The test episodes scored: SR, AS, SPL per test scan and budget, optimal AS per scan."""
+        return episode_metrics(episodes(state, hparams, data), data, config.budgets, config.num_test_groups)
+
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, num_chunks=config.num_chunks, episodes=episodes)
 
 
 # ---------------------------------------------------------------------------------------- evaluation

@@ -9,7 +9,7 @@ import numpy as np
 from flax import struct
 
 from aodjax.envs import aod
-from aodjax.evaluation import evaluation_metrics, no_memory, steps_to_end
+from aodjax.evaluation import Episode, budget_episodes, evaluation_metrics, moves_to_end, no_memory
 from aodjax.gmes import difficulty5_end_count, exclusion_counts, graph_gmes
 from aodjax.graph import ViewGraph
 from aodjax.oracle import optimal_steps
@@ -36,13 +36,25 @@ class TamData:
     test_optimal: jax.Array    # int32 [M]: shortest number of moves to the end state (oracle)
 
 
+def test_episodes(act, key: jax.Array, data: TamData, config: aod.EnvConfig, budgets: tuple[int, ...],
+                  env: aod.EnvParams | None = None, begin=no_memory) -> Episode:
+    """`act` from every test task of data (on env, default data.env) for the largest budget: the episodes
+    test_metrics scores, leaves [M, ...]."""
+    return budget_episodes(act, key, data.env if env is None else env, config, data.test_view, data.test_target,
+                           max(budgets), begin)
+
+
+def episode_metrics(episodes: Episode, data: TamData, budgets: tuple[int, ...], num_groups: int) -> dict:
+    """SR, AS, SPL per test group and budget, optimal AS per group, of test_episodes' episodes
+    (aodjax.evaluation.moves_to_end, evaluation_metrics)."""
+    steps = moves_to_end(episodes, max(budgets))
+    return evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
+
+
 def test_metrics(act, key: jax.Array, data: TamData, config: aod.EnvConfig, budgets: tuple[int, ...],
                  num_groups: int, env: aod.EnvParams | None = None, begin=no_memory) -> dict:
-    """`act` from every test task of data (on env, default data.env), scored: SR, AS, SPL per test group
-    and budget, optimal AS per group (aodjax.evaluation.steps_to_end, evaluation_metrics)."""
-    steps = steps_to_end(act, key, data.env if env is None else env, config, data.test_view, data.test_target,
-                         max(budgets), begin)
-    return evaluation_metrics(steps, data.test_optimal, data.test_group, num_groups, budgets)
+    """`act` from every test task of data, scored (test_episodes, episode_metrics)."""
+    return episode_metrics(test_episodes(act, key, data, config, budgets, env, begin), data, budgets, num_groups)
 
 
 # How the two input groups, the frozen feature [D] and the box [4], are scaled before concat (Fig. 2):

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 from aodjax.envs import germs
 
 
-def random_curves(key: jax.Array, params: germs.EnvParams, config: germs.EnvConfig, steps: int,
-                  revisits: str = "allowed") -> dict:
-    """Uniformly random rotations from every test frame; germs.evaluate_policy after 0..steps moves.
+def random_episodes(key: jax.Array, params: germs.EnvParams, config: germs.EnvConfig, steps: int,
+                    revisits: str = "allowed") -> germs.Episodes:
+    """Uniformly random rotations from every test frame (germs.policy_episodes).
 
     revisits="masked": uniform over the rotations that reach a frame not fused yet (any, if none does),
     the action set DQL chooses from with dql.Config.revisits="masked"."""
@@ -21,7 +21,13 @@ def random_curves(key: jax.Array, params: germs.EnvParams, config: germs.EnvConf
         new = germs.moves_to_new_frames(state, params, config)
         allowed = new | ~new.any() | (revisits == "allowed")
         return jax.random.categorical(key, jnp.where(allowed, 0.0, -jnp.inf))
-    return germs.evaluate_policy(key, params, config, steps, uniform)
+    return germs.policy_episodes(key, params, config, steps, uniform)
+
+
+def random_curves(key: jax.Array, params: germs.EnvParams, config: germs.EnvConfig, steps: int,
+                  revisits: str = "allowed") -> dict:
+    """random_episodes' accuracy after 0..steps moves (germs.episode_accuracy)."""
+    return germs.episode_accuracy(random_episodes(key, params, config, steps, revisits))
 
 
 def sequential_accuracy(params: germs.EnvParams, steps: int) -> jax.Array:

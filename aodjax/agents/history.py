@@ -400,15 +400,20 @@ def make_train(config: Config) -> Trainer:
     def chunk(state: TrainState, hparams: HParams, data):
         return jax.lax.scan(lambda s, _: update(s, hparams, data), state, None, config.updates_per_chunk)
 
-    def evaluate(state: TrainState, hparams: HParams, data) -> dict:
-        """Greedy test episodes of eval_len moves from every evaluation task: the views visited and the
-        target's detector score there, [M, eval_len + 1] (frozen after success; M = the padded set's
-        size, the first num_eval are real)."""
+    def episodes(state: TrainState, hparams: HParams, data):
+        """Greedy test episodes of eval_len moves from every evaluation task of the run's task set (leaves
+        [M, ...]; M = the padded set's size, the first num_eval are real)."""
         data = task_set(data, hparams.task_set)
         env = data.env.replace(max_steps=jnp.asarray(config.eval_len, jnp.int32))
-        episodes = run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
-                             data.eval_view, data.eval_target, config.eval_len,
-                             begin=lambda obs, target: begin(state.params, data, config.eval_len, obs.view))
-        return {"views": episodes.views, "scores": env.score[episodes.views, data.eval_target[:, None]]}
+        return run_tasks(policy(state.params, data, greedy=True), state.key, env, test_env,
+                         data.eval_view, data.eval_target, config.eval_len,
+                         begin=lambda obs, target: begin(state.params, data, config.eval_len, obs.view))
 
-    return Trainer(init, chunk, evaluate, config.num_chunks)
+    def evaluate(state: TrainState, hparams: HParams, data) -> dict:
+        """The test episodes' views and the target's detector score there, [M, eval_len + 1] (frozen after
+        success)."""
+        views = episodes(state, hparams, data).views
+        eval_target = task_set(data, hparams.task_set).eval_target
+        return {"views": views, "scores": data.env.score[views, eval_target[:, None]]}
+
+    return Trainer(init, chunk, evaluate, config.num_chunks, episodes)

@@ -18,7 +18,7 @@ Two choices the paper leaves open on a recorded data set (EnvConfig; the paper's
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -244,12 +244,20 @@ def auto_reset(key: jax.Array, state: EnvState, action, params: EnvParams, confi
 
 
 # ------------------------------------------------------------------------------------------ evaluation
-def evaluate_policy(key: jax.Array, params: EnvParams, config: EnvConfig, steps: int,
-                    select_action: Callable[[jax.Array, EnvState], jax.Array]) -> dict[str, jax.Array]:
-    """Sec. 4: accuracy of argmax of the fused belief after 0..steps moves, every frame a start state.
+class Episodes(NamedTuple):
+    """Test episodes from every start frame (evaluate_policy), leaves [S, ...]; entry 0 of a step axis is
+    the start frame alone."""
+    frames: jax.Array         # int32 [S, steps + 1]: the frame looked at after each move
+    actions: jax.Array        # int32 [S, steps]: the rotation (index into ACTION_TICKS) of each move
+    log_belief: jax.Array     # float32 [S, steps + 1, C]: the fused belief after each move
+    correct: jax.Array        # bool [S, steps + 1]: argmax of the fused belief is the track's label
+    distinct: jax.Array       # int32 [S, steps + 1]: distinct frames seen
 
-    select_action(key, state) -> action. Returns {"accuracy": float32 [steps + 1] (entry 0: the first
-    frame alone), "distinct_frames": float32 [steps + 1], the mean number of distinct frames seen}."""
+
+def policy_episodes(key: jax.Array, params: EnvParams, config: EnvConfig, steps: int,
+                    select_action: Callable[[jax.Array, EnvState], jax.Array]) -> Episodes:
+    """Sec. 4's test: `steps` moves of select_action(key, state) -> action from every frame as a start
+    state, start s drawing from split(key, S)[s]."""
 
     def rollout(key, track, frame):
         _, state = reset_to(key, params, config, track, frame)
@@ -258,13 +266,27 @@ def evaluate_policy(key: jax.Array, params: EnvParams, config: EnvConfig, steps:
             k_act, k_step = jax.random.split(key)
             action = select_action(k_act, state)
             _, state, _, _, _, info = step(k_step, state, action, params, config)
-            return state, (info["correct"], state.fused.sum())
+            return state, (state.frame, action, state.log_belief, info["correct"], state.fused.sum(dtype=jnp.int32))
 
         first = jnp.argmax(state.log_belief) == params.labels[track]
-        _, (correct, distinct) = jax.lax.scan(move, state, jax.random.split(key, steps))
-        return jnp.concatenate([first[None], correct]), jnp.concatenate([jnp.ones(1, distinct.dtype), distinct])
+        _, (frames, actions, beliefs, correct, distinct) = jax.lax.scan(move, state, jax.random.split(key, steps))
+        return Episodes(jnp.concatenate([state.frame[None], frames]), actions,
+                        jnp.concatenate([state.log_belief[None], beliefs]), jnp.concatenate([first[None], correct]),
+                        jnp.concatenate([jnp.ones(1, jnp.int32), distinct]))
 
     keys = jax.random.split(key, params.start_track.shape[0])
-    correct, distinct = jax.vmap(rollout)(keys, params.start_track, params.start_frame)
-    return {"accuracy": correct.mean(axis=0, dtype=jnp.float32),
-            "distinct_frames": distinct.mean(axis=0, dtype=jnp.float32)}
+    return jax.vmap(rollout)(keys, params.start_track, params.start_frame)
+
+
+def episode_accuracy(episodes: Episodes) -> dict[str, jax.Array]:
+    """{"accuracy": float32 [steps + 1] over the start frames (entry 0: the first frame alone),
+    "distinct_frames": float32 [steps + 1], the mean number of distinct frames seen}."""
+    return {"accuracy": episodes.correct.mean(axis=0, dtype=jnp.float32),
+            "distinct_frames": episodes.distinct.mean(axis=0, dtype=jnp.float32)}
+
+
+def evaluate_policy(key: jax.Array, params: EnvParams, config: EnvConfig, steps: int,
+                    select_action: Callable[[jax.Array, EnvState], jax.Array]) -> dict[str, jax.Array]:
+    """Sec. 4: accuracy of argmax of the fused belief after 0..steps moves, every frame a start state
+    (policy_episodes, episode_accuracy)."""
+    return episode_accuracy(policy_episodes(key, params, config, steps, select_action))
