@@ -1,4 +1,4 @@
-"""The `aodjax` command: precompute, train, sweep, merge, eval, report, compare, bench, train-all.
+"""The `aodjax` command: precompute, train, sweep, merge, eval, episodes, report, compare, bench, train-all.
 
 Every subcommand prints one clear line and exits with status 2 on bad input (a wrong path, a config
 with an unknown key, a bundle from another version) instead of a traceback; AODJAX_DEBUG=1 shows it.
@@ -150,6 +150,11 @@ def evaluate(args) -> None:
                    checkpoint_root=args.checkpoints)
 
 
+def episodes(args) -> None:
+    from experiments.episodes import episodes_command
+    episodes_command(args)
+
+
 def merge(args) -> None:
     from experiments.run import merge_slices
     print(merge_slices(args.slices, args.output, allow_partial=args.allow_partial))
@@ -213,8 +218,10 @@ def bench(args) -> None:
 
 # ------------------------------------------------------------------------------------ train-all
 def train_all(args) -> None:
-    """Render, precompute, every config of experiments/configs and the report. --smoke: the same at the
-    sizes of experiments.smoke, everything under its folder (data, checkpoints, results)."""
+    """Render, precompute, every config of experiments/configs, the report's episode pictures and the report.
+    --smoke: the same at the sizes of experiments.smoke, everything under its folder (data, checkpoints,
+    results)."""
+    from experiments.episodes import report_pictures
     from experiments.report import write_report
     from experiments.run import experiment_configs, run_config
     stages = Stages()
@@ -234,6 +241,8 @@ def train_all(args) -> None:
         with stages.stage(f"[{i}/{len(configs)}] experiment {config.stem}"):
             run_config(config, args.out, seeds=args.seeds, resume=args.resume, checkpoint_root=args.checkpoints,
                        reduce=reduce)
+    with stages.stage("episode pictures"):
+        print(report_pictures(args.out, args.checkpoints, reduce=reduce))
     with stages.stage("report"):
         print(write_report(args.out, data_metas(paths)))
     print("\n" + stages.summary())
@@ -317,6 +326,22 @@ def build_parser() -> argparse.ArgumentParser:
     run_options(p)
     p.set_defaults(func=evaluate)
 
+    p = sub.add_parser("episodes", formatter_class=fmt,
+                       help="draw test episodes of a finished run or of a floor, one PNG each (experiments/episodes.py)")
+    p.add_argument("config", metavar="CONFIG", help="experiment config, e.g. experiments/configs/tam_table3.toml")
+    p.add_argument("--method", help="a method or floor of the config (default: the paper's headline: TAM, Ours3, DQL)")
+    p.add_argument("--seed", type=int, default=0, help="which seed of the run")
+    p.add_argument("--tasks", nargs="+", default=["first-success", "first-failure"],
+                   help="test tasks: indices, first-success, first-failure, sample:N[:SEED] (N drawn with SEED)")
+    p.add_argument("--split", type=int, help="history: the split (default: the config's first)")
+    p.add_argument("--scenes", help="history: unknown (the split's test scans, default) or known (its training scans)")
+    p.add_argument("--arm", help="GERMS: the arm (default: the config's first)")
+    p.add_argument("--out", default="results", help="results folder (the TAM cache of trained states is under it)")
+    p.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder of the finished run")
+    p.add_argument("--to", help="folder of the pictures (default: OUT/episodes)")
+    p.add_argument("--avd-root", help="AVD root of the view images (default: the bundle's, from its meta.json)")
+    p.set_defaults(func=episodes)
+
     p = sub.add_parser("report", formatter_class=fmt, help="write results/report.md from the results files")
     p.add_argument("--out", default="results", help="results folder")
     p.set_defaults(func=report)
@@ -349,7 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # The commands that compile sweeps: every experiment compiles its init, chunk and evaluate programs, and
 # experiments that share settings compile the same ones. Not bench: it reports first-call (compile) times.
-COMPILING_COMMANDS = ("precompute", "train", "sweep", "eval", "train-all")
+COMPILING_COMMANDS = ("precompute", "train", "sweep", "eval", "episodes", "train-all")
 
 
 def use_compilation_cache() -> str | None:

@@ -14,6 +14,11 @@ from aodjax.config import RunSettings
 from aodjax.sweep import SweepResult, run_keys, run_sweep, seeds_of_slice
 
 
+class NoTrainedState(Exception):
+    """A run whose trained state is not on disk (no finished checkpoint): `aodjax episodes` says where it
+    looked and how to make one."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Experiment:
     """A config's [experiment] table and its [departures] labels (experiments.departures)."""
@@ -48,6 +53,7 @@ class RunContext:
     start_checkpoints: Callable[[], None] | None = None   # a fresh run's claim of checkpoint_dir, at its first sweep
     experiment: Experiment | None = None    # None: a sweep run outside a config (tests, benchmarks)
     evaluate_only: bool = False             # `aodjax eval`: every sweep tests its finished checkpoint, none trains
+    identity: dict | None = None            # the run's identity (experiments.run.run_identity)
 
     @property
     def seeds(self) -> list[int]:
@@ -68,6 +74,14 @@ class RunContext:
                          resume=self.resume, checkpoint_every=self.settings.checkpoint_every,
                          evaluate_every=evaluate_every, on_chunk=_progress(label), keep_states=keep_states,
                          evaluate_only=self.evaluate_only)
+
+
+    def test_episodes(self, trainer, data, settings: list[Any], part: str, label: str) -> SweepResult:
+        """`aodjax episodes`: the finished sweep of `sweep(trainer, data, settings, part, label)`, restored
+        from its checkpoint and tested again as `aodjax eval` does, with Trainer.episodes in evaluate's
+        place: SweepResult.evaluations holds the test episodes (leaves [R, 1, ...]) that the sweep's final
+        evaluation scored, placed and keyed as it was."""
+        return self.sweep(trainer._replace(evaluate=trainer.episodes), data, settings, part, label)
 
 
 def _progress(label: str):

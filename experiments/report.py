@@ -8,6 +8,7 @@ from pathlib import Path
 from aodjax.atomic import write_text_atomic
 from aodjax.results import ResultsError, machine, read_experiment, read_json, versions
 from experiments.claims import CLAIMS, MATCHED_FLOORS, VARIANTS
+from experiments.episodes import report_lines
 from experiments.germs.report import report_section as germs_section
 from experiments.history.report import report_section as history_section
 from experiments.tam.report import report_section as tam_section
@@ -100,7 +101,7 @@ def write_report(results_dir: str | Path = "results", data_metas: dict[str, dict
     parts = [header(results_dir, data_metas or {}), what_reproduces(results_dir)]
     for paper, section in REPORT_SECTIONS.items():
         parts.append(f"## {PAPER_TITLES[paper]}\n")
-        parts.append(section(results_dir).rstrip() + "\n")
+        parts.append("\n".join([section(results_dir).rstrip(), "", *report_lines(results_dir, paper)]).rstrip() + "\n")
     if bench_doc is not None:
         parts.append("## Benchmarks\n\n" + bench_table(bench_doc) + "\n")
     out = results_dir / "report.md"

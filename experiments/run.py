@@ -63,6 +63,25 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
     they are of the same run (identity.json: run_identity); evaluate_only (`aodjax eval`) requires them.
     The results file carries the config's [departures] and the run's identity as its "fingerprint". reduce: a function rewriting the
     loaded config first (experiments.smoke.reduce_config)."""
+    cfg, runner_settings, run = prepare_run(path, out_dir, seeds=seeds, slice_=slice_, resume=resume,
+                                            evaluate_only=evaluate_only, checkpoint_root=checkpoint_root,
+                                            reduce=reduce)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    written = Path(_runner(cfg).run(runner_settings, run))
+    # What every results file carries beside the runner's: the config's departure labels and the run's identity.
+    write_json_atomic(written, {**json.loads(written.read_text()), "departures": run.experiment.departures,
+                                "fingerprint": run.identity})
+    print(f"{cfg['experiment']['name']}: {time.perf_counter() - start:.1f} s -> {written}")
+    return written
+
+
+def prepare_run(path: str | Path, out_dir: str | Path = "results", *, seeds: int | None = None,
+                slice_: tuple[int, int] | None = None, resume: bool = False, evaluate_only: bool = False,
+                checkpoint_root: str | Path | None = "checkpoints", reduce=None):
+    """run_config's reading of a config and of the command's options, before any data is read: (the loaded
+    config without [run], its runner's settings, the RunContext), the checkpoints checked (evaluate_only:
+    they must be of this run's training). `aodjax episodes` reads a finished run through it too."""
     cfg = load_config(path)
     if reduce is not None:
         cfg = reduce(cfg)
@@ -86,17 +105,9 @@ def run_config(path: str | Path, out_dir: str | Path = "results", *, seeds: int 
             check_writable(Path(checkpoint_root), "--checkpoints")
         if _check_checkpoints(checkpoint_dir, identity, resume, evaluate_only):
             start_checkpoints = functools.cache(functools.partial(_start_checkpoints, checkpoint_dir, identity))
-    experiment = Experiment.of(cfg)
     run = RunContext(settings, Path(out_dir), name + suffix, slice_, resume, checkpoint_dir, start_checkpoints,
-                     experiment, evaluate_only)
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    written = Path(_runner(cfg).run(runner_settings, run))
-    # What every results file carries beside the runner's: the config's departure labels and the run's identity.
-    write_json_atomic(written, {**json.loads(written.read_text()), "departures": experiment.departures,
-                                "fingerprint": identity})
-    print(f"{name}: {time.perf_counter() - start:.1f} s -> {written}")
-    return written
+                     Experiment.of(cfg), evaluate_only, identity)
+    return cfg, runner_settings, run
 
 
 def check_writable(folder: Path, flag: str) -> None:

@@ -71,12 +71,8 @@ def accuracy_curves(s: GermsSettings, run: RunContext) -> dict:
         result = run.sweep(dql.make_train(config), data, [hparams], arm, f"GERMS DQL {arm} arm")
         timings[arm] = round(time.perf_counter() - start, 1)
         cpu_timings[arm] = round(time.process_time() - cpu_start, 1)
-        random_keys = run.keys(offset=1)        # the floors' draws, independent of DQL's
-        # the test tracks are an argument, not a closed-over constant XLA would fold into the program
-        random, random_new = (jax.jit(jax.vmap(
-            lambda k, test, revisits=revisits: germs_baselines.random_curves(k, test, config.env, config.eval_steps,
-                                                                             revisits),
-            in_axes=(0, None)))(random_keys, data.test) for revisits in ("allowed", "masked"))
+        random, random_new = (random_floor(germs_baselines.random_curves, name, run, data, config)
+                              for name in ("Random", "Random-new"))
         sequential = germs_baselines.sequential_accuracy(data.test, config.eval_steps)
         all_frames[arm] = float(germs_baselines.sequential_accuracy(data.test, int(test_set.lengths.max()) - 1)[-1])
         evaluation = {name: np.asarray(v[:, -1]) for name, v in result.evaluations.items()}
@@ -95,6 +91,18 @@ def accuracy_curves(s: GermsSettings, run: RunContext) -> dict:
                           "seeds": seeds, "data": data_settings, "train_seconds": timings,
                           "train_cpu_seconds": cpu_timings, "devices": jax.device_count()}
     return _CURVES[cache_key]
+
+
+RANDOM_REVISITS = {"Random": "allowed", "Random-new": "masked"}   # the random floors' revisits rule
+
+
+def random_floor(function, name: str, run: RunContext, data: dql.GermsData, config: dql.Config):
+    """function(key, test tracks, env config, eval_steps, revisits) of the random floor `name`
+    (germs_baselines.random_curves for the results, random_episodes for the episodes drawn) from every test
+    frame, one draw per seed, its key from run.keys(offset=1): independent of DQL's; leaves [S, ...]."""
+    # the test tracks are an argument, not a closed-over constant XLA would fold into the program
+    return jax.jit(jax.vmap(lambda k, test: function(k, test, config.env, config.eval_steps, RANDOM_REVISITS[name]),
+                            in_axes=(0, None)))(run.keys(offset=1), data.test)
 
 
 def training_rows(curves: dict) -> list[dict]:

@@ -116,15 +116,12 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
     data = {scenes: agent_data([splits[k] for k in order], scenes) for scenes in ("known", "unknown")}
     out = {}
     if method in baselines.FLOORS:
-        keys = run.keys()
         for scenes in ("known", "unknown"):
-            env = data[scenes].env.replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
-            policy = baselines.floor_policy(method, env.next)
-            for i, split in enumerate(order):
+            for split in order:
                 views, targets = splits[split].eval_tasks(scenes)
-                episodes = jax.jit(jax.vmap(lambda key: evaluation.run_tasks(
-                    policy, key, env, test_env, views, targets, TABLE1_MOVES).views))
-                out[f"{split}-{scenes}"] = np.asarray(env.score)[np.asarray(episodes(keys)), targets[None, :, None]]
+                episodes = floor_episodes(method, run, data[scenes].env, test_env, views, targets)
+                out[f"{split}-{scenes}"] = np.asarray(data[scenes].env.score)[np.asarray(episodes.views),
+                                                                              targets[None, :, None]]
         return out
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
     settings = [s.hparams.replace(task_set=i) for i in range(len(order))]
@@ -141,6 +138,15 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
         curve = np.asarray(result.metrics[name.removeprefix("training_")]).mean(-1)
         out[name] = curve.reshape(len(order), len(run.seeds), -1)
     return out
+
+
+def floor_episodes(method: str, run: RunContext, env: aod.EnvParams, test_env: aod.EnvConfig, views, targets):
+    """The test episodes (T = 16) of the floor `method` from the tasks (views, targets), one draw per seed
+    (its key: run.keys()); leaves [S, M, ...]."""
+    env = env.replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+    policy = baselines.floor_policy(method, env.next)
+    return jax.jit(jax.vmap(lambda key: evaluation.run_tasks(policy, key, env, test_env, views, targets,
+                                                              TABLE1_MOVES)))(run.keys())
 
 
 def all_runs(s: Settings, run: RunContext) -> tuple[dict, dict, object, dict]:

@@ -73,11 +73,7 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
     runs = plan_runs(len(settings), run.seeds)
     key = functools.partial(_cache_key, data, agent, settings, run.seeds, run.settings.base_seed, bundle)
     path = run.out_dir / "cache" / f"tam-sweep-{key()}.npz"
-
-    def state_path(num_chunks: int) -> Path:
-        trained = dataclasses.replace(agent, num_chunks=num_chunks)
-        state_key = _cache_key(data, trained, settings, run.seeds, run.settings.base_seed, bundle, dqn.TEST_SETTINGS)
-        return run.out_dir / "cache" / f"tam-state-{state_key}.npz"
+    state_path = functools.partial(trained_state_file, run, agent, settings, data, bundle)
     wanted = aodjax.sweep.evaluation_points(agent.num_chunks, evaluate_every or None)
     cached, seconds = {}, 0.0
     if path.is_file():
@@ -91,9 +87,7 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
                            {"chunks": max(cached), "seconds": seconds})
     final_state = state_path(agent.num_chunks)
     if wanted == [agent.num_chunks] and final_state.is_file():
-        with np.load(final_state) as z:
-            leaves = [z[f"leaf/{i}"] for i in range(len(z.files) - 1)]
-            trained_seconds = float(z["seconds"])
+        leaves, trained_seconds = read_trained_state(final_state)
         print(f"{label}: the trained state of {final_state} tested under this config's test settings", flush=True)
         new = aodjax.sweep.evaluate_sweep(dqn.make_train(agent), tam_data, settings, run.seeds, leaves)
         _merge_into_cache(path, cached, new, wanted, trained_seconds)
@@ -107,6 +101,20 @@ def cached_sweep(run: RunContext, agent: dqn.Config, tam_data, settings, label: 
         save_npz_atomic(state_path(num_chunks), seconds=np.float64(max(state.seconds, 0.0)),
                         **{f"leaf/{i}": x for i, x in enumerate(state.leaves)})
     return Evaluations(runs, new, list(result.evaluation_chunks), seconds, False)
+
+
+def trained_state_file(run: RunContext, agent: dqn.Config, settings, data: DataSettings, bundle,
+                       num_chunks: int) -> Path:
+    """Where the cache keeps the sweep's trained state after num_chunks chunks (module docstring)."""
+    trained = dataclasses.replace(agent, num_chunks=num_chunks)
+    state_key = _cache_key(data, trained, settings, run.seeds, run.settings.base_seed, bundle, dqn.TEST_SETTINGS)
+    return run.out_dir / "cache" / f"tam-state-{state_key}.npz"
+
+
+def read_trained_state(path: Path) -> tuple[list[np.ndarray], float]:
+    """(the state's leaves as aodjax.sweep.storable_leaves gives them, the training's seconds) of a state file."""
+    with np.load(path) as z:
+        return [z[f"leaf/{i}"] for i in range(len(z.files) - 1)], float(z["seconds"])
 
 
 def _merge_into_cache(path: Path, cached: dict, new: dict, chunks: list[int], seconds: float) -> None:

@@ -102,17 +102,18 @@ def payload(reproduces: str, bundle, data: DataSettings, agent: dqn.Config, seed
 def floor_rows(floors, tam_data: dqn_data.TamData, agent: dqn.Config, shared: dqn.HParams, run: RunContext,
                scans) -> list[dict]:
     """The floors (aodjax.agents.baselines.BASELINES) from every test task, one evaluation per seed."""
-    rows = []
-    keys = run.keys()
+    def metrics(act, key, env, tam_data):
+        return dqn_data.test_metrics(act, key, tam_data, agent.env, agent.budgets, agent.num_test_groups, env)
+
+    return [r for name in floors
+            for r in test_rows(floor_tests(name, metrics, tam_data, shared, run), name, scans, agent.budgets)]
+
+
+def floor_tests(name: str, test, tam_data: dqn_data.TamData, shared: dqn.HParams, run: RunContext):
+    """test(act, key, env, tam_data) of the floor `name` for every seed of the run (its key: run.keys()),
+    on the env with boxes at [hparams] test_oda: the results' metrics (floor_rows) or the episodes drawn
+    (experiments.tam.episodes); leaves [S, ...]."""
+    act = baselines.BASELINES[name]
     env = tam_data.env.replace(oda=np.float32(shared.test_oda))
-    for name in floors:
-        act = baselines.BASELINES[name]
-
-        def evaluate(key, env, tam_data, act=act):
-            return dqn_data.test_metrics(act, key, tam_data, agent.env, agent.budgets, agent.num_test_groups, env)
-
-        evaluations = jax.jit(jax.vmap(evaluate, in_axes=(0, None, None)))(keys, env, tam_data)
-        rows += test_rows(evaluations, name, scans, agent.budgets)
-    return rows
-
-
+    return jax.jit(jax.vmap(lambda key, env, tam_data: test(act, key, env, tam_data), in_axes=(0, None, None)))(
+        run.keys(), env, tam_data)
