@@ -9,8 +9,9 @@ The map: for a synthetic scan, its walls, furniture and target placements, rebui
 render_info.json records (precompute.synth.avd_homes.dataset_layout is deterministic), when that layout's
 grid points are the scan's; otherwise (a real AVD scan) the grid points from the views' poses
 (image_structs.mat world_pos and direction, ViewGraph.position/direction) and the target where the bundle
-has its position in a view's camera frame. Top-down is the poses' (x, -z) plane (the .mat frame has y up),
-which is the synthetic layout's (x, y).
+has its position in a view's camera frame. Top-down is the plane perpendicular to the scan's up, the axis
+rotate_ccw turns its views about (map_axes): the synthetic layout's (x, y), whatever frame a reconstruction
+of a real scan has.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aodjax.actions import MOVES
+from aodjax.actions import MOVES, ROTATE_CCW
 from aodjax.atomic import write_bytes_atomic
 from aodjax.bundle import AVDBundle
 from aodjax.envs import aod, germs
@@ -34,7 +35,7 @@ MAX_THUMBNAILS = 12          # views in the strip; a longer path shows its first
 THUMBNAIL_WIDTH = 112        # pixels of a stored view kept in the strip
 DPI = 80
 PALETTE_COLOURS = 128        # the PNG is stored with an adaptive palette of this many colours (small files)
-UP = np.array([0.0, 1.0, 0.0])   # the .mat frame's up axis (AVD's and the synthetic renderer's)
+UP = np.array([0.0, 1.0, 0.0])   # the synthetic renderer's .mat frame's up: map_axes' fallback
 
 
 # ------------------------------------------------------------------------------------------- records
@@ -126,15 +127,29 @@ class ScanMap:
     targets: dict = dataclasses.field(default_factory=dict)   # instance id -> (x, y), from the layout
 
 
-def view_xy(graph) -> tuple[np.ndarray, np.ndarray]:
-    """(positions [N, 2] in metres, unit headings [N, 2]) of every view on the top-down (x, -z) plane; NaN
-    where the view has no pose."""
-    position = np.asarray(graph.position, np.float64) / 1000.0
+def map_axes(graph, views: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(up [3], the map's axes [2, 3]) of the scan of `views`, unit vectors in its poses' frame: up is what
+    rotate_ccw turns the views about (counter-clockwise seen from above), the first map axis the frame's x
+    made perpendicular to it, the second up x first (for the .mat frame's y up: the plane (x, -z))."""
     direction = np.asarray(graph.direction, np.float64)
-    heading = np.stack([direction[:, 0], -direction[:, 2]], -1)
+    turned = np.asarray(graph.next)[views, ROTATE_CCW]
+    pairs = (turned >= 0) & np.isfinite(direction[views]).all(-1)
+    pairs[pairs] &= np.isfinite(direction[turned[pairs]]).all(-1)
+    up = np.cross(direction[views[pairs]], direction[turned[pairs]]).sum(0)
+    up = up / np.linalg.norm(up) if np.linalg.norm(up) > 1e-9 else UP
+    first = np.eye(3)[0] - up[0] * up
+    first = first / np.linalg.norm(first) if np.linalg.norm(first) > 1e-6 else np.eye(3)[2]
+    return up, np.stack([first, np.cross(up, first)])
+
+
+def view_xy(graph, views: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(positions [V, 2] in metres, unit headings [V, 2]) of `views` (one scan) on its top-down map; NaN
+    where a view has no pose."""
+    _, axes = map_axes(graph, graph.views_of_scan(graph.scan_names[graph.scan_of_view[views[0]]]))
+    position = np.asarray(graph.position, np.float64)[views] / 1000.0 @ axes.T
+    heading = np.asarray(graph.direction, np.float64)[views] @ axes.T
     with np.errstate(invalid="ignore", divide="ignore"):
-        heading = heading / np.linalg.norm(heading, axis=-1, keepdims=True)
-    return np.stack([position[:, 0], -position[:, 2]], -1), heading
+        return position, heading / np.linalg.norm(heading, axis=-1, keepdims=True)
 
 
 @functools.cache
@@ -151,10 +166,8 @@ def _rect_corners(rect) -> np.ndarray:
 def scan_map(avd_root: Path, graph, scan: str) -> ScanMap:
     """The map of `scan`: its synthetic layout when the root's render_info.json rebuilds one whose grid
     points are the scan's, else the grid points of its views' poses (module docstring)."""
-    xy, _ = view_xy(graph)
-    views = graph.views_of_scan(scan)
-    located = views[np.isfinite(xy[views]).all(-1)]
-    points = np.unique(np.round(xy[located], 3), axis=0)
+    xy, _ = view_xy(graph, graph.views_of_scan(scan))
+    points = np.unique(np.round(xy[np.isfinite(xy).all(-1)], 3), axis=0)
     layout = _synthetic_layout(Path(avd_root), scan)
     if layout is not None and len(layout.points) == len(points) and np.allclose(
             np.unique(np.round(layout.points, 3), axis=0), points, atol=2e-3):
@@ -184,8 +197,9 @@ def _synthetic_layout(avd_root: Path, scan: str):
 
 
 def target_xy_from_poses(bundle: AVDBundle, views: np.ndarray, target: int) -> np.ndarray | None:
-    """The target's place on the map from the bundle's target positions (mm in a view's camera frame: x right,
-    y down, z forward) and the views' poses, the median over `views` that see it; None without any."""
+    """The target's place on the map of the scan of `views` from the bundle's target positions (mm in a
+    view's camera frame: x right, y down, z forward; the camera level, its down the scan's -up) and the
+    views' poses: the median over `views` that see it; None without any."""
     if bundle.target_position is None:
         return None
     graph = bundle.graph
@@ -193,14 +207,15 @@ def target_xy_from_poses(bundle: AVDBundle, views: np.ndarray, target: int) -> n
     seen = (np.abs(camera).sum(-1) > 0) & np.isfinite(graph.position[views]).all(-1)
     if not seen.any():
         return None
+    up, axes = map_axes(graph, graph.views_of_scan(graph.scan_names[graph.scan_of_view[views[0]]]))
     forward = np.asarray(graph.direction, np.float64)[views][seen]
-    right = np.cross(forward, UP)
+    right = np.cross(forward, up)
     right /= np.linalg.norm(right, axis=-1, keepdims=True)
     down = np.cross(forward, right)
     x, y, z = camera[seen].T
     world = (np.asarray(graph.position, np.float64)[views][seen] + x[:, None] * right + y[:, None] * down
              + z[:, None] * forward) / 1000.0
-    return np.median(np.stack([world[:, 0], -world[:, 2]], -1), axis=0)
+    return np.median(world @ axes.T, axis=0)
 
 
 # ------------------------------------------------------------------------------------------- drawing
@@ -326,18 +341,19 @@ def _draw_map(ax, r: AvdRollouts, m: int, views: np.ndarray, scan: str) -> None:
     for piece in scan_plan.furniture:
         ax.add_patch(Polygon(piece, closed=True, facecolor="#d9c7a7", edgecolor="#a08660", linewidth=0.5))
     ax.scatter(*scan_plan.points.T, s=6, color="0.7", zorder=2)
-    xy, heading = view_xy(graph)
-    path = xy[views]
+    marked = np.concatenate([views, [r.end_view[m]] if r.end_view[m] >= 0 else []]).astype(int)
+    xy, heading = view_xy(graph, marked)
+    path = xy[:len(views)]
     ax.plot(*path.T, color="tab:blue", linewidth=1.5, zorder=3)
-    ax.quiver(*path.T, *heading[views].T, color="tab:blue", scale=9, width=0.008, zorder=4)
+    ax.quiver(*path.T, *heading[:len(views)].T, color="tab:blue", scale=9, width=0.008, zorder=4)
     target = scan_plan.targets.get(int(r.target[m]))
     if target is None:
         target = target_xy_from_poses(r.bundle, graph.views_of_scan(scan), int(r.target[m]))
-    marks = [(xy[views[0]], "o", "tab:green", "start", 90)]
+    marks = [(path[0], "o", "tab:green", "start", 90)]
     if r.end_view[m] >= 0:
-        marks.append((xy[r.end_view[m]], "D", "tab:orange", "end state", 50))
-        ax.quiver(*xy[r.end_view[m]], *heading[r.end_view[m]], color="tab:orange", scale=9, width=0.01, zorder=5)
-    marks.append((xy[views[-1]], "s", "black", "stopped", 25))
+        marks.append((xy[-1], "D", "tab:orange", "end state", 50))
+        ax.quiver(*xy[-1], *heading[-1], color="tab:orange", scale=9, width=0.01, zorder=5)
+    marks.append((path[-1], "s", "black", "stopped", 25))
     if target is not None:
         marks.append((np.asarray(target), "*", "tab:red", "target", 110))
     for point, marker, colour, label, size in marks:
@@ -350,6 +366,7 @@ def _draw_map(ax, r: AvdRollouts, m: int, views: np.ndarray, scan: str) -> None:
     ax.set_title(f"{scan}: {scan_plan.source}", fontsize=7)
     # the grid, the path and the target decide the frame; the walls may reach beyond it a little
     every = np.concatenate([scan_plan.points, path] + ([np.asarray(target)[None]] if target is not None else []))
+    every = every[np.isfinite(every).all(-1)]                 # a view without a pose has no place
     low, high = every.min(0) - 0.4, every.max(0) + 0.4
     ax.set_xlim(low[0], high[0])
     ax.set_ylim(low[1], high[1])

@@ -197,6 +197,9 @@ def _check_checkpoints(folder: Path, identity: dict, resume: bool, evaluate_only
                               f"be checked; rerun without --resume")
         stored = json.loads(stored_file.read_text())
         differs = identity_difference(stored, identity, (TEST_ONLY_KEYS if evaluate_only else set()) | {"devices"})
+        if differs and evaluate_only:
+            raise ConfigError(f"{folder}: the checkpoints are of another run ({differs}); `aodjax train` trains "
+                              f"this one")
         if differs:
             raise ConfigError(f"{folder}: --resume: the checkpoints are of another run ({differs}); rerun "
                               f"without --resume")
