@@ -29,7 +29,7 @@ from aodjax.atomic import write_bytes_atomic
 from aodjax.bundle import AVDBundle
 from aodjax.envs import aod, germs
 from aodjax.evaluation import Episode
-from aodjax.oracle import optimal_steps
+from aodjax.oracle import distances_to_score, optimal_steps
 
 MAX_THUMBNAILS = 12          # views in the strip; a longer path shows its first and last halves of these
 THUMBNAIL_WIDTH = 112        # pixels of a stored view kept in the strip
@@ -72,18 +72,26 @@ def bundle_root(bundle: AVDBundle) -> Path:
 
 def avd_rollouts(bundle: AVDBundle, episodes: Episode, env: aod.EnvParams, start, target, *, method: str,
                  config: str = "episodes", seed: int = 0, test_rule: str = "", avd_root=None, optimal=None,
-                 paper: str = "TAM") -> AvdRollouts:
-    """AvdRollouts of aodjax.evaluation episodes (leaves [M, ...]) from the tasks (start, target) on env:
-    success = the end state reached (TAM), the end states env.end_view's, the shortest paths the oracle's
-    unless given; avd_root defaults to the bundle's (meta.json dataset root)."""
+                 paper: str = "TAM", where: str = "") -> AvdRollouts:
+    """AvdRollouts of aodjax.evaluation episodes (leaves [M, ...]) from the tasks (start, target) on env.
+    paper "TAM": success = the task's end state (env.end_view) reached; "history": a view whose detector score
+    beats env.success_score reached, the score along the path drawn. The shortest paths are the oracle's unless
+    given; avd_root defaults to the bundle's."""
     start, target = np.asarray(start), np.asarray(target)
-    end_view = np.asarray(env.end_view)[start, target]
-    if optimal is None:
-        optimal = optimal_steps(bundle.graph.next, start, end_view)
+    views, alive = np.asarray(episodes.views), np.asarray(episodes.alive)
+    if paper == "TAM":
+        end_view, scores, success = np.asarray(env.end_view)[start, target], None, np.asarray(episodes.arrived).any(-1)
+        if optimal is None:
+            optimal = optimal_steps(bundle.graph.next, start, end_view)
+    else:
+        end_view = np.full(start.shape, -1)
+        scores = np.asarray(env.score)[views, target[:, None]]
+        success = (scores[:, 1:] > float(env.success_score)).any(-1)
+        if optimal is None:
+            optimal = distances_to_score(bundle.graph.next, env.score, float(env.success_score))[start, target]
     return AvdRollouts(paper, config, method, seed, test_rule, bundle,
                        Path(avd_root) if avd_root else bundle_root(bundle), start, target, end_view,
-                       np.asarray(optimal), np.asarray(episodes.views), np.asarray(episodes.moves),
-                       np.asarray(episodes.arrived).any(-1), np.asarray(episodes.alive).sum(-1))
+                       np.asarray(optimal), views, np.asarray(episodes.moves), success, alive.sum(-1), scores, where)
 
 
 @dataclasses.dataclass(frozen=True)

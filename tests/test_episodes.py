@@ -10,17 +10,17 @@ import jax
 import numpy as np
 import pytest
 
-from aodjax import checkpoints
+import aodjax
+from aodjax import checkpoints, evaluation
 from aodjax.agents import baselines, dqn
 from aodjax.agents.dqn_data import network_box
 from aodjax.agents.dqn_network import embed_views, q_head
 from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, SCORES_FILE, SPATIAL_FILE,
-                           TARGET_POSITION_FILE, features_file, file_record)
+                           TARGET_POSITION_FILE, features_file, file_record, load_avd_bundle)
 from aodjax.config import load_config
 from aodjax.envs import aod
-from aodjax import evaluation
 from aodjax.sweep import run_keys
-from experiments.episode_plots import draw_avd, map_axes, scan_map, target_xy_from_poses
+from experiments.episode_plots import avd_rollouts, draw_avd, map_axes, scan_map, target_xy_from_poses
 from experiments.episodes import choose_tasks, load_rollouts, report_lines, report_pictures
 from experiments.run import check_config, prepare_run, run_config
 from experiments.tam.cache import read_trained_state, trained_state_file
@@ -234,9 +234,20 @@ def test_history_episodes_are_the_scored_rollouts(runs):
 def test_map_of_a_real_format_scan_comes_from_its_poses(runs, tmp_path):
     """No layout (image_structs.mat only, no render_info.json): the map's grid points are the poses' (world_pos
     on the plane perpendicular to the axis rotate_ccw turns about), the target's place comes back from its
-    camera-frame positions through the views' poses, and an episode draws as one small PNG."""
-    r = load_rollouts(runs["configs"]["tam"], ["TAM"], **runs["load"])["TAM"]
+    camera-frame positions through the views' poses, and an episode of a policy run through the env library
+    (docs/env.md) draws as one small PNG."""
+    env, params = aodjax.make("AVD-TAM-v0", bundle=runs["bundle"], split="test", train_scans=("Home_004_1",),
+                              test_scans=("Home_001_2",))
+    start, target = params.env.task_view, params.env.task_target
+    episodes = evaluation.run_tasks(lambda carry, key, obs, t: (carry, jax.random.randint(key, (), 0, env.num_actions), ()),
+                         jax.random.key(0), params.env, env.config, start, target, 12)
+    r = avd_rollouts(load_avd_bundle(runs["bundle"]), episodes, params.env, start, target, method="mine")
     graph = r.bundle.graph
+    for m in range(r.num_tasks):
+        views, moves = r.views[m, :r.steps[m] + 1], r.moves[m, :r.steps[m]]
+        after = graph.next[views[:-1], moves]
+        assert (views[1:] == np.where(after >= 0, after, views[:-1])).all()
+        assert r.success[m] == (views[-1] == r.end_view[m]) and (r.moves[m, r.steps[m]:] == -1).all()
     record = runs["records"][SCANS.index("Home_001_2")]
     up, axes = map_axes(graph, graph.views_of_scan("Home_001_2"))
     reconstructed = np.isfinite(record.R).all(axis=(1, 2))
@@ -252,8 +263,7 @@ def test_map_of_a_real_format_scan_comes_from_its_poses(runs, tmp_path):
     shutil.copytree(runs["root"], tmp_path / "root")
     (tmp_path / "root" / "render_info.json").write_text(json.dumps({"version": 1, "seed": 0, "max_points": 10}))
     assert "poses" in scan_map(tmp_path / "root", graph, "Home_001_2").source
-    m = int(np.flatnonzero(graph.scan_of_view[r.start] == graph.scan_names.index("Home_001_2"))[0])
-    png = draw_avd(r, m, tmp_path / "episode.png")
+    png = draw_avd(r, int(np.argmax(r.steps)), tmp_path / "episode.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 100_000
 
 

@@ -9,8 +9,8 @@ import numpy as np
 from aodjax.agents import baselines, history
 from aodjax.sweep import stack_settings
 from experiments.context import NoTrainedState, RunContext
-from experiments.episode_plots import AvdRollouts, bundle_root
-from experiments.history.runners import agent_data, floor_episodes, load_bundle, split_data, success_steps
+from experiments.episode_plots import AvdRollouts, avd_rollouts
+from experiments.history.runners import agent_data, floor_episodes, load_bundle, split_data
 from experiments.history.settings import TABLE1_MOVES, Settings
 
 RUNNERS = ("table1", "table2", "fig3")
@@ -46,14 +46,10 @@ def rollouts(s: Settings, run: RunContext, methods: list[str], seed_index: int, 
             every = trained_episodes(s, run, method, data, scenes)
             index = order.index(split) * len(run.seeds) + seed_index          # runs: setting (split)-major
             episodes = jax.tree.map(lambda x: np.asarray(x)[index, :len(tasks.views)], every)
-        views = np.asarray(episodes.views)
-        scores = np.asarray(bundle.scores)[views, tasks.targets[:, None]]
-        success, steps = success_steps(scores, TABLE1_MOVES)
         rule = method if method in baselines.FLOORS else s.agent.get("test_policy", history.Config.test_policy)
-        out[method] = AvdRollouts("history", run.experiment.name, method, run.seeds[seed_index], rule, bundle,
-                                  bundle_root(bundle), tasks.views, tasks.targets, np.full(len(tasks.views), -1),
-                                  tasks.optimal, views, np.asarray(episodes.moves), success, steps, scores,
-                                  f"split {split}, {scenes} scenes")
+        out[method] = avd_rollouts(bundle, episodes, data[scenes].env, tasks.views, tasks.targets, method=method,
+                                   config=run.experiment.name, seed=run.seeds[seed_index], test_rule=rule,
+                                   optimal=tasks.optimal, paper="history", where=f"split {split}, {scenes} scenes")
     return out
 
 
