@@ -118,10 +118,13 @@ class GermsRollouts:
 
 
 def germs_rollouts(tracks: germs.TrackSet, params: germs.EnvParams, episodes: germs.Episodes, *, config: str,
-                   method: str, seed: int, arm: str) -> GermsRollouts:
-    return GermsRollouts(config, method, seed, arm, tracks, np.asarray(params.start_track),
-                         np.asarray(params.start_frame), np.asarray(episodes.frames),
-                         np.exp(np.asarray(episodes.log_belief, np.float64)), np.asarray(episodes.correct))
+                   method: str, seed: int, arm: str, starts=None) -> GermsRollouts:
+    """GermsRollouts of germs.Episodes played from params' start frames (every frame of the tracks), or from
+    starts = (tracks [S], frames [S])."""
+    start_track, start_frame = (params.start_track, params.start_frame) if starts is None else starts
+    return GermsRollouts(config, method, seed, arm, tracks, np.asarray(start_track), np.asarray(start_frame),
+                         np.asarray(episodes.frames), np.exp(np.asarray(episodes.log_belief, np.float64)),
+                         np.asarray(episodes.correct))
 
 
 # ------------------------------------------------------------------------------------------- the map
@@ -405,8 +408,8 @@ def germs_title(r: GermsRollouts, s: int) -> str:
     track = int(r.start_track[s])
     label = tracks.class_names[tracks.labels[track]]
     outcome = "correct" if r.success[s] else "wrong"
-    return (f"{r.config}: {r.method}, seed {r.seed}, {r.arm} arm, test frame {s} (track {tracks.track_ids[track]}, "
-            f"object {label})\nfused prediction {outcome} after {r.frames.shape[1] - 1} rotations")
+    return (f"{r.config}: {r.method}, seed {r.seed}, {r.arm} arm, test play {s} (track {tracks.track_ids[track]} from "
+            f"its frame {r.start_frame[s]}, object {label})\nfused prediction {outcome} after {r.frames.shape[1] - 1} moves")
 
 
 def draw_germs(r: GermsRollouts, s: int, path: Path) -> Path:

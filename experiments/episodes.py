@@ -3,8 +3,9 @@
 
 The episodes drawn are the ones the results score: each paper's episodes module (experiments/<paper>/episodes.py)
 runs Trainer.episodes, the function Trainer.evaluate scores, on the run's trained state read through
-`aodjax eval`'s path (the finished checkpoint of this config's training, restored and tested again), placed
-and keyed as the sweep placed its evaluation; a floor's with the keys of its results rows.
+`aodjax eval`'s path (the finished checkpoint of this config's training, checked to be of it, restored and
+tested again; TAM's methods tables, without one, the trained state the TAM cache keeps), placed and keyed as
+the sweep placed its evaluation; a floor's with the keys of its results rows.
 """
 
 from __future__ import annotations
@@ -58,9 +59,10 @@ def load_rollouts(config: str | Path, methods: list[str] | None = None, *, seed:
     try:
         return module.rollouts(settings, run, methods, run.seeds.index(seed), **{k: options[k] for k in given})
     except NoTrainedState as e:
-        raise FileNotFoundError(f"{folder}: no finished checkpoint of {name}"
-                                f"{', ' + str(e) if str(e) else ''}; `aodjax train {config}` makes one "
-                                f"(a floor needs none: --method Random)") from None
+        raise FileNotFoundError(f"{folder}: no finished checkpoint of {name}{', ' + str(e) if str(e) else ''}; "
+                                f"`aodjax train {config}` makes one, unless it reads its training from the results "
+                                f"cache: then draw the config that trained it (a floor needs none: --method Random)"
+                                ) from None
 
 
 def _loaded(config, reduce=None) -> dict:
@@ -93,10 +95,10 @@ def choose_tasks(tokens: list[str], success: np.ndarray) -> list[int]:
 
 def picture_name(rollouts, task: int) -> str:
     if isinstance(rollouts, GermsRollouts):
-        where = f"{rollouts.arm}-frame{task}"
+        where = f"{rollouts.arm}-play{task}"
     else:
-        where = "".join(re.sub(r"[^A-Za-z0-9]+", "-", rollouts.where).strip("-") + "-" if rollouts.where else "") + \
-            f"task{task}"
+        test_set = re.sub(r"[^A-Za-z0-9]+", "-", rollouts.where).strip("-")
+        where = f"{test_set}-task{task}" if test_set else f"task{task}"
     return f"{rollouts.config}-{rollouts.method}-seed{rollouts.seed}-{where}.png"
 
 
@@ -152,39 +154,53 @@ def _pictures_of(config: Path, floor: str | None, out, checkpoints, folder: Path
             plays = load_rollouts(config, [headline], arm=arm, **load)[headline]
             turned = np.flatnonzero(~plays.correct[:, 0] & plays.success)
             task = int(turned[0]) if turned.size else int(np.argmin(plays.success))
-            pictures.append(_entry(plays, task, draw(plays, task, folder), "belief"))
+            pictures.append(_entry(plays, task, draw(plays, task, folder), f"{arm} arm"))
         return pictures
     both = load_rollouts(config, [headline, floor], **load)
     ours = both[headline]
-    chosen = [(outcome, int(found[0])) for outcome, found in
+    chosen = [(role, int(found[0])) for role, found in
               (("success", np.flatnonzero(ours.success)), ("failure", np.flatnonzero(~ours.success))) if found.size]
-    return [_entry(r, task, draw(r, task, folder), outcome if r is ours else f"the {headline} {outcome}'s task")
-            for r in (ours, both[floor]) for outcome, task in chosen]
+    return [_entry(r, task, draw(r, task, folder), role) for r in (ours, both[floor]) for role, task in chosen]
 
 
-def _entry(rollouts, task: int, path: Path, shows: str) -> dict:
-    paper = "GERMS" if isinstance(rollouts, GermsRollouts) else rollouts.paper
-    rule = "" if isinstance(rollouts, GermsRollouts) else rollouts.test_rule
-    return {"paper": paper, "config": rollouts.config, "method": rollouts.method, "seed": rollouts.seed,
-            "task": task, "shows": shows, "test_rule": rule, "success": bool(rollouts.success[task]),
+def _entry(rollouts, task: int, path: Path, role: str) -> dict:
+    """The index's record of a picture; role: the headline method's "success" or "failure" whose task it
+    shows, or GERMS's arm."""
+    germs_play = isinstance(rollouts, GermsRollouts)
+    return {"paper": "GERMS" if germs_play else rollouts.paper, "config": rollouts.config,
+            "test_rule": "" if germs_play else rollouts.test_rule, "method": rollouts.method,
+            "seed": rollouts.seed, "task": task, "role": role, "success": bool(rollouts.success[task]),
             "file": f"episodes/{path.name}"}
 
 
 def report_lines(results_dir: Path, paper: str) -> list[str]:
-    """The episode pictures of `paper` in <results_dir>/episodes/INDEX_FILE, as markdown for the report."""
+    """The episode pictures of `paper` listed in <results_dir>/episodes/INDEX_FILE, as markdown for the
+    report: one table per config (AVD: the headline method and the floor on its success's and its failure's
+    task; GERMS: a play per arm)."""
     path = Path(results_dir) / "episodes" / INDEX_FILE
     pictures = [p for p in read_json(path)["pictures"] if p["paper"] == paper] if path.is_file() else []
     if not pictures:
         return []
-    what = ("DQL's fused belief after each rotation, one test play per arm" if paper == "GERMS" else
-            "per test rule, a test task the headline method solves and one it fails, and the same tasks under "
-            "Random")
+    what = ("DQL's fused belief after each rotation in a test play per arm, the first whose first frame alone "
+            "is predicted wrong and the fused belief right at the end" if paper == "GERMS" else
+            "per test rule, the first test task the headline method solves and the first it fails, and the same "
+            "tasks under Random")
     lines = ["#### What the agent does", "",
-             f"Episodes of the first seed drawn from the rollouts the results above score ({what}; "
-             "`aodjax episodes CONFIG` draws others):", ""]
-    for p in pictures:
-        rule = f", test rule {p['test_rule']}" if p["test_rule"] and p["test_rule"] != p["method"] else ""
-        caption = (f"{p['config']}: {p['method']}{rule}, task {p['task']} ({p['shows']}): "
-                   f"{'success' if p['success'] else 'failure'}")
-        lines += [f"![{caption}]({p['file']})", ""]
+             f"Episodes of the first seed, drawn from the rollouts the results above score: {what} "
+             "(`aodjax episodes CONFIG` draws others).", ""]
+    for config in dict.fromkeys(p["config"] for p in pictures):
+        mine = [p for p in pictures if p["config"] == config]
+        roles = list(dict.fromkeys(p["role"] for p in mine))
+        first = mine[0]
+        rule = f" (test rule {first['test_rule']})" if first["test_rule"] else ""
+        heading = {"success": f"the first task {first['method']} solves", "failure": "the first task it fails"}
+        lines += [f"| {config}{rule}, seed {first['seed']} | " + " | ".join(heading.get(r, r) for r in roles) + " |",
+                  "|---|" + "---|" * len(roles)]
+        for method in dict.fromkeys(p["method"] for p in mine):
+            cells = {p["role"]: p for p in mine if p["method"] == method}
+            label = method if method == first["method"] else f"{method} on the same tasks"
+            lines.append(f"| {label} | " + " | ".join(
+                f"![{method}, task {cells[r]['task']}: {'success' if cells[r]['success'] else 'failure'}]"
+                f"({cells[r]['file']})" for r in roles) + " |")
+        lines.append("")
     return lines

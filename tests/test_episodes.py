@@ -268,16 +268,18 @@ def test_map_of_a_real_format_scan_comes_from_its_poses(runs, tmp_path):
 
 
 def test_germs_plays_are_the_scored_ones(tmp_path):
-    """DQL's and Random's drawn plays from every test frame give the results' accuracy after every move."""
+    """DQL's and Random's drawn plays from every test frame, and Sequential's from every track, give the
+    results' accuracy after every move."""
     config = tmp_path / "germs.toml"
     config.write_text(GERMS_CONFIG.format(beliefs=tiny_beliefs(tmp_path / "beliefs")))
     load = {"out": tmp_path / "results", "checkpoints": tmp_path / "ck"}
     run_config(config, load["out"], checkpoint_root=load["checkpoints"])
     doc = json.loads((load["out"] / "tiny_germs.json").read_text())
     seed = 1
-    for method, plays in load_rollouts(config, ["DQL", "Random"], seed=seed, **load).items():
-        curve = [next(x for x in doc["rows"] if x["method"] == method and x["metric"] == "accuracy"
-                      and x["step"] == step)["per_seed"][seed] for step in range(plays.correct.shape[1])]
+    for method, plays in load_rollouts(config, ["DQL", "Random", "Sequential"], seed=seed, **load).items():
+        rows = [next(x for x in doc["rows"] if x["method"] == method and x["metric"] == "accuracy"
+                     and x["step"] == step)["per_seed"] for step in range(plays.correct.shape[1])]
+        curve = [values[seed if len(values) > 1 else 0] for values in rows]      # Sequential: one value
         np.testing.assert_allclose(plays.correct.mean(0), curve, rtol=1e-6, err_msg=method)
         np.testing.assert_allclose(plays.belief.sum(-1), 1.0, rtol=1e-5)
         assert (plays.correct == (plays.belief.argmax(-1) == plays.tracks.labels[plays.start_track][:, None])).all()
@@ -296,7 +298,7 @@ def test_report_pictures_and_their_lines(runs, tmp_path):
     assert [p["success"] for p in ours] in ([True, False], [True], [False]) and len(index) == 2 * len(ours)
     assert [p["task"] for p in ours] == [p["task"] for p in index if p["method"] == "Random"]
     lines = report_lines(out, "TAM")
-    assert sum(line.startswith("![") for line in lines) == len(index) and report_lines(out, "GERMS") == []
+    assert sum(line.count("![") for line in lines) == len(index) and report_lines(out, "GERMS") == []
 
 
 def test_choose_tasks():

@@ -30,12 +30,21 @@ def random_curves(key: jax.Array, params: germs.EnvParams, config: germs.EnvConf
     return germs.episode_accuracy(random_episodes(key, params, config, steps, revisits))
 
 
-def sequential_accuracy(params: germs.EnvParams, steps: int) -> jax.Array:
+def sequential_plays(params: germs.EnvParams, steps: int) -> germs.Episodes:
     """"Always starts from the same position and moves in the same direction to the next immediate
     position" (Sec. 4), as the public code does it: from each track's first frame in pose order, the
-    next frame each move; after the last frame the belief stays. Accuracy over tracks after 0..steps moves."""
+    next frame each move; after the last frame the belief stays. One play per track (leaves [T, ...]); its
+    moves are no rotation of ACTION_TICKS (-1)."""
     cumulative = jnp.cumsum(params.log_beliefs, axis=1)                    # [T, F, C]: frames 0..k fused
     lengths = jnp.sum(params.poses < germs.PAD_POSE, axis=1)
     seen = jnp.minimum(jnp.arange(steps + 1)[None, :], lengths[:, None] - 1)  # [T, steps + 1]
     fused = jnp.take_along_axis(cumulative, seen[..., None], axis=1)        # [T, steps + 1, C]
-    return (jnp.argmax(fused, axis=-1) == params.labels[:, None]).mean(axis=0, dtype=jnp.float32)
+    return germs.Episodes(frames=seen.astype(jnp.int32), actions=jnp.full((seen.shape[0], steps), -1, jnp.int32),
+                          log_belief=germs.normalise_log(fused),
+                          correct=jnp.argmax(fused, axis=-1) == params.labels[:, None],
+                          distinct=(seen + 1).astype(jnp.int32))
+
+
+def sequential_accuracy(params: germs.EnvParams, steps: int) -> jax.Array:
+    """sequential_plays' accuracy over tracks after 0..steps moves."""
+    return germs.episode_accuracy(sequential_plays(params, steps))["accuracy"]

@@ -245,8 +245,8 @@ def auto_reset(key: jax.Array, state: EnvState, action, params: EnvParams, confi
 
 # ------------------------------------------------------------------------------------------ evaluation
 class Episodes(NamedTuple):
-    """Test episodes from every start frame (evaluate_policy), leaves [S, ...]; entry 0 of a step axis is
-    the start frame alone."""
+    """Test plays (policy_episodes: one from every frame), leaves [S, ...]; entry 0 of a step axis is the
+    start frame alone."""
     frames: jax.Array         # int32 [S, steps + 1]: the frame looked at after each move
     actions: jax.Array        # int32 [S, steps]: the rotation (index into ACTION_TICKS) of each move
     log_belief: jax.Array     # float32 [S, steps + 1, C]: the fused belief after each move

@@ -18,13 +18,14 @@ HEADLINE = "DQL"
 
 
 def methods(s: GermsSettings) -> tuple[str, ...]:
-    return ("DQL", *RANDOM_REVISITS)     # Sequential is no rollout: the first frames of each track, fused
+    return ("DQL", *RANDOM_REVISITS, "Sequential")
 
 
 def rollouts(s: GermsSettings, run: RunContext, methods: list[str], seed_index: int, arm: str | None = None
              ) -> dict[str, GermsRollouts]:
     """Every test frame's play of each method on `arm` (default the first of [data] arms), for the run's
-    seed_index-th seed: the plays its results score, with the same keys."""
+    seed_index-th seed: the plays its results score, with the same keys (Sequential: one play per track,
+    from its first frame, the same for every seed)."""
     arm = s.data.arms[0] if arm is None else arm
     if arm not in s.data.arms:
         raise ValueError(f"--arm {arm!r}: the config's arms are {', '.join(s.data.arms)}")
@@ -37,9 +38,12 @@ def rollouts(s: GermsSettings, run: RunContext, methods: list[str], seed_index: 
                 raise NoTrainedState("")
             result = run.test_episodes(dql.make_train(s.dql), data, [s.hparams], arm, f"GERMS DQL {arm} arm")
             episodes = jax.tree.map(lambda x: x[seed_index, 0], result.evaluations)
+        elif method == "Sequential":
+            episodes = germs_baselines.sequential_plays(data.test, s.dql.eval_steps)
         else:
             every = random_floor(germs_baselines.random_episodes, method, run, data, s.dql)
             episodes = jax.tree.map(lambda x: np.asarray(x)[seed_index], every)
+        starts = (np.arange(test_set.num_tracks), np.zeros(test_set.num_tracks, int)) if method == "Sequential" else None
         out[method] = germs_rollouts(test_set, data.test, episodes, config=run.experiment.name, method=method,
-                                     seed=run.seeds[seed_index], arm=arm)
+                                     seed=run.seeds[seed_index], arm=arm, starts=starts)
     return out
