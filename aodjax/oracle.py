@@ -2,6 +2,7 @@
 
 Distances to a set of goal views are one breadth-first search on the reversed graph from a virtual node
 joined to every goal of the set (scipy.sparse.csgraph, unweighted); all the sets are searched in one call.
+Distances from views (distances_from) are the same search on the graph as it is.
 A task's optimal steps search from its goal view alone, within the goal's connected part of the graph (its
 scan), a block of goals at a time so that the distance table stays at most OPTIMAL_STEPS_ENTRIES entries
 whatever the graph's size, each search cut at the largest upper bound given for the block's tasks (a GMES
@@ -43,6 +44,13 @@ def distances_to_sets(next_view: np.ndarray, goals: np.ndarray) -> np.ndarray:
     hops = shortest_path(reversed_graph, directed=True, unweighted=True, indices=num_views + np.arange(num_sets))
     moves = hops[:, :num_views] - 1                                   # minus the virtual edge
     return np.where(np.isfinite(moves), moves, UNREACHABLE).astype(np.int32)
+
+
+def distances_from(next_view: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """int32 [M, N]: fewest moves from view sources[m] to each view (the forward search of distances_to_sets)."""
+    forward = _reversed_moves(np.asarray(next_view)).T.tocsr()
+    hops = shortest_path(forward, directed=True, unweighted=True, indices=np.asarray(sources))
+    return np.where(np.isfinite(hops), hops, UNREACHABLE).astype(np.int32).reshape(-1, forward.shape[0])
 
 
 def optimal_steps(next_view: np.ndarray, start_view: np.ndarray, goal_view: np.ndarray,
@@ -101,4 +109,4 @@ def distances_to_score(next_view: np.ndarray, score: np.ndarray, threshold: floa
     return distances_to_sets(next_view, (np.asarray(score) > threshold).T).T
 
 
-__all__ = ["UNREACHABLE", "distances_to_score", "distances_to_sets", "optimal_steps", "spl"]
+__all__ = ["UNREACHABLE", "distances_from", "distances_to_score", "distances_to_sets", "optimal_steps", "spl"]
