@@ -1,5 +1,5 @@
 """The TAM ceilings: the oracle state from depth and box (precompute/target_position.py) against plain NumPy,
-the a_max classifier (aodjax/ceilings.py) reproducible from its seed, the GMES walk's sanity row, and
+the a_max imitation (the classifier of aodjax/ceilings.py) reproducible from its seed, the GMES walk's sanity row, and
 tabular Q-learning (aodjax/agents/tabular.py) on a graph whose answer is known."""
 
 import dataclasses

@@ -1,5 +1,5 @@
 """The limits of the TAM test rules (aodjax/limits.py) against answers known by hand, a plain-Python search over
-every policy, plain-Python BFS and the env itself."""
+every policy, plain-Python BFS and the env itself; the tam_ceilings runner's limit rows and their report lines."""
 
 from collections import deque
 
@@ -14,7 +14,11 @@ from aodjax.agents import dqn, dqn_data
 from aodjax.evaluation import steps_to_end, task_target
 from aodjax.gmes import graph_gmes, task_pairs
 from aodjax.oracle import optimal_steps
-from aodjax.synthetic_graphs import random_graph
+from aodjax.results import row
+from aodjax.synthetic_graphs import random_graph, scans_graph
+from experiments.tam.limits import limit_rows
+from experiments.tam.report import _ceiling_lines
+from experiments.tam.settings import BEST_POLICY, GMES_WALK, SHORTEST_PATH
 from test_views_gmes import corridor_graph
 
 RULES = tuple(limits.DECISION_GRAPHS)
@@ -244,3 +248,52 @@ def test_decision_graphs_cover_the_test_rules():
     assert graph.next_state[2 * 7 + FORWARD + 1, BACKWARD] == 1 * 7 + BACKWARD + 1
     assert graph.start.tolist() == [0, 7, 14]
 
+
+# ------------------------------------------------------------------------------ runner and report
+def test_the_runner_writes_limit_rows_that_bound_each_other_and_the_report_divides_by_the_best_policy():
+    graph = scans_graph(720, positions_per_scan=20)                # three disconnected scans
+    train, test = list(graph.scan_names[:1]), list(graph.scan_names[1:])
+    data, _ = dqn_data.make_data(graph, {}, "box", train, test, normalisation="none")
+    assert int(np.asarray(data.test_optimal).max()) <= 100
+    agent = dqn.Config(budgets=(3, 100), num_test_groups=len(test))
+    rows, info = limit_rows(graph, data, agent, test)
+
+    def sr(method, budget, metric="SR", scan="average", **where):
+        (match,) = [r["mean"] for r in rows if r["method"] == method and r["metric"] == metric
+                    and r["scan"] == scan and r.get("budget") == budget and all(r[k] == v for k, v in where.items())]
+        return match
+
+    for rule in dqn.TEST_POLICIES:
+        best = BEST_POLICY[rule]
+        assert sr(SHORTEST_PATH, 100, test_policy=rule) == 1.0       # every end state reachable within 100
+        for budget in agent.budgets:
+            for scan in test + ["average"]:
+                assert sr(best, budget, scan=scan, test_policy=rule) <= sr(best, budget, "SR_upper", scan=scan,
+                                                                             test_policy=rule)
+                assert sr(best, budget, "SR_upper", scan=scan, test_policy=rule) <= sr(
+                    SHORTEST_PATH, budget, scan=scan, test_policy=rule) + 1e-9
+            assert info[rule][str(budget)]["blocks"] >= info[rule][str(budget)]["exact_blocks"] > 0
+    assert sr(SHORTEST_PATH, 3, test_policy="argmax") < 1.0
+
+    doc = {"rows": rows + [row(GMES_WALK, "SR", [0.5], scan="average", budget=b, test_policy=rule)
+                           for b in agent.budgets for rule in dqn.TEST_POLICIES],
+           "budget": 100, "ceilings": {"rl_state_space": "oracle"}}
+    for rule in dqn.TEST_POLICIES:
+        header, _, *lines = _ceiling_lines(doc, {}, rule)
+        assert header.endswith(f"| SR@100 / {BEST_POLICY[rule]}'s |")
+        walk = next(line for line in lines if line.startswith(f"| {GMES_WALK} |"))
+        assert walk.endswith(f"| {0.5 / sr(BEST_POLICY[rule], 100, test_policy=rule):.2f} |")
+        assert any(line.startswith(f"| {SHORTEST_PATH} |") for line in lines)
+
+
+def test_a_bracketed_limit_reads_lower_upper_and_bounds_the_ratio_both_ways():
+    rows = [row(BEST_POLICY["argmax"], "SR", [0.5], scan="average", budget=100, test_policy="argmax"),
+            row(BEST_POLICY["argmax"], "SR_upper", [0.8], scan="average", budget=100, test_policy="argmax"),
+            row(SHORTEST_PATH, "SR", [1.0], scan="average", budget=100, test_policy="argmax"),
+            row(GMES_WALK, "SR", [0.4], scan="average", budget=100, test_policy="argmax")]
+    _, _, *lines = _ceiling_lines({"rows": rows, "budget": 100, "ceilings": {"rl_state_space": "oracle"}}, {},
+                                  "argmax")
+    best = next(line for line in lines if line.startswith(f"| {BEST_POLICY['argmax']} |"))
+    assert "| 0.50-0.80 |" in best
+    walk = next(line for line in lines if line.startswith(f"| {GMES_WALK} |"))
+    assert walk.endswith("| 0.50-0.80 |")                          # 0.4 / 0.8 .. 0.4 / 0.5

@@ -6,6 +6,9 @@ reaches it.
   number of steps chosen on [ceilings] validation_scans (training scans held out from the classifier),
   then run from every test task under both test policies (dqn.TEST_POLICIES); its a_max accuracy too.
 - The GMES walk as a policy (the Eq. 10 scores as logits): SR 1.0 under argmax_no_undo by construction.
+- The limits of each test rule on the graph (aodjax/limits.py): the shortest path to each test task's own end
+  state, and the best fixed policy the rule can run (memoryless under argmax, one move of memory under
+  argmax_no_undo), exact per block where it is solved, a lower and an upper bound elsewhere.
 - RL on [ceilings] rl_state_space ("oracle"): the [sweep] methods, each at every [ceilings] end_rewards
   value (dqn.end_state_reward: 1.0 is Eq. 8 as printed; the others are variants, not in the paper), tested
   under both test policies.
@@ -25,13 +28,15 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from aodjax import ceilings
+from aodjax import ceilings, limits
 from aodjax.agents import dqn, tabular
+from aodjax.evaluation import evaluation_metrics
 from aodjax.results import row, write_experiment
 from aodjax.sweep import evaluate_sweep, storable_leaves
 from experiments.context import RunContext
 from experiments.tam.common import floor_rows, load_data, payload, per_setting, test_rows, train_sweep
-from experiments.tam.settings import CLASSIFIER, GMES_WALK, TABULAR, CeilingsSettings, method_hparams
+from experiments.tam.settings import (BEST_POLICY, CLASSIFIER, GMES_WALK, SHORTEST_PATH, TABULAR, CeilingsSettings,
+                                      method_hparams)
 
 
 def _both_policies(trainer_for, data, settings, result) -> dict:
@@ -71,6 +76,36 @@ def _gmes_rows(bundle, tam_data, agent, scans):
         rows += test_rows(jax.tree.map(lambda x: np.asarray(x)[None], metrics), GMES_WALK, scans, agent.budgets,
                           state_space="true scores", test_policy=policy)
     return rows
+
+
+def limit_rows(graph, tam_data, agent, scans) -> tuple[list[dict], dict]:
+    """The limits of each test rule from every test task (aodjax.limits): the shortest path's rows (as a
+    policy's, test_rows) and the best policy's SR (the best policy found) and SR_upper (its upper bound) per
+    test scan, budget and their average; and per rule the seconds taken and, per budget, the blocks solved
+    exactly."""
+    views, targets = np.asarray(tam_data.test_view), np.asarray(tam_data.test_target)
+    ends = np.asarray(tam_data.env.end_view)[views, targets]
+    group, num_groups, budgets = np.asarray(tam_data.test_group), agent.num_test_groups, tuple(agent.budgets)
+    rows, info = [], {}
+    for rule in dqn.TEST_POLICIES:
+        lap = time.perf_counter()
+        decisions = limits.DECISION_GRAPHS[rule](graph.next)
+        shortest = limits.shortest_steps(decisions, views, ends)
+        steps = np.where(shortest >= 0, shortest, max(budgets) + 1)
+        metrics = evaluation_metrics(steps, tam_data.test_optimal, tam_data.test_group, num_groups, budgets)
+        rows += test_rows(jax.tree.map(lambda x: np.asarray(x)[None], metrics), SHORTEST_PATH, scans, budgets,
+                          test_policy=rule)
+        info[rule] = {}
+        for limit in limits.best_policies(decisions, views, targets, ends, budgets, graph.num_instances):
+            for metric, rates in zip(("SR", "SR_upper"), limits.success_bounds(limit, group, num_groups)):
+                rows += [row(BEST_POLICY[rule], metric, [rate], scan=scan, budget=limit.budget, test_policy=rule)
+                         for scan, rate in zip(scans, rates)]
+                rows.append(row(BEST_POLICY[rule], metric, [rates.mean()], scan="average", budget=limit.budget,
+                                test_policy=rule))
+            info[rule][str(limit.budget)] = {"blocks": int(limit.block_exact.size),
+                                             "exact_blocks": int(limit.block_exact.sum())}
+        info[rule]["seconds"] = round(time.perf_counter() - lap, 1)
+    return rows, info
 
 
 def _rl_rows(run: RunContext, data, agent, varied, shared, table):
@@ -120,6 +155,8 @@ def tam_ceilings(s: CeilingsSettings, run: RunContext) -> Path:
         rows += space_rows
         timings[f"classifier {state_space}"] = round(time.perf_counter() - lap, 1)
     rows += _gmes_rows(bundle, tam_data, agent, data.test_scans)
+    rule_rows, limits_info = limit_rows(bundle.graph, tam_data, agent, data.test_scans)
+    rows += rule_rows
     # a floor stands beside the test policy whose move rule it shares (Random_no_undo: argmax_no_undo's)
     rows += [{**r, "test_policy": "argmax_no_undo" if r["method"].endswith("_no_undo") else "argmax"}
              for r in floor_rows(varied.floors, tam_data, agent, shared, run, data.test_scans)]
@@ -131,5 +168,6 @@ def tam_ceilings(s: CeilingsSettings, run: RunContext) -> Path:
     doc = payload(run.experiment.reproduces, bundle, data, agent, run.seeds, rows, [], summary,
                   time.perf_counter() - start, classifier=dataclasses.asdict(s.classifier),
                   ceilings=dataclasses.asdict(s.ceilings), tabular=dataclasses.asdict(s.tabular),
-                  classifier_pairs=pairs, learning_steps=agent.chunk_steps * agent.num_chunks, timings_s=timings)
+                  classifier_pairs=pairs, learning_steps=agent.chunk_steps * agent.num_chunks, timings_s=timings,
+                  limits=limits_info)
     return write_experiment(run.results_name, doc, run.out_dir)

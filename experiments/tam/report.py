@@ -9,7 +9,7 @@ import numpy as np
 from aodjax.results import read_experiment, save_figure
 from experiments.departures import title_suffix
 from aodjax.agents import dqn
-from experiments.tam.settings import CLASSIFIER, DEFAULT_BUDGET, GMES_WALK, TABULAR
+from experiments.tam.settings import BEST_POLICY, CLASSIFIER, DEFAULT_BUDGET, GMES_WALK, SHORTEST_PATH, TABULAR
 
 
 # ------------------------------------------------------------------------------------------- plots
@@ -255,24 +255,48 @@ def _table3_docs(docs: dict) -> dict:
             if name in docs and docs[name].get("test_policy") == policy}
 
 
+def _limit(rows, policy: str, budget) -> tuple[float, float]:
+    """(lower, upper) average SR of the best policy of a test rule (aodjax.limits): equal where exact, NaN
+    where the results file has no limit rows."""
+    where = {"method": BEST_POLICY[policy], "scan": "average", "budget": budget, "test_policy": policy}
+    return _mean(rows, metric="SR", **where), _mean(rows, metric="SR_upper", **where)
+
+
+def _bounded(lower: float, upper: float) -> str:
+    """A limit's cell: its value where exact (lower = upper), lower-upper where it is bracketed."""
+    if not np.isfinite(lower):
+        return ""
+    return f"{lower:.2f}" if lower == upper else f"{lower:.2f}-{upper:.2f}"
+
+
+def _of_limit(sr: float, limit: tuple[float, float]) -> str:
+    """SR over the limit; a range where the limit is only bracketed."""
+    lower, upper = limit
+    if not (np.isfinite(sr) and np.isfinite(lower) and lower > 0):
+        return ""
+    return _bounded(sr / upper, sr / lower)
+
+
 def _ceiling_lines(doc, table3: dict, policy: str) -> list[str]:
     rows = [r for r in doc["rows"] if r.get("test_policy") == policy]
     budgets = sorted({r["budget"] for r in rows if r["metric"] == "SR" and "budget" in r})
     budget = doc.get("budget", max(budgets))
-    ceiling = _mean(rows, method=CLASSIFIER, state_space=doc["ceilings"]["rl_state_space"], metric="SR",
-                    scan="average", budget=budget)
+    limit = _limit(rows, policy, budget)
     head = (["row", "state", "end reward", "a_max accuracy (test scans)"] + [f"SR@{b}" for b in budgets]
-            + [f"AS@{budget}", f"SPL@{budget}", f"SR@{budget} / oracle classifier's"])
+            + [f"AS@{budget}", f"SPL@{budget}", f"SR@{budget} / {BEST_POLICY[policy]}'s"])
     lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
 
     def line(label, source, where, accuracy="", state=None):
         cells = [_cell(source, metric="SR", scan="average", budget=b, **where) for b in budgets]
         cells += [_cell(source, metric=m, scan="average", budget=budget, **where) for m in ("AS", "SPL")]
         sr = _mean(source, metric="SR", scan="average", budget=budget, **where)
-        ratio = f"{sr / ceiling:.2f}" if np.isfinite(sr) and ceiling > 0 else ""
         lines.append(f"| {label} | {state or where.get('state_space', '')} | {where.get('end_reward', '')} | {accuracy} | "
-                     + " | ".join(cells) + f" | {ratio} |")
+                     + " | ".join(cells) + f" | {_of_limit(sr, limit)} |")
 
+    if np.isfinite(limit[0]):
+        line(SHORTEST_PATH, rows, {"method": SHORTEST_PATH})
+        cells = [_bounded(*_limit(rows, policy, b)) for b in budgets] + ["", ""]
+        lines.append(f"| {BEST_POLICY[policy]} |  |  |  | " + " | ".join(cells) + f" | {_of_limit(limit[0], limit)} |")
     line(GMES_WALK, rows, {"method": GMES_WALK})
     accuracy_rows = [r for r in doc["rows"] if r["metric"] == "a_max_accuracy" and r.get("split") == "test"]
     for space in dict.fromkeys(r["state_space"] for r in rows if r["method"] == CLASSIFIER):
@@ -288,7 +312,9 @@ def _ceiling_lines(doc, table3: dict, policy: str) -> list[str]:
         rl_methods = {r["method"] for r in rl}
         for method in [m for m in dict.fromkeys(r["method"] for r in other["rows"]) if m in rl_methods]:
             line(f"Table 3 {method}", other["rows"], {"method": method}, state=other["dataset"].get("state_space"))
-    for method in dict.fromkeys(r["method"] for r in rows if "end_reward" not in r and "state_space" not in r):
+    limit_methods = {SHORTEST_PATH, BEST_POLICY[policy]}
+    for method in dict.fromkeys(r["method"] for r in rows if "end_reward" not in r and "state_space" not in r
+                                and r["method"] not in limit_methods):
         line(f"floor {method}", rows, {"method": method})
     return lines
 
@@ -315,16 +341,25 @@ def _conclusions(doc, table3: dict, docs: dict) -> str:
     spaces = list(dict.fromkeys(r["state_space"] for r in rows if r["method"] == CLASSIFIER and "budget" in r))
     parts = []
     for policy in dqn.TEST_POLICIES:
-        ceiling = sr(method=CLASSIFIER, state_space=oracle, test_policy=policy)
-        parts.append(f"Under {policy}, the GMES walk itself reaches SR@{budget} "
-                     f"{sr(method=GMES_WALK, test_policy=policy):.2f} and the {oracle} classifier "
-                     f"(a_max accuracy {acc(oracle):.2f}) {ceiling:.2f}.")
+        limit = _limit(rows, policy, budget)
+        if np.isfinite(limit[0]):
+            bracket = "" if limit[0] == limit[1] else " (lower-upper bound)"
+            parts.append(f"Under {policy}, the limit, the {BEST_POLICY[policy]}, reaches SR@{budget} "
+                         f"{_bounded(*limit)}{bracket}, the shortest path to the known end state "
+                         f"{sr(method=SHORTEST_PATH, test_policy=policy):.2f}.")
+        else:
+            parts.append(f"Under {policy}, this results file has no limit rows (rerun tam_ceilings).")
+        imitation = sr(method=CLASSIFIER, state_space=oracle, test_policy=policy)
+        parts.append(f"The GMES walk reaches {sr(method=GMES_WALK, test_policy=policy):.2f} "
+                     f"({_of_limit(sr(method=GMES_WALK, test_policy=policy), limit)} of the limit) and the {oracle} "
+                     f"a_max imitation (a_max accuracy {acc(oracle):.2f}) {imitation:.2f} "
+                     f"({_of_limit(imitation, limit)} of the limit).")
         for end_reward in end_rewards:
             best = max(methods, key=lambda m: sr(method=m, end_reward=end_reward, test_policy=policy))
             value = sr(method=best, end_reward=end_reward, test_policy=policy)
             parts.append(f"RL on the {oracle} state with end reward {end_reward:g} "
                          f"({'Eq. 8' if end_reward == 1.0 else 'a variant, not in the paper'}): best {best} "
-                         f"{value:.2f}, {value / ceiling:.2f} of that ceiling.")
+                         f"{value:.2f} ({_of_limit(value, limit)} of the limit).")
         if policy in table3:
             t3_rows = table3[policy]["rows"]
             t3 = {m: _mean(t3_rows, method=m, metric="SR", scan="average", budget=budget)
@@ -332,8 +367,9 @@ def _conclusions(doc, table3: dict, docs: dict) -> str:
             space = table3[policy]["dataset"].get("state_space", "rgb+box")
             if t3 and space in spaces:
                 best = max(t3, key=t3.get)
-                parts.append(f"Table 3's best ({best}, {space}) reaches {t3[best]:.2f} against the {space} "
-                             f"classifier's {sr(method=CLASSIFIER, state_space=space, test_policy=policy):.2f}.")
+                parts.append(f"Table 3's best ({best}, {space}) reaches {t3[best]:.2f} "
+                             f"({_of_limit(t3[best], limit)} of the limit) against the {space} a_max imitation's "
+                             f"{sr(method=CLASSIFIER, state_space=space, test_policy=policy):.2f}.")
                 for name in TABLE3_LONGER:
                     longer = docs.get(name)
                     if longer is None or longer.get("test_policy") != policy:
@@ -351,19 +387,33 @@ def _conclusions(doc, table3: dict, docs: dict) -> str:
     return " ".join(parts)
 
 
+def _limits_words(doc) -> str:
+    """The caption's account of the limits rows (aodjax/limits.py) and of the last column."""
+    exact = "; ".join(policy + ": " + ", ".join(f"{n['exact_blocks']} of {n['blocks']} at SR@{budget}"
+                                               for budget, n in solved.items() if budget != "seconds")
+                      for policy, solved in doc.get("limits", {}).items())
+    return (f"Limits (aodjax/limits.py), under each test rule: {SHORTEST_PATH} = the fewest moves to each test "
+            f"task's own end state (under argmax_no_undo without undoing the last move), a bound on every policy; "
+            f"{BEST_POLICY['argmax']} / {BEST_POLICY['argmax_no_undo']} = the largest share of test tasks that one "
+            f"fixed policy of (view, target), or of (view, last move, target) over the moves argmax_no_undo allows, "
+            f"brings to their own end states within the budget, solved per (scan, target) by an integer programme "
+            f"(scipy.optimize.milp, HiGHS); a cell reads lower-upper where some (scan, target) was only bracketed"
+            + (f" (the (scan, target) blocks solved exactly: {exact})" if exact else "") + ". The last column is SR "
+            "over that best policy's SR under the same test rule (a range where it is bracketed).")
+
+
 def ceilings_section(doc, docs: dict, words: str) -> list[str]:
     """The report's "TAM: what limits SR" from tam_ceilings.json and Table 3's results files."""
     table3 = _table3_docs(docs)
     c = doc["classifier"]
     out = [f"### TAM: what limits SR, on {words} (tam_ceilings){title_suffix(doc.get('departures'))}", "",
            f"{doc['seeds']} seeds, mean ± 95% CI; {doc['backbone']['name']} features ({doc['backbone']['weights']}). "
-           f"a_max classifier: the TAM network (hidden {c['hidden']}) trained by cross-entropy on a_max (Eq. 9) at "
+           f"a_max imitation: the TAM network (hidden {c['hidden']}) trained by cross-entropy on a_max (Eq. 9) at "
            f"the training scans' visible (view, target) pairs ({doc['classifier_pairs']}), its steps (up to "
            f"{c['rounds'] * c['eval_every']}) chosen on the validation scans {', '.join(doc['ceilings']['validation_scans'])} "
            f"(training scans held out), then run from every test task as a policy. RL: the Table 3 methods and "
            f"settings ({doc['learning_steps']} learning steps) on the {doc['ceilings']['rl_state_space']} state "
-           f"(the target's camera-frame position from the depth at its box, and the move mask). The last column "
-           f"is SR over the {doc['ceilings']['rl_state_space']} classifier's SR under the same test policy.", ""]
+           f"(the target's camera-frame position from the depth at its box, and the move mask). {_limits_words(doc)}", ""]
     for policy in dqn.TEST_POLICIES:
         out += [f"Test policy {policy}:", ""] + _ceiling_lines(doc, table3, policy) + [""]
     out += ["Tabular Q-learning over (view, target), tested from its own training tasks (the training scans):", ""]

@@ -152,8 +152,11 @@ def read_settings(cfg: dict, extra_tables: tuple[str, ...] = ()) -> TamSettings:
 # ------------------------------------------------------------------------- tam_ceilings (runner "ceilings")
 # Its rows' method labels, beside the RL methods and the floors.
 GMES_WALK = "GMES walk"
-CLASSIFIER = "a_max classifier"
+CLASSIFIER = "a_max imitation"
 TABULAR = "tabular Q"
+SHORTEST_PATH = "shortest path, end state known"
+BEST_POLICY = {"argmax": "best memoryless policy",            # aodjax.limits.best_policies, by test rule
+               "argmax_no_undo": "best policy with one move of memory"}
 
 
 @dataclasses.dataclass(frozen=True)
