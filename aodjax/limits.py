@@ -54,25 +54,28 @@ the tasks it brings home, the other states filled greedily) and locally searched
 
 Greedy construction: shortest-path trees per end view under the moves already fixed, the end view whose
 tree brings the most new tasks home first, until no tree adds one; local search then routes a failing task
-by its own shortest path, refills, and keeps the change if it brings more tasks home.
+by the path that changes the fewest moves already set, and by its own shortest path, refills, and keeps a
+change that brings more tasks home.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse
 from scipy.optimize import Bounds, LinearConstraint, milp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from aodjax.actions import INVERSE, NUM_MOVES
 from aodjax.oracle import UNREACHABLE, distances_from, distances_to_sets
 
 MAX_ENTRIES = 20_000_000     # nonzeros of a block's programme above which the block gets bounds only
 TIME_LIMIT_S = 120.0         # HiGHS' time per block and budget
-LOCAL_SEARCH_TRIES = 64      # failing tasks the local search routes per block and budget
+LOCAL_SEARCH_TRIES = 64      # failing tasks the local search routes per pass
+LOCAL_SEARCH_PASSES = 3      # passes of the local search over the failing tasks
 RESTRICTED_SLACKS = (2, 4)   # the restricted programmes: each task's paths of at most its shortest + 2, then + 4 moves
 
 
@@ -287,19 +290,56 @@ def _home(block: _Block, policy: np.ndarray, budget: int) -> int:
     return int((_arrivals(block, policy, budget)[0] <= budget).sum())
 
 
+def _least_change_route(block: _Block, policy: np.ndarray, i: int, budget: int) -> np.ndarray | None:
+    """`policy` with task i's moves set along the path to its end view that changes the fewest moves
+    `policy` has set, the shortest such (Dijkstra, a change weighing more than any budget of moves); None
+    where that path is longer than budget."""
+    num_states = block.next.shape[0]
+    goal = block.goal[block.end[i]]
+    state, move = np.nonzero((block.next >= 0) & ~goal[:, None])
+    head = block.next[state, move]
+    change = (policy[state] >= 0) & (policy[state] != move)
+    ends = np.flatnonzero(goal)                                          # each joined to a sink, num_states
+    edges = scipy.sparse.csr_matrix(
+        (np.concatenate([1.0 + (budget + 1) * change, np.full(ends.size, 1e-9)]),
+         (np.concatenate([state, ends]), np.concatenate([head, np.full(ends.size, num_states)]))),
+        (num_states + 1, num_states + 1))
+    distance, before = dijkstra(edges, indices=block.start[i], return_predecessors=True)
+    if not np.isfinite(distance[num_states]):
+        return None
+    path = [before[num_states]]
+    while path[-1] != block.start[i]:
+        path.append(before[path[-1]])
+    if len(path) - 1 > budget:
+        return None
+    routed = policy.copy()
+    for after, state in itertools.pairwise(path):                        # the path backwards
+        moves = np.flatnonzero(block.next[state] == after)
+        routed[state] = policy[state] if policy[state] in moves else moves[0]
+    return routed
+
+
 def _local_search(block: _Block, policy: np.ndarray, budget: int) -> np.ndarray:
-    """Route failing tasks (shortest first) by their own shortest paths, refill, keep what helps."""
+    """Route failing tasks (shortest first), each by the path that changes the fewest set moves and by its own
+    shortest path, refill, keep what brings more tasks home; up to LOCAL_SEARCH_PASSES passes."""
     best = _home(block, policy, budget)
-    steps = _arrivals(block, policy, budget)[0]
     shortest = block.shortest()
-    failing = np.flatnonzero((steps > budget) & (shortest >= 0) & (shortest <= budget))
-    for i in failing[np.argsort(shortest[failing], kind="stable")][:LOCAL_SEARCH_TRIES]:
-        trial = policy.copy()
-        _follow(block, trial, block.to_goal[block.end[i]], block.start[i], block.end[i], budget, override=True)
-        trial = _refill(block, trial, budget)
-        count = _home(block, trial, budget)
-        if count > best:
-            policy, best = trial, count
+    for _ in range(LOCAL_SEARCH_PASSES):
+        steps = _arrivals(block, policy, budget)[0]
+        failing = np.flatnonzero((steps > budget) & (shortest >= 0) & (shortest <= budget))
+        improved = False
+        for i in failing[np.argsort(shortest[failing], kind="stable")][:LOCAL_SEARCH_TRIES]:
+            direct = policy.copy()
+            _follow(block, direct, block.to_goal[block.end[i]], block.start[i], block.end[i], budget, override=True)
+            for trial in (_least_change_route(block, policy, i, budget), direct):
+                if trial is None:
+                    continue
+                trial = _refill(block, trial, budget)
+                count = _home(block, trial, budget)
+                if count > best:
+                    policy, best, improved = trial, count, True
+        if not improved:
+            break
     return policy
 
 
