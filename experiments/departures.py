@@ -45,7 +45,7 @@ PAPER_PROTOCOL = {
         "agent.learning_starts": 2000, "agent.target_sync": 2000, "agent.test_policy": "argmax",
         "agent.test_network": "target", "hparams.lr": 0.001, "hparams.gamma": 0.9,
         # Sec. 3.1, Fig. 3: a conv and pooling layer, 16 residual blocks of 1x1 and 3x3 convs (ResNet-50's
-        # layout, D3.14), all parameters trained from Algorithm 1's random initialisation; Table 2: 224 x 224
+        # layout, D3.15), all parameters trained from Algorithm 1's random initialisation; Table 2: 224 x 224
         "backbone.name": "resnet50", "backbone.weights": SEEDED_INIT, "backbone.image_size": 224,
         "backbone.trained": True, "hparams.epsilon": NOT_GIVEN,
     },
