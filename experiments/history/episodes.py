@@ -7,7 +7,7 @@ import jax
 import numpy as np
 
 from aodjax.agents import baselines, history
-from aodjax.sweep import stack_settings
+from aodjax.placement import stack_settings
 from experiments.context import NoTrainedState, RunContext
 from experiments.episode_plots import AvdRollouts, avd_rollouts
 from experiments.history.runners import agent_data, floor_episodes, load_bundle, split_data
