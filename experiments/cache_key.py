@@ -1,7 +1,7 @@
 """The one key of the experiments' caches of trained runs (TAM's sweeps and states, history's per-task
 results, under <out_dir>/cache/): a hash of what decides a cached result, of the source of the code that
 makes it, and of the XLA device count (a sweep's float results depend on how its runs are batched over the
-devices, so another count is another result)."""
+devices, so another count is another result); and the checksums of a data folder a run reads."""
 
 from __future__ import annotations
 
@@ -18,3 +18,16 @@ def cache_key(decides: list, sources: tuple[Path, ...]) -> str:
     source = hashlib.sha256(b"".join(path.read_bytes() for path in sources)).hexdigest()
     text = json.dumps([decides, source, jax.device_count()], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def data_checksums(folder: Path) -> dict | None:
+    """The sha256 of every file a data folder's meta.json lists (an AVD bundle), else of its files (GERMS
+    belief pickles); None where the folder is not built yet (a runner may build it)."""
+    meta = folder / "meta.json"
+    if not meta.is_file():
+        return None
+    listed = json.loads(meta.read_text()).get("files")
+    if isinstance(listed, dict):
+        return {name: record.get("sha256") for name, record in sorted(listed.items())}
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(folder.iterdir())
+            if f.is_file() and not f.name.startswith(".")}

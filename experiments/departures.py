@@ -26,6 +26,7 @@ from pathlib import Path
 
 from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
+from experiments.cache_key import data_checksums
 from experiments.context import CONFIG_DIR, STUDIES_DIR
 from experiments.germs.settings import DataSettings as GermsDataSettings
 from experiments.history.settings import DataSettings as HistoryDataSettings
@@ -218,7 +219,6 @@ def _recorded_meta(doc: dict, cfg: dict) -> dict:
     """The meta.json of the data folder a results file names, where that folder still holds the data it
     read (the sha256 its fingerprint records of every file but meta.json itself, which a rebuild of the same
     data rewrites); else what the file itself records of the backbone."""
-    from experiments.run import data_checksums    # run imports this module
     paper = cfg["experiment"]["paper"]
     key = DATA_FOLDER[paper].split(".", 1)[1]
     folder = Path(str(cfg.get("data", {}).get(key, _default(paper, "data", key))))

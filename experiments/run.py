@@ -19,6 +19,7 @@ from aodjax.agents import dql, dqn, history
 from aodjax.config import ConfigError, load_config
 from aodjax.atomic import write_json_atomic
 from aodjax.results import ResultsError, mean_ci95, read_experiment, row_key
+from experiments.cache_key import data_checksums
 from experiments.context import CONFIG_DIR, Experiment, RunContext
 from experiments.departures import labelled
 from experiments.germs.runners import RUNNERS as GERMS_RUNNERS
@@ -138,19 +139,6 @@ def code_version() -> str:
     for file in sorted(f for d in CODE_DIRS for f in (root / d).rglob("*.py") if "bench" not in f.parts):
         digest.update(str(file.relative_to(root)).encode() + b"\0" + file.read_bytes())
     return digest.hexdigest()[:16]
-
-
-def data_checksums(folder: Path) -> dict | None:
-    """The sha256 of every file a data folder's meta.json lists (an AVD bundle), else of its files (GERMS
-    belief pickles); None where the folder is not built yet (a runner may build it)."""
-    meta = folder / "meta.json"
-    if not meta.is_file():
-        return None
-    listed = json.loads(meta.read_text()).get("files")
-    if isinstance(listed, dict):
-        return {name: record.get("sha256") for name, record in sorted(listed.items())}
-    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(folder.iterdir())
-            if f.is_file() and not f.name.startswith(".")}
 
 
 def run_identity(cfg: dict) -> dict:

@@ -2,9 +2,5 @@
 
 avd_homes: rooms, furniture, targets, the robot's grid and moves (pure numpy); catalog: the 33
 instances, clutter, textures; scene: builds a layout in a pybullet client; avd_render: renders and
-writes scans and object images (`render_synthetic_avd`, `python -m precompute.synth.avd_render`).
+writes scans and object images (`avd_render.render_synthetic_avd`, `python -m precompute.synth.avd_render`).
 """
-
-from precompute.synth.avd_render import render_synthetic_avd
-
-__all__ = ["render_synthetic_avd"]
