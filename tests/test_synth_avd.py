@@ -163,7 +163,7 @@ def test_reader_loads_without_warning_and_round_trips(rendered, small_layouts):
         present = (root / name / avd_io.PRESENT_INSTANCES_FILE).read_text().split()
         seen = sorted(set(np.flatnonzero(graph.visible[views].any(0))))
         assert present == [catalog.NAMES_BY_ID[i] for i in seen] and set(seen) <= set(layout.present_ids)
-        assert len(seen) >= avd_layout.MIN_TARGETS
+        assert len(seen) >= avd_layout.HOME_SCALES[avd_layout.DEFAULT_HOMES].min_targets
         annotations = json.loads((root / name / avd_io.ANNOTATIONS_FILE).read_text())
         for v in views[::37]:
             for x0, y0, x1, y1, k, difficulty in annotations[graph.image_names[v]]["bounding_boxes"]:
@@ -178,7 +178,8 @@ def test_images_and_depth_are_real_pictures(rendered):
     rgb = np.stack([cv2.imread(str(name)) for name in names])
     depth = np.stack([cv2.imread(str(root / HOME[0] / avd_io.DEPTH_DIR / avd_io.depth_name(name.name)),
                                  cv2.IMREAD_UNCHANGED) for name in names])
-    assert rgb.shape[1:] == (SMALL[1], SMALL[0], 3) and rgb.std(axis=(1, 2, 3)).min() > 5
+    contrast = rgb.std(axis=(1, 2, 3))  # a view close to a bare wall is nearly flat, but never blank
+    assert rgb.shape[1:] == (SMALL[1], SMALL[0], 3) and contrast.min() > 1 and np.median(contrast) > 15
     assert depth.dtype == np.uint16 and depth.shape == rgb.shape[:3]
     valid = depth[depth > 0]  # 0 = missing: nearer than the sensor's range, depth edges
     assert valid.size > 0.7 * depth.size and 500 <= np.median(valid) <= 6000  # millimetres inside a room
@@ -188,7 +189,7 @@ def test_images_and_depth_are_real_pictures(rendered):
 def test_instances_are_seen_often_small_truncated_and_occluded(rendered):
     _, _, stats = rendered
     instances = stats["instances"]
-    assert len(instances) >= avd_layout.MIN_TARGETS
+    assert len(instances) >= avd_layout.HOME_SCALES[avd_layout.DEFAULT_HOMES].min_targets
     totals = {key: sum(c[key] for c in instances.values()) for key in ("small", "truncated", "occluded")}
     assert all(v > 0 for v in totals.values()), totals
     for name, counts in instances.items():  # on the reduced grid; the full set has hundreds per instance
