@@ -32,8 +32,10 @@ train-all: setup
 studies: setup
 	$(PY) -m experiments.cli studies
 
+# Test files spread over TEST_WORKERS processes (pytest-xdist), each file in one (its module fixtures built once).
+TEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 bench: setup
 	$(PY) -m experiments.cli bench
