@@ -31,6 +31,7 @@ BUNDLE_FORMAT_VERSION = 1
 META_FILE = "meta.json"
 GRAPH_FILE = "graph.npz"
 SCORES_FILE = "scores.npy"
+DETECTOR_PROBABILITIES_FILE = "detector_probabilities.npy"   # [M, K]: every visible crop, np.argwhere(visible) order
 SPATIAL_FILE = "spatial_rgb_resnet18.npy"
 TARGET_POSITION_FILE = "target_position.npy"
 MODALITIES = ("rgb", "depth")

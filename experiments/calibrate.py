@@ -7,11 +7,16 @@ shortest paths to a good view.
 The data is calibrated when the nine-scan average of each floor is within AVERAGE_TOLERANCE of the
 published one and every scan within SCAN_TOLERANCE of its own. Only floors are looked at: no learned
 method's result chooses a setting of the data (docs/decisions.md D8).
+
+With `temperatures`, the detector's score model is one of the settings chosen here: the floors are measured
+at each candidate temperature (the bundle's detector_probabilities.npy, precompute.detector.at_temperature),
+the one whose worst check is nearest its tolerance is kept, and `apply` writes its scores into the bundle.
 """
 
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -21,31 +26,47 @@ import numpy as np
 from aodjax import evaluation, oracle
 from aodjax.agents import baselines, history
 from aodjax.agents.history_data import aod_tasks
-from aodjax.bundle import load_avd_bundle
+from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, load_avd_bundle
+from aodjax.graph import BundleError
 from aodjax.envs import aod
 from aodjax.sweep import run_keys
 from aodjax.results import row, write_experiment
 from experiments.history.settings import METHODS, PUBLISHED_TABLE1, SPLITS, SUCCESS_SCORE, TABLE1_MOVES
+from precompute.detector import at_temperature, true_class_scores
+from precompute.pipeline import set_detector_temperature
 
 FLOORS = ("Random", "Forward")
+TEMPERATURES = tuple(np.round(np.arange(1.0, 4.01, 0.25), 2).tolist())   # the candidates of choose_temperature
 AVERAGE_TOLERANCE, SCAN_TOLERANCE = 0.05, 0.12
 TEST_SCANS = tuple(scan for split in sorted(SPLITS) for scan in SPLITS[split])
 
 
-def floor_success(graph, scores: np.ndarray, scan: str, method: str, keys: jax.Array) -> np.ndarray:
-    """Per seed (one key each): the share of the scan's tasks (history_data.aod_tasks, all of them) that
-    `method` brings to a view scoring above SUCCESS_SCORE within TABLE1_MOVES moves."""
-    views, targets = aod_tasks(graph, scores, [scan], SUCCESS_SCORE)
-    if views.size == 0:
-        return np.full(len(keys), np.nan)
-    env = aod.make_env_params(graph, scores, success_score=SUCCESS_SCORE).replace(
-        max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+def floor_success(graph, scores: np.ndarray, method: str, keys: jax.Array, scans=TEST_SCANS) -> dict[str, np.ndarray]:
+    """Per scan of `scans`, per seed (one key each): the share of the scan's tasks (history_data.aod_tasks,
+    all of them) that `method` brings to a view scoring above SUCCESS_SCORE within TABLE1_MOVES moves; NaN
+    for a scan without tasks. The tasks of all scans run as one batch, padded to the scans' labelled
+    (view, target) pairs (every task is one), so that every score table of a graph runs one compiled program."""
+    views, targets = aod_tasks(graph, scores, scans, SUCCESS_SCORE)
+    in_scans = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in scans])
+    success = np.zeros((len(keys), 0), bool)
+    if views.size:
+        bound = int(graph.labelled()[in_scans].sum())
+        env = aod.make_env_params(graph, scores, success_score=SUCCESS_SCORE).replace(
+            max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+        padded_views, padded_targets = np.resize(views, bound), np.resize(targets, bound)
+        visited = np.asarray(_floor_views(method, keys, env, padded_views, padded_targets))[:, :views.size]
+        success = (scores[visited[:, :, 1:], targets[None, :, None]] > SUCCESS_SCORE).any(-1)
+    scan_of_task = graph.scan_of_view[views]
+    return {scan: success[:, scan_of_task == graph.scan_names.index(scan)].mean(-1)
+            if (scan_of_task == graph.scan_names.index(scan)).any() else np.full(len(keys), np.nan) for scan in scans}
+
+
+@partial(jax.jit, static_argnames="method")
+def _floor_views(method: str, keys: jax.Array, env: aod.EnvParams, views: jax.Array, targets: jax.Array) -> jax.Array:
+    """int32 [seeds, M, T + 1]: the views of each task's test episode under the floor `method`."""
     _, test_env = history.env_configs(history.Config())
     policy = baselines.floor_policy(method, env.next)
-    visited = jax.jit(jax.vmap(lambda key: evaluation.run_tasks(policy, key, env, test_env, views, targets,
-                                                                TABLE1_MOVES).views))(keys)
-    reached = scores[np.asarray(visited)[:, :, 1:], targets[None, :, None]] > SUCCESS_SCORE
-    return reached.any(-1).mean(-1)
+    return jax.vmap(lambda key: evaluation.run_tasks(policy, key, env, test_env, views, targets, TABLE1_MOVES).views)(keys)
 
 
 def scan_card(graph, scores: np.ndarray, scan: str) -> dict:
@@ -76,9 +97,50 @@ def check(method: str, scan: str, per_seed) -> dict:
             "gap": gap, "tolerance": tolerance, "within": bool(abs(gap) <= tolerance)}
 
 
-def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, name: str = "calibration"):
+def floors(graph, scores: np.ndarray, keys: jax.Array) -> tuple[list[dict], list[dict]]:
+    """(rows, checks): each floor's SR per test scan and on their average, and its check against Table I."""
+    rows, checks = [], []
+    for method in FLOORS:
+        per_scan = floor_success(graph, scores, method, keys)
+        for scan, sr in [*per_scan.items(), ("average", np.mean(list(per_scan.values()), 0))]:
+            rows.append(row(method, "SR", sr, scan=scan))
+            checks.append(check(method, scan, sr))
+    return rows, checks
+
+
+def worst_gap(checks: list[dict]) -> float:
+    """The largest |gap| / tolerance over the checks: at most 1 exactly when the data is calibrated (inf where
+    a scan has no task at all)."""
+    return max(abs(c["gap"]) / c["tolerance"] if np.isfinite(c["gap"]) else np.inf for c in checks)
+
+
+def detector_probabilities(bundle) -> np.ndarray:
+    """float32 [M, K]: the detector's probabilities on every visible crop, from the bundle."""
+    path = bundle.path / DETECTOR_PROBABILITIES_FILE
+    if not path.is_file():
+        raise BundleError(f"{path}: missing (a bundle made before the detector's probabilities were kept); "
+                          f"rerun `aodjax precompute --force` to choose a temperature")
+    probabilities = np.load(path)
+    if probabilities.shape != (int(bundle.graph.visible.sum()), bundle.graph.num_instances):
+        raise BundleError(f"{path}: shape {probabilities.shape}, expected one row per visible (view, instance) "
+                          f"{(int(bundle.graph.visible.sum()), bundle.graph.num_instances)}")
+    return probabilities
+
+
+def choice_key(search_entry: dict) -> tuple:
+    """Which temperature calibrates best: the most checks within tolerance, then the smallest worst gap."""
+    return -search_entry["checks_within"], search_entry["worst_gap"]
+
+
+def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, name: str = "calibration",
+              temperatures=None, apply: bool = False, choose_temperature: bool = False):
     """Writes results/<name>.json (rows: SR of each floor per scan and on average, with the published
-    value, the gap and whether it is within tolerance; cards: scan_card per scan); returns (path, doc)."""
+    value, the gap and whether it is within tolerance; cards: scan_card per scan); returns (path, doc).
+    temperatures: candidate detector temperatures; the floors are measured at each ("search") and the
+    rows, checks and cards are those of the best by choice_key, which `apply` writes into the bundle
+    (precompute.pipeline.set_detector_temperature); choose_temperature: TEMPERATURES, applied."""
+    if choose_temperature:
+        temperatures, apply = TEMPERATURES, True
     bundle = load_avd_bundle(bundle_path)
     graph, scores = bundle.graph, np.asarray(bundle.scores)
     missing = [s for s in TEST_SCANS if s not in graph.scan_names]
@@ -86,26 +148,42 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
         raise ValueError(f"{bundle_path}: the bundle has no scan {missing[0]!r} (calibration needs the nine "
                          f"test scans of the official splits)")
     keys = run_keys(base_seed, list(range(seeds)))
-    rows, checks = [], []
-    for method in FLOORS:
-        per_scan = {scan: floor_success(graph, scores, scan, method, keys) for scan in TEST_SCANS}
-        for scan, sr in [*per_scan.items(), ("average", np.mean(list(per_scan.values()), 0))]:
-            rows.append(row(method, "SR", sr, scan=scan))
-            checks.append(check(method, scan, sr))
+    search, temperature = [], bundle.meta["detector"]["config"].get("temperature", 1.0)
+    if temperatures:
+        probabilities, results = detector_probabilities(bundle), {}
+        for candidate in temperatures:
+            candidate_scores = true_class_scores(at_temperature(probabilities, candidate), graph.visible)
+            results[candidate] = candidate_scores, *floors(graph, candidate_scores, keys)
+            checks = results[candidate][2]
+            search.append({"temperature": candidate, "worst_gap": worst_gap(checks),
+                           "checks_within": sum(c["within"] for c in checks), "checks": len(checks),
+                           "average": {c["method"]: c["ours"] for c in checks if c["scan"] == "average"}})
+        temperature = min(search, key=choice_key)["temperature"]
+        scores, rows, checks = results[temperature]
+        if apply and temperature != bundle.meta["detector"]["config"].get("temperature", 1.0):
+            set_detector_temperature(bundle.path, temperature, scores, chosen_by=f"aodjax calibrate ({name}.json)")
+    else:
+        rows, checks = floors(graph, scores, keys)
     doc = {"paper": "history", "reproduces": "the data's calibration against Table I's floors (not a table "
                                               "of the paper)",
            "dataset": {"name": bundle.path.name,
                        "synthetic": bool(bundle.meta.get("synthetic", True))},
            "seeds": seeds, "settings": {"moves": TABLE1_MOVES, "success_score": SUCCESS_SCORE,
                                         "average_tolerance": AVERAGE_TOLERANCE, "scan_tolerance": SCAN_TOLERANCE},
+           "detector_temperature": temperature, "temperature_search": search, "applied": bool(search and apply),
            "rows": rows, "checks": checks, "calibrated": all(c["within"] for c in checks),
            "cards": {scan: scan_card(graph, scores, scan) for scan in graph.scan_names}}
     return write_experiment(name, doc, out_dir), doc
 
 
 def summary(doc: dict) -> str:
-    """The checks as a text table, one line per scan, and the verdict."""
-    lines = [f"{'scan':<14} " + "  ".join(f"{m + ' ours':>12} {'real':>6} {'ok':>3}" for m in FLOORS)]
+    """The temperature search (if any) and the checks as text tables, one line per scan, and the verdict."""
+    lines = [f"detector temperature {c['temperature']:g}: {c['checks_within']} of {c['checks']} checks within, "
+             f"worst gap / tolerance {c['worst_gap']:.2f}, averages "
+             + ", ".join(f"{m} {v:.3f}" for m, v in c["average"].items()) for c in doc.get("temperature_search", [])]
+    if lines:
+        lines.append(f"chosen: {doc['detector_temperature']:g}" + (" (written into the bundle)" if doc["applied"] else ""))
+    lines += [f"{'scan':<14} " + "  ".join(f"{m + ' ours':>12} {'real':>6} {'ok':>3}" for m in FLOORS)]
     by = {(c["method"], c["scan"]): c for c in doc["checks"]}
     for scan in (*TEST_SCANS, "average"):
         cells = [by[m, scan] for m in FLOORS]
@@ -114,6 +192,22 @@ def summary(doc: dict) -> str:
     lines.append("calibrated" if doc["calibrated"] else
                  f"not calibrated (average within {AVERAGE_TOLERANCE}, every scan within {SCAN_TOLERANCE})")
     return "\n".join(lines)
+
+
+def temperature_lines(doc: dict) -> list[str]:
+    """The report's lines on the detector temperature: the one the scores are at, and the search if any."""
+    temperature = doc.get("detector_temperature", 1.0)
+    if not doc.get("temperature_search"):
+        return [f"Detector temperature {temperature:g} (D8.5; none searched).\n"]
+    lines = [f"Detector temperature **{temperature:g}**, chosen among {len(doc['temperature_search'])} candidates "
+             f"by these checks only: the most within tolerance, then the smallest worst gap (D8.5).\n",
+             "| temperature | checks within | worst gap / tolerance | Random (average) | Forward (average) |",
+             "|---|---|---|---|---|"]
+    for c in doc["temperature_search"]:
+        mark = "**" if c["temperature"] == temperature else ""
+        lines.append(f"| {mark}{c['temperature']:g}{mark} | {c['checks_within']} of {c['checks']} | {c['worst_gap']:.2f} | "
+                     + " | ".join(f"{c['average'][m]:.3f}" for m in FLOORS) + " |")
+    return lines + [""]
 
 
 def report_section(results_dir) -> str:
@@ -129,6 +223,7 @@ def report_section(results_dir) -> str:
              f"average is within {doc['settings']['average_tolerance']} and every scan within "
              f"{doc['settings']['scan_tolerance']} (docs/decisions.md D8). Bundle: {doc['dataset']['name']}. "
              f"Verdict: **{'calibrated' if doc['calibrated'] else 'not calibrated'}**.\n",
+             *temperature_lines(doc),
              "| scan | grid points | views | instances | tasks | views showing a target (median share) | "
              "moves to a good view (median, p90) | Random ours | Random real | Forward ours | Forward real |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

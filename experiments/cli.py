@@ -84,6 +84,10 @@ def precompute(args, stages: Stages | None = None, paths: DataPaths | None = Non
         with stages.stage(f"precompute AVD bundle -> {bundle}") as parts:
             meta = json.loads(precompute_avd(avd_root, bundle, objects_root=objects_root, **options).read_text())
             parts["integrity check"] = meta["timings"]["integrity_s"]
+    if args.avd_root is None:   # the synthetic homes' score model is calibrated; a real AVD's is left as trained
+        from experiments.calibrate import calibrate, summary
+        with stages.stage("choose the detector temperature (aodjax calibrate)"):
+            print(summary(calibrate(bundle, out_dir=getattr(args, "out", None), choose_temperature=True)[1]))
     if not args.skip_germs:
         from precompute.synth import germs_build
         if args.germs_beliefs is None:
@@ -117,9 +121,9 @@ def check_precompute_flags(args) -> None:
 
 def _complete_bundle(bundle: Path, options: dict) -> bool:
     """A finished bundle made with the asked-for backbone, weights and input size (precompute_avd's
-    options), and the target positions (a bundle made before them is rebuilt: the TAM ceilings' oracle
-    state reads them)."""
-    from aodjax.bundle import load_avd_bundle
+    options), the target positions and the detector's probabilities (a bundle made before them is rebuilt:
+    the TAM ceilings' oracle state reads the one, the choice of the detector temperature the other)."""
+    from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, load_avd_bundle
     from aodjax.graph import BundleError
     from precompute.pipeline import DEFAULT_WEIGHTS, NAMED_WEIGHTS
     if not (bundle / "meta.json").is_file():
@@ -134,7 +138,7 @@ def _complete_bundle(bundle: Path, options: dict) -> bool:
     return ((options["backbone"] is None and made.get("default")) or made.get("name") == options["backbone"]) \
         and made.get("weights") == wanted_weights \
         and (options["image_size"] is None or made.get("image_size") == options["image_size"]) \
-        and bool(meta.get("target_position"))
+        and bool(meta.get("target_position")) and (bundle / DETECTOR_PROBABILITIES_FILE).is_file()
 
 
 # ---------------------------------------------------------------------------------------- train
@@ -227,7 +231,9 @@ def bench(args) -> None:
 
 def calibrate(args) -> None:
     from experiments.calibrate import calibrate as run_calibration, summary
-    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out, name=args.name)
+    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out, name=args.name,
+                                temperatures=args.temperatures, apply=args.apply,
+                                choose_temperature=args.choose_temperature)
     print(summary(doc) + f"\n{path}")
 
 
@@ -407,6 +413,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="results folder")
     p.add_argument("--name", default="calibration", help="results file name (<out>/<name>.json; the report shows "
                                                          "calibration.json, the default data's)")
+    p.add_argument("--temperatures", nargs="+", type=float, default=None,
+                   help="candidate detector temperatures: the floors at each, the nearest to Table I kept")
+    p.add_argument("--apply", action="store_true",
+                   help="write the scores at the chosen temperature into the bundle (with --temperatures)")
+    p.add_argument("--choose-temperature", action="store_true",
+                   help="--temperatures experiments.calibrate.TEMPERATURES --apply: what make precompute does "
+                        "for the synthetic homes")
     p.set_defaults(func=calibrate)
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")

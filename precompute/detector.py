@@ -42,6 +42,7 @@ class DetectorConfig:
     learning_rate: float = 1e-2
     l2: float = 1e-3            # penalty on the weights: separable crops would otherwise push scores to 0/1
     seed: int = 0
+    temperature: float = 1.0    # the scores are softmax(logits / temperature) (at_temperature)
 
 
 # ------------------------------------------------------------------------------------ object images
@@ -153,6 +154,20 @@ def train_detector(features: np.ndarray, labels: np.ndarray, num_classes: int,
 
 
 # ------------------------------------------------------------------------------------------- scores
+def at_temperature(probabilities: np.ndarray, temperature: float) -> np.ndarray:
+    """float32 [M, K]: softmax(logits / temperature) from the probabilities softmax(logits) [M, K], i.e.
+    p ** (1 / temperature) renormalised; temperature 1 returns them as they are. A temperature above 1
+    makes the detector less sure of every crop, one below 1 surer."""
+    if not temperature > 0:
+        raise DetectorError(f"detector temperature {temperature}: must be > 0")
+    if temperature == 1:
+        return np.asarray(probabilities, np.float32)
+    with np.errstate(divide="ignore"):
+        scaled = np.log(np.asarray(probabilities, np.float64)) / temperature
+    weights = np.exp(scaled - scaled.max(-1, keepdims=True))
+    return (weights / weights.sum(-1, keepdims=True)).astype(np.float32)
+
+
 def true_class_scores(probabilities: np.ndarray, visible: np.ndarray) -> np.ndarray:
     """scores [N, K] float32: probability of instance k on the crop of its box in view n; 0 where not visible.
 

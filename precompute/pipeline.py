@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import re
 import shutil
 import time
@@ -24,14 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, GRAPH_FILE, META_FILE, SCORES_FILE,
-                           SPATIAL_FILE, TARGET_POSITION_FILE, features_file, file_record)
+from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, DETECTOR_PROBABILITIES_FILE, GRAPH_FILE, META_FILE,
+                           SCORES_FILE, SPATIAL_FILE, TARGET_POSITION_FILE, features_file, file_record)
 from aodjax.atomic import replace_directory, restore_directory, save_npy_atomic, write_json_atomic
 from aodjax.results import versions
 from precompute.avd_io import read_avd
 from precompute.backbones import SEEDED_INIT, backbone_from_variables, load_backbone
-from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
-                                 true_class_scores)
+from precompute.detector import (DetectorConfig, DetectorError, at_temperature, crop_accuracy, object_crops,
+                                 train_detector, true_class_scores)
 from precompute.features import (CROP_CONTEXT, DEPTH_RANGE_MM, PARTIAL_DIR, Extractor, FeatureConfig, assemble,
                                  check_finite, check_not_constant, embed_in_batches, extract_chunks,
                                  remove_partial, view_name)
@@ -162,7 +163,8 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
         held_out = np.broadcast_to(~in_train[:, None], graph.visible.shape)
         trained_on = {"source": "scan crops", "scans": list(detector_train_scans), "crops": int(rows.sum())}
     probabilities = trained.probabilities(crop_features)
-    scores = true_class_scores(probabilities, graph.visible)
+    save_npy_atomic(out_dir / DETECTOR_PROBABILITIES_FILE, probabilities)   # what a temperature is applied to
+    scores = true_class_scores(at_temperature(probabilities, detector.temperature), graph.visible)
     check_finite(scores, f"detector scores ({SCORES_FILE})", lambda i: view_name(graph, i))
     save_npy_atomic(out_dir / SCORES_FILE, scores)
     labelled = graph.labelled()
@@ -182,7 +184,8 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
     save_npy_atomic(out_dir / TARGET_POSITION_FILE, positions)
     lap("target_position", t)
 
-    files = [GRAPH_FILE, SCORES_FILE, TARGET_POSITION_FILE, *(p.name for p in outputs.values())]
+    files = [GRAPH_FILE, SCORES_FILE, DETECTOR_PROBABILITIES_FILE, TARGET_POSITION_FILE,
+             *(p.name for p in outputs.values())]
     timings["total_s"] = round(time.perf_counter() - started, 2)
     meta = {
         "format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION,
@@ -214,9 +217,22 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
     return out_dir / META_FILE
 
 
+def set_detector_temperature(bundle_dir, temperature: float, scores: np.ndarray, chosen_by: str) -> None:
+    """Replace a bundle's scores by those of the detector at `temperature` (scores: true_class_scores of
+    at_temperature of its detector_probabilities.npy) and record it, with who chose it, in meta.json."""
+    bundle_dir = Path(bundle_dir)
+    meta = json.loads((bundle_dir / META_FILE).read_text())
+    save_npy_atomic(bundle_dir / SCORES_FILE, np.asarray(scores, np.float32))
+    meta["detector"]["config"]["temperature"] = float(temperature)
+    meta["detector"]["temperature_chosen_by"] = chosen_by
+    meta["files"][SCORES_FILE] = file_record(bundle_dir / SCORES_FILE)
+    write_json_atomic(bundle_dir / META_FILE, meta)
+
+
 # What a bundle folder may hold: a rebuild replaces only such a folder.
-_BUNDLE_NAMES = re.compile("^(" + "|".join(map(re.escape, (META_FILE, GRAPH_FILE, SCORES_FILE, TARGET_POSITION_FILE,
-                                                              PARTIAL_DIR))) + r"|(features|spatial)_\w+\.npy|.*\.tmp)$")
+_BUNDLE_NAMES = re.compile("^(" + "|".join(map(re.escape, (META_FILE, GRAPH_FILE, SCORES_FILE, DETECTOR_PROBABILITIES_FILE,
+                                                              TARGET_POSITION_FILE, PARTIAL_DIR)))
+                           + r"|(features|spatial)_\w+\.npy|.*\.tmp)$")
 
 
 def check_target(out_dir: Path) -> None:

@@ -1,13 +1,19 @@
-"""aodjax calibrate: the floors per scan against a plain-Python count on a chain, the scan card, the checks."""
+"""aodjax calibrate: the floors per scan against a plain-Python count on a chain, the scan card, the checks, the
+detector temperature's search and its writing into the bundle."""
+
+import json
 
 import numpy as np
 import pytest
 
 from aodjax.actions import FORWARD
-from aodjax.graph import ViewGraph
+from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, DETECTOR_PROBABILITIES_FILE, GRAPH_FILE, META_FILE,
+                           SCORES_FILE, file_record, load_avd_bundle)
+from aodjax.graph import BundleError, ViewGraph
 from aodjax.sweep import run_keys
 from experiments import calibrate
 from experiments.history.settings import TABLE1_MOVES
+from precompute.detector import at_temperature, true_class_scores
 
 
 def chain(num_views: int, good_view: int) -> tuple[ViewGraph, np.ndarray]:
@@ -34,7 +40,7 @@ def test_floor_success_counts_the_tasks_within_sixteen_moves(method):
     graph, scores = chain(24, good_view=20)
     starts = [v for v in range(24) if v != 20]
     expected = np.mean([0 <= 20 - v <= TABLE1_MOVES for v in starts])   # views past the good one never reach it
-    sr = calibrate.floor_success(graph, scores, "Home_001_1", method, run_keys(0, [0, 1]))
+    sr = calibrate.floor_success(graph, scores, method, run_keys(0, [0, 1]), scans=("Home_001_1",))["Home_001_1"]
     np.testing.assert_allclose(sr, [expected, expected])
 
 
@@ -52,3 +58,71 @@ def test_checks_use_the_published_value_and_the_tolerance_of_a_scan_or_the_avera
     assert inside["within"] and inside["published"] == 0.242 and inside["tolerance"] == calibrate.SCAN_TOLERANCE
     assert not calibrate.check("Random", "average", [0.298 + 0.06])["within"]
     assert calibrate.check("Forward", "average", [0.203 - 0.04])["within"]
+
+
+def chain_bundle(folder, views_per_scan: int = 24):
+    """A bundle of the nine test scans, each a forward chain whose instance 1 grows surer along it (the
+    detector's probability of it rises from 0.5 to 0.95, instance 2 takes the rest): a temperature moves
+    the good views, so the floors differ between temperatures."""
+    scans = calibrate.TEST_SCANS
+    n = views_per_scan * len(scans)
+    next_view = np.full((n, 6), -1, np.int32)
+    for s in range(len(scans)):
+        start = s * views_per_scan
+        next_view[start:start + views_per_scan - 1, FORWARD] = np.arange(start + 1, start + views_per_scan)
+    visible = np.zeros((n, 3), bool)
+    visible[:, 1] = True
+    boxes = np.zeros((n, 3, 4), np.float32)
+    boxes[..., :2], boxes[..., 2:] = 100.0, 300.0
+    graph = ViewGraph(next=next_view, boxes=boxes, visible=visible, difficulty=np.where(visible, 1, 0).astype(np.int8),
+                      image_size=(384, 216), scan_of_view=np.repeat(np.arange(len(scans)), views_per_scan).astype(np.int32),
+                      scan_names=scans, image_names=tuple(f"{i:015d}.jpg" for i in range(n)),
+                      instance_names=("background", "a", "b"), position=np.zeros((n, 3), np.float32),
+                      direction=np.zeros((n, 3), np.float32), cluster=np.arange(n, dtype=np.int32))
+    sure = np.tile(np.linspace(0.5, 0.95, views_per_scan), len(scans)).astype(np.float32)
+    probabilities = np.stack([np.zeros(n), sure, 1 - sure], -1).astype(np.float32)
+    folder.mkdir()
+    graph.save(folder / GRAPH_FILE)
+    np.save(folder / SCORES_FILE, true_class_scores(probabilities, visible))
+    np.save(folder / DETECTOR_PROBABILITIES_FILE, probabilities)
+    np.save(folder / "features_rgb_x.npy", np.ones((n, 4), np.float16))
+    files = (GRAPH_FILE, SCORES_FILE, DETECTOR_PROBABILITIES_FILE, "features_rgb_x.npy")
+    meta = {"format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION, "features": {"rgb": "features_rgb_x.npy"},
+            "detector": {"config": {"temperature": 1.0}}, "files": {f: file_record(folder / f) for f in files}}
+    (folder / META_FILE).write_text(json.dumps(meta))
+    return graph, probabilities
+
+
+def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_bundle(tmp_path):
+    graph, probabilities = chain_bundle(tmp_path / "bundle")
+    temperatures = [0.5, 1.0, 2.0]
+    _, doc = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results", temperatures=temperatures)
+    assert [s["temperature"] for s in doc["temperature_search"]] == temperatures
+    gaps = [s["worst_gap"] for s in doc["temperature_search"]]
+    assert len(set(gaps)) > 1                                          # the temperature changes the floors
+    ranked = sorted(doc["temperature_search"], key=lambda s: (-s["checks_within"], s["worst_gap"]))
+    chosen = ranked[0]["temperature"]
+    assert doc["detector_temperature"] == chosen and not doc["applied"]
+    scores = true_class_scores(at_temperature(probabilities, chosen), graph.visible)
+    rows, checks = calibrate.floors(graph, scores, run_keys(0, [0, 1]))
+    assert doc["checks"] == checks and calibrate.worst_gap(checks) == ranked[0]["worst_gap"]
+    assert ranked[0]["checks_within"] == sum(c["within"] for c in checks)
+    assert load_avd_bundle(tmp_path / "bundle").meta["detector"]["config"]["temperature"] == 1.0   # not applied
+
+    _, applied = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results",
+                                     temperatures=temperatures, apply=True)
+    bundle = load_avd_bundle(tmp_path / "bundle", verify_checksums=True)
+    np.testing.assert_array_equal(bundle.scores, scores)
+    assert bundle.meta["detector"]["config"]["temperature"] == chosen and applied["applied"]
+    _, again = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results")
+    assert again["checks"] == checks and again["detector_temperature"] == chosen   # the bundle's own scores
+
+
+def test_a_bundle_without_the_detector_probabilities_is_a_one_line_error(tmp_path):
+    chain_bundle(tmp_path / "bundle")                                  # as a bundle made before the file was kept
+    (tmp_path / "bundle" / DETECTOR_PROBABILITIES_FILE).unlink()
+    meta = json.loads((tmp_path / "bundle" / META_FILE).read_text())
+    del meta["files"][DETECTOR_PROBABILITIES_FILE]
+    (tmp_path / "bundle" / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(BundleError, match="detector_probabilities.npy: missing"):
+        calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "results", temperatures=[1.0])

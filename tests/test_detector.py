@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from precompute.backbones import load_backbone
-from precompute.detector import (DetectorConfig, DetectorError, crop_accuracy, object_crops, train_detector,
-                                 true_class_scores)
+from precompute.detector import (DetectorConfig, DetectorError, at_temperature, crop_accuracy, object_crops,
+                                 train_detector, true_class_scores)
 from precompute.features import embed_in_batches
 
 COLOURS = {1: (220, 40, 40), 2: (40, 200, 60), 5: (50, 70, 230), 7: (230, 220, 40)}  # instance id -> colour
@@ -51,6 +51,19 @@ def test_scores_follow_the_visible_pairs():
     np.testing.assert_allclose(scores, [[0, 0.7, 0, 0.6], [0, 0, 0, 0], [0, 0, 0.4, 0]])
     assert crop_accuracy(probabilities, visible) == pytest.approx(2 / 3)
     assert crop_accuracy(probabilities, visible, select=np.zeros_like(visible)) is None
+
+
+def test_temperature_divides_the_logits():
+    logits = np.array([[2.0, 0.5, -1.0, -np.inf], [0.0, 3.0, 1.0, -np.inf]])   # the last class untrained
+    softmax = lambda x: np.exp(x - x.max(-1, keepdims=True)) / np.exp(x - x.max(-1, keepdims=True)).sum(-1, keepdims=True)
+    probabilities = softmax(logits).astype(np.float32)
+    np.testing.assert_array_equal(at_temperature(probabilities, 1.0), probabilities)
+    for temperature in (0.5, 2.0, 4.0):
+        np.testing.assert_allclose(at_temperature(probabilities, temperature), softmax(logits / temperature), rtol=1e-5)
+    assert (at_temperature(probabilities, 3.0)[:, 3] == 0).all()
+    assert at_temperature(probabilities, 3.0).max() < probabilities.max()        # less sure of every crop
+    with pytest.raises(DetectorError, match="temperature 0"):
+        at_temperature(probabilities, 0)
 
 
 def test_object_images_errors(tmp_path):

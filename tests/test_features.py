@@ -6,12 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from aodjax.bundle import META_FILE, load_avd_bundle
+from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, META_FILE, load_avd_bundle
 from aodjax.graph import BundleError
 from precompute import features
 from precompute.avd_io import depth_name
 from precompute.avd_write import ScanRecord, write_avd_scan, write_instance_map
 from precompute.backbones import BackboneError
+from precompute.detector import true_class_scores
 from precompute.pipeline import precompute_avd
 
 WIDTH, HEIGHT = 64, 48
@@ -90,6 +91,10 @@ def test_bundle_then_resume_after_interruption_is_identical(avd, tmp_path, monke
     visible_scores = full["scores"][bundle.graph.visible]
     assert (full["scores"][~bundle.graph.visible] == 0).all() and ((visible_scores >= 0) & (visible_scores <= 1)).all()
     assert not np.array_equal(full["rgb"], full["depth"])
+    # the detector's probabilities on every visible crop are kept; at temperature 1 they are the scores
+    probabilities = np.load(tmp_path / "full" / DETECTOR_PROBABILITIES_FILE)
+    assert probabilities.shape == (int(bundle.graph.visible.sum()), bundle.graph.num_instances)
+    np.testing.assert_array_equal(true_class_scores(probabilities, bundle.graph.visible), full["scores"])
     meta = bundle.meta
     assert meta["backbone"]["weights"] == "seeded-init" and meta["image_size"] == 32
     assert 0 <= meta["detector"]["accuracy"] <= 1 and meta["timings"]["total_s"] > 0
