@@ -40,9 +40,10 @@ test: setup
 bench: setup
 	$(PY) -m experiments.cli bench
 
-# The history paper's floors per test scan of the default bundle beside the real AVD's (results/calibration.json).
+# The history paper's floors per test scan of the default bundle beside the real AVD's, at each candidate detector
+# temperature; the best is written into the bundle (results/calibration.json; docs/decisions.md D8.5).
 calibrate: setup
-	$(PY) -m experiments.cli calibrate
+	$(PY) -m experiments.cli calibrate --choose-temperature
 
 report: setup
 	$(PY) -m experiments.cli report

@@ -10,7 +10,7 @@ method's result chooses a setting of the data (docs/decisions.md D8).
 
 With `temperatures`, the detector's score model is one of the settings chosen here: the floors are measured
 at each candidate temperature (the bundle's detector_probabilities.npy, precompute.detector.at_temperature),
-the one whose worst check is nearest its tolerance is kept, and `apply` writes its scores into the bundle.
+the one that passes the most checks is kept (choice_key), and `apply` writes its scores into the bundle.
 """
 
 from __future__ import annotations
