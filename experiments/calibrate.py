@@ -194,6 +194,10 @@ def summary(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _number(value, spec: str) -> str:
+    return "-" if value is None or not np.isfinite(value) else format(value, spec)
+
+
 def temperature_lines(doc: dict) -> list[str]:
     """The report's lines on the detector temperature: the one the scores are at, and the search if any."""
     temperature = doc.get("detector_temperature", 1.0)
@@ -203,10 +207,10 @@ def temperature_lines(doc: dict) -> list[str]:
              f"by these checks only: the most within tolerance, then the smallest worst gap (D8.5).\n",
              "| temperature | checks within | worst gap / tolerance | Random (average) | Forward (average) |",
              "|---|---|---|---|---|"]
-    for c in doc["temperature_search"]:
+    for c in doc["temperature_search"]:     # a scan without tasks makes a gap NaN, written as null
         mark = "**" if c["temperature"] == temperature else ""
-        lines.append(f"| {mark}{c['temperature']:g}{mark} | {c['checks_within']} of {c['checks']} | {c['worst_gap']:.2f} | "
-                     + " | ".join(f"{c['average'][m]:.3f}" for m in FLOORS) + " |")
+        lines.append(f"| {mark}{c['temperature']:g}{mark} | {c['checks_within']} of {c['checks']} | "
+                     f"{_number(c['worst_gap'], '.2f')} | " + " | ".join(_number(c["average"][m], ".3f") for m in FLOORS) + " |")
     return lines + [""]
 
 

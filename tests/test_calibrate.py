@@ -95,8 +95,11 @@ def chain_bundle(folder, views_per_scan: int = 24):
 
 def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_bundle(tmp_path):
     graph, probabilities = chain_bundle(tmp_path / "bundle")
-    temperatures = [0.5, 1.0, 2.0]
+    temperatures = [0.5, 1.0, 2.0, 4.0]                               # at 4 no view scores above 0.8: no task
     _, doc = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results", temperatures=temperatures)
+    assert doc["temperature_search"][-1]["worst_gap"] == np.inf
+    section = calibrate.report_section(tmp_path / "results")          # from the file, where NaN and inf are null
+    assert f"| **{doc['detector_temperature']:g}** |" in section and "| 4 | 0 of 20 | - | - | - |" in section
     assert [s["temperature"] for s in doc["temperature_search"]] == temperatures
     gaps = [s["worst_gap"] for s in doc["temperature_search"]]
     assert len(set(gaps)) > 1                                          # the temperature changes the floors

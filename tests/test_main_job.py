@@ -52,7 +52,9 @@ def test_train_all_smoke_runs_every_config_killed_and_again_and_a_rerun_reads_th
         doc = json.loads((results / f"{name}.json").read_text())
         assert doc["rows"] and doc["fingerprint"]["devices"] == 2, name
     report = (results / "report.md").read_text()
-    assert "What reproduces" in report
+    assert "What reproduces" in report and "Synthetic vs real AVD" in report
+    calibration = json.loads((results / "calibration.json").read_text())    # the data card, its temperature chosen
+    assert calibration["applied"] and len(calibration["temperature_search"]) > 1
     bench = json.loads((results / "bench.json").read_text())
     stages = next(e for e in bench["entries"] if e["name"] == "train_all")["stages"]
     assert [s["stage"].split(" experiment ")[-1] for s in stages if " experiment " in s["stage"]] == names
@@ -65,4 +67,4 @@ def test_train_all_smoke_runs_every_config_killed_and_again_and_a_rerun_reads_th
     for name in ("tam_table3_variant", "tam_table3_argmax"):
         assert json.loads((results / f"{name}.json").read_text())["reused_cached_training"], name
     differences, files = compare_folders(before, results)
-    assert files == len(names) and not differences, differences[:5]
+    assert files == len(names) + 1 and not differences, differences[:5]           # + calibration.json
