@@ -198,6 +198,11 @@ def _number(value, spec: str) -> str:
     return "-" if value is None or not np.isfinite(value) else format(value, spec)
 
 
+def _floor_cells(check: dict) -> str:
+    """"ours | published" of a check; ours is "-" for a scan without tasks (null in the file)."""
+    return f"{_number(check['ours'], '.3f')}{'' if check['within'] else ' (off)'} | {check['published']:.3f}"
+
+
 def temperature_lines(doc: dict) -> list[str]:
     """The report's lines on the detector temperature: the one the scores are at, and the search if any."""
     temperature = doc.get("detector_temperature", 1.0)
@@ -235,13 +240,11 @@ def report_section(results_dir) -> str:
         moves = card["moves_to_good_view"]
         moves_cell = "-" if moves["median"] is None else f"{moves['median']:g}, {moves['p90']:g}"
         share = card["share_of_views_showing_target"]["median"]
-        cells = [f"{by[m, scan]['ours']:.3f}{'' if by[m, scan]['within'] else ' (off)'} | {by[m, scan]['published']:.3f}"
-                 if (m, scan) in by else "- | -" for m in FLOORS]
+        cells = [_floor_cells(by[m, scan]) if (m, scan) in by else "- | -" for m in FLOORS]
         lines.append(f"| {scan} | {card['grid_points']} | {card['views']} | {card['instances']} | {card['tasks']} | "
                      f"{'-' if share is None else f'{share:.3f}'} | "
                      f"{moves_cell} | "
                      + " | ".join(cells) + " |")
-    averages = [f"{by[m, 'average']['ours']:.3f}{'' if by[m, 'average']['within'] else ' (off)'} | "
-                f"{by[m, 'average']['published']:.3f}" for m in FLOORS]
-    lines.append("| average of the nine test scans | | | | | | | " + " | ".join(averages) + " |")
+    lines.append("| average of the nine test scans | | | | | | | "
+                 + " | ".join(_floor_cells(by[m, "average"]) for m in FLOORS) + " |")
     return "\n".join(lines) + "\n"

@@ -100,6 +100,9 @@ def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_b
     assert doc["temperature_search"][-1]["worst_gap"] == np.inf
     section = calibrate.report_section(tmp_path / "results")          # from the file, where NaN and inf are null
     assert f"| **{doc['detector_temperature']:g}** |" in section and "| 4 | 0 of 20 | - | - | - |" in section
+    _, untested = calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "none", temperatures=[4.0])
+    assert "| Home_001_1 | 24 | 24 | 1 | 0 | 1.000 | - | - (off) | 0.242 | - (off) | 0.169 |" in \
+        calibrate.report_section(tmp_path / "none")                    # a scan without tasks at the chosen one
     assert [s["temperature"] for s in doc["temperature_search"]] == temperatures
     gaps = [s["worst_gap"] for s in doc["temperature_search"]]
     assert len(set(gaps)) > 1                                          # the temperature changes the floors
