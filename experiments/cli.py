@@ -414,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default="calibration", help="results file name (<out>/<name>.json; the report shows "
                                                          "calibration.json, the default data's)")
     p.add_argument("--temperatures", nargs="+", type=float, default=None,
-                   help="candidate detector temperatures: the floors at each, the nearest to Table I kept")
+                   help="candidate detector temperatures: the floors at each, the one passing the most checks kept")
     p.add_argument("--apply", action="store_true",
                    help="write the scores at the chosen temperature into the bundle (with --temperatures)")
     p.add_argument("--choose-temperature", action="store_true",

@@ -176,7 +176,7 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
         "accuracy": crop_accuracy(probabilities, graph.visible, held_out),
         "accuracy_labelled": crop_accuracy(probabilities, graph.visible, held_out & labelled),
         "scan_crops": int((graph.visible & held_out).sum()),
-        "mean_score_labelled": float(scores[labelled & held_out].mean()) if (labelled & held_out).any() else None,
+        "mean_score_labelled": mean_labelled_score(scores, labelled & held_out),
     }
     t = lap("detector", t)
 
@@ -217,14 +217,22 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
     return out_dir / META_FILE
 
 
-def set_detector_temperature(bundle_dir, temperature: float, scores: np.ndarray, chosen_by: str) -> None:
+def mean_labelled_score(scores: np.ndarray, select: np.ndarray) -> float | None:
+    """The mean score over the (view, instance) pairs where select [N, K] holds; None where there are none."""
+    return float(scores[select].mean()) if select.any() else None
+
+
+def set_detector_temperature(bundle_dir, temperature: float, scores: np.ndarray, chosen_by: str,
+                             held_out_labelled: np.ndarray) -> None:
     """Replace a bundle's scores by those of the detector at `temperature` (scores: true_class_scores of
-    at_temperature of its detector_probabilities.npy) and record it, with who chose it, in meta.json."""
+    at_temperature of its detector_probabilities.npy) and record it, with who chose it, in meta.json, and
+    the mean score over held_out_labelled [N, K] (the labelled boxes the detector did not train on)."""
     bundle_dir = Path(bundle_dir)
     meta = json.loads((bundle_dir / META_FILE).read_text())
     save_npy_atomic(bundle_dir / SCORES_FILE, np.asarray(scores, np.float32))
     meta["detector"]["config"]["temperature"] = float(temperature)
     meta["detector"]["temperature_chosen_by"] = chosen_by
+    meta["detector"]["mean_score_labelled"] = mean_labelled_score(scores, held_out_labelled)
     meta["files"][SCORES_FILE] = file_record(bundle_dir / SCORES_FILE)
     write_json_atomic(bundle_dir / META_FILE, meta)
 

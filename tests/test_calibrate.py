@@ -120,6 +120,7 @@ def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_b
     bundle = load_avd_bundle(tmp_path / "bundle", verify_checksums=True)
     np.testing.assert_array_equal(bundle.scores, scores)
     assert bundle.meta["detector"]["config"]["temperature"] == chosen and applied["applied"]
+    assert bundle.meta["detector"]["mean_score_labelled"] == pytest.approx(scores[:, 1].mean())
     _, again = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results")
     assert again["checks"] == checks and again["detector_temperature"] == chosen   # the bundle's own scores
 
