@@ -96,4 +96,9 @@ def place_runs(settings: list[Any], seeds: list[int], data, devices=None) -> Pla
     padded_runs = runs + [runs[-1]] * (padded - len(runs))
     per_run = NamedSharding(mesh, PartitionSpec(RUN_AXIS))
     hparams = put(stack_settings(settings, padded_runs), per_run)
-    return Placement(runs, padded_runs, per_run, hparams, put(data, NamedSharding(mesh, PartitionSpec())))
+    return Placement(runs, padded_runs, per_run, hparams, put(data, data_sharding(per_run)))
+
+
+def data_sharding(per_run: NamedSharding) -> NamedSharding:
+    """The data's placement beside runs placed per_run: replicated on every device of the mesh."""
+    return NamedSharding(per_run.mesh, PartitionSpec())

@@ -25,7 +25,7 @@ import numpy as np
 
 from aodjax import checkpoints
 from aodjax.checkpoints import CheckpointMismatch
-from aodjax.placement import Run, place_runs, put, to_host
+from aodjax.placement import Run, data_sharding, place_runs, put, to_host
 
 class TrainingDiverged(RuntimeError):
     """A loss became NaN; the message names the run (seed, hyperparameters) and the step."""
@@ -53,6 +53,8 @@ class SweepResult:
     evaluations: Any        # Trainer.evaluate after every `evaluate_every` chunks, leaves [R, E, ...]
     evaluation_chunks: list[int]  # chunk count after which each evaluation was taken
     kept_states: dict = dataclasses.field(default_factory=dict)   # chunks -> KeptState (run_sweep keep_states)
+    final_tests: dict = dataclasses.field(default_factory=dict)   # name -> Trainer.evaluate of the final state
+                                                                  # on run_sweep's test_sets[name], leaves [R, ...]
 
 
 class KeptState(NamedTuple):
@@ -65,16 +67,19 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
               checkpoint_every: int = 1, evaluate_every: int | None = None,
               on_chunk: Callable[[int, int], None] | None = None,
               loss_keys: tuple[str, ...] = ("loss",), keep_states: tuple[int, ...] = (),
-              evaluate_only: bool = False) -> SweepResult:
+              evaluate_only: bool = False, test_sets: dict[str, Any] | None = None) -> SweepResult:
     """Train every (setting, seed) run of the sweep together; see the module docstring.
 
     evaluate_every=None evaluates once at the end; k evaluates after every k chunks (and at the end).
     on_chunk(done, total) is called after each chunk (progress display). keep_states: chunk counts after
     which the state is copied to the host into SweepResult.kept_states (those this call trains).
     evaluate_only (`aodjax eval`): test the finished checkpoint of checkpoint_dir, never train (a
-    CheckpointMismatch without one)."""
+    CheckpointMismatch without one). test_sets: {name: data}, other data of the same structure and shapes as
+    `data` (other evaluation tasks) that the final state is evaluated on too, by the same compiled evaluate
+    (SweepResult.final_tests)."""
     start = time.perf_counter()
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
+    replicated = data_sharding(per_run)
     padded = len(padded_runs)
     keys = put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
 
@@ -139,8 +144,9 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     if manager is not None:
         manager.wait_until_finished()
         manager.close()
-
-    return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points, kept_states)
+    final_tests = {name: trim(to_host(evaluate(state, hparams, put(other, replicated))))
+                   for name, other in (test_sets or {}).items()}
+    return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points, kept_states, final_tests)
 
 
 def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_leaves: list, *, devices=None,

@@ -16,21 +16,20 @@ the one that passes the most checks is kept (choice_key), and `apply` writes its
 from __future__ import annotations
 
 import json
-from functools import partial
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from aodjax import evaluation, oracle
-from aodjax.agents import baselines, history
+from aodjax import oracle
+from aodjax.agents import history
 from aodjax.agents.history_data import aod_tasks
 from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, load_avd_bundle
 from aodjax.graph import BundleError
 from aodjax.envs import aod
 from aodjax.sweep import run_keys
 from aodjax.results import row, write_experiment
+from experiments.history.runners import floor_episodes
 from experiments.history.settings import METHODS, PUBLISHED_TABLE1, SPLITS, SUCCESS_SCORE, TABLE1_MOVES
 from precompute.detector import at_temperature, true_class_scores
 from precompute.pipeline import set_detector_temperature
@@ -39,6 +38,7 @@ FLOORS = ("Random", "Forward")
 TEMPERATURES = tuple(np.round(np.arange(1.0, 4.01, 0.25), 2).tolist())   # the candidates of choose_temperature
 AVERAGE_TOLERANCE, SCAN_TOLERANCE = 0.05, 0.12
 TEST_SCANS = tuple(scan for split in sorted(SPLITS) for scan in SPLITS[split])
+TEST_ENV = history.env_configs(history.Config())[1]      # the history paper's test (no revisit ending)
 
 
 def floor_success(graph, scores: np.ndarray, method: str, keys: jax.Array, scans=TEST_SCANS) -> dict[str, np.ndarray]:
@@ -51,22 +51,14 @@ def floor_success(graph, scores: np.ndarray, method: str, keys: jax.Array, scans
     success = np.zeros((len(keys), 0), bool)
     if views.size:
         bound = int(graph.labelled()[in_scans].sum())
-        env = aod.make_env_params(graph, scores, success_score=SUCCESS_SCORE).replace(
-            max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
+        env = aod.make_env_params(graph, scores, success_score=SUCCESS_SCORE)
         padded_views, padded_targets = np.resize(views, bound), np.resize(targets, bound)
-        visited = np.asarray(_floor_views(method, keys, env, padded_views, padded_targets))[:, :views.size]
+        episodes = floor_episodes(method, keys, env, TEST_ENV, padded_views, padded_targets)
+        visited = np.asarray(episodes.views)[:, :views.size]
         success = (scores[visited[:, :, 1:], targets[None, :, None]] > SUCCESS_SCORE).any(-1)
     scan_of_task = graph.scan_of_view[views]
     return {scan: success[:, scan_of_task == graph.scan_names.index(scan)].mean(-1)
             if (scan_of_task == graph.scan_names.index(scan)).any() else np.full(len(keys), np.nan) for scan in scans}
-
-
-@partial(jax.jit, static_argnames="method")
-def _floor_views(method: str, keys: jax.Array, env: aod.EnvParams, views: jax.Array, targets: jax.Array) -> jax.Array:
-    """int32 [seeds, M, T + 1]: the views of each task's test episode under the floor `method`."""
-    _, test_env = history.env_configs(history.Config())
-    policy = baselines.floor_policy(method, env.next)
-    return jax.vmap(lambda key: evaluation.run_tasks(policy, key, env, test_env, views, targets, TABLE1_MOVES).views)(keys)
 
 
 def scan_card(graph, scores: np.ndarray, scan: str) -> dict:

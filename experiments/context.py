@@ -78,7 +78,8 @@ class RunContext:
         return run_keys(self.settings.base_seed + offset, self.seeds)
 
     def sweep(self, trainer, data, settings: list[Any], part: str, label: str,
-              evaluate_every: int | None = None, keep_states: tuple[int, ...] = ()) -> SweepResult:
+              evaluate_every: int | None = None, keep_states: tuple[int, ...] = (),
+              test_sets: dict[str, Any] | None = None) -> SweepResult:
         """aodjax.sweep.run_sweep over these seeds, checkpointed in <checkpoint_dir>/<part>, with a progress bar."""
         if self.start_checkpoints is not None:
             self.start_checkpoints()
@@ -86,15 +87,16 @@ class RunContext:
                          checkpoint_dir=None if self.checkpoint_dir is None else self.checkpoint_dir / part,
                          resume=self.resume, checkpoint_every=self.settings.checkpoint_every,
                          evaluate_every=evaluate_every, on_chunk=_progress(label), keep_states=keep_states,
-                         evaluate_only=self.evaluate_only)
+                         evaluate_only=self.evaluate_only, test_sets=test_sets)
 
-
-    def test_episodes(self, trainer, data, settings: list[Any], part: str, label: str) -> SweepResult:
+    def test_episodes(self, trainer, data, settings: list[Any], part: str, label: str,
+                      test_sets: dict[str, Any] | None = None) -> SweepResult:
         """`aodjax episodes`: the finished sweep of `sweep(trainer, data, settings, part, label)`, restored
         from its checkpoint and tested again as `aodjax eval` does, with Trainer.episodes in evaluate's
         place: SweepResult.evaluations holds the test episodes (leaves [R, 1, ...]) that the sweep's final
-        evaluation scored, placed and keyed as it was."""
-        return self.sweep(trainer._replace(evaluate=trainer.episodes), data, settings, part, label)
+        evaluation scored, placed and keyed as it was (SweepResult.final_tests: those of test_sets)."""
+        return self.sweep(trainer._replace(evaluate=trainer.episodes), data, settings, part, label,
+                          test_sets=test_sets)
 
 
 def _progress(label: str):

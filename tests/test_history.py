@@ -429,6 +429,11 @@ def test_task_sets_are_padded_and_selected():
     boxes = graph.normalised_boxes()[views[:3], targets[:3]]
     np.testing.assert_allclose(chosen.box_mean, boxes.mean(0), rtol=1e-6)
     np.testing.assert_allclose(chosen.box_std, np.maximum(boxes.std(0), 1e-3), rtol=1e-5)
+    # eval_size pads the evaluation sets further (the known and unknown scenes' data share their shapes).
+    wider = history_data.make_data(env, maps, [first, second], [second, first], eval_size=7)
+    np.testing.assert_array_equal(wider.num_eval, [3, 5])
+    np.testing.assert_array_equal(wider.eval_view[1], list(views[3:8]) + [0, 0])
+    assert wider.train_view.shape == data.train_view.shape
 
 
 def test_feature_maps_are_standardised_with_the_training_views_only():

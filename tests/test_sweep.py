@@ -64,6 +64,24 @@ def test_periodic_evaluation():
     assert result.evaluations["error"][0, 1] < result.evaluations["error"][0, 0]
 
 
+def test_final_tests_evaluate_the_final_state_on_other_data(tmp_path):
+    trainer = make_toy_trainer()
+    x = jax.random.normal(jax.random.key(7), (64, 3))
+    other = {"x": x, "y": x @ jnp.array([0.5, 1.0, -1.0])}
+    result = sweep.run_sweep(trainer, toy_data(), SETTINGS, seeds=[0, 1, 2], checkpoint_dir=tmp_path,
+                             test_sets={"other": other, "same": toy_data()})
+    assert result.final_tests["other"]["error"].shape == (6,)
+    for r, run in enumerate(result.runs):
+        state = jax.tree.map(lambda leaf: leaf[r], result.state)
+        expected = trainer.evaluate(state, SETTINGS[run.setting], other)["error"]
+        np.testing.assert_allclose(result.final_tests["other"]["error"][r], expected, rtol=1e-5)
+    np.testing.assert_array_equal(result.final_tests["same"]["error"], result.evaluations["error"][:, -1])
+    # A finished run resumed from its checkpoint tests its final state on them again.
+    resumed = sweep.run_sweep(trainer, toy_data(), SETTINGS, seeds=[0, 1, 2], checkpoint_dir=tmp_path,
+                              resume=True, test_sets={"other": other})
+    np.testing.assert_array_equal(resumed.final_tests["other"]["error"], result.final_tests["other"]["error"])
+
+
 def test_nan_loss_names_seed_and_step():
     trainer = make_toy_trainer()
     bad = [{"lr": jnp.float32(0.05), "scale": jnp.float32(np.nan)}]

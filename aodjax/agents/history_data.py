@@ -58,15 +58,17 @@ class HistoryData:
     feature_std: jax.Array
 
 
-def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None, train_views=None) -> HistoryData:
+def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=None, train_views=None,
+              eval_size: int = 0) -> HistoryData:
     """The HistoryData every Trainer function takes: env params (the graph's tables) with Ours2's
     predecessor_table, per-view feature maps [N, h, w, C], and task sets (one per split, so that one
     compiled program trains every split; HParams.task_set picks one). eval_tasks and train_tasks are
     (views, targets) or lists of them, one per set; train_tasks defaults to the env's tasks. Each set is
-    padded to the longest with task (0, 0); num_train / num_eval count its real tasks. Per set also the
-    statistics the network standardises its inputs with: the mean and deviation of each box coordinate
-    over its training tasks' start views, and of each feature channel over the views train_views (one
-    array of view indices per set: the split's training scans; default every view)."""
+    padded to the longest with task (0, 0) (the evaluation sets to eval_size at least); num_train / num_eval
+    count its real tasks. Per set also the statistics the network standardises its inputs with: the mean
+    and deviation of each box coordinate over its training tasks' start views, and of each feature channel
+    over the views train_views (one array of view indices per set: the split's training scans; default
+    every view)."""
     eval_sets = eval_tasks if isinstance(eval_tasks, list) else [eval_tasks]
     if train_tasks is None:
         train_tasks = [(np.asarray(env_params.task_view), np.asarray(env_params.task_target))] * len(eval_sets)
@@ -78,8 +80,8 @@ def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=N
         raise ValueError(f"make_data: {len(train_sets)} training task sets, {len(train_views)} training view "
                          f"sets and {len(eval_sets)} evaluation sets")
 
-    def stack(sets):
-        size = max(len(views) for views, _ in sets)
+    def stack(sets, at_least=0):
+        size = max(at_least, *(len(views) for views, _ in sets))
         pad = lambda a: np.pad(np.asarray(a, np.int32), (0, size - len(a)))  # noqa: E731
         return (jnp.asarray(np.stack([pad(v) for v, _ in sets])), jnp.asarray(np.stack([pad(t) for _, t in sets])),
                 jnp.asarray([len(v) for v, _ in sets], jnp.int32))
@@ -88,7 +90,7 @@ def make_data(env_params: aod.EnvParams, feature_maps, eval_tasks, train_tasks=N
     channels = [feature_maps[np.asarray(views)].astype(np.float64).reshape(-1, feature_maps.shape[-1])
                 for views in train_views]
     train_view, train_target, num_train = stack(train_sets)
-    eval_view, eval_target, num_eval = stack(eval_sets)
+    eval_view, eval_target, num_eval = stack(eval_sets, eval_size)
     return HistoryData(
         env=env_params, predecessor=jnp.asarray(predecessor_table(env_params.next)), features=jnp.asarray(feature_maps),
         train_view=train_view, train_target=train_target, num_train=num_train,

@@ -7,7 +7,6 @@ import jax
 import numpy as np
 
 from aodjax.agents import baselines, history
-from aodjax.placement import stack_settings
 from experiments.context import NoTrainedState, RunContext
 from experiments.episode_plots import AvdRollouts, avd_rollouts
 from experiments.history.runners import agent_data, floor_episodes, load_bundle, split_data
@@ -40,7 +39,7 @@ def rollouts(s: Settings, run: RunContext, methods: list[str], seed_index: int, 
     out = {}
     for method in methods:
         if method in baselines.FLOORS:
-            episodes = floor_episodes(method, run, data[scenes].env, test_env, tasks.views, tasks.targets)
+            episodes = floor_episodes(method, run.keys(), data[scenes].env, test_env, tasks.views, tasks.targets)
             episodes = jax.tree.map(lambda x: np.asarray(x)[seed_index], episodes)
         else:
             every = trained_episodes(s, run, method, data, scenes)
@@ -55,14 +54,14 @@ def rollouts(s: Settings, run: RunContext, methods: list[str], seed_index: int, 
 
 def trained_episodes(s: Settings, run: RunContext, method: str, data: dict, scenes: str):
     """A learned method's test episodes in every split (leaves [R, M, ...]), as runners.run_method tests its
-    finished sweep: the unknown scenes as the sweep's own evaluation (RunContext.test_episodes), the known
-    ones by Trainer.episodes on its final state, where run_method calls evaluate."""
+    finished sweep (RunContext.test_episodes): the unknown scenes as the sweep's own evaluation, the known
+    ones as its final test on the known scenes' data."""
     if run.checkpoint_dir is None:
         raise NoTrainedState("")
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
     settings = [s.hparams.replace(task_set=i) for i in range(len(s.table.splits))]
-    result = run.test_episodes(trainer, data["unknown"], settings, method, f"history {method}")
+    result = run.test_episodes(trainer, data["unknown"], settings, method, f"history {method}",
+                               test_sets={"known": data["known"]})
     if scenes == "unknown":
         return jax.tree.map(lambda x: x[:, 0], result.evaluations)
-    return jax.jit(jax.vmap(trainer.episodes, in_axes=(0, 0, None)))(
-        result.state, stack_settings(settings, result.runs), data["known"])
+    return result.final_tests["known"]

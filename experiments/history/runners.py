@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -19,7 +20,6 @@ from aodjax.atomic import save_npz_atomic
 from aodjax.bundle import load_avd_bundle
 from aodjax.envs import aod
 from aodjax.results import row, write_experiment
-from aodjax.placement import stack_settings
 from experiments.cache_key import cache_key
 from experiments.context import RunContext, Runner
 from experiments.history import settings as history_settings
@@ -84,9 +84,13 @@ def split_data(bundle, maps: np.ndarray, split: int, data: DataSettings, validat
 
 def agent_data(splits: list[SplitData], scenes: str) -> history_data.HistoryData:
     """history_data.make_data with one task set per split (in `splits` order): the split's training tasks and
-    its `scenes` evaluation tasks. The graph's tables are the same in every split's env."""
+    its `scenes` evaluation tasks, padded to the most evaluation tasks of any split and scene kind, so that
+    the known and unknown scenes' data have the same shapes (one compiled test serves both). The graph's
+    tables are the same in every split's env."""
+    size = max(tasks.views.size for sd in splits for tasks in sd.tasks.values())
     return history_data.make_data(splits[0].env, splits[0].maps, [sd.eval_tasks(scenes) for sd in splits],
-                             [sd.train_tasks() for sd in splits], [sd.train_views for sd in splits])
+                                  [sd.train_tasks() for sd in splits], [sd.train_views for sd in splits],
+                                  eval_size=size)
 
 
 def load_bundle(data: DataSettings):
@@ -119,17 +123,16 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
         for scenes in ("known", "unknown"):
             for split in order:
                 views, targets = splits[split].eval_tasks(scenes)
-                episodes = floor_episodes(method, run, data[scenes].env, test_env, views, targets)
+                episodes = floor_episodes(method, run.keys(), data[scenes].env, test_env, views, targets)
                 out[f"{split}-{scenes}"] = np.asarray(data[scenes].env.score)[np.asarray(episodes.views),
                                                                               targets[None, :, None]]
         return out
     trainer = history.make_train(history.Config(method=method, **{**s.agent, "eval_len": TABLE1_MOVES}))
     hparams_per_set = [s.hparams.replace(task_set=i) for i in range(len(order))]
-    result = run.sweep(trainer, data["unknown"], hparams_per_set, method, f"history {method}")
-    evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
-    hparams = stack_settings(hparams_per_set, result.runs)
+    result = run.sweep(trainer, data["unknown"], hparams_per_set, method, f"history {method}",
+                       test_sets={"known": data["known"]})
     scores = {"unknown": np.asarray(result.evaluations["scores"][:, -1]),
-              "known": np.asarray(evaluate(result.state, hparams, data["known"])["scores"])}
+              "known": np.asarray(result.final_tests["known"]["scores"])}
     for scenes, values in scores.items():                          # runs are setting-major: split, then seed
         values = values.reshape((len(order), len(run.seeds)) + values.shape[1:])
         for i, split in enumerate(order):
@@ -140,13 +143,14 @@ def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], metho
     return out
 
 
-def floor_episodes(method: str, run: RunContext, env: aod.EnvParams, test_env: aod.EnvConfig, views, targets):
-    """The test episodes (T = 16) of the floor `method` from the tasks (views, targets), one draw per seed
-    (its key: run.keys()); leaves [S, M, ...]."""
+@partial(jax.jit, static_argnames=("method", "test_env"))
+def floor_episodes(method: str, keys: jax.Array, env: aod.EnvParams, test_env: aod.EnvConfig, views, targets):
+    """The test episodes (T = 16) of the floor `method` from the tasks (views, targets), one draw per key
+    (a run's: RunContext.keys()); leaves [S, M, ...]. One compiled program per floor and task count."""
     env = env.replace(max_steps=jnp.asarray(TABLE1_MOVES, jnp.int32))
     policy = baselines.floor_policy(method, env.next)
-    return jax.jit(jax.vmap(lambda key: evaluation.run_tasks(policy, key, env, test_env, views, targets,
-                                                              TABLE1_MOVES)))(run.keys())
+    return jax.vmap(lambda key: evaluation.run_tasks(policy, key, env, test_env, views, targets,
+                                                      TABLE1_MOVES))(keys)
 
 
 def all_runs(s: Settings, run: RunContext) -> tuple[dict, dict, object, dict]:
