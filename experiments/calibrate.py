@@ -32,7 +32,7 @@ from aodjax.results import row, write_experiment
 from experiments.history.runners import floor_episodes
 from experiments.history.settings import METHODS, PUBLISHED_TABLE1, SPLITS, SUCCESS_SCORE, TABLE1_MOVES
 from precompute.detector import at_temperature, true_class_scores
-from precompute.pipeline import set_detector_temperature
+from precompute.pipeline import held_out_views, set_detector_temperature
 
 FLOORS = ("Random", "Forward")
 TEMPERATURES = tuple(np.round(np.arange(1.0, 4.01, 0.25), 2).tolist())   # the candidates of choose_temperature
@@ -119,16 +119,6 @@ def detector_probabilities(bundle) -> np.ndarray:
     return probabilities
 
 
-def held_out_views(bundle) -> np.ndarray:
-    """bool [N]: the views whose crops the bundle's detector did not train on (all, for one trained on the
-    object images)."""
-    trained_on = bundle.meta["detector"].get("trained_on", {})
-    if trained_on.get("source") != "scan crops":
-        return np.ones(bundle.graph.num_views, bool)
-    scans = [bundle.graph.scan_names.index(s) for s in trained_on["scans"]]
-    return ~np.isin(bundle.graph.scan_of_view, scans)
-
-
 def choice_key(search_entry: dict) -> tuple:
     """Which temperature calibrates best: the most checks within tolerance, then the smallest worst gap."""
     return -search_entry["checks_within"], search_entry["worst_gap"]
@@ -163,8 +153,9 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
         temperature = min(search, key=choice_key)["temperature"]
         scores, rows, checks = results[temperature]
         if apply and temperature != bundle.meta["detector"]["config"].get("temperature", 1.0):
+            held_out = held_out_views(graph, bundle.meta["detector"].get("trained_on", {}))
             set_detector_temperature(bundle.path, temperature, scores, f"aodjax calibrate ({name}.json)",
-                                     graph.labelled() & held_out_views(bundle)[:, None])
+                                     graph.labelled() & held_out[:, None])
     else:
         rows, checks = floors(graph, scores, keys)
     doc = {"paper": "history", "reproduces": "the data's calibration against Table I's floors (not a table "

@@ -153,15 +153,13 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
             "held_out_accuracy_visible": trained.accuracy(crop_features, pairs[:, 1])}
     if detector_train_scans is None:
         trained = train_detector(object_features, labels, graph.num_instances, detector)
-        held_out = np.ones(graph.visible.shape, bool)
         trained_on = {"source": "object images", "path": str(objects_root), "crops": int(len(labels)),
                       "mirrored": True}
     else:
-        in_train = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in detector_train_scans])
-        rows = in_train[pairs[:, 0]]
+        rows = np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in detector_train_scans])[pairs[:, 0]]
         trained = train_detector(crop_features[rows], pairs[rows, 1], graph.num_instances, detector)
-        held_out = np.broadcast_to(~in_train[:, None], graph.visible.shape)
         trained_on = {"source": "scan crops", "scans": list(detector_train_scans), "crops": int(rows.sum())}
+    held_out = np.broadcast_to(held_out_views(graph, trained_on)[:, None], graph.visible.shape)
     probabilities = trained.probabilities(crop_features)
     save_npy_atomic(out_dir / DETECTOR_PROBABILITIES_FILE, probabilities)   # what a temperature is applied to
     scores = true_class_scores(at_temperature(probabilities, detector.temperature), graph.visible)
@@ -220,6 +218,14 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
 def mean_labelled_score(scores: np.ndarray, select: np.ndarray) -> float | None:
     """The mean score over the (view, instance) pairs where select [N, K] holds; None where there are none."""
     return float(scores[select].mean()) if select.any() else None
+
+
+def held_out_views(graph, trained_on: dict) -> np.ndarray:
+    """bool [N]: the views whose crops the detector did not train on (meta.json's detector "trained_on"):
+    all, for one trained on the object images; else those of the scans it did not train on."""
+    if trained_on.get("source") != "scan crops":
+        return np.ones(graph.num_views, bool)
+    return ~np.isin(graph.scan_of_view, [graph.scan_names.index(s) for s in trained_on["scans"]])
 
 
 def set_detector_temperature(bundle_dir, temperature: float, scores: np.ndarray, chosen_by: str,
