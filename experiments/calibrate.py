@@ -61,6 +61,24 @@ def floor_success(graph, scores: np.ndarray, method: str, keys: jax.Array, scans
             if (scan_of_task == graph.scan_names.index(scan)).any() else np.full(len(keys), np.nan) for scan in scans}
 
 
+def floor_reach(graph, keys: jax.Array, scans) -> dict[str, dict[str, float | None]]:
+    """Per scan of `scans`, per floor: the grid points (graph.cluster) a walk of TABLE1_MOVES moves visits, its
+    start included, from every view of the scan, mean over the views and the seeds (one key each); None
+    where the views have no grid points. No view is good to these walks, so none ends early: it measures
+    the layout alone, how far each floor gets."""
+    env = aod.make_env_params(graph, np.zeros(graph.visible.shape, np.float32), success_score=SUCCESS_SCORE)
+    views = np.arange(graph.num_views, dtype=np.int32)
+    out = {scan: {} for scan in scans}
+    for method in FLOORS:
+        visited = np.asarray(floor_episodes(method, keys, env, TEST_ENV, views, np.zeros_like(views)).views)
+        points = np.sort(graph.cluster[visited], -1)
+        distinct = 1 + (np.diff(points, axis=-1) != 0).sum(-1)                       # [seeds, views]
+        for scan in scans:
+            of_scan = graph.scan_of_view == graph.scan_names.index(scan)
+            out[scan][method] = float(distinct[:, of_scan].mean()) if (graph.cluster[of_scan] >= 0).all() else None
+    return out
+
+
 def scan_card(graph, scores: np.ndarray, scan: str) -> dict:
     """What a scan is made of: grid points, views, instances, the share of its views that show each of its
     instances (a labelled box), and the moves from each task's start to the nearest good view."""
@@ -127,7 +145,8 @@ def choice_key(search_entry: dict) -> tuple:
 def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, name: str = "calibration",
               temperatures=None, apply: bool = False, choose_temperature: bool = False):
     """Writes results/<name>.json (rows: SR of each floor per scan and on average, with the published
-    value, the gap and whether it is within tolerance; cards: scan_card per scan); returns (path, doc).
+    value, the gap and whether it is within tolerance; cards: scan_card per scan, with the floors' reach,
+    floor_reach); returns (path, doc).
     temperatures: candidate detector temperatures; the floors are measured at each ("search") and the
     rows, checks and cards are those of the best by choice_key, which `apply` writes into the bundle
     (precompute.pipeline.set_detector_temperature); choose_temperature: TEMPERATURES, applied."""
@@ -166,7 +185,8 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
                                         "average_tolerance": AVERAGE_TOLERANCE, "scan_tolerance": SCAN_TOLERANCE},
            "detector_temperature": temperature, "temperature_search": search, "applied": bool(search and apply),
            "rows": rows, "checks": checks, "calibrated": all(c["within"] for c in checks),
-           "cards": {scan: scan_card(graph, scores, scan) for scan in graph.scan_names}}
+           "cards": {scan: {**scan_card(graph, scores, scan), "grid_points_reached": reach}
+                     for scan, reach in floor_reach(graph, keys, graph.scan_names).items()}}
     return write_experiment(name, doc, out_dir), doc
 
 
@@ -228,17 +248,20 @@ def report_section(results_dir) -> str:
              f"Verdict: **{'calibrated' if doc['calibrated'] else 'not calibrated'}**.\n",
              *temperature_lines(doc),
              "| scan | grid points | views | instances | tasks | views showing a target (median share) | "
-             "moves to a good view (median, p90) | Random ours | Random real | Forward ours | Forward real |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"moves to a good view (median, p90) | grid points a walk of {doc['settings']['moves']} moves reaches "
+             "(Random, Forward) | Random ours | Random real | Forward ours | Forward real |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for scan, card in doc["cards"].items():
         moves = card["moves_to_good_view"]
         moves_cell = "-" if moves["median"] is None else f"{moves['median']:g}, {moves['p90']:g}"
         share = card["share_of_views_showing_target"]["median"]
         cells = [_floor_cells(by[m, scan]) if (m, scan) in by else "- | -" for m in FLOORS]
+        reach = card.get("grid_points_reached", {})
+        reach_cell = ", ".join(_number(reach.get(m), ".1f") for m in FLOORS)
         lines.append(f"| {scan} | {card['grid_points']} | {card['views']} | {card['instances']} | {card['tasks']} | "
                      f"{'-' if share is None else f'{share:.3f}'} | "
-                     f"{moves_cell} | "
+                     f"{moves_cell} | {reach_cell} | "
                      + " | ".join(cells) + " |")
-    lines.append("| average of the nine test scans | | | | | | | "
+    lines.append("| average of the nine test scans | | | | | | | | "
                  + " | ".join(_floor_cells(by[m, "average"]) for m in FLOORS) + " |")
     return "\n".join(lines) + "\n"

@@ -1,6 +1,7 @@
 """aodjax calibrate: the floors per scan against a plain-Python count on a chain, the scan card, the checks, the
 detector temperature's search and its writing into the bundle."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -53,6 +54,18 @@ def test_scan_card_counts_views_instances_and_moves():
     assert card["moves_to_good_view"]["median"] == np.median(moves)
 
 
+def test_floor_reach_counts_the_grid_points_a_walk_visits():
+    """On a chain of distinct grid points both floors walk forward (every other move is impossible) and never
+    stop early: from view v they visit min(16, 23 - v) + 1 points. A scan without grid points has none."""
+    graph, _ = chain(24, good_view=20)
+    reach = calibrate.floor_reach(graph, run_keys(0, [0, 1]), ("Home_001_1",))["Home_001_1"]
+    expected = np.mean([min(TABLE1_MOVES, 23 - v) + 1 for v in range(24)])
+    assert reach == pytest.approx({m: expected for m in calibrate.FLOORS})
+    unknown = dataclasses.replace(graph, cluster=np.full(24, -1, np.int32))
+    assert calibrate.floor_reach(unknown, run_keys(0, [0]), ("Home_001_1",))["Home_001_1"] == \
+        {m: None for m in calibrate.FLOORS}
+
+
 def test_checks_use_the_published_value_and_the_tolerance_of_a_scan_or_the_average():
     inside = calibrate.check("Random", "Home_001_1", [0.242 + 0.11, 0.242 + 0.13])
     assert inside["within"] and inside["published"] == 0.242 and inside["tolerance"] == calibrate.SCAN_TOLERANCE
@@ -101,7 +114,7 @@ def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_b
     section = calibrate.report_section(tmp_path / "results")          # from the file, where NaN and inf are null
     assert f"| **{doc['detector_temperature']:g}** |" in section and "| 4 | 0 of 20 | - | - | - |" in section
     _, untested = calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "none", temperatures=[4.0])
-    assert "| Home_001_1 | 24 | 24 | 1 | 0 | 1.000 | - | - (off) | 0.242 | - (off) | 0.169 |" in \
+    assert "| Home_001_1 | 24 | 24 | 1 | 0 | 1.000 | - | 11.3, 11.3 | - (off) | 0.242 | - (off) | 0.169 |" in \
         calibrate.report_section(tmp_path / "none")                    # a scan without tasks at the chosen one
     assert [s["temperature"] for s in doc["temperature_search"]] == temperatures
     gaps = [s["worst_gap"] for s in doc["temperature_search"]]
