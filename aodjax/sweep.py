@@ -79,7 +79,6 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     (SweepResult.final_tests)."""
     start = time.perf_counter()
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
-    replicated = data_sharding(per_run)
     padded = len(padded_runs)
     keys = put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
 
@@ -144,7 +143,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     if manager is not None:
         manager.wait_until_finished()
         manager.close()
-    final_tests = {name: trim(to_host(evaluate(state, hparams, put(other, replicated))))
+    final_tests = {name: trim(to_host(evaluate(state, hparams, put(other, data_sharding(per_run)))))
                    for name, other in (test_sets or {}).items()}
     return SweepResult(runs, trim(state), trim(metrics), trim(evaluations), eval_points, kept_states, final_tests)
 
