@@ -7,7 +7,8 @@ export JAX_PLATFORMS ?= cpu
 export JAX_NUM_CPU_DEVICES ?= 2
 
 
-.PHONY: setup setup-bench precompute train-all studies test bench report calibrate clean-results clean-cache
+.PHONY: setup setup-bench precompute train-all studies test bench report calibrate calibrate-edge-keep clean-results \
+        clean-cache
 
 setup: $(VENV)/.installed
 
@@ -44,6 +45,11 @@ bench: setup
 # temperature; the best is written into the bundle (results/calibration.json; docs/decisions.md D8.5).
 calibrate: setup
 	$(PY) -m experiments.cli calibrate --choose-temperature
+
+# The layout's share of moves (HomeScale.edge_keep) searched with the temperature on the default bundle's homes
+# (results/calibration_edge_keep.json; docs/decisions.md D8.6): HOME_SCALES holds the value it chooses.
+calibrate-edge-keep: setup
+	$(PY) -m experiments.cli calibrate --choose-edge-keep
 
 report: setup
 	$(PY) -m experiments.cli report

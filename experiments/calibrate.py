@@ -11,10 +11,17 @@ method's result chooses a setting of the data (docs/decisions.md D8).
 With `temperatures`, the detector's score model is one of the settings chosen here: the floors are measured
 at each candidate temperature (the bundle's detector_probabilities.npy, precompute.detector.at_temperature),
 the one that passes the most checks is kept (choice_key), and `apply` writes its scores into the bundle.
+
+With `edge_keeps` (synthetic homes only), so is the layout's share of captured moves (HomeScale.edge_keep):
+the scans' layouts are rebuilt from the render's settings at each candidate (precompute.synth.avd_render
+.rendered_layouts; the images do not depend on it, the moves do), and every (edge_keep, temperature) pair is
+measured. A render setting cannot be written into a bundle: the chosen edge_keep is the one HOME_SCALES
+holds, which tests/test_calibrate.py checks against the committed search.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -25,7 +32,7 @@ from aodjax import oracle
 from aodjax.agents import history
 from aodjax.agents.history_data import aod_tasks
 from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, load_avd_bundle
-from aodjax.graph import BundleError
+from aodjax.graph import BundleError, ViewGraph
 from aodjax.envs import aod
 from aodjax.sweep import run_keys
 from aodjax.results import row, write_experiment
@@ -36,6 +43,8 @@ from precompute.pipeline import held_out_views, set_detector_temperature
 
 FLOORS = ("Random", "Forward")
 TEMPERATURES = tuple(np.round(np.arange(1.0, 4.01, 0.25), 2).tolist())   # the candidates of choose_temperature
+EDGE_KEEPS = tuple(np.round(np.arange(0.0, 1.01, 0.1), 2).tolist())      # the candidates of choose_edge_keep
+EDGE_KEEP_FILE = "calibration_edge_keep"                                # what choose_edge_keep writes
 AVERAGE_TOLERANCE, SCAN_TOLERANCE = 0.05, 0.12
 TEST_SCANS = tuple(scan for split in sorted(SPLITS) for scan in SPLITS[split])
 TEST_ENV = history.env_configs(history.Config())[1]      # the history paper's test (no revisit ending)
@@ -138,20 +147,54 @@ def detector_probabilities(bundle) -> np.ndarray:
 
 
 def choice_key(search_entry: dict) -> tuple:
-    """Which temperature calibrates best: the most checks within tolerance, then the smallest worst gap."""
+    """Which candidate calibrates best: the most checks within tolerance, then the smallest worst gap."""
     return -search_entry["checks_within"], search_entry["worst_gap"]
 
 
+def with_layout_moves(graph: ViewGraph, layouts: dict) -> ViewGraph:
+    """The graph with every scan's moves replaced by its synthetic layout's (precompute.synth.avd_homes
+    moves, in aodjax.actions order, local to the scan); the scan's image names must be the layout's."""
+    moves = graph.next.copy()
+    for scan in graph.scan_names:
+        views = graph.views_of_scan(scan)
+        layout = layouts.get(scan)
+        if layout is None or [graph.image_names[v] for v in views] != layout.image_names():
+            raise ValueError(f"scan {scan}: its views are not those of the synthetic layout the render "
+                             f"settings rebuild (was the bundle made from this render?)")
+        moves[views] = np.where(layout.moves >= 0, views[np.maximum(layout.moves, 0)], -1)
+    return dataclasses.replace(graph, next=moves)
+
+
+def graphs_at_edge_keeps(bundle, edge_keeps) -> tuple[dict, dict]:
+    """({edge_keep: the bundle's graph with the moves its render's layouts have at that edge_keep}, the
+    render's layout settings); checked first that the render's own edge_keep gives the bundle's moves."""
+    from precompute.synth.avd_render import layout_settings, rendered_layouts
+    root = Path(bundle.meta["dataset"]["root"])
+    settings = layout_settings(root)
+    if settings is None:
+        raise ValueError(f"{root}: no render_info.json of this renderer (the edge_keep search needs the synthetic "
+                         f"homes the bundle {bundle.path} was made from)")
+    if not np.array_equal(with_layout_moves(bundle.graph, rendered_layouts(root)).next, bundle.graph.next):
+        raise ValueError(f"{bundle.path}: its moves are not those of the render in {root} (rerun `aodjax precompute "
+                         f"--force`)")
+    return {keep: with_layout_moves(bundle.graph, rendered_layouts(root, keep)) for keep in edge_keeps}, settings
+
+
 def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, name: str = "calibration",
-              temperatures=None, apply: bool = False, choose_temperature: bool = False):
+              temperatures=None, apply: bool = False, choose_temperature: bool = False, edge_keeps=None):
     """Writes results/<name>.json (rows: SR of each floor per scan and on average, with the published
     value, the gap and whether it is within tolerance; cards: scan_card per scan, with the floors' reach,
     floor_reach); returns (path, doc).
-    temperatures: candidate detector temperatures; the floors are measured at each ("search") and the
-    rows, checks and cards are those of the best by choice_key, which `apply` writes into the bundle
-    (precompute.pipeline.set_detector_temperature); choose_temperature: TEMPERATURES, applied."""
+    temperatures: candidate detector temperatures; the floors are measured at each ("temperature_search")
+    and the rows, checks and cards are those of the best by choice_key, which `apply` writes into the bundle
+    (precompute.pipeline.set_detector_temperature); choose_temperature: TEMPERATURES, applied.
+    edge_keeps: candidate HomeScale.edge_keep values, each searched with every temperature (or the
+    bundle's); the rows, checks and cards are those of the best pair, the search in "edge_keep_search";
+    nothing is applied."""
     if choose_temperature:
         temperatures, apply = TEMPERATURES, True
+    if edge_keeps and apply:
+        raise ValueError("the edge_keep search applies nothing (a render setting); leave out --apply")
     bundle = load_avd_bundle(bundle_path)
     graph, scores = bundle.graph, np.asarray(bundle.scores)
     missing = [s for s in TEST_SCANS if s not in graph.scan_names]
@@ -159,31 +202,39 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
         raise ValueError(f"{bundle_path}: the bundle has no scan {missing[0]!r} (calibration needs the nine "
                          f"test scans of the official splits)")
     keys = run_keys(base_seed, list(range(seeds)))
-    search, temperature = [], bundle.meta["detector"]["config"].get("temperature", 1.0)
-    if temperatures:
-        probabilities, results = detector_probabilities(bundle), {}
-        for candidate in temperatures:
-            candidate_scores = true_class_scores(at_temperature(probabilities, candidate), graph.visible)
-            results[candidate] = candidate_scores, *floors(graph, candidate_scores, keys)
-            checks = results[candidate][2]
-            search.append({"temperature": candidate, "worst_gap": worst_gap(checks),
-                           "checks_within": sum(c["within"] for c in checks), "checks": len(checks),
+    bundle_temperature = bundle.meta["detector"]["config"].get("temperature", 1.0)
+    graphs, render = graphs_at_edge_keeps(bundle, edge_keeps) if edge_keeps else ({None: graph}, None)
+    probabilities = detector_probabilities(bundle) if temperatures else None
+    score_tables = ({t: true_class_scores(at_temperature(probabilities, t), graph.visible) for t in temperatures}
+                    if temperatures else {bundle_temperature: scores})
+    search, results = [], {}
+    for edge_keep, candidate_graph in graphs.items():
+        for candidate, candidate_scores in score_tables.items():
+            rows, checks = floors(candidate_graph, candidate_scores, keys)
+            results[edge_keep, candidate] = rows, checks
+            search.append({**({} if edge_keep is None else {"edge_keep": edge_keep}), "temperature": candidate,
+                           "worst_gap": worst_gap(checks), "checks_within": sum(c["within"] for c in checks),
+                           "checks": len(checks),
                            "average": {c["method"]: c["ours"] for c in checks if c["scan"] == "average"}})
-        temperature = min(search, key=choice_key)["temperature"]
-        scores, rows, checks = results[temperature]
-        if apply and temperature != bundle.meta["detector"]["config"].get("temperature", 1.0):
-            held_out = held_out_views(graph, bundle.meta["detector"].get("trained_on", {}))
-            set_detector_temperature(bundle.path, temperature, scores, f"aodjax calibrate ({name}.json)",
-                                     graph.labelled() & held_out[:, None])
-    else:
-        rows, checks = floors(graph, scores, keys)
+    best = min(search, key=choice_key)
+    edge_keep, temperature = best.get("edge_keep"), best["temperature"]
+    graph, scores = graphs[edge_keep], score_tables[temperature]
+    rows, checks = results[edge_keep, temperature]
+    if apply and temperature != bundle_temperature:
+        held_out = held_out_views(graph, bundle.meta["detector"].get("trained_on", {}))
+        set_detector_temperature(bundle.path, temperature, scores, f"aodjax calibrate ({name}.json)",
+                                 graph.labelled() & held_out[:, None])
     doc = {"paper": "history", "reproduces": "the data's calibration against Table I's floors (not a table "
                                               "of the paper)",
            "dataset": {"name": bundle.path.name,
-                       "synthetic": bool(bundle.meta.get("synthetic", True))},
+                       "synthetic": bool(bundle.meta.get("synthetic", True)),
+                       **({} if render is None else {"render": render})},
            "seeds": seeds, "settings": {"moves": TABLE1_MOVES, "success_score": SUCCESS_SCORE,
                                         "average_tolerance": AVERAGE_TOLERANCE, "scan_tolerance": SCAN_TOLERANCE},
-           "detector_temperature": temperature, "temperature_search": search, "applied": bool(search and apply),
+           "detector_temperature": temperature,
+           **({"edge_keep": edge_keep, "edge_keep_search": search, "temperature_search": []} if edge_keeps else
+              {"temperature_search": search if temperatures else []}),
+           "applied": bool(temperatures and apply),
            "rows": rows, "checks": checks, "calibrated": all(c["within"] for c in checks),
            "cards": {scan: {**scan_card(graph, scores, scan), "grid_points_reached": reach}
                      for scan, reach in floor_reach(graph, keys, graph.scan_names).items()}}
@@ -191,12 +242,16 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
 
 
 def summary(doc: dict) -> str:
-    """The temperature search (if any) and the checks as text tables, one line per scan, and the verdict."""
-    lines = [f"detector temperature {c['temperature']:g}: {c['checks_within']} of {c['checks']} checks within, "
+    """The search (if any) and the checks as text tables, one line per scan, and the verdict."""
+    lines = [("" if "edge_keep" not in c else f"edge_keep {c['edge_keep']:g}, ")
+             + f"detector temperature {c['temperature']:g}: {c['checks_within']} of {c['checks']} checks within, "
              f"worst gap / tolerance {c['worst_gap']:.2f}, averages "
-             + ", ".join(f"{m} {v:.3f}" for m, v in c["average"].items()) for c in doc.get("temperature_search", [])]
+             + ", ".join(f"{m} {v:.3f}" for m, v in c["average"].items())
+             for c in doc.get("edge_keep_search") or doc.get("temperature_search", [])]
     if lines:
-        lines.append(f"chosen: {doc['detector_temperature']:g}" + (" (written into the bundle)" if doc["applied"] else ""))
+        lines.append("chosen: " + ("" if "edge_keep" not in doc else f"edge_keep {doc['edge_keep']:g}, ")
+                     + f"temperature {doc['detector_temperature']:g}"
+                     + (" (written into the bundle)" if doc["applied"] else ""))
     lines += [f"{'scan':<14} " + "  ".join(f"{m + ' ours':>12} {'real':>6} {'ok':>3}" for m in FLOORS)]
     by = {(c["method"], c["scan"]): c for c in doc["checks"]}
     for scan in (*TEST_SCANS, "average"):
@@ -233,6 +288,33 @@ def temperature_lines(doc: dict) -> list[str]:
     return lines + [""]
 
 
+def edge_keep_lines(results_dir) -> list[str]:
+    """The report's lines on the layout's edge_keep: results/calibration_edge_keep.json's search, the best
+    temperature at each candidate ([] without the file)."""
+    path = Path(results_dir) / f"{EDGE_KEEP_FILE}.json"
+    if not path.is_file():
+        return []
+    doc = json.loads(path.read_text())
+    best = {}
+    for entry in doc["edge_keep_search"]:
+        keep = entry["edge_keep"]
+        if keep not in best or choice_key(entry) < choice_key(best[keep]):
+            best[keep] = entry
+    lines = [f"Edge keep (the share of free paths between neighbouring grid points that are moves, D8.6) "
+             f"**{doc['edge_keep']:g}** with temperature {doc['detector_temperature']:g}, chosen by the same checks "
+             f"among {len(doc['edge_keep_search'])} pairs on bundle {doc['dataset']['name']} "
+             f"(`aodjax calibrate --choose-edge-keep`, results/{EDGE_KEEP_FILE}.json); per candidate, its best "
+             f"temperature:\n",
+             "| edge keep | temperature | checks within | worst gap / tolerance | Random (average) | Forward (average) |",
+             "|---|---|---|---|---|---|"]
+    for keep, c in sorted(best.items()):
+        mark = "**" if keep == doc["edge_keep"] else ""
+        lines.append(f"| {mark}{keep:g}{mark} | {c['temperature']:g} | {c['checks_within']} of {c['checks']} | "
+                     f"{_number(c['worst_gap'], '.2f')} | " + " | ".join(_number(c["average"][m], ".3f") for m in FLOORS)
+                     + " |")
+    return lines + [""]
+
+
 def report_section(results_dir) -> str:
     """The report's "Synthetic vs real AVD" section from results/calibration.json ("" without one)."""
     path = Path(results_dir) / "calibration.json"
@@ -246,6 +328,7 @@ def report_section(results_dir) -> str:
              f"average is within {doc['settings']['average_tolerance']} and every scan within "
              f"{doc['settings']['scan_tolerance']} (docs/decisions.md D8). Bundle: {doc['dataset']['name']}. "
              f"Verdict: **{'calibrated' if doc['calibrated'] else 'not calibrated'}**.\n",
+             *edge_keep_lines(results_dir),
              *temperature_lines(doc),
              "| scan | grid points | views | instances | tasks | views showing a target (median share) | "
              f"moves to a good view (median, p90) | grid points a walk of {doc['settings']['moves']} moves reaches "

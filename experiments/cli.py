@@ -230,10 +230,13 @@ def bench(args) -> None:
 
 
 def calibrate(args) -> None:
-    from experiments.calibrate import calibrate as run_calibration, summary
-    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out, name=args.name,
-                                temperatures=args.temperatures, apply=args.apply,
-                                choose_temperature=args.choose_temperature)
+    from experiments.calibrate import EDGE_KEEP_FILE, EDGE_KEEPS, TEMPERATURES, calibrate as run_calibration, summary
+    edge_keeps, temperatures, name = args.edge_keeps, args.temperatures, args.name
+    if args.choose_edge_keep:
+        edge_keeps, temperatures, name = EDGE_KEEPS, temperatures or TEMPERATURES, name or EDGE_KEEP_FILE
+    path, doc = run_calibration(args.bundle, seeds=args.seeds, out_dir=args.out, name=name or "calibration",
+                                temperatures=temperatures, apply=args.apply,
+                                choose_temperature=args.choose_temperature, edge_keeps=edge_keeps)
     print(summary(doc) + f"\n{path}")
 
 
@@ -411,8 +414,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bundle", default=str(DATA_PATHS.avd_bundle), help="bundle folder")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--out", default="results", help="results folder")
-    p.add_argument("--name", default="calibration", help="results file name (<out>/<name>.json; the report shows "
-                                                         "calibration.json, the default data's)")
+    p.add_argument("--name", default=None, help="results file name (<out>/<name>.json; default calibration, or "
+                                                "calibration_edge_keep with --choose-edge-keep; the report shows "
+                                                "both)")
     p.add_argument("--temperatures", nargs="+", type=float, default=None,
                    help="candidate detector temperatures: the floors at each, the one passing the most checks kept")
     p.add_argument("--apply", action="store_true",
@@ -420,6 +424,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--choose-temperature", action="store_true",
                    help="--temperatures experiments.calibrate.TEMPERATURES --apply: what make precompute does "
                         "for the synthetic homes")
+    p.add_argument("--edge-keeps", nargs="+", type=float, default=None,
+                   help="candidate HomeScale.edge_keep values (synthetic homes: the share of free paths between grid "
+                        "points that are moves), each with every temperature; nothing is applied")
+    p.add_argument("--choose-edge-keep", action="store_true",
+                   help="--edge-keeps experiments.calibrate.EDGE_KEEPS with its TEMPERATURES (unless --temperatures), "
+                        "into <out>/calibration_edge_keep.json: the search HOME_SCALES' edge_keep is set from")
     p.set_defaults(func=calibrate)
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")

@@ -6,7 +6,7 @@ aodjax.evaluation's Episode by `avd_rollouts`, for the project's runs by experim
 for a policy of one's own as docs/env.md shows) and GermsRollouts (aodjax.envs.germs.Episodes).
 
 The map: for a synthetic scan, its walls, furniture and target placements, rebuilt from the seed its
-render_info.json records (precompute.synth.avd_homes.dataset_layout is deterministic), when that layout's
+render_info.json records (precompute.synth.avd_render.rendered_layouts; the layout is deterministic), when its
 grid points are the scan's; otherwise (a real AVD scan) the grid points from the views' poses
 (image_structs.mat world_pos and direction, ViewGraph.position/direction) and the target where the bundle
 has its position in a view's camera frame. Top-down is the plane perpendicular to the scan's up, the axis
@@ -163,12 +163,6 @@ def view_xy(graph, views: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return position, heading / np.linalg.norm(heading, axis=-1, keepdims=True)
 
 
-@functools.cache
-def _layouts(seed: int, max_points: int) -> dict:
-    from precompute.synth.avd_homes import dataset_layout
-    return dataset_layout(seed, max_points=max_points)
-
-
 def _rect_corners(rect) -> np.ndarray:
     return rect.to_world(np.array([(-rect.hx, -rect.hy), (rect.hx, -rect.hy), (rect.hx, rect.hy),
                                    (-rect.hx, rect.hy)]))
@@ -197,14 +191,17 @@ def _render_info(avd_root: Path) -> dict:
         return {}
 
 
+@functools.cache
+def _synthetic_layouts(avd_root: Path) -> dict | None:
+    from precompute.synth.avd_render import rendered_layouts
+    return rendered_layouts(avd_root)
+
+
 def _synthetic_layout(avd_root: Path, scan: str):
-    """The scan's ScanLayout rebuilt from the seed and grid cap of render_info.json, None without one (a real
-    AVD root) or when the renderer's layout version is not this code's."""
-    from precompute.synth.avd_render import RENDER_VERSION
-    info = _render_info(avd_root)
-    if info.get("version") != RENDER_VERSION or "seed" not in info or "max_points" not in info:
-        return None
-    return _layouts(int(info["seed"]), int(info["max_points"])).get(scan)
+    """The scan's ScanLayout rebuilt from render_info.json, None without one (a real AVD root) or when the
+    renderer's layout version is not this code's."""
+    layouts = _synthetic_layouts(avd_root)
+    return None if layouts is None else layouts.get(scan)
 
 
 def target_xy_from_poses(bundle: AVDBundle, views: np.ndarray, target: int) -> np.ndarray | None:

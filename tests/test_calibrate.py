@@ -3,11 +3,13 @@ detector temperature's search and its writing into the bundle."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from aodjax.actions import FORWARD
+from aodjax.actions import FORWARD, LEFT
+from aodjax.atomic import write_json_atomic
 from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, DETECTOR_PROBABILITIES_FILE, GRAPH_FILE, META_FILE,
                            SCORES_FILE, file_record, load_avd_bundle)
 from aodjax.graph import BundleError, ViewGraph
@@ -15,6 +17,8 @@ from aodjax.sweep import run_keys
 from experiments import calibrate
 from experiments.history.settings import TABLE1_MOVES
 from precompute.detector import at_temperature, true_class_scores
+from precompute.synth import avd_homes, avd_layout, avd_render
+from precompute.synth.avd_render import RENDER_INFO_FILE
 
 
 def chain(num_views: int, good_view: int) -> tuple[ViewGraph, np.ndarray]:
@@ -94,16 +98,96 @@ def chain_bundle(folder, views_per_scan: int = 24):
                       direction=np.zeros((n, 3), np.float32), cluster=np.arange(n, dtype=np.int32))
     sure = np.tile(np.linspace(0.5, 0.95, views_per_scan), len(scans)).astype(np.float32)
     probabilities = np.stack([np.zeros(n), sure, 1 - sure], -1).astype(np.float32)
+    write_bundle(folder, graph, probabilities)
+    return graph, probabilities
+
+
+def write_bundle(folder, graph: ViewGraph, probabilities: np.ndarray, **meta) -> None:
+    """A bundle of graph and the detector's probabilities at temperature 1 (one row per visible pair)."""
     folder.mkdir()
     graph.save(folder / GRAPH_FILE)
-    np.save(folder / SCORES_FILE, true_class_scores(probabilities, visible))
+    np.save(folder / SCORES_FILE, true_class_scores(probabilities, graph.visible))
     np.save(folder / DETECTOR_PROBABILITIES_FILE, probabilities)
-    np.save(folder / "features_rgb_x.npy", np.ones((n, 4), np.float16))
+    np.save(folder / "features_rgb_x.npy", np.ones((graph.num_views, 4), np.float16))
     files = (GRAPH_FILE, SCORES_FILE, DETECTOR_PROBABILITIES_FILE, "features_rgb_x.npy")
     meta = {"format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION, "features": {"rgb": "features_rgb_x.npy"},
-            "detector": {"config": {"temperature": 1.0}}, "files": {f: file_record(folder / f) for f in files}}
+            "detector": {"config": {"temperature": 1.0}}, "files": {f: file_record(folder / f) for f in files}, **meta}
     (folder / META_FILE).write_text(json.dumps(meta))
-    return graph, probabilities
+
+
+def layout_bundle(tmp_path, points: int = 10):
+    """A bundle whose graph is the synthetic layouts' (the small homes, `points` grid points a scan; instance 1
+    seen from every view, surer at some) beside a render_info.json that rebuilds them, as a render leaves it."""
+    layouts = avd_homes.dataset_layout(0, max_points=points, homes="small")
+    root = tmp_path / "avd"
+    root.mkdir()
+    write_json_atomic(root / RENDER_INFO_FILE, {**avd_render._settings((96, 54), 0, points, "small"), "scans": {}})
+    sizes = [layouts[s].num_views for s in layouts]
+    offsets = np.cumsum([0, *sizes[:-1]])
+    n = sum(sizes)
+    next_view = np.concatenate([np.where(l.moves >= 0, l.moves + o, -1) for l, o in zip(layouts.values(), offsets)])
+    visible = np.zeros((n, 3), bool)
+    visible[:, 1] = True
+    rng = np.random.default_rng(0)
+    boxes = np.zeros((n, 3, 4), np.float32)
+    boxes[..., :2], boxes[..., 2:] = 10.0, 10.0 + rng.uniform(20, 40, (n, 3, 1))    # GMES: larger boxes ahead
+    graph = ViewGraph(next=next_view.astype(np.int32), boxes=boxes, visible=visible,
+                      difficulty=np.where(visible, 1, 0).astype(np.int8), image_size=(96, 54),
+                      scan_of_view=np.repeat(np.arange(len(sizes)), sizes).astype(np.int32),
+                      scan_names=tuple(layouts), image_names=tuple(n for l in layouts.values() for n in l.image_names()),
+                      instance_names=("background", "a", "b"), position=np.zeros((n, 3), np.float32),
+                      direction=np.zeros((n, 3), np.float32), cluster=(np.arange(n) // 12).astype(np.int32))
+    sure = rng.uniform(0.4, 0.95, n).astype(np.float32)
+    write_bundle(tmp_path / "bundle", graph, np.stack([np.zeros(n), sure, 1 - sure], -1).astype(np.float32),
+                 dataset={"root": str(root)})
+    return graph, root
+
+
+def test_the_edge_keep_search_measures_each_candidate_on_the_layouts_moves_and_applies_nothing(tmp_path):
+    graph, root = layout_bundle(tmp_path)
+    _, doc = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results", name="edge",
+                                 temperatures=[0.5, 1.0], edge_keeps=[0.3, 1.0])
+    assert [(s["edge_keep"], s["temperature"]) for s in doc["edge_keep_search"]] == [(0.3, 0.5), (0.3, 1.0),
+                                                                                     (1.0, 0.5), (1.0, 1.0)]
+    best = min(doc["edge_keep_search"], key=calibrate.choice_key)
+    assert (doc["edge_keep"], doc["detector_temperature"]) == (best["edge_keep"], best["temperature"])
+    assert not doc["applied"] and load_avd_bundle(tmp_path / "bundle").meta["detector"]["config"]["temperature"] == 1.0
+    # the chosen pair's checks are the floors on the graph with that edge_keep's moves
+    thinned = calibrate.with_layout_moves(graph, avd_homes.dataset_layout(0, max_points=10, homes="small",
+                                                                          edge_keep=doc["edge_keep"]))
+    probabilities = np.load(tmp_path / "bundle" / DETECTOR_PROBABILITIES_FILE)
+    scores = true_class_scores(at_temperature(probabilities, doc["detector_temperature"]), graph.visible)
+    assert doc["checks"] == calibrate.floors(thinned, scores, run_keys(0, [0, 1]))[1]
+    assert (thinned.next[:, LEFT:] >= 0).sum() < (graph.next[:, LEFT:] >= 0).sum()
+    at_one = [s for s in doc["edge_keep_search"] if s["edge_keep"] == 1.0 and s["temperature"] == 1.0][0]
+    _, plain = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results", temperatures=[1.0])
+    assert plain["temperature_search"][0]["average"] == at_one["average"]    # keep 1: the bundle's own moves
+    assert "edge_keep 0.3, detector temperature 0.5:" in calibrate.summary(doc)
+    (tmp_path / "results" / "edge.json").rename(tmp_path / "results" / f"{calibrate.EDGE_KEEP_FILE}.json")
+    section = calibrate.report_section(tmp_path / "results")
+    assert f"Edge keep (the share of free paths between neighbouring grid points that are moves, D8.6) " \
+           f"**{doc['edge_keep']:g}**" in section
+    for keep in (0.3, 1.0):     # each candidate's best temperature
+        entry = min((s for s in doc["edge_keep_search"] if s["edge_keep"] == keep), key=calibrate.choice_key)
+        mark = "**" if keep == doc["edge_keep"] else ""
+        assert f"| {mark}{keep:g}{mark} | {entry['temperature']:g} | {entry['checks_within']} of 20 |" in section
+
+
+def test_the_edge_keep_search_refuses_a_bundle_its_render_did_not_make(tmp_path):
+    graph, root = layout_bundle(tmp_path)
+    info = json.loads((root / RENDER_INFO_FILE).read_text())
+    write_json_atomic(root / RENDER_INFO_FILE, {**info, "max_points": 9})      # other grids
+    with pytest.raises(ValueError, match="scan Home_001_1: its views are not those of the synthetic layout"):
+        calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "results", edge_keeps=[0.5])
+    write_json_atomic(root / RENDER_INFO_FILE, {**info, "edge_keep": 0.5})     # the same views, other moves
+    with pytest.raises(ValueError, match="bundle: its moves are not those of the render in"):
+        calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "results", edge_keeps=[0.5])
+    (root / RENDER_INFO_FILE).unlink()
+    with pytest.raises(ValueError, match="no render_info.json of this renderer"):
+        calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "results", edge_keeps=[0.5])
+    with pytest.raises(ValueError, match="applies nothing"):
+        calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "results", edge_keeps=[0.5],
+                            temperatures=[1.0], apply=True)
 
 
 def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_bundle(tmp_path):
@@ -146,3 +230,12 @@ def test_a_bundle_without_the_detector_probabilities_is_a_one_line_error(tmp_pat
     (tmp_path / "bundle" / META_FILE).write_text(json.dumps(meta))
     with pytest.raises(BundleError, match="detector_probabilities.npy: missing"):
         calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "results", temperatures=[1.0])
+
+
+def test_the_home_scales_hold_the_edge_keep_the_committed_search_chose():
+    path = Path(__file__).parents[1] / "results" / f"{calibrate.EDGE_KEEP_FILE}.json"
+    doc = json.loads(path.read_text())
+    homes = doc["dataset"]["render"]["homes"]
+    assert avd_layout.HOME_SCALES[homes].edge_keep == doc["edge_keep"]
+    assert doc["edge_keep"] == min(doc["edge_keep_search"], key=calibrate.choice_key)["edge_keep"]
+    assert sorted({s["edge_keep"] for s in doc["edge_keep_search"]}) == list(calibrate.EDGE_KEEPS)

@@ -11,7 +11,7 @@ from aodjax.actions import BACKWARD, FORWARD, INVERSE, LEFT, RIGHT, ROTATE_CCW, 
 from aodjax.gmes import NOT_LABELLED, OK, graph_gmes
 from precompute import avd_io
 from precompute.synth import avd_homes, avd_layout, catalog
-from precompute.synth.avd_render import CONTACT_SHEET_FILE, render_synthetic_avd
+from precompute.synth.avd_render import CONTACT_SHEET_FILE, render_synthetic_avd, rendered_layouts
 
 PUBLIC_SCANS = ["Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_003_2", "Home_004_1", "Home_004_2",
                 "Home_005_1", "Home_005_2", "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2", "Office_001_1"]
@@ -80,6 +80,67 @@ def test_a_layout_is_decided_by_its_seed():
         assert np.array_equal(first[name].moves, again[name].moves)
     assert any(len(first[n].points) != len(other[n].points) or first[n].targets != other[n].targets
                for n in PUBLIC_SCANS)
+
+
+def lattice_table(width: int, height: int) -> np.ndarray:
+    """The neighbour table of a full width x height lattice (the _NEIGHBOURS directions)."""
+    index = np.arange(width * height).reshape(width, height)
+    table = np.full((width * height, 8), -1)
+    for (x, y), i in np.ndenumerate(index):
+        for d, (dx, dy) in enumerate(avd_homes._NEIGHBOURS):
+            if 0 <= x + dx < width and 0 <= y + dy < height:
+                table[i, d] = index[x + dx, y + dy]
+    return table
+
+
+def edge_set(table: np.ndarray) -> set:
+    return {(i, int(j)) for i, row in enumerate(table) for j in row if j >= 0}
+
+
+def connected(table: np.ndarray) -> bool:
+    seen, stack = {0}, [0]
+    while stack:
+        for j in table[stack.pop()]:
+            if j >= 0 and int(j) not in seen:
+                seen.add(int(j))
+                stack.append(int(j))
+    return len(seen) == len(table)
+
+
+def test_captured_edges_keep_a_share_of_the_paths_both_ways_and_the_lattice_connected():
+    table = lattice_table(9, 7)
+    every = edge_set(table)
+    assert avd_homes.captured_edges(table, 1.0, None) is table            # keep 1: nothing drawn
+    for keep in (0.0, 0.3, 0.7):
+        kept = avd_homes.captured_edges(table, keep, np.random.default_rng(1))
+        edges = edge_set(kept)
+        assert edges <= every and {(j, i) for i, j in edges} == edges       # both directions together
+        assert connected(kept)
+        # the direction of a kept path is its lattice direction
+        assert all(kept[i, d] in (-1, table[i, d]) for i in range(len(table)) for d in range(8))
+        if keep == 0.0:
+            assert len(edges) // 2 == len(table) - 1                        # a spanning tree alone
+        else:   # about keep of the paths, and never fewer than a spanning tree
+            assert len(edges) // 2 >= max(len(table) - 1, 0.6 * keep * len(every) // 2)
+        again = avd_homes.captured_edges(table, keep, np.random.default_rng(1))
+        assert np.array_equal(kept, again)
+
+
+def test_edge_keep_thins_the_moves_alone_and_keeps_each_scan_connected():
+    every, thinned = avd_homes.dataset_layout(0, homes="small"), avd_homes.dataset_layout(0, homes="small",
+                                                                                           edge_keep=0.4)
+    for name in PUBLIC_SCANS:
+        a, b = every[name], thinned[name]
+        assert np.array_equal(a.points, b.points) and a.targets == b.targets and a.clutter == b.clutter
+        assert a.light == b.light
+        kept, all_moves = b.moves[:, LEFT:] >= 0, a.moves[:, LEFT:] >= 0
+        assert (~kept | all_moves).all() and np.array_equal(b.moves[:, :LEFT], a.moves[:, :LEFT])
+        assert np.array_equal(b.moves[:, LEFT:][kept], a.moves[:, LEFT:][kept])
+        assert 0.3 < kept.sum() / all_moves.sum() < 0.75, name
+        translations = np.concatenate([b.moves[k::12, LEFT:] // 12 for k in range(12)], 1)   # grid point -> points
+        assert connected(translations), name
+    with pytest.raises(ValueError, match="edge_keep = 1.5: a chance"):
+        avd_homes.dataset_layout(0, homes="small", edge_keep=1.5)
 
 
 def test_an_unknown_home_scale_is_refused_by_name():
@@ -158,6 +219,7 @@ def test_reader_loads_without_warning_and_round_trips(rendered, small_layouts):
         assert list(graph.image_names[v] for v in views) == layout.image_names()
         local = np.where(graph.next[views] >= 0, graph.next[views] - views[0], -1)
         assert (local == layout.moves).all()
+        assert (rendered_layouts(root)[name].moves == layout.moves).all()    # render_info.json rebuilds it
         poses = layout.avd_poses()
         assert np.allclose(graph.position[views], poses["world_pos"] * avd_layout.SCALE, atol=1e-2)
         present = (root / name / avd_io.PRESENT_INSTANCES_FILE).read_text().split()

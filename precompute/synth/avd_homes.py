@@ -14,8 +14,8 @@ goes to the lattice neighbour (8-neighbourhood, 0.3 m axial or 0.42 m diagonal) 
 closest to the heading (forward), heading+90 (left), heading-90 (right) or heading+180 (backward),
 keeping the heading: with 30-degree headings the closest neighbour is never more than 15 degrees
 off. Headings 0/90/180/270 move axially, the others diagonally. A translation exists when the
-neighbour is a grid point and the straight path to it is free; forward and backward (and left and
-right) are exact inverses.
+neighbour is a grid point and the straight path to it is free, and the scale's edge_keep keeps that
+path as a captured move (captured_edges); forward and backward (and left and right) are exact inverses.
 """
 
 from __future__ import annotations
@@ -161,9 +161,42 @@ def _neighbour_table(points, rooms, obstacles) -> np.ndarray:
     return np.where(path_free & (table >= 0), table, -1)
 
 
-def grid_moves(points: np.ndarray, rooms, obstacles) -> np.ndarray:
-    """int32 [P * 12, 6]: view reached by each move (see the module docstring), -1 impossible."""
-    neighbours = _neighbour_table(points, rooms, obstacles)
+def captured_edges(neighbours: np.ndarray, keep: float, rng: np.random.Generator) -> np.ndarray:
+    """The neighbour table with each edge (a free path between two grid points, both its directions) kept
+    with chance `keep`, and those of a random spanning tree of each connected part always: thinning never
+    cuts a scan in two. keep = 1 returns the table as it is, drawing nothing."""
+    if keep >= 1.0:
+        return neighbours
+    start, direction = np.nonzero(neighbours >= 0)
+    one_way = start < neighbours[start, direction]
+    start, direction = start[one_way], direction[one_way]
+    end = neighbours[start, direction]
+    weight = rng.random(start.size)
+    kept = weight < keep
+    parent = np.arange(len(neighbours))
+
+    def root(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for e in np.argsort(weight):        # Kruskal: the random weights' minimum spanning forest
+        a, b = root(start[e]), root(end[e])
+        if a != b:
+            parent[a] = b
+            kept[e] = True
+    out = np.full_like(neighbours, -1)
+    out[start[kept], direction[kept]] = end[kept]
+    out[end[kept], (direction[kept] + 4) % 8] = start[kept]
+    return out
+
+
+def grid_moves(points: np.ndarray, rooms, obstacles, edge_keep: float = 1.0,
+               rng: np.random.Generator | None = None) -> np.ndarray:
+    """int32 [P * 12, 6]: view reached by each move (see the module docstring), -1 impossible; with
+    edge_keep < 1 the translations of captured_edges (rng: its draws)."""
+    neighbours = captured_edges(_neighbour_table(points, rooms, obstacles), edge_keep, rng)
     moves = np.full((len(points) * NUM_HEADINGS, 6), -1, np.int32)
     for i in range(len(points)):
         for k in range(NUM_HEADINGS):
@@ -294,15 +327,16 @@ def random_light(rng) -> Light:
                  exposure=float(rng.uniform(0.85, 1.1)))
 
 
-def _finish_scan(name, home, obstacles, points, targets, clutter, light) -> ScanLayout:
-    """Objects on the floor block the grid points next to them; moves follow."""
+def _finish_scan(name, home, obstacles, points, targets, clutter, light, seed: int, edge_keep: float) -> ScanLayout:
+    """Objects on the floor block the grid points next to them; moves follow (their thinning draws from a
+    generator of their own, so edge_keep changes nothing else of the scan)."""
     floor_objects = [(Rect(p.x, p.y, 0.0, 0.0), catalog.footprint_radius(p.shape))
                      for p in (*targets, *clutter) if p.surface == "floor"]
     all_obstacles = obstacles + floor_objects
     rooms = rooms_xy(home.rooms)
     points = points[_free(points, rooms, all_obstacles)]
     points = _largest_component(points, rooms, all_obstacles)
-    moves = grid_moves(points, rooms, all_obstacles)
+    moves = grid_moves(points, rooms, all_obstacles, edge_keep, rng_for(seed, name, "edges"))
     return ScanLayout(name, home, tuple(targets), tuple(clutter), light, points, moves)
 
 
@@ -334,14 +368,19 @@ def _wanted_points(rng, scale: HomeScale, max_points: int) -> int:
     return low + int(round((max_points - low) * rng.random() ** scale.points_power))
 
 
-def dataset_layout(seed: int = 0, max_points: int | None = None, homes: str = DEFAULT_HOMES) -> dict[str, ScanLayout]:
+def dataset_layout(seed: int = 0, max_points: int | None = None, homes: str = DEFAULT_HOMES,
+                   edge_keep: float | None = None) -> dict[str, ScanLayout]:
     """Every scan of SCANS, decided together (instance usage is balanced over the whole dataset).
 
     homes: a HOME_SCALES name. max_points caps the grid points of a scan (default: the scale's maximum);
-    fewer than its min_points only for tests."""
+    fewer than its min_points only for tests. edge_keep replaces the scale's (the moves only: what
+    `aodjax calibrate --choose-edge-keep` tries)."""
     if homes not in HOME_SCALES:
         raise ValueError(f"homes = {homes!r}: one of {', '.join(HOME_SCALES)}")
     scale = HOME_SCALES[homes]
+    edge_keep = scale.edge_keep if edge_keep is None else edge_keep
+    if not 0.0 <= edge_keep <= 1.0:
+        raise ValueError(f"edge_keep = {edge_keep}: a chance in [0, 1]")
     max_points = scale.max_points if max_points is None else max_points
     usage = np.zeros(34, np.int64)
     layouts: dict[str, ScanLayout] = {}
@@ -368,11 +407,13 @@ def dataset_layout(seed: int = 0, max_points: int | None = None, homes: str = DE
             if placement is not None:
                 clutter.append(placement)
         first = f"{home_name}_1"
-        layouts[first] = _finish_scan(first, home, obstacles, points, targets, clutter, random_light(rng))
+        layouts[first] = _finish_scan(first, home, obstacles, points, targets, clutter, random_light(rng), seed,
+                                      edge_keep)
         second = f"{home_name}_2"
         if second in SCANS:
             targets2, clutter2 = _second_scan(rng, targets, clutter, surfaces, blocked, points, usage, scale)
-            layouts[second] = _finish_scan(second, home, obstacles, points, targets2, clutter2, random_light(rng))
+            layouts[second] = _finish_scan(second, home, obstacles, points, targets2, clutter2, random_light(rng),
+                                           seed, edge_keep)
     return {scan: layouts[scan] for scan in SCANS}
 
 

@@ -50,17 +50,18 @@ class HomeScale:
     max_targets: int
     clutter: tuple[int, int]              # clutter objects per scan, [lo, hi)
     grid_fill: float                      # chance a free lattice neighbour joins the growing grid (1: compact)
+    edge_keep: float                      # chance a free path between neighbouring grid points is a move (1: every one)
 
 
 HOME_SCALES = {
     # A few rooms, compact grids: quick to render; a blind walk finds the target far more often than on
     # the real AVD (results/calibration.json).
     "small": HomeScale(40, 48, 1.0, (1, 2, 2, 3), (2, 3), {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)},
-                       8, 15, (6, 12), 1.0),
+                       8, 15, (6, 12), 1.0, 1.0),
     # The real AVD's size: 58-201 grid points a scan (its mean near the real 102.5), whole homes of 3-6 rooms, the grid
     # spread over them.
     "avd": HomeScale(58, 201, 3.0, (3, 4, 4, 5, 6), (4, 5, 6), {n: (2.7, 4.5) for n in range(3, 7)},
-                     12, 22, (12, 24), 0.5),
+                     12, 22, (12, 24), 0.5, 0.3),
 }
 DEFAULT_HOMES = "small"
 

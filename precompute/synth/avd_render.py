@@ -279,16 +279,37 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
 # ====================================================================== the dataset
 def _settings(image_size, seed, max_points, homes) -> dict:
     return {"version": RENDER_VERSION, "seed": seed, "image_size": list(image_size), "max_points": max_points,
-            "homes": homes}
+            "homes": homes, "edge_keep": avd_layout.HOME_SCALES[homes].edge_keep}
 
 
 def _render_info(root: Path) -> dict:
-    """render_info.json of root ({} if none); a render from before the home scales was of the "small" homes."""
+    """render_info.json of root ({} if none); a render from before the home scales was of the "small" homes,
+    one from before edge_keep kept every free path."""
     try:
         info = json.loads((root / RENDER_INFO_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         return {}
-    return {"homes": "small", **info} if "version" in info else info
+    return {"homes": "small", "edge_keep": 1.0, **info} if "version" in info else info
+
+
+def layout_settings(root) -> dict | None:
+    """seed, max_points, homes and edge_keep of a synthetic AVD root's render_info.json; None for a root
+    without one (a real AVD) or of another RENDER_VERSION."""
+    info = _render_info(Path(root))
+    if info.get("version") != RENDER_VERSION or not {"seed", "max_points", "homes"} <= set(info):
+        return None
+    return {key: info[key] for key in ("seed", "max_points", "homes", "edge_keep")}
+
+
+def rendered_layouts(root, edge_keep: float | None = None) -> dict[str, ScanLayout] | None:
+    """The layouts a synthetic AVD root was rendered from, rebuilt from its layout_settings (the layout is
+    deterministic), edge_keep replaced if given; None where there are no such settings."""
+    settings = layout_settings(root)
+    if settings is None:
+        return None
+    return avd_homes.dataset_layout(int(settings["seed"]), max_points=int(settings["max_points"]),
+                                    homes=settings["homes"],
+                                    edge_keep=settings["edge_keep"] if edge_keep is None else edge_keep)
 
 
 def _scan_complete(root: Path, info: dict, settings: dict, layout: ScanLayout) -> bool:
