@@ -18,6 +18,7 @@ PUBLIC_SCANS = ["Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_00
 SMALL = (128, 72)
 HOME = ["Home_005_1", "Home_005_2"]
 SMALL_POINTS = 36  # a reduced grid keeps the rendering tests short
+RENDERED_HOMES = "small"  # the rendering tests' scale: a reduced grid covers its homes (the layout tests take both)
 
 
 @pytest.fixture(scope="module", params=sorted(avd_layout.HOME_SCALES))
@@ -27,7 +28,7 @@ def layouts(request):
 
 @pytest.fixture(scope="module")
 def small_layouts():
-    return avd_homes.dataset_layout(0, max_points=SMALL_POINTS)
+    return avd_homes.dataset_layout(0, max_points=SMALL_POINTS, homes=RENDERED_HOMES)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def rendered(tmp_path_factory):
     base = tmp_path_factory.mktemp("synth")
     root, objects = base / "avd", base / "objects"
     stats = render_synthetic_avd(root, objects, image_size=SMALL, seed=0, scans=HOME, workers=2,
-                                 max_points=SMALL_POINTS, objects_per_instance=2)
+                                 max_points=SMALL_POINTS, objects_per_instance=2, homes=RENDERED_HOMES)
     return root, objects, stats
 
 
@@ -225,7 +226,7 @@ def test_reader_loads_without_warning_and_round_trips(rendered, small_layouts):
         present = (root / name / avd_io.PRESENT_INSTANCES_FILE).read_text().split()
         seen = sorted(set(np.flatnonzero(graph.visible[views].any(0))))
         assert present == [catalog.NAMES_BY_ID[i] for i in seen] and set(seen) <= set(layout.present_ids)
-        assert len(seen) >= avd_layout.HOME_SCALES[avd_layout.DEFAULT_HOMES].min_targets
+        assert len(seen) >= avd_layout.HOME_SCALES[RENDERED_HOMES].min_targets
         annotations = json.loads((root / name / avd_io.ANNOTATIONS_FILE).read_text())
         for v in views[::37]:
             for x0, y0, x1, y1, k, difficulty in annotations[graph.image_names[v]]["bounding_boxes"]:
@@ -251,7 +252,7 @@ def test_images_and_depth_are_real_pictures(rendered):
 def test_instances_are_seen_often_small_truncated_and_occluded(rendered):
     _, _, stats = rendered
     instances = stats["instances"]
-    assert len(instances) >= avd_layout.HOME_SCALES[avd_layout.DEFAULT_HOMES].min_targets
+    assert len(instances) >= avd_layout.HOME_SCALES[RENDERED_HOMES].min_targets
     totals = {key: sum(c[key] for c in instances.values()) for key in ("small", "truncated", "occluded")}
     assert all(v > 0 for v in totals.values()), totals
     for name, counts in instances.items():  # on the reduced grid; the full set has hundreds per instance
@@ -285,10 +286,11 @@ def test_object_images_have_boxes(rendered):
 def test_rerun_skips_and_same_seed_gives_identical_data(rendered, tmp_path):
     root, objects, _ = rendered
     again = render_synthetic_avd(root, objects, image_size=SMALL, seed=0, scans=HOME, workers=2,
-                                 max_points=SMALL_POINTS, objects_per_instance=2, gmes=False)
+                                 max_points=SMALL_POINTS, objects_per_instance=2, gmes=False, homes=RENDERED_HOMES)
     assert again["skipped_scans"] == HOME and again["object_images_skipped"] and again["rendered_images"] == 0
     fresh = render_synthetic_avd(tmp_path / "avd", tmp_path / "objects", image_size=SMALL, seed=0, scans=HOME[:1],
-                                 workers=2, max_points=SMALL_POINTS, objects_per_instance=2, gmes=False)
+                                 workers=2, max_points=SMALL_POINTS, objects_per_instance=2, gmes=False,
+                                 homes=RENDERED_HOMES)
     assert fresh["rendered_images"] > 0
     for path in ("annotations.json", "present_instance_names.txt"):
         assert (root / HOME[0] / path).read_bytes() == (tmp_path / "avd" / HOME[0] / path).read_bytes()

@@ -55,15 +55,15 @@ class HomeScale:
 
 HOME_SCALES = {
     # A few rooms, compact grids: quick to render; a blind walk finds the target far more often than on
-    # the real AVD (results/calibration.json).
+    # the real AVD (results/calibration_small_homes.json).
     "small": HomeScale(40, 48, 1.0, (1, 2, 2, 3), (2, 3), {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)},
                        8, 15, (6, 12), 1.0, 1.0),
     # The real AVD's size: 58-201 grid points a scan (its mean near the real 102.5), whole homes of 3-6 rooms, the grid
-    # spread over them.
+    # spread over them; the edge keep aodjax calibrate --choose-edge-keep chose (results/calibration_edge_keep.json).
     "avd": HomeScale(58, 201, 3.0, (3, 4, 4, 5, 6), (4, 5, 6), {n: (2.7, 4.5) for n in range(3, 7)},
                      12, 22, (12, 24), 0.5, 0.3),
 }
-DEFAULT_HOMES = "small"
+DEFAULT_HOMES = "avd"
 
 
 SCALE = 1000.0                      # image_structs world units are metres: world_pos * scale = mm
