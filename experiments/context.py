@@ -18,14 +18,41 @@ CONFIG_DIR = Path(__file__).parent / "configs"     # the main job's configs (mak
 STUDIES_DIR = Path(__file__).parent / "studies"
 
 
-def study_note(name: str, doc: dict) -> str:
+def is_study(name: str) -> bool:
+    return (STUDIES_DIR / f"{name}.toml").is_file()
+
+
+def data_read(doc: dict) -> dict:
+    """The sha256 of every data file a results file's run read, meta.json aside (a rebuild of the same data
+    rewrites it), by data folder; {} for a file without a fingerprint."""
+    return {key: {f: sha for f, sha in (files or {}).items() if f != "meta.json"}
+            for key, files in doc.get("fingerprint", {}).get("data", {}).items()}
+
+
+def on_other_data(doc: dict, docs: dict) -> bool:
+    """Did this results file's run read other data than the main job's results of its paper in docs (those
+    of the same data folders)? False where nothing tells."""
+    own = data_read(doc)
+    for name, other in docs.items():
+        if is_study(name) or other.get("paper") != doc.get("paper"):
+            continue
+        theirs = data_read(other)
+        if any(key in theirs and theirs[key] != files for key, files in own.items()):
+            return True
+    return False
+
+
+def study_note(name: str, doc: dict, docs: dict | None = None) -> str:
     """For a results file of a study, the line a report puts under its title: when and on which code it ran,
-    and that train-all leaves it as committed; "" for the main job's results."""
-    if not (STUDIES_DIR / f"{name}.toml").is_file():
+    that train-all leaves it as committed, and whether it read other data than the main job's results in
+    docs; "" for the main job's results."""
+    if not is_study(name):
         return ""
     return (f"A study (`make studies`, experiments/studies/{name}.toml): ran on commit "
             f"{doc.get('code_commit') or '(not recorded in this file)'}, written {doc.get('written') or '(not recorded)'}; "
-            f"`make train-all` does not regenerate it.")
+            f"`make train-all` does not regenerate it."
+            + (" **It ran on other data than this report's tables** (the data files its fingerprint records are not "
+               "theirs): `make studies` makes it again on the current data." if docs and on_other_data(doc, docs) else ""))
 
 
 class NoTrainedState(Exception):

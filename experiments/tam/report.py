@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from aodjax.results import read_experiment, save_figure
-from experiments.context import study_note
+from experiments.context import on_other_data, study_note
 from experiments.departures import title_suffix
 from aodjax.agents import dqn
 from experiments.tam.settings import BEST_POLICY, CLASSIFIER, DEFAULT_BUDGET, GMES_WALK, SHORTEST_PATH, TABULAR
@@ -228,7 +228,7 @@ def report_section(results_dir) -> str:
             table = methods_table_lines(doc, "method", methods)
         table += paired_difference_lines(doc)
         title = f"### {reproduces or name} on {words} ({name}){title_suffix(doc)}"
-        note = study_note(name, doc)
+        note = study_note(name, doc, docs)
         out += [title, "", *([note, ""] if note else []), _caption(doc), ""] + table + [""]
         for plot in doc.get("plots", []):
             out += [f"![{plot} ({words})]({plot})", ""]
@@ -375,6 +375,9 @@ def _conclusions(doc, table3: dict, docs: dict) -> str:
                 for name in TABLE3_LONGER:
                     longer = docs.get(name)
                     if longer is None or longer.get("test_policy") != policy:
+                        continue
+                    if on_other_data(longer, docs):
+                        parts.append(f"{name} ran on other data than these ceilings: not compared.")
                         continue
                     t3 = {m: _mean(longer["rows"], method=m, metric="SR", scan="average", budget=budget)
                           for m in t3}
