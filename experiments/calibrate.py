@@ -32,10 +32,11 @@ from aodjax import oracle
 from aodjax.agents import history
 from aodjax.agents.history_data import aod_tasks
 from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, load_avd_bundle
+from aodjax.gmes import GMESResult, graph_gmes, task_pairs
 from aodjax.graph import BundleError, ViewGraph
 from aodjax.envs import aod
 from aodjax.sweep import run_keys
-from aodjax.results import row, write_experiment
+from aodjax.results import RESULTS_DIR, row, write_experiment
 from experiments.history.runners import floor_episodes
 from experiments.history.settings import METHODS, PUBLISHED_TABLE1, SPLITS, SUCCESS_SCORE, TABLE1_MOVES
 from precompute.detector import at_temperature, true_class_scores
@@ -88,9 +89,16 @@ def floor_reach(graph, keys: jax.Array, scans) -> dict[str, dict[str, float | No
     return out
 
 
-def scan_card(graph, scores: np.ndarray, scan: str) -> dict:
-    """What a scan is made of: grid points, views, instances, the share of its views that show each of its
-    instances (a labelled box), and the moves from each task's start to the nearest good view."""
+def _median_p90(values: np.ndarray) -> dict:
+    return {"median": float(np.median(values)) if values.size else None,
+            "p90": float(np.percentile(values, 90)) if values.size else None}
+
+
+def scan_card(graph, scores: np.ndarray, scan: str, walks: GMESResult) -> dict:
+    """What a scan is made of: grid points, views, instances, the labelled boxes per view and every box's
+    difficulty (1-5), the share of its views that show each of its instances (a labelled box), the moves from
+    each history task's start to the nearest good view, and TAM's tasks: the GMES walk (walks: graph_gmes
+    of the graph) from each labelled box that has an end state, and the shortest path to that end state."""
     views = graph.views_of_scan(scan)
     labelled = graph.labelled()[views]
     present = labelled.any(0)
@@ -98,13 +106,31 @@ def scan_card(graph, scores: np.ndarray, scan: str) -> dict:
     share = labelled[:, present].mean(0)
     task_views, task_targets = aod_tasks(graph, scores, [scan], SUCCESS_SCORE)
     moves = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)[task_views, task_targets]
-    reachable = moves[moves >= 0]
+    difficulty = graph.difficulty[views][graph.visible[views]]
+    gmes_views, gmes_targets = task_pairs(walks)
+    mine = graph.scan_of_view[gmes_views] == graph.scan_names.index(scan)
+    gmes_views, gmes_targets = gmes_views[mine], gmes_targets[mine]
+    walk_length = np.asarray(walks.walk_length)[gmes_views, gmes_targets]
+    end_view = np.asarray(walks.end_view)[gmes_views, gmes_targets]
+    shortest = oracle.optimal_steps(graph.next, gmes_views, end_view, walk_length)
     return {"grid_points": int(np.unique(graph.cluster[views]).size) if (graph.cluster[views] >= 0).all() else None,
             "views": int(views.size), "instances": int(present.sum()), "tasks": int(task_views.size),
+            "labelled_boxes_per_view": float(labelled.sum(1).mean()) if views.size else None,
+            "boxes_by_difficulty": {str(d): int((difficulty == d).sum()) for d in range(1, 6)},
             "share_of_views_showing_target": {"median": float(np.median(share)) if share.size else None,
                                               "mean": float(share.mean()) if share.size else None},
-            "moves_to_good_view": {"median": float(np.median(reachable)) if reachable.size else None,
-                                   "p90": float(np.percentile(reachable, 90)) if reachable.size else None}}
+            "moves_to_good_view": _median_p90(moves[moves >= 0]),
+            "gmes_tasks": int(gmes_views.size), "gmes_walk_length": _median_p90(walk_length),
+            "shortest_path_to_end_state": _median_p90(shortest[shortest >= 0])}
+
+
+def write_scan_maps(bundle, graph, folder: Path) -> dict[str, str]:
+    """A top-down map PNG of every scan of the graph (episode_plots.draw_scan_map: the synthetic layout's
+    walls, furniture and targets where the bundle's AVD root rebuilds it, its grid points and moves) into
+    folder; {scan: path relative to folder's parent}."""
+    from experiments.episode_plots import bundle_root, draw_scan_map
+    return {scan: str(draw_scan_map(bundle_root(bundle), graph, scan, folder / f"{scan}.png")
+                      .relative_to(folder.parent)) for scan in graph.scan_names}
 
 
 def check(method: str, scan: str, per_seed) -> dict:
@@ -220,6 +246,8 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
     edge_keep, temperature = best.get("edge_keep"), best["temperature"]
     graph, scores = graphs[edge_keep], score_tables[temperature]
     rows, checks = results[edge_keep, temperature]
+    walks = graph_gmes(graph)
+    results_folder = Path(out_dir or RESULTS_DIR)
     if apply and temperature != bundle_temperature:
         held_out = held_out_views(graph, bundle.meta["detector"].get("trained_on", {}))
         set_detector_temperature(bundle.path, temperature, scores, f"aodjax calibrate ({name}.json)",
@@ -236,8 +264,9 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
               {"temperature_search": search if temperatures else []}),
            "applied": bool(temperatures and apply),
            "rows": rows, "checks": checks, "calibrated": all(c["within"] for c in checks),
-           "cards": {scan: {**scan_card(graph, scores, scan), "grid_points_reached": reach}
-                     for scan, reach in floor_reach(graph, keys, graph.scan_names).items()}}
+           "cards": {scan: {**scan_card(graph, scores, scan, walks), "grid_points_reached": reach}
+                     for scan, reach in floor_reach(graph, keys, graph.scan_names).items()},
+           "maps": write_scan_maps(bundle, graph, results_folder / f"{name}_maps")}
     return write_experiment(name, doc, out_dir), doc
 
 
@@ -347,4 +376,20 @@ def report_section(results_dir) -> str:
                      + " | ".join(cells) + " |")
     lines.append("| average of the nine test scans | | | | | | | | "
                  + " | ".join(_floor_cells(by[m, "average"]) for m in FLOORS) + " |")
+    lines += ["", "TAM's tasks and the boxes, per scan (a GMES task: a labelled box whose GMES walk ends at another "
+              "view; the shortest path: the fewest moves to that end state):", "",
+              "| scan | labelled boxes per view | boxes by difficulty 1 / 2 / 3 / 4 / 5 | GMES tasks | "
+              "GMES walk (median, p90) | shortest path (median, p90) | map |", "|---|---|---|---|---|---|---|"]
+    for scan, card in doc["cards"].items():
+        if "gmes_walk_length" not in card:           # a file written before these fields
+            continue
+        walk, shortest = card["gmes_walk_length"], card["shortest_path_to_end_state"]
+        map_path = doc.get("maps", {}).get(scan)
+        lines.append(f"| {scan} | {_number(card['labelled_boxes_per_view'], '.2f')} | "
+                     + " / ".join(str(card["boxes_by_difficulty"][str(d)]) for d in range(1, 6))
+                     + f" | {card['gmes_tasks']} | {_number(walk['median'], 'g')}, {_number(walk['p90'], 'g')} | "
+                     f"{_number(shortest['median'], 'g')}, {_number(shortest['p90'], 'g')} | "
+                     + (f"[png]({map_path})" if map_path else "-") + " |")
+    if doc.get("maps"):
+        lines += ["", " ".join(f"![{scan}]({path})" for scan, path in doc["maps"].items())]
     return "\n".join(lines) + "\n"

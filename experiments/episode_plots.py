@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aodjax.actions import MOVES, ROTATE_CCW
+from aodjax.actions import LEFT, MOVES, ROTATE_CCW
 from aodjax.atomic import write_bytes_atomic
 from aodjax.bundle import AVDBundle
 from aodjax.envs import aod, germs
@@ -340,15 +340,52 @@ def draw_avd(r: AvdRollouts, m: int, path: Path) -> Path:
     return save_small_png(figure, path)
 
 
-def _draw_map(ax, r: AvdRollouts, m: int, views: np.ndarray, scan: str) -> None:
+def _draw_plan(ax, scan_plan: ScanMap) -> None:
+    """Walls, furniture and grid points."""
     from matplotlib.patches import Polygon
-    graph = r.bundle.graph
-    scan_plan = scan_map(r.avd_root, graph, scan)
     for wall in scan_plan.walls:
         ax.add_patch(Polygon(wall, closed=True, color="0.25", linewidth=0))
     for piece in scan_plan.furniture:
         ax.add_patch(Polygon(piece, closed=True, facecolor="#d9c7a7", edgecolor="#a08660", linewidth=0.5))
     ax.scatter(*scan_plan.points.T, s=6, color="0.7", zorder=2)
+
+
+def draw_scan_map(avd_root: Path, graph, scan: str, path: Path) -> Path:
+    """The top-down map of a scan (the data card's): walls, furniture, grid points, the translations
+    between them and, for a synthetic scan, its target instances by id."""
+    from matplotlib.collections import LineCollection
+    plt = _pyplot()
+    scan_plan = scan_map(avd_root, graph, scan)
+    figure, ax = plt.subplots(figsize=(4.0, 4.0))
+    _draw_plan(ax, scan_plan)
+    views = graph.views_of_scan(scan)
+    reached = np.asarray(graph.next)[views][:, LEFT:]                         # the translations
+    start = np.repeat(views, reached.shape[1])[reached.ravel() >= 0]
+    end = reached.ravel()[reached.ravel() >= 0]
+    xy = view_xy(graph, np.concatenate([start, end]))[0]
+    segments = np.stack([xy[:start.size], xy[start.size:]], 1)
+    segments = segments[np.isfinite(segments).all((1, 2))]
+    ax.add_collection(LineCollection(np.unique(np.round(np.sort(segments, 1), 3), axis=0), colors="tab:blue",
+                                     linewidths=0.4, zorder=1))
+    for instance, (x, y) in scan_plan.targets.items():
+        ax.scatter(x, y, marker="*", s=40, color="tab:red", zorder=3)
+        ax.annotate(str(instance), (x, y), fontsize=5, xytext=(2, 2), textcoords="offset points", zorder=4)
+    every = scan_plan.points[np.isfinite(scan_plan.points).all(-1)]
+    low, high = every.min(0) - 0.6, every.max(0) + 0.6
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(f"{scan}: {len(scan_plan.points)} grid points, the moves between them, target ids\n"
+                 f"{scan_plan.source}", fontsize=6)
+    return save_small_png(figure, path)
+
+
+def _draw_map(ax, r: AvdRollouts, m: int, views: np.ndarray, scan: str) -> None:
+    graph = r.bundle.graph
+    scan_plan = scan_map(r.avd_root, graph, scan)
+    _draw_plan(ax, scan_plan)
     marked = np.concatenate([views, [r.end_view[m]] if r.end_view[m] >= 0 else []]).astype(int)
     xy, heading = view_xy(graph, marked)
     path = xy[:len(views)]

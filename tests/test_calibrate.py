@@ -12,6 +12,7 @@ from aodjax.actions import FORWARD, LEFT
 from aodjax.atomic import write_json_atomic
 from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, DETECTOR_PROBABILITIES_FILE, GRAPH_FILE, META_FILE,
                            SCORES_FILE, file_record, load_avd_bundle)
+from aodjax.gmes import graph_gmes
 from aodjax.graph import BundleError, ViewGraph
 from aodjax.sweep import run_keys
 from experiments import calibrate
@@ -51,11 +52,21 @@ def test_floor_success_counts_the_tasks_within_sixteen_moves(method):
 
 def test_scan_card_counts_views_instances_and_moves():
     graph, scores = chain(24, good_view=20)
-    card = calibrate.scan_card(graph, scores, "Home_001_1")
+    growing = graph.boxes.copy()
+    growing[:, 1, 2:] += 4.0 * np.arange(24)[:, None]                 # the box grows along the chain
+    graph = dataclasses.replace(graph, boxes=growing)
+    card = calibrate.scan_card(graph, scores, "Home_001_1", graph_gmes(graph))
     assert (card["views"], card["instances"], card["tasks"], card["grid_points"]) == (24, 1, 23, 24)
     assert card["share_of_views_showing_target"]["median"] == 1.0
     moves = [20 - v for v in range(20)]                                # views after 20 cannot reach it
     assert card["moves_to_good_view"]["median"] == np.median(moves)
+    assert card["labelled_boxes_per_view"] == 1.0
+    assert card["boxes_by_difficulty"] == {"1": 24, "2": 0, "3": 0, "4": 0, "5": 0}
+    # GMES walks forward to the largest box, view 23: from each earlier view, 23 - v moves, the shortest too
+    walks = [23 - v for v in range(23)]
+    assert card["gmes_tasks"] == 23
+    for key in ("gmes_walk_length", "shortest_path_to_end_state"):
+        assert card[key] == {"median": np.median(walks), "p90": np.percentile(walks, 90)}
 
 
 def test_floor_reach_counts_the_grid_points_a_walk_visits():
@@ -197,6 +208,12 @@ def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_b
     assert doc["temperature_search"][-1]["worst_gap"] == np.inf
     section = calibrate.report_section(tmp_path / "results")          # from the file, where NaN and inf are null
     assert f"| **{doc['detector_temperature']:g}** |" in section and "| 4 | 0 of 20 | - | - | - |" in section
+    assert set(doc["maps"]) == set(graph.scan_names)                   # a top-down map of every scan
+    assert all((tmp_path / "results" / path).is_file() for path in doc["maps"].values())
+    assert "![Home_001_1](calibration_maps/Home_001_1.png)" in section
+    walks = [23 - v for v in range(23)]                                # GMES walks forward to the chain's end
+    assert f"| Home_001_1 | 1.00 | 24 / 0 / 0 / 0 / 0 | 23 | {np.median(walks):g}, {np.percentile(walks, 90):g} | " \
+           f"{np.median(walks):g}, {np.percentile(walks, 90):g} | [png](calibration_maps/Home_001_1.png) |" in section
     _, untested = calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "none", temperatures=[4.0])
     assert "| Home_001_1 | 24 | 24 | 1 | 0 | 1.000 | - | 11.3, 11.3 | - (off) | 0.242 | - (off) | 0.169 |" in \
         calibrate.report_section(tmp_path / "none")                    # a scan without tasks at the chosen one
