@@ -78,7 +78,7 @@ def precompute(args, stages: Stages | None = None, paths: DataPaths | None = Non
     options = {"backbone": args.backbone, "image_size": args.image_size, "weights": args.weights,
                "detector_train_scans": args.detector_train_scans, "check_files": not args.skip_integrity_check,
                **(smoke_scale.avd_precompute_options() if smoke else {})}
-    if _complete_bundle(bundle, options) and not args.force:
+    if _complete_bundle(bundle, options, avd_root) and not args.force:
         print(f"AVD bundle {bundle} is complete (backbone {args.backbone or 'default'}); --force rebuilds it")
     else:
         with stages.stage(f"precompute AVD bundle -> {bundle}") as parts:
@@ -119,13 +119,15 @@ def check_precompute_flags(args) -> None:
             raise FileNotFoundError(f"{flag} {folder}: no such folder")
 
 
-def _complete_bundle(bundle: Path, options: dict) -> bool:
-    """A finished bundle made with the asked-for backbone, weights and input size (precompute_avd's
-    options), the target positions and the detector's probabilities (a bundle made before them is rebuilt:
-    the TAM ceilings' oracle state reads the one, the choice of the detector temperature the other)."""
+def _complete_bundle(bundle: Path, options: dict, avd_root) -> bool:
+    """A finished bundle made from avd_root's files as they are now (pipeline.graph_sources: a new render
+    changes them), with the asked-for backbone, weights and input size (precompute_avd's options), the
+    target positions and the detector's probabilities (a bundle made before any of these was recorded is
+    rebuilt: the TAM ceilings' oracle state reads the positions, the choice of the detector temperature the
+    probabilities)."""
     from aodjax.bundle import DETECTOR_PROBABILITIES_FILE, load_avd_bundle
     from aodjax.graph import BundleError
-    from precompute.pipeline import DEFAULT_WEIGHTS, NAMED_WEIGHTS
+    from precompute.pipeline import DEFAULT_WEIGHTS, NAMED_WEIGHTS, graph_sources
     if not (bundle / "meta.json").is_file():
         return False
     try:
@@ -138,7 +140,8 @@ def _complete_bundle(bundle: Path, options: dict) -> bool:
     return ((options["backbone"] is None and made.get("default")) or made.get("name") == options["backbone"]) \
         and made.get("weights") == wanted_weights \
         and (options["image_size"] is None or made.get("image_size") == options["image_size"]) \
-        and bool(meta.get("target_position")) and (bundle / DETECTOR_PROBABILITIES_FILE).is_file()
+        and bool(meta.get("target_position")) and (bundle / DETECTOR_PROBABILITIES_FILE).is_file() \
+        and meta.get("dataset", {}).get("read_from") == graph_sources(avd_root, meta["dataset"].get("scans", []))
 
 
 # ---------------------------------------------------------------------------------------- train

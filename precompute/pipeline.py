@@ -29,7 +29,7 @@ from aodjax.bundle import (BUNDLE_FORMAT, BUNDLE_FORMAT_VERSION, DETECTOR_PROBAB
                            SCORES_FILE, SPATIAL_FILE, TARGET_POSITION_FILE, features_file, file_record)
 from aodjax.atomic import replace_directory, restore_directory, save_npy_atomic, write_json_atomic
 from aodjax.results import versions
-from precompute.avd_io import read_avd
+from precompute.avd_io import ANNOTATIONS_FILE, IMAGE_STRUCTS_FILE, read_avd
 from precompute.backbones import SEEDED_INIT, backbone_from_variables, load_backbone
 from precompute.detector import (DetectorConfig, DetectorError, at_temperature, crop_accuracy, object_crops,
                                  train_detector, true_class_scores)
@@ -46,6 +46,14 @@ DEFAULT_WEIGHTS = TRAINED_ON_SYNTHETIC  # docs/decisions.md, "Trained-on-synthet
 DEFAULT_IMAGE_SIZE = {"resnet18": 112, "resnet50": 224, "alexnet": 224}
 DEFAULT_CHOICE = ("ResNet-18 at 112x112: the synthetic default must precompute, rendering included, in "
                   "<= 10 min on 2 CPU cores; ResNet-50 at 224 (TAM's setting) is available by config")
+
+
+def graph_sources(root, scans) -> dict[str, str]:
+    """The sha256 of each scan's annotations.json and image_structs.mat, the files the graph is read from
+    ("scan/file": sha256; a missing file is left out): a bundle that records others was made from other
+    data (a new render, another AVD copy)."""
+    return {f"{scan}/{name}": file_record(Path(root) / scan / name)["sha256"]
+            for scan in scans for name in (ANNOTATIONS_FILE, IMAGE_STRUCTS_FILE) if (Path(root) / scan / name).is_file()}
 
 
 def precompute_avd(root, out_dir, **options) -> Path:
@@ -187,7 +195,8 @@ def write_bundle(root, out_dir, backbone: str | None = None, image_size: int | N
     timings["total_s"] = round(time.perf_counter() - started, 2)
     meta = {
         "format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION,
-        "dataset": {"root": str(root), "scans": list(graph.scan_names), "views": graph.num_views},
+        "dataset": {"root": str(root), "scans": list(graph.scan_names), "views": graph.num_views,
+                    "read_from": graph_sources(root, graph.scan_names)},
         # the synthetic renderer leaves render_info.json at the root; a real AVD root has none
         "synthetic": (Path(root) / "render_info.json").is_file(),
         "versions": versions(),

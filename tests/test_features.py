@@ -193,3 +193,20 @@ def test_bundle_loader_rejects_foreign_damaged_and_nan(avd, tmp_path):
         load_avd_bundle(out)
     with pytest.raises(BundleError, match="no bundle here"):
         load_avd_bundle(tmp_path / "nowhere")
+
+
+def test_a_bundle_counts_as_built_only_from_the_files_it_read(avd, tmp_path):
+    """`aodjax precompute` skips a bundle made with the asked-for options from the AVD root's files as they
+    are; a new render (another annotations.json) makes it build again."""
+    from experiments.cli import _complete_bundle
+    root, objects = avd
+    out = tmp_path / "bundle"
+    precompute_avd(root, out, objects_root=objects, **SMALL)
+    options = {"backbone": "resnet18", "image_size": SMALL["image_size"], "weights": SMALL["weights"]}
+    assert _complete_bundle(out, options, root)
+    annotations = root / "Home_001_1" / "annotations.json"
+    entries = json.loads(annotations.read_text())
+    first = next(iter(entries))
+    entries[first]["rotate_cw"] = ""                                  # one move less
+    annotations.write_text(json.dumps(entries))
+    assert not _complete_bundle(out, options, root)
