@@ -38,7 +38,8 @@ flow: d(start, u) + 1 + d(u', end) <= B for the move u -> u'.
 
 Solving a block: lower bounds are policies found (their tasks brought home, counted by following them),
 upper bounds come from relaxations; the steps go from cheap to dear, each only while the best lower bound
-falls short of the least upper bound (where they meet, the block is exact):
+falls short of the least upper bound by more than GAP_TOLERANCE of it (where they meet, the block is exact;
+a block stopped within the tolerance keeps both bounds):
 1. the greedy construction below, against the tasks whose end state is reachable within B;
 2. the linear relaxations of the programme with each task's flow restricted to its paths of at most its
    shortest + RESTRICTED_SLACKS moves (restrictions: their policies are policies), rounded;
@@ -46,8 +47,9 @@ falls short of the least upper bound (where they meet, the block is exact):
    moves of the task passes, with the moves its path may take there (tasks forced through one state that
    need different moves there cannot all succeed), a relaxation;
 4. the linear relaxation of the whole programme (its value an upper bound), rounded;
-5. the whole programme, HiGHS for at most time_limit seconds (its dual bound an upper bound, its incumbent a
-   policy); skipped, with 4, where it has more than max_entries nonzeros.
+5. the whole programme, HiGHS for at most time_limit seconds or until its incumbent is within GAP_TOLERANCE
+   of its dual bound (that bound an upper bound, its incumbent a policy); skipped, with 4, where it has more
+   than max_entries nonzeros.
 A block left with a gap keeps both bounds and records that it is not exact. Rounding takes at each state
 the move of its largest positive x; every policy a programme gives is then refilled (kept on the paths of
 the tasks it brings home, the other states filled greedily) and locally searched.
@@ -74,6 +76,7 @@ from aodjax.oracle import UNREACHABLE, distances_from, distances_to_sets
 
 MAX_ENTRIES = 20_000_000     # nonzeros of a block's programme above which the block gets bounds only
 TIME_LIMIT_S = 120.0         # HiGHS' time per block and budget
+GAP_TOLERANCE = 0.01         # a block's search stops at a policy within this share of its least upper bound
 LOCAL_SEARCH_TRIES = 64      # failing tasks the local search routes per pass
 LOCAL_SEARCH_PASSES = 3      # passes of the local search over the failing tasks
 RESTRICTED_SLACKS = (2, 4)   # the restricted programmes: each task's paths of at most its shortest + 2, then + 4 moves
@@ -408,7 +411,8 @@ def _solve(cost, integrality, rows, cols, values, lower, upper, time_limit):
     """HiGHS on min cost @ v, lower <= A v <= upper (A from its entries), 0 <= v <= 1."""
     matrix = scipy.sparse.csr_matrix((values, (rows, cols)), (lower.size, cost.size))
     return milp(cost, integrality=integrality, bounds=Bounds(0, 1),
-                constraints=LinearConstraint(matrix, lower, upper), options={"time_limit": time_limit})
+                constraints=LinearConstraint(matrix, lower, upper),
+                options={"time_limit": time_limit, "mip_rel_gap": GAP_TOLERANCE})
 
 
 def _upper_from(result) -> float:
@@ -483,7 +487,7 @@ def _block_limit(block: _Block, budget: int, start: np.ndarray, max_entries: int
              lambda: _task_programme(block, budget, None, True, max_entries, time_limit),
              lambda: _task_programme(block, budget, None, False, max_entries, time_limit))
     for step in steps:
-        if found >= upper:
+        if found >= upper - GAP_TOLERANCE * upper:
             break
         candidate, candidate_upper = step()
         upper = min(upper, candidate_upper)

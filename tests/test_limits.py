@@ -193,6 +193,19 @@ def test_bounds_bracket_the_exact_value_on_small_scans(rule, seed):
     assert bracketed > 0 or rule == "argmax_no_undo"
 
 
+@pytest.mark.parametrize("rule", RULES)
+def test_a_search_stopped_within_the_gap_tolerance_keeps_bounds_that_bracket_the_exact_value(rule, monkeypatch):
+    graph, views, targets, ends = scan_tasks(1)
+    decisions = limits.DECISION_GRAPHS[rule](graph.next)
+    (exact,) = limits.best_policies(decisions, views, targets, ends, (5,), graph.num_instances)
+    monkeypatch.setattr(limits, "GAP_TOLERANCE", 0.5)
+    (tolerant,) = limits.best_policies(decisions, views, targets, ends, (5,), graph.num_instances)
+    home_exact, home_tolerant = (np.bincount(lim.block, lim.steps <= 5) for lim in (exact, tolerant))
+    assert (home_tolerant <= home_exact).all() and (home_exact <= tolerant.block_upper).all()
+    assert (home_tolerant >= 0.5 * tolerant.block_upper - 1e-9).all()   # stopped within half the upper bound
+    assert (tolerant.block_exact == (home_tolerant == tolerant.block_upper)).all()
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_shortest_paths_match_plain_bfs_and_group_bounds_add_up(seed):
     graph, views, targets, ends = scan_tasks(seed)
