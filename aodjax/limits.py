@@ -76,7 +76,7 @@ from aodjax.oracle import UNREACHABLE, distances_from, distances_to_sets
 
 MAX_ENTRIES = 20_000_000     # nonzeros of a block's programme above which the block gets bounds only
 TIME_LIMIT_S = 120.0         # HiGHS' time per block and budget
-GAP_TOLERANCE = 0.01         # a block's search stops at a policy within this share of its least upper bound
+GAP_TOLERANCE = 0.05         # a block's search stops at a policy within this share of its least upper bound
 LOCAL_SEARCH_TRIES = 64      # failing tasks the local search routes per pass
 LOCAL_SEARCH_PASSES = 3      # passes of the local search over the failing tasks
 RESTRICTED_SLACKS = (2, 4)   # the restricted programmes: each task's paths of at most its shortest + 2, then + 4 moves
