@@ -38,8 +38,8 @@ flow: d(start, u) + 1 + d(u', end) <= B for the move u -> u'.
 
 Solving a block: lower bounds are policies found (their tasks brought home, counted by following them),
 upper bounds come from relaxations; the steps go from cheap to dear, each only while the best lower bound
-falls short of the least upper bound by more than GAP_TOLERANCE of it (where they meet, the block is exact;
-a block stopped within the tolerance keeps both bounds):
+falls short of the least upper bound by more than a gap tolerance of it (GAP_TOLERANCE unless asked; where
+they meet, the block is exact; a block stopped within the tolerance keeps both bounds):
 1. the greedy construction below, against the tasks whose end state is reachable within B;
 2. the linear relaxations of the programme with each task's flow restricted to its paths of at most its
    shortest + RESTRICTED_SLACKS moves (restrictions: their policies are policies), rounded;
@@ -47,7 +47,7 @@ a block stopped within the tolerance keeps both bounds):
    moves of the task passes, with the moves its path may take there (tasks forced through one state that
    need different moves there cannot all succeed), a relaxation;
 4. the linear relaxation of the whole programme (its value an upper bound), rounded;
-5. the whole programme, HiGHS for at most time_limit seconds or until its incumbent is within GAP_TOLERANCE
+5. the whole programme, HiGHS for at most time_limit seconds or until its incumbent is within the tolerance
    of its dual bound (that bound an upper bound, its incumbent a policy); skipped, with 4, where it has more
    than max_entries nonzeros.
 A block left with a gap keeps both bounds and records that it is not exact. Rounding takes at each state
@@ -360,7 +360,7 @@ def _edges(block: _Block, budget: int, within: np.ndarray) -> tuple[np.ndarray, 
 
 
 def _task_programme(block: _Block, budget: int, slack: int | None, relaxed: bool, max_entries: int,
-                    time_limit: float):
+                    time_limit: float, gap: float):
     """The block's integer programme (module docstring): (policy [S_b] or None, upper bound). slack: each
     task's flow only on the moves of its paths of at most (its shortest + slack) moves, a restriction
     whose policies are policies (a lower bound; its upper bound is then no bound: inf); None: all its paths
@@ -397,7 +397,7 @@ def _task_programme(block: _Block, budget: int, slack: int | None, relaxed: bool
     upper = np.concatenate([np.ones(first_b), np.zeros(flows + node.size + count)])
     cost = np.concatenate([np.zeros(num_x + flows), -np.ones(count)])
     integrality = np.concatenate([np.full(num_x, 0 if relaxed else 1), np.zeros(flows + count)])
-    result = _solve(cost, integrality, rows, cols, values, lower, upper, time_limit)
+    result = _solve(cost, integrality, rows, cols, values, lower, upper, time_limit, gap)
     policy = None
     if result.x is not None:
         # per state, the move of its largest x (ties: the first move), where that x is positive
@@ -407,12 +407,13 @@ def _task_programme(block: _Block, budget: int, slack: int | None, relaxed: bool
     return policy, (_upper_from(result) if slack is None else np.inf)
 
 
-def _solve(cost, integrality, rows, cols, values, lower, upper, time_limit):
-    """HiGHS on min cost @ v, lower <= A v <= upper (A from its entries), 0 <= v <= 1."""
+def _solve(cost, integrality, rows, cols, values, lower, upper, time_limit, gap):
+    """HiGHS on min cost @ v, lower <= A v <= upper (A from its entries), 0 <= v <= 1, stopped after time_limit
+    seconds or at an incumbent within the relative gap of its dual bound."""
     matrix = scipy.sparse.csr_matrix((values, (rows, cols)), (lower.size, cost.size))
     return milp(cost, integrality=integrality, bounds=Bounds(0, 1),
                 constraints=LinearConstraint(matrix, lower, upper),
-                options={"time_limit": time_limit, "mip_rel_gap": GAP_TOLERANCE})
+                options={"time_limit": time_limit, "mip_rel_gap": gap})
 
 
 def _upper_from(result) -> float:
@@ -450,7 +451,7 @@ def _forced(block: _Block, i: int, budget: int) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def _conflict_bound(block: _Block, budget: int, time_limit: float) -> float:
+def _conflict_bound(block: _Block, budget: int, time_limit: float, gap: float) -> float:
     """The most tasks a policy can bring home if only its moves at the tasks' forced states mattered (a
     relaxation of the block's programme, so an upper bound)."""
     shortest = block.shortest()
@@ -470,24 +471,24 @@ def _conflict_bound(block: _Block, budget: int, time_limit: float) -> float:
     upper = np.concatenate([np.ones(first), np.zeros(len(forced))])
     cost = np.concatenate([np.zeros(num_x), -np.ones(feasible.size)])
     integrality = np.concatenate([np.ones(num_x), np.zeros(feasible.size)])
-    return _upper_from(_solve(cost, integrality, rows, cols, values, lower, upper, time_limit))
+    return _upper_from(_solve(cost, integrality, rows, cols, values, lower, upper, time_limit, gap))
 
 
-def _block_limit(block: _Block, budget: int, start: np.ndarray, max_entries: int, time_limit: float
-                 ) -> tuple[np.ndarray, np.ndarray, int]:
+def _block_limit(block: _Block, budget: int, start: np.ndarray, max_entries: int, time_limit: float,
+                 gap: float) -> tuple[np.ndarray, np.ndarray, int]:
     """(policy [S_b], steps [T], upper bound) of one block at one budget (the module docstring's steps),
     from the policy `start` (the block's at a smaller budget: its tasks stay home)."""
     shortest = block.shortest()
     upper = int(((shortest >= 0) & (shortest <= budget)).sum())
     policy = _local_search(block, _greedy(block, start, budget), budget)
     found = _home(block, policy, budget)
-    steps = (*(lambda slack=slack: _task_programme(block, budget, slack, True, max_entries, time_limit)
+    steps = (*(lambda slack=slack: _task_programme(block, budget, slack, True, max_entries, time_limit, gap)
                for slack in RESTRICTED_SLACKS),
-             lambda: (None, _conflict_bound(block, budget, time_limit)),
-             lambda: _task_programme(block, budget, None, True, max_entries, time_limit),
-             lambda: _task_programme(block, budget, None, False, max_entries, time_limit))
+             lambda: (None, _conflict_bound(block, budget, time_limit, gap)),
+             lambda: _task_programme(block, budget, None, True, max_entries, time_limit, gap),
+             lambda: _task_programme(block, budget, None, False, max_entries, time_limit, gap))
     for step in steps:
-        if found >= upper - GAP_TOLERANCE * upper:
+        if found >= upper - gap * upper:
             break
         candidate, candidate_upper = step()
         upper = min(upper, candidate_upper)
@@ -500,10 +501,12 @@ def _block_limit(block: _Block, budget: int, start: np.ndarray, max_entries: int
 
 
 def best_policies(graph: DecisionGraph, task_view, task_target, task_end, budgets, num_targets: int,
-                  max_entries: int = MAX_ENTRIES, time_limit: float = TIME_LIMIT_S) -> tuple[PolicyLimit, ...]:
+                  max_entries: int = MAX_ENTRIES, time_limit: float = TIME_LIMIT_S,
+                  gap_tolerance: float = GAP_TOLERANCE) -> tuple[PolicyLimit, ...]:
     """The best policy of `graph` for the tasks (start view, target, end view) at each budget (module
-    docstring), exact per block where the programme is small enough and HiGHS finishes within time_limit
-    seconds, bounds elsewhere."""
+    docstring): per block, exact where the programme is small enough and HiGHS finishes within time_limit
+    seconds, else a policy within gap_tolerance of the least upper bound found, or bounds (0: search until
+    exact or out of steps)."""
     budgets = tuple(int(b) for b in budgets)
     count = np.shape(task_view)[0]
     policies = {b: np.full((graph.next_state.shape[0], num_targets), -1, np.int32) for b in budgets}
@@ -514,7 +517,7 @@ def best_policies(graph: DecisionGraph, task_view, task_target, task_end, budget
         block_of_task[block.tasks] = number
         policy = np.full(block.next.shape[0], -1, np.int32)
         for budget in sorted(budgets):
-            policy, block_steps, upper = _block_limit(block, budget, policy, max_entries, time_limit)
+            policy, block_steps, upper = _block_limit(block, budget, policy, max_entries, time_limit, gap_tolerance)
             policies[budget][block.states, block.target] = policy
             steps[budget][block.tasks] = block_steps
             uppers[budget].append(upper)

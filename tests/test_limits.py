@@ -90,7 +90,8 @@ def tiny_random_graph(seed, views=6):
 def run(next_view, tasks, budget, rule, **options):
     views, targets, ends = (np.array(c) for c in zip(*tasks))
     graph = limits.DECISION_GRAPHS[rule](next_view)
-    (limit,) = limits.best_policies(graph, views, targets, ends, (budget,), int(targets.max()) + 1, **options)
+    (limit,) = limits.best_policies(graph, views, targets, ends, (budget,), int(targets.max()) + 1, gap_tolerance=0.0,
+                                    **options)
     return limit
 
 
@@ -154,7 +155,7 @@ def test_the_programme_equals_a_search_over_every_policy(rule, seed):
         graph = limits.DECISION_GRAPHS[rule](next_view)
         programme = 0
         for block in limits._blocks(graph, views, targets, ends):
-            policy, upper = limits._task_programme(block, budget, None, False, 10 ** 9, 60.0)
+            policy, upper = limits._task_programme(block, budget, None, False, 10 ** 9, 60.0, 0.0)
             found = int((limits._arrivals(block, policy, budget)[0] <= budget).sum())
             assert found == upper
             programme += found
@@ -180,8 +181,10 @@ def test_bounds_bracket_the_exact_value_on_small_scans(rule, seed):
     decisions = limits.DECISION_GRAPHS[rule](graph.next)
     bracketed = 0
     for budget in (3, 5):
-        (exact,) = limits.best_policies(decisions, views, targets, ends, (budget,), graph.num_instances)
-        (bounds,) = limits.best_policies(decisions, views, targets, ends, (budget,), graph.num_instances, max_entries=0)
+        (exact,) = limits.best_policies(decisions, views, targets, ends, (budget,), graph.num_instances,
+                                        gap_tolerance=0.0)
+        (bounds,) = limits.best_policies(decisions, views, targets, ends, (budget,), graph.num_instances, max_entries=0,
+                                         gap_tolerance=0.0)
         assert exact.block_exact.all()
         np.testing.assert_array_equal(exact.block, bounds.block)
         home_exact, home_bounds = (np.bincount(lim.block, lim.steps <= budget) for lim in (exact, bounds))
@@ -194,12 +197,11 @@ def test_bounds_bracket_the_exact_value_on_small_scans(rule, seed):
 
 
 @pytest.mark.parametrize("rule", RULES)
-def test_a_search_stopped_within_the_gap_tolerance_keeps_bounds_that_bracket_the_exact_value(rule, monkeypatch):
+def test_a_search_stopped_within_the_gap_tolerance_keeps_bounds_that_bracket_the_exact_value(rule):
     graph, views, targets, ends = scan_tasks(1)
     decisions = limits.DECISION_GRAPHS[rule](graph.next)
-    (exact,) = limits.best_policies(decisions, views, targets, ends, (5,), graph.num_instances)
-    monkeypatch.setattr(limits, "GAP_TOLERANCE", 0.5)
-    (tolerant,) = limits.best_policies(decisions, views, targets, ends, (5,), graph.num_instances)
+    (exact,) = limits.best_policies(decisions, views, targets, ends, (5,), graph.num_instances, gap_tolerance=0.0)
+    (tolerant,) = limits.best_policies(decisions, views, targets, ends, (5,), graph.num_instances, gap_tolerance=0.5)
     home_exact, home_tolerant = (np.bincount(lim.block, lim.steps <= 5) for lim in (exact, tolerant))
     assert (home_tolerant <= home_exact).all() and (home_exact <= tolerant.block_upper).all()
     assert (home_tolerant >= 0.5 * tolerant.block_upper - 1e-9).all()   # stopped within half the upper bound
@@ -284,7 +286,7 @@ def test_the_runner_writes_limit_rows_that_bound_each_other_and_the_report_divid
                 assert sr(best, budget, scan=scan, test_policy=rule) <= sr(best, budget, "SR_upper", scan=scan,
                                                                              test_policy=rule)
                 assert sr(best, budget, "SR_upper", scan=scan, test_policy=rule) <= sr(
-                    SHORTEST_PATH, budget, scan=scan, test_policy=rule) + 1e-9
+                    SHORTEST_PATH, budget, scan=scan, test_policy=rule) + 1e-6   # (the path's rows: float32)
             assert info[rule][str(budget)]["blocks"] >= info[rule][str(budget)]["exact_blocks"] > 0
     assert sr(SHORTEST_PATH, 3, test_policy="argmax") < 1.0
 
