@@ -31,3 +31,17 @@ def data_checksums(folder: Path) -> dict | None:
         return {name: record.get("sha256") for name, record in sorted(listed.items())}
     return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(folder.iterdir())
             if f.is_file() and not f.name.startswith(".")}
+
+
+def data_read(doc: dict) -> dict:
+    """The sha256 of every data file a results file's run read, meta.json aside (a rebuild of the same data
+    rewrites it), by data folder; {} for a file without a fingerprint."""
+    return {key: {f: sha for f, sha in (files or {}).items() if f != "meta.json"}
+            for key, files in doc.get("fingerprint", {}).get("data", {}).items()}
+
+
+def read_other_data(doc: dict, other: dict) -> bool:
+    """Did the two results files' runs read different files from a data folder both name? False where
+    nothing tells (a file without a fingerprint)."""
+    own, theirs = data_read(doc), data_read(other)
+    return any(key in theirs and theirs[key] != files for key, files in own.items())

@@ -12,6 +12,7 @@ import jax
 
 from aodjax.config import RunSettings
 from aodjax.sweep import SweepResult, run_keys, run_sweep, seeds_of_slice
+from experiments.cache_key import read_other_data
 
 CONFIG_DIR = Path(__file__).parent / "configs"     # the main job's configs (make train-all)
 # Runs that only deepen one table of the main job (`make studies`; train-all does not run them).
@@ -22,24 +23,11 @@ def is_study(name: str) -> bool:
     return (STUDIES_DIR / f"{name}.toml").is_file()
 
 
-def data_read(doc: dict) -> dict:
-    """The sha256 of every data file a results file's run read, meta.json aside (a rebuild of the same data
-    rewrites it), by data folder; {} for a file without a fingerprint."""
-    return {key: {f: sha for f, sha in (files or {}).items() if f != "meta.json"}
-            for key, files in doc.get("fingerprint", {}).get("data", {}).items()}
-
-
 def on_other_data(doc: dict, docs: dict) -> bool:
     """Did this results file's run read other data than the main job's results of its paper in docs (those
     of the same data folders)? False where nothing tells."""
-    own = data_read(doc)
-    for name, other in docs.items():
-        if is_study(name) or other.get("paper") != doc.get("paper"):
-            continue
-        theirs = data_read(other)
-        if any(key in theirs and theirs[key] != files for key, files in own.items()):
-            return True
-    return False
+    return any(read_other_data(doc, other) for name, other in docs.items()
+               if not is_study(name) and other.get("paper") == doc.get("paper"))
 
 
 def study_note(name: str, doc: dict, docs: dict | None = None) -> str:

@@ -14,7 +14,8 @@ method with one value is a constant), with the mean and half-width of its 95% St
   above m; 0: outside (-m, m));
 - "inconclusive": otherwise (some interval straddles the paper's bound);
 - "not testable on this data": the claim needs what this data does not have (the reason is the claim's
-  own), or a results file or row is missing, or a comparison has fewer than 2 paired seeds.
+  own), or a results file or row is missing, or a comparison has fewer than 2 paired seeds, or its two
+  files ran on different data (a study left from earlier data).
 
 A claim whose comparisons rest on a reading of a passage the paper leaves open (Reading,
 docs/decisions.md) is judged again under the other reading; one that holds only under the reading not
@@ -32,6 +33,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from aodjax.results import paired_difference
+from experiments.cache_key import read_other_data
 from experiments.departures import PROTOCOL_EXCEPTIONS, doc_labels
 
 REPRODUCED, INCONCLUSIVE, OPPOSITE, NOT_TESTABLE = ("reproduced", "inconclusive", "the opposite holds",
@@ -205,6 +207,9 @@ def paired_evidence(comparison: Comparison, docs: Mapping[str, dict]) -> Evidenc
         if doc is None:
             raise MissingRow(f"results/{experiment}.json is missing")
         sides.append(_side(doc.get("rows", []), method, comparison, {**comparison.where, **extra}))
+    b_experiment = comparison.b_experiment or comparison.experiment
+    if read_other_data(docs[comparison.experiment], docs[b_experiment]):
+        return f"{comparison.experiment} and {b_experiment} ran on different data: not paired"
     a, b = sides
     if a.size == 1 and b.size == 1:               # both deterministic: an exact difference
         difference = float(a[0] - b[0])

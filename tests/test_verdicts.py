@@ -201,6 +201,14 @@ def test_the_best_over_steps_a_gain_and_another_results_file():
     assert verdict.verdict == REPRODUCED and verdict.evidence[0].mean == pytest.approx(0.1)
     assert "exp vs other" in across.label() and "within 0.5 of" in across.label()
     assert judge(claim(across), {"exp": two["exp"]}).reason == "results/other.json is missing"
+    # files that ran on different data are not paired (a study left from earlier data); meta.json aside
+    def on(doc, **files):
+        return {**doc, "fingerprint": {"data": {"bundle": {"meta.json": "m", **files}}}}
+    same = {"exp": on(two["exp"], **{"graph.npz": "1"}), "other": on(two["other"], **{"graph.npz": "1", "meta.json": "x"})}
+    assert judge(claim(across), same).verdict == REPRODUCED
+    other = {**same, "other": on(two["other"], **{"graph.npz": "2"})}
+    verdict = judge(claim(across), other)
+    assert verdict.verdict == NOT_TESTABLE and "exp and other ran on different data: not paired" in verdict.reason
 
 
 def test_a_claim_is_judged_again_on_the_variant_of_its_experiment():

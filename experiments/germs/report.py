@@ -9,6 +9,7 @@ import numpy as np
 
 from aodjax.agents import dql
 from aodjax.results import mean_ci95, read_experiment, save_figure
+from experiments.context import study_note
 from experiments.departures import describe, doc_labels, title_suffix
 from experiments.germs.settings import METHODS, PAPER_TABLE2, PAPER_THRESHOLDS, RANDOM_NEW, TRAINING_METRICS
 
@@ -47,8 +48,10 @@ def _fmt_ci(r: dict, scale: float) -> str:
     return f"{scale * r['mean']:.3g} ± {scale * r['ci95']:.2g}" if np.isfinite(r["ci95"]) else f"{scale * r['mean']:.3g}"
 
 
-def _fig7_lines(doc: dict, image: str) -> list[str]:
-    """Markdown of one Fig. 7 result: accuracy and distinct frames at some steps, settings, timings, data."""
+def _fig7_lines(doc: dict, image: str, docs: dict) -> list[str]:
+    """Markdown of one Fig. 7 result: accuracy and distinct frames at some steps, settings, timings, data;
+    a study's note (experiments.context.study_note, against the other results files in docs)."""
+    note = study_note(doc["experiment"], doc, docs)
     lines = []
     data = "synthetic GERMS (rendered by this project)" if doc["dataset"]["synthetic"] else "GERMS"
     steps_shown = tuple(k for k in (0, 1, 2, 3, 5, 10, 20, 30) if k <= doc["eval_steps"])
@@ -64,7 +67,7 @@ def _fig7_lines(doc: dict, image: str) -> list[str]:
     lines += [f"### {doc['reproduces']} on {data}: test accuracy (%) after k steps, {doc['seeds']} seeds, "
               f"mean ± 95% interval (range rule `{doc['config']['range_rule']}`, reward "
               f"`{doc['config']['reward']}`, DQL variant `{dql_config['variant']}`{changed})"
-              f"{title_suffix(doc)}", "",
+              f"{title_suffix(doc)}", "", *([note, ""] if note else []),
               f"![Fig. 7]({image})", "",
               "| arm | method | " + " | ".join(f"k={k}" for k in steps_shown) + " |",
               "|---|---|" + "---|" * len(steps_shown)]
@@ -171,9 +174,11 @@ def report_section(results_dir) -> str:
     variants."""
     results_dir = Path(results_dir)
     lines = []
-    for name in ("germs_fig7_paper", "germs_fig7_game10", "germs_fig7_game20", "germs_fig7"):
-        if (results_dir / f"{name}.json").is_file():
-            lines += _fig7_lines(read_experiment(results_dir / f"{name}.json"), f"{name}.png")
+    names = ("germs_fig7_paper", "germs_fig7_game10", "germs_fig7_game20", "germs_fig7")
+    docs = {name: read_experiment(results_dir / f"{name}.json") for name in names
+            if (results_dir / f"{name}.json").is_file()}
+    for name, doc in docs.items():
+        lines += _fig7_lines(doc, f"{name}.png", docs)
     tables = [results_dir / f"{name}.json" for name in ("germs_table2_paper", "germs_table2")]
     for path in tables:
         if path.is_file():
