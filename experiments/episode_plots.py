@@ -364,9 +364,12 @@ def draw_scan_map(avd_root: Path, graph, scan: str, path: Path) -> Path:
     end = reached.ravel()[reached.ravel() >= 0]
     xy = view_xy(graph, np.concatenate([start, end]))[0]
     segments = np.stack([xy[:start.size], xy[start.size:]], 1)
-    segments = segments[np.isfinite(segments).all((1, 2))]
-    ax.add_collection(LineCollection(np.unique(np.round(np.sort(segments, 1), 3), axis=0), colors="tab:blue",
-                                     linewidths=0.4, zorder=1))
+    segments = np.round(segments[np.isfinite(segments).all((1, 2))], 3)
+    # each segment once: its two ends in (x, y) order, so that a move and its inverse coincide
+    flip = (segments[:, 0, 0] > segments[:, 1, 0]) | ((segments[:, 0, 0] == segments[:, 1, 0])
+                                                      & (segments[:, 0, 1] > segments[:, 1, 1]))
+    segments[flip] = segments[flip, ::-1]
+    ax.add_collection(LineCollection(np.unique(segments, axis=0), colors="tab:blue", linewidths=0.4, zorder=1))
     for instance, (x, y) in scan_plan.targets.items():
         ax.scatter(x, y, marker="*", s=40, color="tab:red", zorder=3)
         ax.annotate(str(instance), (x, y), fontsize=5, xytext=(2, 2), textcoords="offset points", zorder=4)
