@@ -27,6 +27,17 @@ from aodjax import checkpoints
 from aodjax.checkpoints import CheckpointMismatch
 from aodjax.placement import Run, data_sharding, place_runs, put, to_host
 
+# The trainer's init runs once per sweep: most of its program is the parameters' random draws, which
+# LLVM's lighter optimisation compiles several times faster into the same bits (tests/test_sweep.py).
+INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
+
+
+def compiled_init(trainer, per_run):
+    """jit(vmap(trainer.init)) over (key, hparams) with the data shared, its state placed per run."""
+    return jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run,
+                   compiler_options=INIT_COMPILER_OPTIONS)
+
+
 class TrainingDiverged(RuntimeError):
     """A loss became NaN; the message names the run (seed, hyperparameters) and the step."""
 
@@ -83,7 +94,7 @@ def run_sweep(trainer, data, settings: list[Any], seeds: list[int], *, base_seed
     keys = put(run_keys(base_seed, [r.seed for r in padded_runs]), per_run)
 
     # out_shardings: without it the state comes back replicated and every device runs every run
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
+    init = compiled_init(trainer, per_run)
     chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
     evaluate = jax.jit(jax.vmap(trainer.evaluate, in_axes=(0, 0, None)))
 
@@ -156,7 +167,7 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
     settings of `trainer` gives what training it anew would. function: another (state, hparams, data)
     function of the trainer in evaluate's place (Trainer.episodes: the test episodes evaluate scores)."""
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)
+    init = compiled_init(trainer, per_run)
     live = init(put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
     structure = jax.tree.structure(checkpoints.to_storable(live))
     if structure.num_leaves != len(stored_leaves):

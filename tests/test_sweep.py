@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aodjax import sweep
+from aodjax import checkpoints, sweep
 from experiments.cli import parse_slice
 from toy_trainer import make_toy_trainer, toy_data
 
@@ -33,6 +33,31 @@ def test_vmapped_sweep_equals_single_runs():
         np.testing.assert_allclose(result.metrics["loss"][r], metrics["loss"], rtol=1e-5, atol=1e-6)
     # Different seeds start from different parameters and end apart.
     assert not np.allclose(result.state["w"][0], result.state["w"][1])
+
+
+def _trainers_with_data():
+    from aodjax.agents import dql, dqn, history
+    from test_dqn import TRACE_CONFIG, trace_data
+    from test_germs_dql import probe_data
+    from test_history import SMALL, small_data
+    return [(dqn.make_train(TRACE_CONFIG), dqn.hparams_for("TAM"), trace_data()),
+            (history.make_train(history.Config(method="Ours3", **SMALL)), history.HParams(), small_data()),
+            (dql.make_train(dql.Config(hidden=32)), dql.HParams(), probe_data())]
+
+
+def test_the_lightly_optimised_init_draws_the_same_bits():
+    # INIT_COMPILER_OPTIONS may change how fast init compiles, never a parameter: every agent's vmapped init
+    # equals the default compilation's, bit for bit.
+    for trainer, hparams, data in _trainers_with_data():
+        keys = jax.random.split(jax.random.key(3), 2)
+        batched = jax.tree.map(lambda x: jnp.stack([jnp.asarray(x)] * 2), hparams)
+        per_run = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        light = sweep.compiled_init(trainer, per_run)(keys, batched, data)
+        default = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))(keys, batched, data)
+        leaves = [jax.tree.leaves(checkpoints.to_storable(state)) for state in (light, default)]
+        assert len(leaves[0]) == len(leaves[1]) > 2
+        for a, b in zip(*leaves):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_one_device_and_two_devices_agree():

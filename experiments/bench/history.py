@@ -28,6 +28,7 @@ from aodjax.envs import aod
 from aodjax.graph import ViewGraph
 from aodjax.results import record_bench
 from aodjax.placement import place_runs
+from aodjax.sweep import compiled_init
 from experiments.bench.parallel import ReferencePool, cores, serve
 from experiments.bench.timing import median_times
 
@@ -105,7 +106,7 @@ def main(quick: bool = False) -> dict:
             runs = place_runs([hparams], list(range(seeds)), data)
             batched, placed, per_run = runs.hparams, runs.data, runs.per_run
             keys = jax.device_put(keys, per_run)
-        state = jax.jit(jax.vmap(trainer.init, (0, 0, None)), out_shardings=per_run)(keys, batched, placed)
+        state = compiled_init(trainer, per_run)(keys, batched, placed)
         chunk = jax.jit(jax.vmap(trainer.chunk, (0, 0, None)))
         return lambda: jax.block_until_ready(chunk(state, batched, placed))
 

@@ -101,6 +101,7 @@ def measure_size(views: int) -> dict:
 
     def tam_step():
         from aodjax.placement import place_runs
+        from aodjax.sweep import compiled_init
         features = np.random.default_rng(0).normal(size=(graph.num_views, FEATURE_DIM)).astype(np.float32)
         data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
                                 normalisation="none")
@@ -110,7 +111,7 @@ def measure_size(views: int) -> dict:
         runs = place_runs([dqn.hparams_for("TAM")], list(range(TAM_SEEDS)), data)
         data, hparams, per_run = runs.data, runs.hparams, runs.per_run
         keys = jax.device_put(jax.random.split(jax.random.key(0), TAM_SEEDS), per_run)
-        state = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=per_run)(keys, hparams, data)
+        state = compiled_init(trainer, per_run)(keys, hparams, data)
         chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
         holder = [state]
 

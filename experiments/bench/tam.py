@@ -60,6 +60,7 @@ def worker(quick: bool) -> dict:
 
     from aodjax.agents import dqn, dqn_data
     from aodjax.placement import RUN_AXIS, run_mesh
+    from aodjax.sweep import compiled_init
 
     graph, features, _ = bench_inputs()
     tam_data, _ = dqn_data.make_data(graph, {"rgb": features}, "rgb+box", graph.scan_names, graph.scan_names[:1],
@@ -80,7 +81,7 @@ def worker(quick: bool) -> dict:
         hparams = jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + np.shape(x)), dqn.hparams_for("TAM"))
         sharding = per_run if seeds % devices == 0 else NamedSharding(mesh, PartitionSpec())
         keys, hparams = jax.device_put((keys, hparams), sharding)
-        init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)), out_shardings=sharding)
+        init = compiled_init(trainer, sharding)
         return init(keys, hparams, data), hparams
 
     chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, 0, None)), donate_argnums=0)
