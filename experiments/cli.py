@@ -229,9 +229,9 @@ def data_metas(paths: DataPaths | None = None) -> dict[str, dict]:
 # ---------------------------------------------------------------------------------------- bench
 def bench_mains() -> dict:
     """The benchmarks of `aodjax bench`, in the order they run: name -> main(quick)."""
-    from experiments.bench import env, features, germs, history, precompute, scale, tam
-    return {"env": env.main, "features": features.main, "precompute": precompute.main, "germs": germs.main,
-            "history": history.main, "tam": tam.main, "scale": scale.main}
+    from experiments.bench import env, features, germs, history, precompute, render, scale, tam
+    return {"env": env.main, "features": features.main, "render": render.main, "precompute": precompute.main,
+            "germs": germs.main, "history": history.main, "tam": tam.main, "scale": scale.main}
 
 
 def expose_cores_as_devices() -> None:
@@ -461,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
-    p.add_argument("--only", nargs="*", help="benchmarks to run (experiments/bench/<name>.py): env, features, germs, history, tam, scale")
+    p.add_argument("--only", nargs="*", help="benchmarks to run (experiments/bench/<name>.py): env, features, render, precompute, germs, history, tam, scale")
     p.set_defaults(func=bench)
 
     p = sub.add_parser("train-all", formatter_class=fmt,
