@@ -27,8 +27,8 @@ from aodjax import checkpoints
 from aodjax.checkpoints import CheckpointMismatch
 from aodjax.placement import Run, data_sharding, place_runs, put, to_host
 
-# The trainer's init runs once per sweep: most of its program is the parameters' random draws, which
-# LLVM's lighter optimisation compiles several times faster into the same bits (tests/test_sweep.py).
+# The trainer's init runs once per sweep, so its compile time counts and its run time hardly does: LLVM's
+# lighter optimisation compiles it in less time into the same bits (tests/test_sweep.py).
 INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 
 
