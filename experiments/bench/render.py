@@ -2,8 +2,8 @@
 
 Ours is what the synthetic render draws every view with: pybullet's TinyRenderer (ER_TINY_RENDERER,
 precompute.synth.avd_render.render_rgbd_seg: colour, depth and segmentation of one view). The candidate
-is the core a ray caster of the boxy homes would have: Intel Embree (the `embreex` binding, `make
-setup-bench`) casting one primary ray per pixel through the same scene, then NumPy turning the hits into
+is the core a ray caster of the boxy homes would have: Intel Embree (the `embreex` binding, a dev extra
+that `make setup` installs) casting one primary ray per pixel through the same scene, then NumPy turning the hits into
 the depth image, the instance map and a Lambert shading of the face normals. It is a lower bound of such
 a renderer's cost, not a replacement: it draws no texture, no specular light and no camera finish, and
 the models pybullet loads from files (the tables and shelves of pybullet_data, the mesh objects) enter
@@ -36,25 +36,21 @@ def build_scene(layout):
     from precompute.synth import scene
 
     triangles, instances, exact = [], [], set()
-    builder_mesh_body = scene.SceneBuilder.mesh_body
 
-    def recording_mesh_body(builder, mesh, position, yaw, rgba, texture, instance_id=0, roll_pitch=(0.0, 0.0)):
-        vertices, indices, _, _ = mesh
-        rotation = Rotation.from_euler("xyz", (*roll_pitch, yaw)).as_matrix()
-        world = np.asarray(vertices) @ rotation.T + np.asarray(position)
-        triangles.append(world[np.asarray(indices).reshape(-1, 3)])
-        instances.append(np.full(len(indices) // 3, instance_id))
-        body = builder_mesh_body(builder, mesh, position, yaw, rgba, texture, instance_id, roll_pitch)
-        exact.add(body)
-        return body
+    class RecordingBuilder(scene.SceneBuilder):
+        def mesh_body(self, mesh, position, yaw, rgba, texture, instance_id=0, roll_pitch=(0.0, 0.0)):
+            vertices, indices, _, _ = mesh
+            rotation = Rotation.from_euler("xyz", (*roll_pitch, yaw)).as_matrix()
+            world = np.asarray(vertices) @ rotation.T + np.asarray(position)
+            triangles.append(world[np.asarray(indices).reshape(-1, 3)])
+            instances.append(np.full(len(indices) // 3, instance_id))
+            body = super().mesh_body(mesh, position, yaw, rgba, texture, instance_id, roll_pitch)
+            exact.add(body)
+            return body
 
     client = p.connect(p.DIRECT)
-    builder = scene.SceneBuilder(client)
-    scene.SceneBuilder.mesh_body = recording_mesh_body
-    try:
-        builder.scan(layout)
-    finally:
-        scene.SceneBuilder.mesh_body = builder_mesh_body
+    builder = RecordingBuilder(client)
+    builder.scan(layout)
     for body in range(p.getNumBodies(physicsClientId=client)):
         if body in exact:
             continue
