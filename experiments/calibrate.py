@@ -98,7 +98,9 @@ def scan_card(graph, scores: np.ndarray, scan: str, walks: GMESResult) -> dict:
     """What a scan is made of: grid points, views, instances, the labelled boxes per view and every box's
     difficulty (1-5), the share of its views that show each of its instances (a labelled box), the moves from
     each history task's start to the nearest good view, and TAM's tasks: the GMES walk (walks: graph_gmes
-    of the graph) from each labelled box that has an end state, and the shortest path to that end state."""
+    of the graph) from each labelled box that has an end state, and the shortest path to that end state.
+    The detector's part: the share of the labelled boxes that score above SUCCESS_SCORE, and the share of the
+    tasks with such a view within TABLE1_MOVES moves (what any policy can reach at most at T = TABLE1_MOVES)."""
     views = graph.views_of_scan(scan)
     labelled = graph.labelled()[views]
     present = labelled.any(0)
@@ -106,6 +108,7 @@ def scan_card(graph, scores: np.ndarray, scan: str, walks: GMESResult) -> dict:
     share = labelled[:, present].mean(0)
     task_views, task_targets = aod_tasks(graph, scores, [scan], SUCCESS_SCORE)
     moves = oracle.distances_to_score(graph.next, scores, SUCCESS_SCORE)[task_views, task_targets]
+    good_boxes = np.asarray(scores)[views][labelled] > SUCCESS_SCORE
     difficulty = graph.difficulty[views][graph.visible[views]]
     gmes_views, gmes_targets = task_pairs(walks)
     mine = graph.scan_of_view[gmes_views] == graph.scan_names.index(scan)
@@ -120,6 +123,9 @@ def scan_card(graph, scores: np.ndarray, scan: str, walks: GMESResult) -> dict:
             "share_of_views_showing_target": {"median": float(np.median(share)) if share.size else None,
                                               "mean": float(share.mean()) if share.size else None},
             "moves_to_good_view": _median_p90(moves[moves >= 0]),
+            "labelled_boxes_scoring_good": float(good_boxes.mean()) if good_boxes.size else None,
+            "tasks_with_good_view_within_moves": float(((moves >= 0) & (moves <= TABLE1_MOVES)).mean())
+            if moves.size else None,
             "gmes_tasks": int(gmes_views.size), "gmes_walk_length": _median_p90(walk_length),
             "shortest_path_to_end_state": _median_p90(shortest[shortest >= 0])}
 
@@ -361,8 +367,10 @@ def report_section(results_dir) -> str:
              *temperature_lines(doc),
              "| scan | grid points | views | instances | tasks | views showing a target (median share) | "
              f"moves to a good view (median, p90) | grid points a walk of {doc['settings']['moves']} moves reaches "
-             "(Random, Forward) | Random ours | Random real | Forward ours | Forward real |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"(Random, Forward) | labelled boxes scoring > {doc['settings']['success_score']:g} | tasks with a "
+             f"good view within {doc['settings']['moves']} moves (any policy's most) | Random ours | Random real | "
+             "Forward ours | Forward real |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for scan, card in doc["cards"].items():
         moves = card["moves_to_good_view"]
         moves_cell = "-" if moves["median"] is None else f"{moves['median']:g}, {moves['p90']:g}"
@@ -372,9 +380,10 @@ def report_section(results_dir) -> str:
         reach_cell = ", ".join(_number(reach.get(m), ".1f") for m in FLOORS)
         lines.append(f"| {scan} | {card['grid_points']} | {card['views']} | {card['instances']} | {card['tasks']} | "
                      f"{'-' if share is None else f'{share:.3f}'} | "
-                     f"{moves_cell} | {reach_cell} | "
+                     f"{moves_cell} | {reach_cell} | {_number(card.get('labelled_boxes_scoring_good'), '.3f')} | "
+                     f"{_number(card.get('tasks_with_good_view_within_moves'), '.3f')} | "
                      + " | ".join(cells) + " |")
-    lines.append("| average of the nine test scans | | | | | | | | "
+    lines.append("| average of the nine test scans | | | | | | | | | | "
                  + " | ".join(_floor_cells(by[m, "average"]) for m in FLOORS) + " |")
     lines += ["", "TAM's tasks and the boxes, per scan (a GMES task: a labelled box whose GMES walk ends at another "
               "view; the shortest path: the fewest moves to that end state):", "",

@@ -56,10 +56,14 @@ def test_scan_card_counts_views_instances_and_moves():
     growing[:, 1, 2:] += 4.0 * np.arange(24)[:, None]                 # the box grows along the chain
     graph = dataclasses.replace(graph, boxes=growing)
     card = calibrate.scan_card(graph, scores, "Home_001_1", graph_gmes(graph))
+    starts = [v for v in range(24) if v != 20]
     assert (card["views"], card["instances"], card["tasks"], card["grid_points"]) == (24, 1, 23, 24)
     assert card["share_of_views_showing_target"]["median"] == 1.0
     moves = [20 - v for v in range(20)]                                # views after 20 cannot reach it
     assert card["moves_to_good_view"]["median"] == np.median(moves)
+    assert card["labelled_boxes_scoring_good"] == 1 / 24                # only view 20 scores above 0.8
+    # a good view within 16 moves: the starts 4..19 of the 23 tasks
+    assert card["tasks_with_good_view_within_moves"] == np.mean([0 <= 20 - v <= TABLE1_MOVES for v in starts])
     assert card["labelled_boxes_per_view"] == 1.0
     assert card["boxes_by_difficulty"] == {"1": 24, "2": 0, "3": 0, "4": 0, "5": 0}
     # GMES walks forward to the largest box, view 23: from each earlier view, 23 - v moves, the shortest too
@@ -215,8 +219,8 @@ def test_the_temperature_search_keeps_the_nearest_and_apply_writes_it_into_the_b
     assert f"| Home_001_1 | 1.00 | 24 / 0 / 0 / 0 / 0 | 23 | {np.median(walks):g}, {np.percentile(walks, 90):g} | " \
            f"{np.median(walks):g}, {np.percentile(walks, 90):g} | [png](calibration_maps/Home_001_1.png) |" in section
     _, untested = calibrate.calibrate(tmp_path / "bundle", seeds=1, out_dir=tmp_path / "none", temperatures=[4.0])
-    assert "| Home_001_1 | 24 | 24 | 1 | 0 | 1.000 | - | 11.3, 11.3 | - (off) | 0.242 | - (off) | 0.169 |" in \
-        calibrate.report_section(tmp_path / "none")                    # a scan without tasks at the chosen one
+    assert "| Home_001_1 | 24 | 24 | 1 | 0 | 1.000 | - | 11.3, 11.3 | 0.000 | - | - (off) | 0.242 | - (off) | 0.169 |" \
+        in calibrate.report_section(tmp_path / "none")                 # a scan without tasks at the chosen one
     assert [s["temperature"] for s in doc["temperature_search"]] == temperatures
     gaps = [s["worst_gap"] for s in doc["temperature_search"]]
     assert len(set(gaps)) > 1                                          # the temperature changes the floors
