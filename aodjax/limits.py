@@ -230,19 +230,9 @@ def _arrivals(block: _Block, policy: np.ndarray, budget: int) -> tuple[np.ndarra
 def _policy_distances(block: _Block, policy: np.ndarray, budget: int, ends: np.ndarray) -> np.ndarray:
     """int [len(ends), S_b]: fewest moves to the states of the end views `ends` (rows of block.goal) when the
     states where `policy` is set take its move and the others any move; budget + 1 for more than budget."""
-    beyond = budget + 1
-    num_states = block.next.shape[0]
     taken = (block.next >= 0) & ((policy < 0)[:, None] | (np.arange(NUM_MOVES) == policy[:, None]))
-    heads = np.where(taken, block.next, num_states)                  # num_states: a column of `beyond`
-    goal = block.goal[ends]
-    distance = np.where(goal, 0, beyond)
-    for _ in range(budget):
-        padded = np.concatenate([distance, np.full((distance.shape[0], 1), beyond)], 1)
-        better = np.where(goal, 0, np.minimum(padded[:, heads].min(-1) + 1, beyond))
-        if np.array_equal(better, distance):
-            break
-        distance = better
-    return distance
+    distance = distances_to_sets(np.where(taken, block.next, -1), block.goal[ends])
+    return np.where((distance >= 0) & (distance <= budget), distance, budget + 1)
 
 
 def _greedy(block: _Block, policy: np.ndarray, budget: int) -> np.ndarray:

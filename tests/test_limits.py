@@ -208,6 +208,31 @@ def test_a_search_stopped_within_the_gap_tolerance_keeps_bounds_that_bracket_the
     assert (tolerant.block_exact == (home_tolerant == tolerant.block_upper)).all()
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_policy_distances_equal_a_plain_relaxation_over_the_moves_a_policy_leaves(seed):
+    """_policy_distances (a BFS of the moves a partial policy leaves) against Bellman-Ford in plain Python:
+    a state where the policy is set takes its move, the others any possible one; goal states are 0, more than
+    the budget is budget + 1."""
+    rng = np.random.default_rng(seed)
+    num_states, budget = 40, 6
+    heads = rng.integers(0, num_states, (num_states, NUM_MOVES))
+    next_state = np.where(rng.random((num_states, NUM_MOVES)) < 0.4, heads, -1)
+    policy = np.where(rng.random(num_states) < 0.5, rng.integers(0, NUM_MOVES, num_states), -1)
+    goal = rng.random((3, num_states)) < 0.08
+    block = limits._Block(tasks=np.zeros(0, int), target=0, states=np.arange(num_states), next=next_state,
+                          start=np.zeros(0, int), goal=goal, end=np.zeros(0, int), from_start=None, to_goal=None)
+    expected = np.full((3, num_states), budget + 1)
+    for e in range(3):
+        distance = [0 if goal[e, s] else budget + 1 for s in range(num_states)]
+        for _ in range(budget):
+            distance = [0 if goal[e, s] else min([budget + 1] + [distance[h] + 1 for a, h in enumerate(next_state[s])
+                                                                if h >= 0 and (policy[s] < 0 or policy[s] == a)])
+                        for s in range(num_states)]
+        expected[e] = np.minimum(distance, budget + 1)
+    np.testing.assert_array_equal(limits._policy_distances(block, policy, budget, np.arange(3)), expected)
+    np.testing.assert_array_equal(limits._policy_distances(block, policy, budget, np.array([1]))[0], expected[1])
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_shortest_paths_match_plain_bfs_and_group_bounds_add_up(seed):
     graph, views, targets, ends = scan_tasks(seed)
