@@ -9,7 +9,7 @@ import numpy as np
 from aodjax.agents import baselines, history
 from experiments.context import NoTrainedState, RunContext
 from experiments.episode_plots import AvdRollouts, avd_rollouts
-from experiments.history.runners import agent_data, floor_episodes, load_bundle, split_data
+from experiments.history.runners import floor_episodes, load_bundle, scenes_data, split_data
 from experiments.history.settings import TABLE1_MOVES, Settings
 
 RUNNERS = ("table1", "table2", "fig3")
@@ -33,7 +33,7 @@ def rollouts(s: Settings, run: RunContext, methods: list[str], seed_index: int, 
         raise ValueError(f"--scenes {scenes!r}: one of {', '.join(SCENES)}")
     bundle, maps = load_bundle(s.data)
     splits = {k: split_data(bundle, maps, k, s.data) for k in order}
-    data = {kind: agent_data([splits[k] for k in order], kind) for kind in SCENES}
+    data = scenes_data(splits)
     _, test_env = history.env_configs(history.Config(**s.agent))
     tasks = splits[split].tasks[scenes]
     out = {}

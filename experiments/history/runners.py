@@ -93,6 +93,12 @@ def agent_data(splits: list[SplitData], scenes: str) -> history_data.HistoryData
                                   eval_size=size)
 
 
+def scenes_data(splits: dict[int, SplitData]) -> dict[str, history_data.HistoryData]:
+    """agent_data of the known and of the unknown scenes, the splits in `splits` order: what every method of
+    an experiment trains and tests on, built once."""
+    return {scenes: agent_data(list(splits.values()), scenes) for scenes in ("known", "unknown")}
+
+
 def load_bundle(data: DataSettings):
     bundle = load_avd_bundle(data.bundle)
     if bundle.spatial is None:
@@ -112,12 +118,12 @@ def _cache_key(s: Settings, run: RunContext, method: str, bundle) -> str:
                       run.settings.base_seed, s.table.splits, method, bundle_hashes], RESULT_SOURCES)
 
 
-def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], method: str) -> dict:
+def run_method(s: Settings, run: RunContext, splits: dict[int, SplitData], method: str, data: dict) -> dict:
     """Greedy test episodes of T = 16 moves: {"<split>-<scenes>": scores [seeds, M, 17]} (target score after
-    each move). A learned method trains every split and seed in one sweep (the split is HParams.task_set)."""
+    each move), data = scenes_data(splits). A learned method trains every split and seed in one sweep (the
+    split is HParams.task_set)."""
     _, test_env = history.env_configs(history.Config(**s.agent))
     order = list(splits)
-    data = {scenes: agent_data([splits[k] for k in order], scenes) for scenes in ("known", "unknown")}
     out = {}
     if method in baselines.FLOORS:
         for scenes in ("known", "unknown"):
@@ -160,13 +166,14 @@ def all_runs(s: Settings, run: RunContext) -> tuple[dict, dict, object, dict]:
     cache = run.out_dir / "cache"
     cache.mkdir(parents=True, exist_ok=True)
     splits = {split: split_data(bundle, maps, split, s.data) for split in s.table.splits}
-    runs, timing = {}, {}
+    runs, timing, data = {}, {}, None
     for method in s.table.methods:
         path = cache / f"history-{method}-{_cache_key(s, run, method, bundle)}.npz"
         if not path.is_file():
             print(f"history: {method}: splits {list(s.table.splits)} x {len(run.seeds)} seeds", flush=True)
+            data = data or scenes_data(splits)                     # not built when every method is cached
             wall, cpu = time.perf_counter(), time.process_time()
-            out = run_method(s, run, splits, method)
+            out = run_method(s, run, splits, method, data)
             out["timing"] = np.asarray([time.perf_counter() - wall, time.process_time() - cpu])
             save_npz_atomic(path, **out)
         with np.load(path) as z:
@@ -284,14 +291,14 @@ def tune(s: Settings, run: RunContext) -> Path:
     held_out = {split: validation_scans(bundle.graph.scan_names, split, t.validation_count, t.validation_seed)
                 for split in s.table.splits}
     splits = {split: split_data(bundle, maps, split, s.data, validation=held_out[split]) for split in s.table.splits}
-    rows, score, timing = [], {}, {}
+    rows, score, timing, data = [], {}, {}, scenes_data(splits)
     for coef in t.entropy_coefs:
         tried = dataclasses.replace(s, hparams=s.hparams.replace(entropy_coef=float(coef)))
         run_of_coef = dataclasses.replace(run, checkpoint_dir=None if run.checkpoint_dir is None
                                           else run.checkpoint_dir / f"entropy_{coef:g}")
         for method in t.methods:
             wall, cpu = time.perf_counter(), time.process_time()
-            out = run_method(tried, run_of_coef, splits, method)
+            out = run_method(tried, run_of_coef, splits, method, data)
             timing[f"{method} entropy_coef={coef:g}"] = {"wall_s": time.perf_counter() - wall,
                                                           "cpu_s": time.process_time() - cpu}
             per_split = [per_seed(lambda x: success_steps(x, TABLE1_MOVES)[0].mean(), out[f"{split}-unknown"])
