@@ -15,8 +15,10 @@ the one that passes the most checks is kept (choice_key), and `apply` writes its
 With `edge_keeps` (synthetic homes only), so is the layout's share of captured moves (HomeScale.edge_keep):
 the scans' layouts are rebuilt from the render's settings at each candidate (precompute.synth.avd_render
 .rendered_layouts; the images do not depend on it, the moves do), and every (edge_keep, temperature) pair is
-measured. A render setting cannot be written into a bundle: the chosen edge_keep is the one HOME_SCALES
-holds, which tests/test_calibrate.py checks against the committed search.
+measured, each candidate given to every home; then, at each temperature, each home with test scans takes
+the candidate best for its own scans (home_edge_keeps) and the temperature is chosen on that mix. A render
+setting cannot be written into a bundle: the chosen edge keeps are the ones HOME_SCALES holds
+(HomeScale.edge_keep, edge_keep_by_home), which tests/test_calibrate.py checks against the committed search.
 """
 
 from __future__ import annotations
@@ -197,9 +199,10 @@ def with_layout_moves(graph: ViewGraph, layouts: dict) -> ViewGraph:
     return dataclasses.replace(graph, next=moves)
 
 
-def graphs_at_edge_keeps(bundle, edge_keeps) -> tuple[dict, dict]:
+def graphs_at_edge_keeps(bundle, edge_keeps) -> tuple[dict, dict, object]:
     """({edge_keep: the bundle's graph with the moves its render's layouts have at that edge_keep}, the
-    render's layout settings); checked first that the render's own edge_keep gives the bundle's moves."""
+    render's layout settings, graph_at: edge_keep (one value, or {home: value}) -> that graph); checked first
+    that the render's own edge_keep gives the bundle's moves."""
     from precompute.synth.avd_render import layout_settings, rendered_layouts
     root = Path(bundle.meta["dataset"]["root"])
     settings = layout_settings(root)
@@ -209,7 +212,36 @@ def graphs_at_edge_keeps(bundle, edge_keeps) -> tuple[dict, dict]:
     if not np.array_equal(with_layout_moves(bundle.graph, rendered_layouts(root)).next, bundle.graph.next):
         raise ValueError(f"{bundle.path}: its moves are not those of the render in {root} (rerun `aodjax precompute "
                          f"--force`)")
-    return {keep: with_layout_moves(bundle.graph, rendered_layouts(root, keep)) for keep in edge_keeps}, settings
+
+    def graph_at(edge_keep):
+        return with_layout_moves(bundle.graph, rendered_layouts(root, edge_keep))
+    return {keep: graph_at(keep) for keep in edge_keeps}, settings, graph_at
+
+
+def home_of(scan: str) -> str:
+    return scan.rsplit("_", 1)[0]
+
+
+def home_edge_keeps(results: dict, edge_keeps, temperature) -> tuple[float, dict[str, float]]:
+    """At one temperature, from the floors at every candidate edge keep given to all homes (results[keep,
+    temperature] = (rows, checks)): the default, the candidate best by choice_key (what the homes without
+    published floors get), and per home with test scans the candidate best by choice_key over its own scans'
+    checks. A scan's floors depend on its own moves only, so each home's choice is its own."""
+    def entry(checks):
+        return {"checks_within": sum(c["within"] for c in checks), "worst_gap": worst_gap(checks)}
+
+    default = min(edge_keeps, key=lambda keep: choice_key(entry(results[keep, temperature][1])))
+    by_home = {}
+    for home in dict.fromkeys(home_of(scan) for scan in TEST_SCANS):
+        def of_home(keep):
+            return [c for c in results[keep, temperature][1] if c["scan"] != "average" and home_of(c["scan"]) == home]
+        by_home[home] = min(edge_keeps, key=lambda keep: choice_key(entry(of_home(keep))))
+    return default, by_home
+
+
+def _search_entry(checks: list[dict], **candidate) -> dict:
+    return {**candidate, "worst_gap": worst_gap(checks), "checks_within": sum(c["within"] for c in checks),
+            "checks": len(checks), "average": {c["method"]: c["ours"] for c in checks if c["scan"] == "average"}}
 
 
 def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, name: str = "calibration",
@@ -235,7 +267,7 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
                          f"test scans of the official splits)")
     keys = run_keys(base_seed, list(range(seeds)))
     bundle_temperature = bundle.meta["detector"]["config"].get("temperature", 1.0)
-    graphs, render = graphs_at_edge_keeps(bundle, edge_keeps) if edge_keeps else ({None: graph}, None)
+    graphs, render, graph_at = graphs_at_edge_keeps(bundle, edge_keeps) if edge_keeps else ({None: graph}, None, None)
     probabilities = detector_probabilities(bundle) if temperatures else None
     score_tables = ({t: true_class_scores(at_temperature(probabilities, t), graph.visible) for t in temperatures}
                     if temperatures else {bundle_temperature: scores})
@@ -244,14 +276,21 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
         for candidate, candidate_scores in score_tables.items():
             rows, checks = floors(candidate_graph, candidate_scores, keys)
             results[edge_keep, candidate] = rows, checks
-            search.append({**({} if edge_keep is None else {"edge_keep": edge_keep}), "temperature": candidate,
-                           "worst_gap": worst_gap(checks), "checks_within": sum(c["within"] for c in checks),
-                           "checks": len(checks),
-                           "average": {c["method"]: c["ours"] for c in checks if c["scan"] == "average"}})
-    best = min(search, key=choice_key)
+            search.append(_search_entry(checks, **({} if edge_keep is None else {"edge_keep": edge_keep}),
+                                        temperature=candidate))
+    home_search = []
+    if edge_keeps:                # each home with test scans its own edge keep, at every temperature (D8.6)
+        for candidate, candidate_scores in score_tables.items():
+            default, by_home = home_edge_keeps(results, edge_keeps, candidate)
+            graphs["by_home", candidate] = graph_at({**{home_of(s): default for s in graph.scan_names}, **by_home})
+            results[("by_home", candidate), candidate] = floors(graphs["by_home", candidate], candidate_scores, keys)
+            home_search.append(_search_entry(results[("by_home", candidate), candidate][1], edge_keep=default,
+                                             edge_keep_by_home=by_home, temperature=candidate))
+    best = min(home_search or search, key=choice_key)
     edge_keep, temperature = best.get("edge_keep"), best["temperature"]
-    graph, scores = graphs[edge_keep], score_tables[temperature]
-    rows, checks = results[edge_keep, temperature]
+    chosen_graph = ("by_home", temperature) if home_search else edge_keep
+    graph, scores = graphs[chosen_graph], score_tables[temperature]
+    rows, checks = results[chosen_graph, temperature]
     walks = graph_gmes(graph)
     results_folder = Path(out_dir or RESULTS_DIR)
     if apply and temperature != bundle_temperature:
@@ -266,7 +305,8 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
            "seeds": seeds, "settings": {"moves": TABLE1_MOVES, "success_score": SUCCESS_SCORE,
                                         "average_tolerance": AVERAGE_TOLERANCE, "scan_tolerance": SCAN_TOLERANCE},
            "detector_temperature": temperature,
-           **({"edge_keep": edge_keep, "edge_keep_search": search, "temperature_search": []} if edge_keeps else
+           **({"edge_keep": edge_keep, "edge_keep_by_home": best.get("edge_keep_by_home"), "edge_keep_search": search,
+               "home_edge_keep_search": home_search, "temperature_search": []} if edge_keeps else
               {"temperature_search": search if temperatures else []}),
            "applied": bool(temperatures and apply),
            "rows": rows, "checks": checks, "calibrated": all(c["within"] for c in checks),
@@ -278,13 +318,19 @@ def calibrate(bundle_path, seeds: int = 5, base_seed: int = 0, out_dir=None, nam
 
 def summary(doc: dict) -> str:
     """The search (if any) and the checks as text tables, one line per scan, and the verdict."""
-    lines = [("" if "edge_keep" not in c else f"edge_keep {c['edge_keep']:g}, ")
-             + f"detector temperature {c['temperature']:g}: {c['checks_within']} of {c['checks']} checks within, "
-             f"worst gap / tolerance {c['worst_gap']:.2f}, averages "
+    def keeps(c):
+        if "edge_keep" not in c:
+            return ""
+        by_home = c.get("edge_keep_by_home")
+        return f"edge_keep {c['edge_keep']:g}" + (f" ({_homes(by_home)})" if by_home else "") + ", "
+
+    lines = [keeps(c) + f"detector temperature {c['temperature']:g}: {c['checks_within']} of {c['checks']} checks "
+             f"within, worst gap / tolerance {c['worst_gap']:.2f}, averages "
              + ", ".join(f"{m} {v:.3f}" for m, v in c["average"].items())
-             for c in doc.get("edge_keep_search") or doc.get("temperature_search", [])]
+             for c in [*doc.get("edge_keep_search", []), *doc.get("home_edge_keep_search", [])]
+             or doc.get("temperature_search", [])]
     if lines:
-        lines.append("chosen: " + ("" if "edge_keep" not in doc else f"edge_keep {doc['edge_keep']:g}, ")
+        lines.append("chosen: " + keeps(doc)
                      + f"temperature {doc['detector_temperature']:g}"
                      + (" (written into the bundle)" if doc["applied"] else ""))
     lines += [f"{'scan':<14} " + "  ".join(f"{m + ' ours':>12} {'real':>6} {'ok':>3}" for m in FLOORS)]
@@ -296,6 +342,10 @@ def summary(doc: dict) -> str:
     lines.append("calibrated" if doc["calibrated"] else
                  f"not calibrated (average within {AVERAGE_TOLERANCE}, every scan within {SCAN_TOLERANCE})")
     return "\n".join(lines)
+
+
+def _homes(edge_keep_by_home: dict) -> str:
+    return ", ".join(f"{home} {keep:g}" for home, keep in edge_keep_by_home.items())
 
 
 def _number(value, spec: str) -> str:
@@ -335,11 +385,14 @@ def edge_keep_lines(results_dir) -> list[str]:
         keep = entry["edge_keep"]
         if keep not in best or choice_key(entry) < choice_key(best[keep]):
             best[keep] = entry
+    by_home = doc.get("edge_keep_by_home") or {}
+    homes = _homes(by_home)
     lines = [f"Edge keep (the share of free paths between neighbouring grid points that are moves, D8.6) "
-             f"**{doc['edge_keep']:g}** with temperature {doc['detector_temperature']:g}, chosen by the same checks "
-             f"among {len(doc['edge_keep_search'])} pairs on bundle {doc['dataset']['name']} "
-             f"(`aodjax calibrate --choose-edge-keep`, results/{EDGE_KEEP_FILE}.json); per candidate, its best "
-             f"temperature:\n",
+             f"**{doc['edge_keep']:g}**" + (f" for the homes without test scans and, each home with test scans its "
+                                            f"own, {homes}" if by_home else "")
+             + f", with temperature {doc['detector_temperature']:g}, chosen by the same checks on bundle "
+             f"{doc['dataset']['name']} (`aodjax calibrate --choose-edge-keep`, results/{EDGE_KEEP_FILE}.json). "
+             f"Each candidate given to every home, its best temperature:\n",
              "| edge keep | temperature | checks within | worst gap / tolerance | Random (average) | Forward (average) |",
              "|---|---|---|---|---|---|"]
     for keep, c in sorted(best.items()):
@@ -347,6 +400,16 @@ def edge_keep_lines(results_dir) -> list[str]:
         lines.append(f"| {mark}{keep:g}{mark} | {c['temperature']:g} | {c['checks_within']} of {c['checks']} | "
                      f"{_number(c['worst_gap'], '.2f')} | " + " | ".join(_number(c["average"][m], ".3f") for m in FLOORS)
                      + " |")
+    if doc.get("home_edge_keep_search"):
+        lines += ["", "Each home with test scans its own edge keep, the best for its scans at each temperature:\n",
+                  "| temperature | edge keep per home | checks within | worst gap / tolerance | Random (average) | "
+                  "Forward (average) |", "|---|---|---|---|---|---|"]
+        for c in doc["home_edge_keep_search"]:
+            mark = "**" if c["temperature"] == doc["detector_temperature"] else ""
+            lines.append(f"| {mark}{c['temperature']:g}{mark} | "
+                         + ", ".join(f"{keep:g}" for keep in c["edge_keep_by_home"].values())
+                         + f" | {c['checks_within']} of {c['checks']} | {_number(c['worst_gap'], '.2f')} | "
+                         + " | ".join(_number(c["average"][m], ".3f") for m in FLOORS) + " |")
     return lines + [""]
 
 

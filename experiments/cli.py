@@ -453,10 +453,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "for the synthetic homes")
     p.add_argument("--edge-keeps", nargs="+", type=float, default=None,
                    help="candidate HomeScale.edge_keep values (synthetic homes: the share of free paths between grid "
-                        "points that are moves), each with every temperature; nothing is applied")
+                        "points that are moves), each with every temperature, for every home and per home with test "
+                        "scans; nothing is applied")
     p.add_argument("--choose-edge-keep", action="store_true",
                    help="--edge-keeps experiments.calibrate.EDGE_KEEPS with its TEMPERATURES (unless --temperatures), "
-                        "into <out>/calibration_edge_keep.json: the search HOME_SCALES' edge_keep is set from")
+                        "into <out>/calibration_edge_keep.json: the search HOME_SCALES' edge_keep and "
+                        "edge_keep_by_home are set from")
     p.set_defaults(func=calibrate)
 
     p = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks and print results/bench.json as a table")

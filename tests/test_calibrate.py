@@ -158,22 +158,50 @@ def layout_bundle(tmp_path, points: int = 10):
     return graph, root
 
 
-def test_the_edge_keep_search_measures_each_candidate_on_the_layouts_moves_and_applies_nothing(tmp_path):
+def test_the_edge_keep_search_chooses_each_homes_own_on_the_layouts_moves_and_applies_nothing(tmp_path):
     graph, root = layout_bundle(tmp_path)
+    keys, temperatures, edge_keeps = run_keys(0, [0, 1]), [0.5, 1.0], [0.0, 0.3, 1.0]
     _, doc = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results", name="edge",
-                                 temperatures=[0.5, 1.0], edge_keeps=[0.3, 1.0])
-    assert [(s["edge_keep"], s["temperature"]) for s in doc["edge_keep_search"]] == [(0.3, 0.5), (0.3, 1.0),
-                                                                                     (1.0, 0.5), (1.0, 1.0)]
-    best = min(doc["edge_keep_search"], key=calibrate.choice_key)
-    assert (doc["edge_keep"], doc["detector_temperature"]) == (best["edge_keep"], best["temperature"])
+                                 temperatures=temperatures, edge_keeps=edge_keeps)
+    assert [(s["edge_keep"], s["temperature"]) for s in doc["edge_keep_search"]] == [
+        (k, t) for k in edge_keeps for t in temperatures]
     assert not doc["applied"] and load_avd_bundle(tmp_path / "bundle").meta["detector"]["config"]["temperature"] == 1.0
-    # the chosen pair's checks are the floors on the graph with that edge_keep's moves
-    thinned = calibrate.with_layout_moves(graph, avd_homes.dataset_layout(0, max_points=10, homes="small",
-                                                                          edge_keep=doc["edge_keep"]))
     probabilities = np.load(tmp_path / "bundle" / DETECTOR_PROBABILITIES_FILE)
-    scores = true_class_scores(at_temperature(probabilities, doc["detector_temperature"]), graph.visible)
-    assert doc["checks"] == calibrate.floors(thinned, scores, run_keys(0, [0, 1]))[1]
-    assert (thinned.next[:, LEFT:] >= 0).sum() < (graph.next[:, LEFT:] >= 0).sum()
+
+    def layouts(edge_keep):
+        return avd_homes.dataset_layout(0, max_points=10, homes="small", edge_keep=edge_keep)
+
+    def within_and_gap(checks):
+        return -sum(c["within"] for c in checks), calibrate.worst_gap(checks)
+
+    # every temperature: the default is the best keep given to every home, each home with test scans the best
+    # for its own scans' checks; a scan's floors are those of its own moves, whatever the other homes have
+    for temperature, entry in zip(temperatures, doc["home_edge_keep_search"], strict=True):
+        scores = true_class_scores(at_temperature(probabilities, temperature), graph.visible)
+        uniform = {k: calibrate.floors(calibrate.with_layout_moves(graph, layouts(k)), scores, keys)[1]
+                   for k in edge_keeps}
+        assert entry["edge_keep"] == min(edge_keeps, key=lambda k: within_and_gap(uniform[k]))
+        homes = list(dict.fromkeys(calibrate.home_of(scan) for scan in calibrate.TEST_SCANS))
+        assert list(entry["edge_keep_by_home"]) == homes
+        for home, keep in entry["edge_keep_by_home"].items():
+            def of_home(k):
+                return [c for c in uniform[k] if c["scan"] != "average" and calibrate.home_of(c["scan"]) == home]
+            assert keep == min(edge_keeps, key=lambda k: within_and_gap(of_home(k)))
+        mixed = calibrate.with_layout_moves(graph, layouts({home: entry["edge_keep"] for home in avd_layout.HOMES}
+                                                           | entry["edge_keep_by_home"]))
+        checks = calibrate.floors(mixed, scores, keys)[1]
+        for check in checks[:-1]:
+            if check["scan"] != "average":
+                home_keep = entry["edge_keep_by_home"][calibrate.home_of(check["scan"])]
+                assert check == next(c for c in uniform[home_keep] if (c["method"], c["scan"]) == (check["method"],
+                                                                                                   check["scan"]))
+        assert entry["checks_within"] == sum(c["within"] for c in checks)
+        if temperature == doc["detector_temperature"]:
+            assert doc["checks"] == checks          # the chosen temperature's rows are the floors of its mix
+    best = min(doc["home_edge_keep_search"], key=calibrate.choice_key)
+    assert (doc["edge_keep"], doc["edge_keep_by_home"], doc["detector_temperature"]) == (
+        best["edge_keep"], best["edge_keep_by_home"], best["temperature"])
+    assert set(doc["edge_keep_by_home"].values()) != {doc["edge_keep"]}      # the homes chose apart here
     at_one = [s for s in doc["edge_keep_search"] if s["edge_keep"] == 1.0 and s["temperature"] == 1.0][0]
     _, plain = calibrate.calibrate(tmp_path / "bundle", seeds=2, out_dir=tmp_path / "results", temperatures=[1.0])
     assert plain["temperature_search"][0]["average"] == at_one["average"]    # keep 1: the bundle's own moves
@@ -181,8 +209,9 @@ def test_the_edge_keep_search_measures_each_candidate_on_the_layouts_moves_and_a
     (tmp_path / "results" / "edge.json").rename(tmp_path / "results" / f"{calibrate.EDGE_KEEP_FILE}.json")
     section = calibrate.report_section(tmp_path / "results")
     assert f"Edge keep (the share of free paths between neighbouring grid points that are moves, D8.6) " \
-           f"**{doc['edge_keep']:g}**" in section
-    for keep in (0.3, 1.0):     # each candidate's best temperature
+           f"**{doc['edge_keep']:g}** for the homes without test scans and, each home with test scans its own, " \
+           + ", ".join(f"{home} {keep:g}" for home, keep in doc["edge_keep_by_home"].items()) in section
+    for keep in edge_keeps:     # each candidate's best temperature
         entry = min((s for s in doc["edge_keep_search"] if s["edge_keep"] == keep), key=calibrate.choice_key)
         mark = "**" if keep == doc["edge_keep"] else ""
         assert f"| {mark}{keep:g}{mark} | {entry['temperature']:g} | {entry['checks_within']} of 20 |" in section
@@ -257,6 +286,8 @@ def test_the_home_scales_hold_the_edge_keep_the_committed_search_chose():
     path = Path(__file__).parents[1] / "results" / f"{calibrate.EDGE_KEEP_FILE}.json"
     doc = json.loads(path.read_text())
     homes = doc["dataset"]["render"]["homes"]
-    assert avd_layout.HOME_SCALES[homes].edge_keep == doc["edge_keep"]
-    assert doc["edge_keep"] == min(doc["edge_keep_search"], key=calibrate.choice_key)["edge_keep"]
+    scale = avd_layout.HOME_SCALES[homes]
+    assert (scale.edge_keep, scale.edge_keep_by_home) == (doc["edge_keep"], doc["edge_keep_by_home"])
+    best = min(doc["home_edge_keep_search"], key=calibrate.choice_key)
+    assert (doc["edge_keep"], doc["edge_keep_by_home"]) == (best["edge_keep"], best["edge_keep_by_home"])
     assert sorted({s["edge_keep"] for s in doc["edge_keep_search"]}) == list(calibrate.EDGE_KEEPS)

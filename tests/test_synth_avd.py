@@ -1,5 +1,6 @@
 """Synthetic AVD: layout rules on the full dataset, and one home (two scans) rendered small and read back."""
 
+import dataclasses
 import json
 import warnings
 
@@ -142,6 +143,20 @@ def test_edge_keep_thins_the_moves_alone_and_keeps_each_scan_connected():
         assert connected(translations), name
     with pytest.raises(ValueError, match="edge_keep = 1.5: a chance"):
         avd_homes.dataset_layout(0, homes="small", edge_keep=1.5)
+
+
+def test_a_home_of_its_own_edge_keep_thins_its_scans_moves_and_no_others():
+    every = avd_homes.dataset_layout(0, homes="small")
+    own = avd_homes.dataset_layout(0, homes="small", edge_keep={"Home_014": 0.4})
+    thinned = avd_homes.dataset_layout(0, homes="small", edge_keep=0.4)
+    for name in PUBLIC_SCANS:
+        expected = thinned[name] if name.startswith("Home_014_") else every[name]
+        assert np.array_equal(own[name].moves, expected.moves), name
+    scale = dataclasses.replace(avd_layout.HOME_SCALES["small"], edge_keep_by_home={"Home_014": 0.4})
+    assert scale.edge_keeps() == {home: 0.4 if home == "Home_014" else 1.0 for home in avd_layout.HOMES}
+    assert scale.edge_keeps(0.2) == dict.fromkeys(avd_layout.HOMES, 0.2)            # one value: every home
+    with pytest.raises(ValueError, match="edge_keep of 'Home_099': not a home of the synthetic scans"):
+        avd_homes.dataset_layout(0, homes="small", edge_keep={"Home_099": 0.5})
 
 
 def test_an_unknown_home_scale_is_refused_by_name():

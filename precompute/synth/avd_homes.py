@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from precompute.synth import catalog
-from precompute.synth.avd_layout import (DEFAULT_HOMES, GRID_STEP, HOME_SCALES, MAX_VIEW_DISTANCE, NUM_HEADINGS,
-                                         ROBOT_RADIUS, SCANS, WALL_THICKNESS, Home, HomeScale, Light, Placement, Rect,
-                                         Room, ScanLayout, Surface, rng_for, tint)
+from precompute.synth.avd_layout import (DEFAULT_HOMES, GRID_STEP, HOME_SCALES, HOMES, MAX_VIEW_DISTANCE,
+                                         NUM_HEADINGS, ROBOT_RADIUS, SCANS, WALL_THICKNESS, Home, HomeScale, Light,
+                                         Placement, Rect, Room, ScanLayout, Surface, rng_for, tint)
 from precompute.synth.furniture import place_furniture, surfaces_of
 
 # Lattice neighbour offsets by direction (multiples of 45 degrees, counter-clockwise from +x).
@@ -369,23 +369,20 @@ def _wanted_points(rng, scale: HomeScale, max_points: int) -> int:
 
 
 def dataset_layout(seed: int = 0, max_points: int | None = None, homes: str = DEFAULT_HOMES,
-                   edge_keep: float | None = None) -> dict[str, ScanLayout]:
+                   edge_keep: float | dict[str, float] | None = None) -> dict[str, ScanLayout]:
     """Every scan of SCANS, decided together (instance usage is balanced over the whole dataset).
 
     homes: a HOME_SCALES name. max_points caps the grid points of a scan (default: the scale's maximum);
-    fewer than its min_points only for tests. edge_keep replaces the scale's (the moves only: what
-    `aodjax calibrate --choose-edge-keep` tries)."""
+    fewer than its min_points only for tests. edge_keep replaces the scale's, for every home or per home
+    (HomeScale.edge_keeps; the moves only: what `aodjax calibrate --choose-edge-keep` tries)."""
     if homes not in HOME_SCALES:
         raise ValueError(f"homes = {homes!r}: one of {', '.join(HOME_SCALES)}")
     scale = HOME_SCALES[homes]
-    edge_keep = scale.edge_keep if edge_keep is None else edge_keep
-    if not 0.0 <= edge_keep <= 1.0:
-        raise ValueError(f"edge_keep = {edge_keep}: a chance in [0, 1]")
+    edge_keeps = scale.edge_keeps(edge_keep)
     max_points = scale.max_points if max_points is None else max_points
     usage = np.zeros(34, np.int64)
     layouts: dict[str, ScanLayout] = {}
-    homes = sorted({scan.rsplit("_", 1)[0] for scan in SCANS}, key=lambda h: SCANS.index(h + "_1"))
-    for home_name in homes:
+    for home_name in HOMES:
         wanted = _wanted_points(rng_for(seed, home_name, "points"), scale, max_points)
         home, obstacles, points, rng = _make_home(seed, home_name, wanted, scale)
         surfaces = list(home.surfaces)
@@ -408,12 +405,12 @@ def dataset_layout(seed: int = 0, max_points: int | None = None, homes: str = DE
                 clutter.append(placement)
         first = f"{home_name}_1"
         layouts[first] = _finish_scan(first, home, obstacles, points, targets, clutter, random_light(rng), seed,
-                                      edge_keep)
+                                      edge_keeps[home_name])
         second = f"{home_name}_2"
         if second in SCANS:
             targets2, clutter2 = _second_scan(rng, targets, clutter, surfaces, blocked, points, usage, scale)
             layouts[second] = _finish_scan(second, home, obstacles, points, targets2, clutter2, random_light(rng),
-                                           seed, edge_keep)
+                                           seed, edge_keeps[home_name])
     return {scan: layouts[scan] for scan in SCANS}
 
 

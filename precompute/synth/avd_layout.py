@@ -14,6 +14,7 @@ from precompute.synth import catalog
 
 SCANS = ("Home_001_1", "Home_001_2", "Home_002_1", "Home_003_1", "Home_003_2", "Home_004_1", "Home_004_2",
          "Home_005_1", "Home_005_2", "Home_006_1", "Home_008_1", "Home_014_1", "Home_014_2", "Office_001_1")
+HOMES = tuple(dict.fromkeys(scan.rsplit("_", 1)[0] for scan in SCANS))     # a home's scans share its layout
 
 
 GRID_STEP = 0.3
@@ -51,6 +52,20 @@ class HomeScale:
     clutter: tuple[int, int]              # clutter objects per scan, [lo, hi)
     grid_fill: float                      # chance a free lattice neighbour joins the growing grid (1: compact)
     edge_keep: float                      # chance a free path between neighbouring grid points is a move (1: every one)
+    edge_keep_by_home: dict = dataclasses.field(default_factory=dict)   # home -> its own edge_keep (D8.6)
+
+    def edge_keeps(self, edge_keep: float | dict | None = None) -> dict[str, float]:
+        """Every home's edge keep: edge_keep for all of them if a number, a {home: value} mapping's value where
+        it has one, else the home's own (edge_keep_by_home), else the scale's."""
+        given = {home: edge_keep for home in HOMES} if isinstance(edge_keep, (int, float)) else dict(edge_keep or {})
+        unknown = sorted(set(given) - set(HOMES))
+        if unknown:
+            raise ValueError(f"edge_keep of {unknown[0]!r}: not a home of the synthetic scans ({', '.join(HOMES)})")
+        keeps = {home: float(given.get(home, self.edge_keep_by_home.get(home, self.edge_keep))) for home in HOMES}
+        for keep in keeps.values():
+            if not 0.0 <= keep <= 1.0:
+                raise ValueError(f"edge_keep = {keep}: a chance in [0, 1]")
+        return keeps
 
 
 HOME_SCALES = {
@@ -59,9 +74,12 @@ HOME_SCALES = {
     "small": HomeScale(40, 48, 1.0, (1, 2, 2, 3), (2, 3), {1: (3.0, 3.9), 2: (2.4, 3.3), 3: (2.1, 3.0)},
                        8, 15, (6, 12), 1.0, 1.0),
     # The real AVD's size: 58-201 grid points a scan (its mean near the real 102.5), whole homes of 3-6 rooms, the grid
-    # spread over them; the edge keep aodjax calibrate --choose-edge-keep chose (results/calibration_edge_keep.json).
+    # spread over them; the edge keeps aodjax calibrate --choose-edge-keep chose, each home with test scans its own
+    # (results/calibration_edge_keep.json).
     "avd": HomeScale(58, 201, 3.0, (3, 4, 4, 5, 6), (4, 5, 6), {n: (2.7, 4.5) for n in range(3, 7)},
-                     12, 22, (12, 24), 0.5, 0.3),
+                     12, 22, (12, 24), 0.5, 0.3,
+                     {"Home_001": 0.3, "Home_008": 0.3, "Home_003": 0.0, "Office_001": 0.5, "Home_002": 0.0,
+                      "Home_014": 0.8}),
 }
 DEFAULT_HOMES = "avd"
 

@@ -279,7 +279,7 @@ def render_object_images(instance_id: int, objects_root: str, image_size, seed: 
 # ====================================================================== the dataset
 def _settings(image_size, seed, max_points, homes) -> dict:
     return {"version": RENDER_VERSION, "seed": seed, "image_size": list(image_size), "max_points": max_points,
-            "homes": homes, "edge_keep": avd_layout.HOME_SCALES[homes].edge_keep}
+            "homes": homes, "edge_keep": avd_layout.HOME_SCALES[homes].edge_keeps()}
 
 
 def _render_info(root: Path) -> dict:
@@ -301,9 +301,10 @@ def layout_settings(root) -> dict | None:
     return {key: info[key] for key in ("seed", "max_points", "homes", "edge_keep")}
 
 
-def rendered_layouts(root, edge_keep: float | None = None) -> dict[str, ScanLayout] | None:
+def rendered_layouts(root, edge_keep: float | dict[str, float] | None = None) -> dict[str, ScanLayout] | None:
     """The layouts a synthetic AVD root was rendered from, rebuilt from its layout_settings (the layout is
-    deterministic), edge_keep replaced if given; None where there are no such settings."""
+    deterministic), edge_keep replaced if given (for every home, or per home); None where there are no such
+    settings."""
     settings = layout_settings(root)
     if settings is None:
         return None
