@@ -131,7 +131,8 @@ def report_pictures(out="results", checkpoints="checkpoints", config_dir: Path =
     """The report's episode pictures of the first seed under <out>/episodes, listed in INDEX_FILE: per AVD
     config of REPORT_CONFIGS the first test task the headline method solves and the first it fails, each
     also under the floor; for GERMS per arm the first test frame DQL's play turns from a wrong prediction to
-    a right one (else the first it ends wrong). A config whose run cannot be drawn is skipped, in one line."""
+    a right one (else the first it ends wrong). A config whose run cannot be drawn is skipped, in one line.
+    The folder keeps only the pictures the index lists."""
     folder = Path(out) / "episodes"
     pictures = []
     for name, floor in REPORT_CONFIGS:
@@ -141,6 +142,10 @@ def report_pictures(out="results", checkpoints="checkpoints", config_dir: Path =
         except (ConfigError, FileNotFoundError, ValueError) as e:
             print(f"episode pictures of {name} skipped: {e}", flush=True)
     write_json_atomic(folder / INDEX_FILE, {"pictures": pictures})
+    listed = {Path(picture["file"]).name for picture in pictures}
+    for stale in folder.glob("*.png"):       # an earlier run's pictures that the index no longer lists
+        if stale.name not in listed:
+            stale.unlink()
     return folder / INDEX_FILE
 
 

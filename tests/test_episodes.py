@@ -292,8 +292,11 @@ def test_report_pictures_and_their_lines(runs, tmp_path):
     configs.mkdir()
     shutil.copy(runs["configs"]["tam"], configs / "tam_table3.toml")
     out = runs["load"]["out"]
+    (out / "episodes").mkdir(parents=True, exist_ok=True)
+    (out / "episodes" / "tam_table3-TAM-seed0-task999.png").write_bytes(b"an earlier run's picture")
     index = json.loads(report_pictures(out, runs["load"]["checkpoints"], configs).read_text())["pictures"]
     assert {p["method"] for p in index} == {"TAM", "Random"} and all((out / p["file"]).is_file() for p in index)
+    assert sorted(p.name for p in (out / "episodes").glob("*.png")) == sorted(Path(p["file"]).name for p in index)
     ours = [p for p in index if p["method"] == "TAM"]
     assert [p["success"] for p in ours] in ([True, False], [True], [False]) and len(index) == 2 * len(ours)
     assert [p["task"] for p in ours] == [p["task"] for p in index if p["method"] == "Random"]
