@@ -190,7 +190,7 @@ def test_the_edge_keep_search_chooses_each_homes_own_on_the_layouts_moves_and_ap
         mixed = calibrate.with_layout_moves(graph, layouts({home: entry["edge_keep"] for home in avd_layout.HOMES}
                                                            | entry["edge_keep_by_home"]))
         checks = calibrate.floors(mixed, scores, keys)[1]
-        for check in checks[:-1]:
+        for check in checks:
             if check["scan"] != "average":
                 home_keep = entry["edge_keep_by_home"][calibrate.home_of(check["scan"])]
                 assert check == next(c for c in uniform[home_keep] if (c["method"], c["scan"]) == (check["method"],
