@@ -36,7 +36,8 @@ def to_storable(tree):
 
 
 def is_key(x) -> bool:
-    return isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+    """A typed PRNG key: an array of keys, or the ShapeDtypeStruct of one (jax.eval_shape's)."""
+    return isinstance(x, (jax.Array, jax.ShapeDtypeStruct)) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
 def save(manager, done, state, metrics, evaluations) -> None:
@@ -68,10 +69,11 @@ def restore(manager, state, metrics):
     return step, restored["state"], restored["metrics"], restored["evaluations"]
 
 
-def from_storable(stored, live):
-    """Raw key data back as typed keys where the live state has keys."""
-    return jax.tree.map(lambda x, s: jax.random.wrap_key_data(s, impl=jax.random.key_impl(x)) if is_key(x) else s,
-                        live, stored)
+def from_storable(stored, live, impl=None):
+    """Raw key data back as typed keys where the live state (arrays, or their ShapeDtypeStructs) has keys,
+    of impl (default: those keys' own; a ShapeDtypeStruct does not name it)."""
+    return jax.tree.map(lambda x, s: jax.random.wrap_key_data(s, impl=impl or jax.random.key_impl(x))
+                        if is_key(x) else s, live, stored)
 
 
 def check_like(directory, stored, live, what: str, step: int) -> None:

@@ -167,14 +167,15 @@ def evaluate_sweep(trainer, data, settings: list[Any], seeds: list[int], stored_
     settings of `trainer` gives what training it anew would. function: another (state, hparams, data)
     function of the trainer in evaluate's place (Trainer.episodes: the test episodes evaluate scores)."""
     runs, padded_runs, per_run, hparams, data = place_runs(settings, seeds, data, devices)
-    init = compiled_init(trainer, per_run)
-    live = init(put(run_keys(0, [r.seed for r in padded_runs]), per_run), hparams, data)   # the key types
-    structure = jax.tree.structure(checkpoints.to_storable(live))
+    keys = put(run_keys(0, [r.seed for r in padded_runs]), per_run)
+    live = jax.eval_shape(compiled_init(trainer, per_run), keys, hparams, data)   # the structure, not run
+    structure = jax.tree.structure(live)             # to_storable keeps the structure: a key leaf stays one leaf
     if structure.num_leaves != len(stored_leaves):
         raise ValueError(f"a stored state of {len(stored_leaves)} arrays for a state of {structure.num_leaves}")
     pad = len(padded_runs) - len(runs)
     padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in stored_leaves]
-    state = put(checkpoints.from_storable(jax.tree.unflatten(structure, padded), live), per_run)
+    state = put(checkpoints.from_storable(jax.tree.unflatten(structure, padded), live, jax.random.key_impl(keys)),
+                per_run)
     function = trainer.evaluate if function is None else function
     evaluations = to_host(jax.jit(jax.vmap(function, in_axes=(0, 0, None)))(state, hparams, data))
     return jax.tree.map(lambda x: x[:len(runs), None], evaluations)

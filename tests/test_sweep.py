@@ -227,3 +227,19 @@ def test_resuming_a_finished_run_tests_it_again_under_the_new_test(tmp_path):
     curve = sweep.run_sweep(trainer, toy_data(), SETTINGS[:1], [0, 1], checkpoint_dir=tmp_path / "curve",
                             resume=True, evaluate_every=2)
     assert curve.evaluations["error"].shape == (2, 2)
+
+
+def test_evaluate_sweep_of_the_stored_state_equals_the_sweeps_final_evaluation():
+    # evaluate_sweep rebuilds the state from its stored leaves (typed keys from raw data) without running init:
+    # a key-dependent evaluate of it gives the sweep's own final evaluation, bit for bit, and after an
+    # evaluate that draws from the key the state's key is the stored one.
+    base = make_toy_trainer()
+    draws = lambda state, hparams, data: {**base.evaluate(state, hparams, data),  # noqa: E731
+                                          "draw": jax.random.uniform(state["key"])}
+    trainer = base._replace(evaluate=draws)
+    result = sweep.run_sweep(trainer, toy_data(), SETTINGS, seeds=[0, 1, 2])
+    again = sweep.evaluate_sweep(trainer, toy_data(), SETTINGS, [0, 1, 2], sweep.storable_leaves(result.state))
+    for name in ("error", "draw"):
+        np.testing.assert_array_equal(np.asarray(again[name])[:, 0], np.asarray(result.evaluations[name])[:, -1])
+    with pytest.raises(ValueError, match="a stored state of 1 arrays"):
+        sweep.evaluate_sweep(trainer, toy_data(), SETTINGS, [0, 1, 2], sweep.storable_leaves(result.state)[:1])
