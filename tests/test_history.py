@@ -379,15 +379,16 @@ def test_vmap_over_two_seeds_equals_two_single_runs():
     hparams = hist.HParams()
     keys = jax.random.split(jax.random.key(7), 2)
     both = jax.tree.map(lambda x: jnp.stack([x, x]), hparams)
-    states = jax.vmap(trainer.init, (0, 0, None))(keys, both, data)
+    states = jax.jit(jax.vmap(trainer.init, (0, 0, None)))(keys, both, data)
     batched = jax.jit(jax.vmap(trainer.chunk, (0, 0, None)))(states, both, data)
+    starts = [jax.jit(trainer.init)(k, hparams, data) for k in keys]
     chunk = jax.jit(trainer.chunk)
-    singles = [chunk(trainer.init(k, hparams, data), hparams, data) for k in keys]
+    singles = [chunk(start, hparams, data) for start in starts]
     for i, (state, metrics) in enumerate(singles):
         np.testing.assert_allclose(ravel_pytree(jax.tree.map(lambda x: x[i], batched[0].params))[0],
                                    ravel_pytree(state.params)[0], rtol=1e-4, atol=1e-5)
         np.testing.assert_allclose(batched[1]["return"][i], metrics["return"], rtol=1e-4, atol=1e-5)
-    first = [ravel_pytree(trainer.init(k, hparams, data).params)[0] for k in keys]
+    first = [ravel_pytree(start.params)[0] for start in starts]
     assert not np.allclose(first[0], first[1])              # different keys, different parameters
 
 
