@@ -230,9 +230,8 @@ def test_resuming_a_finished_run_tests_it_again_under_the_new_test(tmp_path):
 
 
 def test_evaluate_sweep_of_the_stored_state_equals_the_sweeps_final_evaluation():
-    # evaluate_sweep rebuilds the state from its stored leaves (typed keys from raw data) without running init:
-    # a key-dependent evaluate of it gives the sweep's own final evaluation, bit for bit, and after an
-    # evaluate that draws from the key the state's key is the stored one.
+    # evaluate_sweep rebuilds the state from its stored leaves (typed keys from their raw data) without running
+    # init: an evaluate that also draws from the state's key gives the sweep's own final evaluation, bit for bit.
     base = make_toy_trainer()
     draws = lambda state, hparams, data: {**base.evaluate(state, hparams, data),  # noqa: E731
                                           "draw": jax.random.uniform(state["key"])}
